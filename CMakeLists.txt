@@ -1,0 +1,103 @@
+cmake_minimum_required(VERSION 3.18)
+project(asanet LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+
+# ASANET_INPLACE=ON (scripts/dev_build.sh) writes the modules into python/asanet/ so the source
+# tree runs with PYTHONPATH=python; wheels (pip install) use the install() rules below.
+option(ASANET_INPLACE "Write the native modules into python/asanet/" OFF)
+
+find_package(Python 3.10 REQUIRED COMPONENTS Interpreter Development.Module)
+
+# ---------------------------------------------------------------------------------------------
+# asanet._C: torch custom ops (dispatcher-registered, no pybind11, no torch_python).
+# ---------------------------------------------------------------------------------------------
+execute_process(
+  COMMAND "${Python_EXECUTABLE}" -c "import torch; print(torch.utils.cmake_prefix_path, end='')"
+  OUTPUT_VARIABLE ASANET_TORCH_PREFIX RESULT_VARIABLE _torch_rc)
+if(NOT _torch_rc EQUAL 0)
+  message(FATAL_ERROR "asanet: torch must be installed in the build's Python (${Python_EXECUTABLE}); "
+                      "install torch==2.13.0 first and build with pip install --no-build-isolation .")
+endif()
+execute_process(
+  COMMAND "${Python_EXECUTABLE}" -c "import torch; print(torch.__version__, end='')"
+  OUTPUT_VARIABLE ASANET_TORCH_VERSION)
+list(APPEND CMAKE_PREFIX_PATH "${ASANET_TORCH_PREFIX}")
+find_package(Torch REQUIRED)
+
+file(GLOB ASANET_OPS_SOURCES CONFIGURE_DEPENDS
+     "${CMAKE_CURRENT_SOURCE_DIR}/csrc/ops/*.cpp"
+     "${CMAKE_CURRENT_SOURCE_DIR}/csrc/ops/cpu/*.cpp")
+Python_add_library(_C MODULE WITH_SOABI ${ASANET_OPS_SOURCES})
+target_include_directories(_C PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}/csrc/ops")
+target_link_libraries(_C PRIVATE ${TORCH_LIBRARIES})
+target_compile_definitions(_C PRIVATE ASANET_TORCH_VERSION="${ASANET_TORCH_VERSION}")
+target_compile_options(_C PRIVATE -O3 -Wall -Wno-unused-parameter)
+
+# AVX2 translation units: built for the AVX2 capability beside the generic build of the same
+# source and chosen at run time (see csrc/ops/common/cpu_dispatch.h).
+file(GLOB ASANET_OPS_AVX2_SOURCES CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/csrc/ops/cpu/vectorized/*.cpp")
+if(ASANET_OPS_AVX2_SOURCES AND CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
+  foreach(_src ${ASANET_OPS_AVX2_SOURCES})
+    get_filename_component(_name "${_src}" NAME_WE)
+    set(_avx2 "${CMAKE_CURRENT_BINARY_DIR}/avx2/${_name}.AVX2.cpp")
+    set(_default "${CMAKE_CURRENT_BINARY_DIR}/avx2/${_name}.DEFAULT.cpp")
+    file(MAKE_DIRECTORY "${CMAKE_CURRENT_BINARY_DIR}/avx2")
+    file(WRITE "${_avx2}" "#include \"${_src}\"\n")
+    file(WRITE "${_default}" "#include \"${_src}\"\n")
+    target_sources(_C PRIVATE "${_avx2}" "${_default}")
+    set_source_files_properties("${_avx2}" PROPERTIES
+      COMPILE_OPTIONS "-mavx2;-mfma;-mf16c"
+      COMPILE_DEFINITIONS "CPU_CAPABILITY=AVX2;CPU_CAPABILITY_AVX2;ASANET_HAVE_AVX2_UNIT")
+    set_source_files_properties("${_default}" PROPERTIES
+      COMPILE_DEFINITIONS "CPU_CAPABILITY=DEFAULT")
+  endforeach()
+  target_compile_definitions(_C PRIVATE ASANET_HAVE_AVX2_UNIT)
+elseif(ASANET_OPS_AVX2_SOURCES)
+  foreach(_src ${ASANET_OPS_AVX2_SOURCES})
+    get_filename_component(_name "${_src}" NAME_WE)
+    set(_default "${CMAKE_CURRENT_BINARY_DIR}/avx2/${_name}.DEFAULT.cpp")
+    file(WRITE "${_default}" "#include \"${_src}\"\n")
+    target_sources(_C PRIVATE "${_default}")
+    set_source_files_properties("${_default}" PROPERTIES COMPILE_DEFINITIONS "CPU_CAPABILITY=DEFAULT")
+  endforeach()
+endif()
+
+# ---------------------------------------------------------------------------------------------
+# asanet._geometry: Eigen behind pybind11 (numpy in and out, never links torch).
+# ---------------------------------------------------------------------------------------------
+file(GLOB ASANET_GEOMETRY_SOURCES CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/csrc/geometry/*.cpp")
+if(ASANET_GEOMETRY_SOURCES)
+  find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+  execute_process(
+    COMMAND "${Python_EXECUTABLE}" -c "import pybind11; print(pybind11.get_cmake_dir(), end='')"
+    OUTPUT_VARIABLE ASANET_PYBIND11_DIR)
+  find_package(pybind11 CONFIG REQUIRED HINTS "${ASANET_PYBIND11_DIR}")
+  pybind11_add_module(_geometry MODULE ${ASANET_GEOMETRY_SOURCES})
+  target_include_directories(_geometry PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}/csrc/geometry")
+  target_link_libraries(_geometry PRIVATE Eigen3::Eigen)
+  target_compile_options(_geometry PRIVATE -O3 -Wall)
+endif()
+
+set(ASANET_NATIVE_TARGETS _C)
+if(TARGET _geometry)
+  list(APPEND ASANET_NATIVE_TARGETS _geometry)
+endif()
+
+# The torch version the ops were built against; checked at import (asanet/_native.py).
+set(ASANET_BUILD_INFO "${CMAKE_CURRENT_BINARY_DIR}/_build_info.py")
+file(WRITE "${ASANET_BUILD_INFO}" "# Written by CMake at build time.\nTORCH_VERSION = \"${ASANET_TORCH_VERSION}\"\n")
+
+if(ASANET_INPLACE)
+  set_target_properties(${ASANET_NATIVE_TARGETS} PROPERTIES
+    LIBRARY_OUTPUT_DIRECTORY "${CMAKE_CURRENT_SOURCE_DIR}/python/asanet")
+  file(COPY "${ASANET_BUILD_INFO}" DESTINATION "${CMAKE_CURRENT_SOURCE_DIR}/python/asanet")
+else()
+  install(TARGETS ${ASANET_NATIVE_TARGETS} LIBRARY DESTINATION asanet)
+  install(FILES "${ASANET_BUILD_INFO}" DESTINATION asanet)
+endif()

@@ -1,0 +1,52 @@
+// The schemas of every asanet operator, in one place (torchvision's layout). The kernels are
+// registered per backend in cpu/<op>.cpp with TORCH_LIBRARY_IMPL; fake kernels and autograd are
+// registered from Python (python/asanet/ops/), as in pytorch/extension-cpp.
+//
+// Backward passes are ops of their own so that torch.compile and opcheck see them too.
+#include <Python.h>
+#include <torch/library.h>
+
+TORCH_LIBRARY(asanet, m) {
+  // SPEC §3.1. src (B,C,H,W), depth (B,1,H,W), K (B,3,3), src_T_tgt (B,3,4) or (B,H,W,3,4).
+  m.def("inverse_warp(Tensor src, Tensor depth, Tensor K, Tensor src_T_tgt, str padding_mode) "
+        "-> (Tensor warped, Tensor coords, Tensor z, Tensor valid)");
+  m.def("inverse_warp_backward(Tensor grad_warped, Tensor grad_coords, Tensor grad_z, "
+        "Tensor src, Tensor depth, Tensor K, Tensor src_T_tgt, str padding_mode, bool[3] output_mask) "
+        "-> (Tensor grad_src, Tensor grad_depth, Tensor grad_src_T_tgt)");
+
+  // SPEC §3.2. x, y (B,C,H,W) -> SSIM map (B,C,H,W).
+  m.def("ssim(Tensor x, Tensor y) -> Tensor");
+  m.def("ssim_backward(Tensor grad, Tensor x, Tensor y) -> (Tensor grad_x, Tensor grad_y)");
+
+  // SPEC §3.3. pred, target (B,C,H,W) -> photometric error (B,1,H,W).
+  m.def("photometric_error(Tensor pred, Tensor target, float alpha) -> Tensor");
+  m.def("photometric_error_backward(Tensor grad, Tensor pred, Tensor target, float alpha) "
+        "-> (Tensor grad_pred, Tensor grad_target)");
+
+  // SPEC §3.4. All error inputs (B,S,H,W). Without ge inputs, ge and ge_index come back empty
+  // (numel 0) and the Python wrapper returns None for them.
+  m.def("auto_select(Tensor pe_rigid, Tensor? pe_identity, Tensor? pe_dynamic, Tensor? ge_rigid, "
+        "Tensor? ge_dynamic, float eta) "
+        "-> (Tensor pe, Tensor ge, Tensor auto_mask, Tensor dynamic_mask, Tensor pe_index, Tensor ge_index)");
+  // Routes grad_pe / grad_ge (B,1,H,W) into the selected entry of the (B,S,H,W) inputs.
+  m.def("auto_select_backward(Tensor grad_pe, Tensor grad_ge, Tensor auto_mask, Tensor dynamic_mask, "
+        "Tensor pe_index, Tensor ge_index, bool[4] output_mask) "
+        "-> (Tensor grad_pe_rigid, Tensor grad_pe_dynamic, Tensor grad_ge_rigid, Tensor grad_ge_dynamic)");
+}
+
+#ifndef ASANET_TORCH_VERSION
+#define ASANET_TORCH_VERSION "unknown"
+#endif
+
+// A minimal Python module: importing asanet._C runs the static registrations above. No
+// pybind11 here (it would clash with torch's copy); the module only carries the build's torch
+// version so that asanet/_native.py can refuse a mismatched torch with a clear message.
+static PyModuleDef asanet_C_module = {PyModuleDef_HEAD_INIT, "_C", "asanet torch custom ops", -1, nullptr};
+
+extern "C" PyMODINIT_FUNC PyInit__C(void) {
+  PyObject* module = PyModule_Create(&asanet_C_module);
+  if (module != nullptr) {
+    PyModule_AddStringConstant(module, "TORCH_VERSION", ASANET_TORCH_VERSION);
+  }
+  return module;
+}

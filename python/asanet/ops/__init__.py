@@ -1,0 +1,28 @@
+"""Fused operators of the view-synthesis objective (SPEC §3).
+
+``inverse_warp``, ``ssim``, ``photometric_error`` and ``auto_select`` are torch custom ops
+(``torch.ops.asanet.*``) with C++/ATen CPU kernels and hand-written backward passes; they work
+under ``torch.compile(fullgraph=True)``. On devices without a native kernel (CUDA) they run the
+pure-PyTorch definitions in :mod:`asanet.ops.reference`.
+"""
+
+from .._native import load_ops_library
+
+load_ops_library()
+
+from . import reference  # noqa: E402
+from .photometric import photometric_error  # noqa: E402
+from .selection import auto_select  # noqa: E402
+from .ssim import ssim  # noqa: E402
+from .types import AutoSelection, WarpResult  # noqa: E402
+from .warp import inverse_warp  # noqa: E402
+
+__all__ = [
+    "AutoSelection",
+    "WarpResult",
+    "auto_select",
+    "inverse_warp",
+    "photometric_error",
+    "reference",
+    "ssim",
+]

@@ -1,0 +1,127 @@
+"""``asanet.ops.auto_select``: per-pixel ego-motion / motion-field choice and auto-mask (SPEC §3.4)."""
+
+from __future__ import annotations
+
+import math
+from typing import Optional
+
+import torch
+
+from . import reference
+from ._validation import check_float_tensor, check_same_device_and_dtype, check_shape, uses_native_kernel
+from .types import AutoSelection
+
+
+def auto_select(
+    pe_rigid: torch.Tensor,
+    pe_identity: Optional[torch.Tensor] = None,
+    pe_dynamic: Optional[torch.Tensor] = None,
+    ge_rigid: Optional[torch.Tensor] = None,
+    ge_dynamic: Optional[torch.Tensor] = None,
+    eta: float = 1.2,
+) -> AutoSelection:
+    """Auto-selecting rule of paper eq. 10-13 followed by Monodepth2's auto-mask.
+
+    Per pixel and source ``s``:
+    ``M_dyn[s] = [pe_rigid[s] > eta pe_dynamic[s]] * [ge_rigid[s] > eta ge_dynamic[s]]``;
+    ``pe_sel[s] = M_dyn[s] ? pe_dynamic[s] : pe_rigid[s]`` (and ``ge_sel``);
+    ``pe_min = min_s pe_sel``, ``ge_min = min_s ge_sel`` (ties go to the lowest ``s``);
+    ``M_auto = [pe_min < min_s pe_identity[s]]``.
+
+    Args:
+        pe_rigid: ``(B, S, H, W)`` photometric error of the ego-motion (rigid) warp per source.
+        pe_identity: ``(B, S, H, W)`` error of the unwarped sources; None disables the
+            auto-mask (``auto_mask = 1``). Carries no gradient.
+        pe_dynamic: ``(B, S, H, W)`` photometric error of the motion-field warp; None means no
+            dynamic candidate (``dynamic_mask = 0``).
+        ge_rigid: ``(B, S, H, W)`` geometric error of the rigid warp, or None.
+        ge_dynamic: ``(B, S, H, W)`` geometric error of the motion-field warp; required when
+            both ``pe_dynamic`` and ``ge_rigid`` are given, allowed only then.
+        eta: margin of the dynamic test (paper: 1.2), a positive number.
+
+    Returns:
+        :class:`~asanet.ops.types.AutoSelection` ``(pe, ge, auto_mask, dynamic_mask, pe_index,
+        ge_index)``; ``ge`` and ``ge_index`` are None without ``ge_rigid``. The masks carry no
+        gradient; the gradient of ``pe``/``ge`` flows only into the selected entry.
+    """
+    named = [
+        ("pe_rigid", pe_rigid),
+        ("pe_identity", pe_identity),
+        ("pe_dynamic", pe_dynamic),
+        ("ge_rigid", ge_rigid),
+        ("ge_dynamic", ge_dynamic),
+    ]
+    check_float_tensor("pe_rigid", pe_rigid, (4,))
+    for name, tensor in named[1:]:
+        if tensor is not None:
+            check_float_tensor(name, tensor, (4,))
+            check_shape(name, tensor, tuple(pe_rigid.shape), "(B, S, H, W) like pe_rigid")
+    check_same_device_and_dtype(named)
+    if ge_dynamic is not None and (ge_rigid is None or pe_dynamic is None):
+        raise ValueError("ge_dynamic needs ge_rigid and pe_dynamic: the dynamic test compares rigid and dynamic errors")
+    if ge_dynamic is None and ge_rigid is not None and pe_dynamic is not None:
+        raise ValueError("ge_dynamic must be given when pe_dynamic and ge_rigid are: ge_sel would be undefined")
+    if isinstance(eta, bool) or not isinstance(eta, (int, float)) or not math.isfinite(eta) or eta <= 0:
+        raise ValueError(f"eta must be a positive finite number, got {eta!r}")
+    if not uses_native_kernel(pe_rigid):
+        return reference.auto_select(pe_rigid, pe_identity, pe_dynamic, ge_rigid, ge_dynamic, float(eta))
+    identity = pe_identity.detach() if pe_identity is not None else None
+    pe, ge, auto_mask, dynamic_mask, pe_index, ge_index = torch.ops.asanet.auto_select(
+        pe_rigid, identity, pe_dynamic, ge_rigid, ge_dynamic, float(eta)
+    )
+    if ge_rigid is None:
+        ge = ge_index = None
+    return AutoSelection(pe, ge, auto_mask, dynamic_mask, pe_index, ge_index)
+
+
+@torch.library.register_fake("asanet::auto_select")
+def _auto_select_fake(pe_rigid, pe_identity, pe_dynamic, ge_rigid, ge_dynamic, eta):
+    batch, _, height, width = pe_rigid.shape
+    single = pe_rigid.new_empty((batch, 1, height, width))
+    index = pe_rigid.new_empty((batch, 1, height, width), dtype=torch.int64)
+    if ge_rigid is None:
+        ge, ge_index = pe_rigid.new_empty((0,)), pe_rigid.new_empty((0,), dtype=torch.int64)
+    else:
+        ge, ge_index = torch.empty_like(single), torch.empty_like(index)
+    return (
+        single,
+        ge,
+        torch.empty_like(single),
+        torch.empty_like(pe_rigid, memory_format=torch.contiguous_format),
+        index,
+        ge_index,
+    )
+
+
+@torch.library.register_fake("asanet::auto_select_backward")
+def _auto_select_backward_fake(grad_pe, grad_ge, auto_mask, dynamic_mask, pe_index, ge_index, output_mask):
+    def gradient(needed: bool) -> torch.Tensor:
+        return torch.empty_like(dynamic_mask) if needed else dynamic_mask.new_empty((0,))
+
+    return tuple(gradient(needed) for needed in output_mask)
+
+
+def _setup_context(ctx, inputs, output):
+    pe_rigid, _, pe_dynamic, ge_rigid, ge_dynamic, _ = inputs
+    _, _, auto_mask, dynamic_mask, pe_index, ge_index = output
+    ctx.save_for_backward(auto_mask, dynamic_mask, pe_index, ge_index)
+    ctx.mark_non_differentiable(auto_mask, dynamic_mask, pe_index, ge_index)
+    ctx.has_ge = ge_rigid is not None
+
+
+def _backward(ctx, grad_pe, grad_ge, _auto, _dynamic, _pe_index, _ge_index):
+    auto_mask, dynamic_mask, pe_index, ge_index = ctx.saved_tensors
+    needs = ctx.needs_input_grad
+    output_mask = [needs[0], needs[2], needs[3], needs[4]]
+    if not ctx.has_ge or grad_ge is None:
+        grad_ge = grad_pe.new_empty((0,))
+    grads = torch.ops.asanet.auto_select_backward(
+        grad_pe, grad_ge, auto_mask, dynamic_mask, pe_index, ge_index, output_mask
+    )
+    grad_pe_rigid, grad_pe_dynamic, grad_ge_rigid, grad_ge_dynamic = (
+        grad if needed else None for grad, needed in zip(grads, output_mask)
+    )
+    return grad_pe_rigid, None, grad_pe_dynamic, grad_ge_rigid, grad_ge_dynamic, None
+
+
+torch.library.register_autograd("asanet::auto_select", _backward, setup_context=_setup_context)

@@ -1,0 +1,64 @@
+"""``asanet.ops.ssim``: the per-pixel SSIM map of SPEC §3.2."""
+
+from __future__ import annotations
+
+import torch
+
+from . import reference
+from ._validation import check_float_tensor, check_min_image_size, check_same_device_and_dtype, check_shape, uses_native_kernel
+
+
+def check_image_pair(first_name: str, first: torch.Tensor, second_name: str, second: torch.Tensor) -> None:
+    """Checks two ``(B, C, H, W)`` images of the same shape, dtype and device, at least 2x2."""
+    check_float_tensor(first_name, first, (4,))
+    check_min_image_size(first_name, first)
+    check_float_tensor(second_name, second, (4,))
+    check_shape(second_name, second, tuple(first.shape), f"(the shape of {first_name})")
+    check_same_device_and_dtype([(first_name, first), (second_name, second)])
+
+
+def ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Structural similarity per pixel and channel (SPEC §3.2).
+
+    3x3 mean window, reflection padding of 1, ``C1 = 0.01^2``, ``C2 = 0.03^2``, biased variances:
+    ``SSIM = (2 mu_x mu_y + C1)(2 sigma_xy + C2) / ((mu_x^2 + mu_y^2 + C1)(sigma_x^2 + sigma_y^2 + C2))``.
+
+    Args:
+        x: ``(B, C, H, W)`` image in [0, 1], ``H, W >= 2``.
+        y: ``(B, C, H, W)`` image of the same shape.
+
+    Returns:
+        ``(B, C, H, W)`` SSIM map (1 where the windows are identical). Differentiable in both.
+
+    Example:
+        >>> x = torch.rand(1, 3, 8, 8)
+        >>> torch.allclose(ssim(x, x), torch.ones_like(x))
+        True
+    """
+    check_image_pair("x", x, "y", y)
+    if not uses_native_kernel(x):
+        return reference.ssim(x, y)
+    return torch.ops.asanet.ssim(x, y)
+
+
+@torch.library.register_fake("asanet::ssim")
+def _ssim_fake(x, y):
+    return torch.empty_like(x, memory_format=torch.contiguous_format)
+
+
+@torch.library.register_fake("asanet::ssim_backward")
+def _ssim_backward_fake(grad, x, y):
+    return torch.empty_like(x, memory_format=torch.contiguous_format), torch.empty_like(y, memory_format=torch.contiguous_format)
+
+
+def _setup_context(ctx, inputs, output):
+    ctx.save_for_backward(*inputs)
+
+
+def _backward(ctx, grad):
+    x, y = ctx.saved_tensors
+    grad_x, grad_y = torch.ops.asanet.ssim_backward(grad, x, y)
+    return grad_x if ctx.needs_input_grad[0] else None, grad_y if ctx.needs_input_grad[1] else None
+
+
+torch.library.register_autograd("asanet::ssim", _backward, setup_context=_setup_context)

@@ -1,0 +1,45 @@
+"""Named results of the fused operators."""
+
+from __future__ import annotations
+
+from typing import NamedTuple, Optional
+
+import torch
+
+
+class WarpResult(NamedTuple):
+    """Result of :func:`asanet.ops.inverse_warp` (SPEC §3.1).
+
+    Attributes:
+        warped: ``(B, C, H, W)`` source sampled at the projected coordinates.
+        coords: ``(B, 2, H, W)`` projected pixel coordinates ``(u', v')`` in the source image;
+            the optical flow is ``coords - (u, v)``.
+        z: ``(B, 1, H, W)`` depth of each target point in the source camera, clamped below at 1e-3.
+        valid: ``(B, 1, H, W)`` 1 where the unclamped depth is above 1e-3 and ``(u', v')`` lies
+            in ``[0, W-1] x [0, H-1]``, else 0 (same dtype as ``src``, no gradient).
+    """
+
+    warped: torch.Tensor
+    coords: torch.Tensor
+    z: torch.Tensor
+    valid: torch.Tensor
+
+
+class AutoSelection(NamedTuple):
+    """Result of :func:`asanet.ops.auto_select` (SPEC §3.4, paper eq. 10-13).
+
+    Attributes:
+        pe: ``(B, 1, H, W)`` ``auto_mask * min_s pe_sel[s]``.
+        ge: ``(B, 1, H, W)`` ``auto_mask * min_s ge_sel[s]``, or None without ge inputs.
+        auto_mask: ``(B, 1, H, W)`` 1 where the selected error beats the identity error.
+        dynamic_mask: ``(B, S, H, W)`` 1 where the motion field explains the pixel better.
+        pe_index: ``(B, 1, H, W)`` int64 source index of the photometric minimum.
+        ge_index: ``(B, 1, H, W)`` int64 source index of the geometric minimum, or None.
+    """
+
+    pe: torch.Tensor
+    ge: Optional[torch.Tensor]
+    auto_mask: torch.Tensor
+    dynamic_mask: torch.Tensor
+    pe_index: torch.Tensor
+    ge_index: Optional[torch.Tensor]

@@ -1,0 +1,125 @@
+"""``asanet.ops.inverse_warp``: fused backproject, transform, project and bilinear sampling."""
+
+from __future__ import annotations
+
+import torch
+
+from . import reference
+from ._validation import (
+    check_float_tensor,
+    check_min_image_size,
+    check_same_device_and_dtype,
+    check_shape,
+    uses_native_kernel,
+    values_checkable,
+)
+from .types import WarpResult
+
+PADDING_MODES = ("border", "zeros")
+
+
+def inverse_warp(
+    src: torch.Tensor,
+    depth: torch.Tensor,
+    K: torch.Tensor,
+    src_T_tgt: torch.Tensor,
+    padding_mode: str = "border",
+) -> WarpResult:
+    """Synthesises the target view from ``src`` (SPEC §3.1, paper eq. 1-2).
+
+    For each target pixel ``p = (u, v, 1)``: ``X = depth(p) K^-1 p``, ``X' = R(p) X + t(p)``,
+    ``z = X'_z``, ``(u', v') = (K X')_xy / max(z, 1e-3)``, and ``src`` is sampled bilinearly at
+    ``(u', v')`` with pixel centres at integer coordinates (``align_corners=True``).
+
+    Args:
+        src: ``(B, C, H, W)`` source frame (or any stack of per-pixel channels, ``C >= 1``;
+            ``[image, source depth]`` as ``C = 4`` warps both in one pass).
+        depth: ``(B, 1, H, W)`` depth of the target view (camera z, not ray length).
+        K: ``(B, 3, 3)`` or ``(3, 3)`` intrinsics in pixels; a constant (no gradient).
+        src_T_tgt: global ``(B, 3, 4)`` / ``(B, 4, 4)`` or per-pixel ``(B, H, W, 3, 4)`` pose
+            mapping target-camera points to the source camera.
+        padding_mode: ``"border"`` clamps the sampling coordinate into the image (Monodepth2);
+            ``"zeros"`` reads taps outside the image as 0 (SC-SfMLearner).
+
+    Returns:
+        :class:`~asanet.ops.types.WarpResult` ``(warped (B,C,H,W), coords (B,2,H,W),
+        z (B,1,H,W), valid (B,1,H,W))``. Gradients flow to ``src``, ``depth`` and
+        ``src_T_tgt`` from ``warped``, ``coords`` and ``z``.
+
+    Example:
+        >>> src = torch.rand(1, 3, 4, 6); depth = torch.full((1, 1, 4, 6), 5.0)
+        >>> K = torch.tensor([[5.0, 0, 2.5], [0, 5.0, 1.5], [0, 0, 1]])
+        >>> identity = torch.eye(4).unsqueeze(0)
+        >>> torch.allclose(inverse_warp(src, depth, K, identity).warped, src, atol=1e-6)
+        True
+    """
+    check_float_tensor("src", src, (4,))
+    batch, _, height, width = src.shape
+    check_min_image_size("src", src)
+    check_float_tensor("depth", depth, (4,))
+    check_shape("depth", depth, (batch, 1, height, width), "(B, 1, H, W) like src")
+    check_float_tensor("K", K, (2, 3))
+    check_shape("K", K, (3, 3) if K.dim() == 2 else (batch, 3, 3), "((3, 3) or (B, 3, 3))")
+    check_float_tensor("src_T_tgt", src_T_tgt, (3, 5))
+    if src_T_tgt.dim() == 3:
+        rows = 4 if src_T_tgt.shape[1] == 4 else 3
+        check_shape("src_T_tgt", src_T_tgt, (batch, rows, 4), "(global (B, 3, 4) or (B, 4, 4))")
+    else:
+        check_shape("src_T_tgt", src_T_tgt, (batch, height, width, 3, 4), "(per-pixel (B, H, W, 3, 4))")
+    check_same_device_and_dtype([("src", src), ("depth", depth), ("K", K), ("src_T_tgt", src_T_tgt)])
+    if padding_mode not in PADDING_MODES:
+        raise ValueError(f"padding_mode must be one of {PADDING_MODES}, got {padding_mode!r}")
+    K = K.expand(batch, 3, 3) if K.dim() == 2 else K
+    if values_checkable():
+        determinant = torch.linalg.det(K.detach().double())
+        if not bool((determinant.abs() > 1e-12).all()):
+            raise ValueError(f"K must be invertible, got determinant(s) {determinant.tolist()}")
+    pose = src_T_tgt[..., :3, :]
+    if not uses_native_kernel(src):
+        return reference.inverse_warp(src, depth, K, pose, padding_mode)
+    return WarpResult(*torch.ops.asanet.inverse_warp(src, depth, K.detach(), pose, padding_mode))
+
+
+@torch.library.register_fake("asanet::inverse_warp")
+def _inverse_warp_fake(src, depth, K, src_T_tgt, padding_mode):
+    batch, _, height, width = src.shape
+    return (
+        torch.empty_like(src, memory_format=torch.contiguous_format),
+        src.new_empty((batch, 2, height, width)),
+        src.new_empty((batch, 1, height, width)),
+        src.new_empty((batch, 1, height, width)),
+    )
+
+
+@torch.library.register_fake("asanet::inverse_warp_backward")
+def _inverse_warp_backward_fake(grad_warped, grad_coords, grad_z, src, depth, K, src_T_tgt, padding_mode, output_mask):
+    return (
+        torch.empty_like(src, memory_format=torch.contiguous_format),
+        torch.empty_like(depth, memory_format=torch.contiguous_format),
+        torch.empty_like(src_T_tgt, memory_format=torch.contiguous_format),
+    )
+
+
+def _setup_context(ctx, inputs, output):
+    src, depth, K, src_T_tgt, padding_mode = inputs
+    ctx.save_for_backward(src, depth, K, src_T_tgt)
+    ctx.padding_mode = padding_mode
+    ctx.mark_non_differentiable(output[3])
+
+
+def _backward(ctx, grad_warped, grad_coords, grad_z, _grad_valid):
+    src, depth, K, src_T_tgt = ctx.saved_tensors
+    output_mask = [ctx.needs_input_grad[0], ctx.needs_input_grad[1], ctx.needs_input_grad[3]]
+    grad_src, grad_depth, grad_pose = torch.ops.asanet.inverse_warp_backward(
+        grad_warped, grad_coords, grad_z, src, depth, K, src_T_tgt, ctx.padding_mode, output_mask
+    )
+    return (
+        grad_src if output_mask[0] else None,
+        grad_depth if output_mask[1] else None,
+        None,
+        grad_pose if output_mask[2] else None,
+        None,
+    )
+
+
+torch.library.register_autograd("asanet::inverse_warp", _backward, setup_context=_setup_context)
