@@ -93,10 +93,10 @@ def _inverse_warp_fake(src, depth, K, src_T_tgt, padding_mode):
 
 @torch.library.register_fake("asanet::inverse_warp_backward")
 def _inverse_warp_backward_fake(grad_warped, grad_coords, grad_z, src, depth, K, src_T_tgt, padding_mode, output_mask):
-    return (
-        torch.empty_like(src, memory_format=torch.contiguous_format),
-        torch.empty_like(depth, memory_format=torch.contiguous_format),
-        torch.empty_like(src_T_tgt, memory_format=torch.contiguous_format),
+    # Gradients not asked for by output_mask come back empty, as from the kernel.
+    return tuple(
+        torch.empty_like(tensor, memory_format=torch.contiguous_format) if needed else tensor.new_empty((0,))
+        for tensor, needed in zip((src, depth, src_T_tgt), output_mask)
     )
 
 
