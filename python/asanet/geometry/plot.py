@@ -1,0 +1,106 @@
+"""Top-view drawing of aligned trajectories with OpenCV."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Sequence, Union
+
+import numpy as np
+
+_AXIS_NAMES = ("x", "y", "z")
+_GT_COLOUR = (60, 60, 60)  # BGR
+_EST_COLOUR = (40, 90, 230)
+
+
+def top_view_axes(positions: np.ndarray) -> tuple[int, int]:
+    """The two world axes with the largest extent of ``positions`` ``(N, 3)``, in axis order.
+
+    For KITTI camera-to-world poses (y down) this is ``(x, z)``, the bird's-eye view.
+    """
+    extent = positions.max(axis=0) - positions.min(axis=0)
+    first, second = sorted(np.argsort(extent)[-2:].tolist())
+    return first, second
+
+
+def draw_top_view(
+    path: Union[str, "os.PathLike[str]"],
+    gt_positions: np.ndarray,
+    est_positions: np.ndarray,
+    labels: Sequence[str] = ("ground truth", "estimate"),
+    title: str = "",
+    size: int = 800,
+) -> None:
+    """Draws both trajectories seen from above into a PNG at ``path`` (written atomically).
+
+    Args:
+        path: output image (``.png``).
+        gt_positions: ``(N, 3)`` ground-truth camera centres, metres.
+        est_positions: ``(M, 3)`` aligned estimated camera centres, metres.
+        labels: legend entries for the two curves.
+        title: text drawn at the top left (e.g. the metrics).
+        size: image width and height, pixels.
+    """
+    import cv2  # only the plot needs OpenCV
+
+    gt_positions = np.asarray(gt_positions, dtype=np.float64)
+    est_positions = np.asarray(est_positions, dtype=np.float64)
+    for name, positions in (("gt_positions", gt_positions), ("est_positions", est_positions)):
+        if positions.ndim != 2 or positions.shape[1] != 3 or positions.shape[0] < 2:
+            raise ValueError(f"{name} must have shape (N, 3) with N >= 2, got {positions.shape}")
+        if not np.isfinite(positions).all():
+            raise ValueError(f"{name} must be finite")
+    horizontal, vertical = top_view_axes(gt_positions)
+    both = np.concatenate([gt_positions, est_positions])[:, [horizontal, vertical]]
+    low, high = both.min(axis=0), both.max(axis=0)
+    margin = 60
+    metres_to_pixels = (size - 2 * margin) / max(float((high - low).max()), 1e-9)
+    centre = 0.5 * (low + high)
+
+    def to_pixels(positions: np.ndarray) -> np.ndarray:
+        planar = (positions[:, [horizontal, vertical]] - centre) * metres_to_pixels
+        # Image rows grow downwards; the vertical world axis is drawn growing upwards.
+        pixels = np.stack([size / 2 + planar[:, 0], size / 2 - planar[:, 1]], axis=1)
+        return np.round(pixels).astype(np.int32).reshape(-1, 1, 2)
+
+    image = np.full((size, size, 3), 255, dtype=np.uint8)
+    for positions, colour in ((gt_positions, _GT_COLOUR), (est_positions, _EST_COLOUR)):
+        cv2.polylines(image, [to_pixels(positions)], isClosed=False, color=colour, thickness=2, lineType=cv2.LINE_AA)
+    start = to_pixels(gt_positions[:1])[0, 0]
+    cv2.circle(image, (int(start[0]), int(start[1])), 6, (0, 160, 0), thickness=-1, lineType=cv2.LINE_AA)
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    for row, (label, colour) in enumerate(zip(labels, (_GT_COLOUR, _EST_COLOUR))):
+        y = size - 45 + 22 * row
+        cv2.line(image, (20, y - 5), (50, y - 5), colour, 2, cv2.LINE_AA)
+        cv2.putText(image, label, (58, y), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    axes = f"{_AXIS_NAMES[horizontal]} right, {_AXIS_NAMES[vertical]} up (m)"
+    cv2.putText(image, axes, (20, 24), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    if title:
+        cv2.putText(image, title, (20, 46), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    bar_metres = _round_length((size - 2 * margin) / metres_to_pixels / 4)
+    bar_pixels = int(round(bar_metres * metres_to_pixels))
+    cv2.line(image, (size - 30 - bar_pixels, size - 30), (size - 30, size - 30), (0, 0, 0), 2)
+    cv2.putText(image, f"{bar_metres:g} m", (size - 30 - bar_pixels, size - 40), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+
+    ok, encoded = cv2.imencode(".png", image)
+    if not ok:
+        raise OSError(f"OpenCV could not encode the plot for {path}")
+    path = Path(path)
+    descriptor, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(descriptor, "wb") as file:
+            file.write(encoded.tobytes())
+        os.replace(temporary, path)
+    except BaseException:
+        os.unlink(temporary)
+        raise
+
+
+def _round_length(length: float) -> float:
+    """The largest of 1, 2, 5 times a power of ten not above ``length``."""
+    power = 10.0 ** np.floor(np.log10(length))
+    for factor in (5.0, 2.0, 1.0):
+        if factor * power <= length:
+            return float(factor * power)
+    return float(power)
