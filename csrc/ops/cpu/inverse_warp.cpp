@@ -42,11 +42,11 @@ struct Intrinsics {
   scalar_t k_inv[9];
 };
 
+// K is (3, 3) (shared by the batch) or (B, 3, 3).
 template <typename scalar_t>
-std::vector<Intrinsics<scalar_t>> load_intrinsics(const at::Tensor& K) {
-  const at::Tensor k_double = K.to(at::kDouble).contiguous();
+std::vector<Intrinsics<scalar_t>> load_intrinsics(const at::Tensor& K, int64_t batch) {
+  const at::Tensor k_double = K.to(at::kDouble).expand({batch, 3, 3}).contiguous();
   const at::Tensor k_inv = at::linalg_inv(k_double).contiguous();
-  const int64_t batch = K.size(0);
   std::vector<Intrinsics<scalar_t>> result(batch);
   const double* k_ptr = k_double.data_ptr<double>();
   const double* inv_ptr = k_inv.data_ptr<double>();
@@ -109,16 +109,34 @@ inline const scalar_t* pose_of(const scalar_t* pose, const WarpShape& s, int64_t
   return s.per_pixel_pose ? pose + (b * s.plane() + pixel) * 12 : pose + b * 12;
 }
 
-WarpShape warp_shape(const at::Tensor& src, const at::Tensor& src_T_tgt) {
-  return {src.size(0), src.size(1), src.size(2), src.size(3), src_T_tgt.dim() == 5};
+// Shapes are checked here too (not only in Python) so that a direct torch.ops call with bad
+// shapes raises instead of reading out of bounds.
+WarpShape warp_shape(const at::Tensor& src, const at::Tensor& depth, const at::Tensor& K,
+                     const at::Tensor& src_T_tgt) {
+  TORCH_CHECK(src.dim() == 4 && src.size(2) >= 2 && src.size(3) >= 2,
+              "inverse_warp: src must be (B, C, H, W) with H, W >= 2, got ", src.sizes());
+  const int64_t batch = src.size(0), height = src.size(2), width = src.size(3);
+  TORCH_CHECK(depth.sizes() == at::IntArrayRef({batch, 1, height, width}),
+              "inverse_warp: depth must be (B, 1, H, W) like src, got ", depth.sizes());
+  TORCH_CHECK((K.dim() == 2 && K.size(0) == 3 && K.size(1) == 3) ||
+                  K.sizes() == at::IntArrayRef({batch, 3, 3}),
+              "inverse_warp: K must be (3, 3) or (B, 3, 3), got ", K.sizes());
+  const bool per_pixel = src_T_tgt.dim() == 5;
+  TORCH_CHECK(src_T_tgt.sizes() == at::IntArrayRef({batch, 3, 4}) ||
+                  src_T_tgt.sizes() == at::IntArrayRef({batch, height, width, 3, 4}),
+              "inverse_warp: src_T_tgt must be (B, 3, 4) or (B, H, W, 3, 4), got ", src_T_tgt.sizes());
+  TORCH_CHECK(depth.scalar_type() == src.scalar_type() && K.scalar_type() == src.scalar_type() &&
+                  src_T_tgt.scalar_type() == src.scalar_type(),
+              "inverse_warp: all inputs must share the dtype of src");
+  return {batch, src.size(1), height, width, per_pixel};
 }
 
 template <typename scalar_t>
 void inverse_warp_forward_kernel(const at::Tensor& src, const at::Tensor& depth, const at::Tensor& K,
                                  const at::Tensor& src_T_tgt, bool border, at::Tensor& warped,
                                  at::Tensor& coords, at::Tensor& z_out, at::Tensor& valid) {
-  const WarpShape s = warp_shape(src, src_T_tgt);
-  const auto intrinsics = load_intrinsics<scalar_t>(K);
+  const WarpShape s = warp_shape(src, depth, K, src_T_tgt);
+  const auto intrinsics = load_intrinsics<scalar_t>(K, s.batch);
   const scalar_t* src_ptr = src.data_ptr<scalar_t>();
   const scalar_t* depth_ptr = depth.data_ptr<scalar_t>();
   const scalar_t* pose_ptr = src_T_tgt.data_ptr<scalar_t>();
@@ -200,8 +218,8 @@ void inverse_warp_backward_kernel(const at::Tensor& grad_warped, const at::Tenso
                                   const at::Tensor& K, const at::Tensor& src_T_tgt, bool border,
                                   bool need_src, bool need_depth, bool need_pose, at::Tensor& grad_src,
                                   at::Tensor& grad_depth, at::Tensor& grad_pose) {
-  const WarpShape s = warp_shape(src, src_T_tgt);
-  const auto intrinsics = load_intrinsics<scalar_t>(K);
+  const WarpShape s = warp_shape(src, depth, K, src_T_tgt);
+  const auto intrinsics = load_intrinsics<scalar_t>(K, s.batch);
   const int64_t plane = s.plane();
   const scalar_t* src_ptr = src.data_ptr<scalar_t>();
   const scalar_t* depth_ptr = depth.data_ptr<scalar_t>();
@@ -348,6 +366,11 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor> inverse_warp_backward_cpu(
   const at::Tensor K = K_in.contiguous(), src_T_tgt = src_T_tgt_in.contiguous();
   const at::Tensor grad_warped = grad_warped_in.contiguous(), grad_coords = grad_coords_in.contiguous();
   const at::Tensor grad_z = grad_z_in.contiguous();
+  const WarpShape shape = warp_shape(src, depth, K, src_T_tgt);
+  TORCH_CHECK(grad_warped.sizes() == src.sizes() &&
+                  grad_coords.sizes() == at::IntArrayRef({shape.batch, 2, shape.height, shape.width}) &&
+                  grad_z.sizes() == depth.sizes(),
+              "inverse_warp_backward: gradients must have the shapes of warped, coords and z");
   const auto [need_src, need_depth, need_pose] = output_mask;
   at::Tensor grad_src = need_src ? at::empty_like(src) : at::empty({0}, src.options());
   at::Tensor grad_depth = need_depth ? at::empty_like(depth) : at::empty({0}, src.options());

@@ -1,0 +1,260 @@
+"""asanet.ops.inverse_warp: kernel vs reference, gradients, determinism, bad input (SPEC §3.1)."""
+
+import math
+
+import pytest
+import torch
+
+from asanet import ops
+from asanet.ops import reference
+
+TOLERANCE = {torch.float32: 1e-5, torch.float64: 1e-10}
+
+
+def warp_inputs(make_pose, make_intrinsics, dtype, pose_kind="global", batch=2, channels=3, height=7, width=9, seed=0):
+    """Random inputs with some points out of view and some behind the source camera."""
+    generator = torch.Generator().manual_seed(seed)
+    src = torch.rand(batch, channels, height, width, dtype=dtype, generator=generator)
+    depth = 1 + 5 * torch.rand(batch, 1, height, width, dtype=dtype, generator=generator)
+    K = make_intrinsics(height, width, dtype)
+    pose = make_pose((batch,), dtype, rotation_scale=0.1, translation_scale=0.5, generator=generator)
+    # Batch element 1 moves 3 m forward: the near points end up behind the source camera.
+    pose[1, 2, 3] = -3.0
+    if pose_kind == "homogeneous":
+        bottom = torch.tensor([0, 0, 0, 1], dtype=dtype).expand(batch, 1, 4)
+        pose = torch.cat([pose, bottom], dim=1)
+    elif pose_kind == "per_pixel":
+        jitter = make_pose((batch, height, width), dtype, rotation_scale=0.02, translation_scale=0.05, generator=generator)
+        jitter_4x4 = torch.cat([jitter, torch.tensor([0, 0, 0, 1], dtype=dtype).expand(batch, height, width, 1, 4)], -2)
+        pose_4x4 = torch.cat([pose, torch.tensor([0, 0, 0, 1], dtype=dtype).expand(batch, 1, 4)], 1)
+        pose = (jitter_4x4 @ pose_4x4[:, None, None])[..., :3, :]
+    return src, depth, K, pose
+
+
+def assert_close(actual, expected, dtype, relative_to=None):
+    tolerance = TOLERANCE[dtype]
+    scale = 1.0 if relative_to is None else max(1.0, float(relative_to.abs().max()))
+    torch.testing.assert_close(actual, expected, rtol=tolerance, atol=tolerance * scale)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("padding_mode", ["border", "zeros"])
+@pytest.mark.parametrize("pose_kind", ["global", "homogeneous", "per_pixel"])
+def test_forward_matches_reference(make_pose, make_intrinsics, dtype, padding_mode, pose_kind):
+    src, depth, K, pose = warp_inputs(make_pose, make_intrinsics, dtype, pose_kind)
+    native = ops.inverse_warp(src, depth, K, pose, padding_mode)
+    expected = reference.inverse_warp(src, depth, K, pose[..., :3, :], padding_mode)
+    assert native.valid.min() == 0 and native.valid.max() == 1, "the inputs must mix valid and invalid pixels"
+    assert bool((native.z == reference.MIN_DEPTH).any()), "some points must lie behind the source camera"
+    for name in ("warped", "z", "valid"):
+        assert_close(getattr(native, name), getattr(expected, name), dtype)
+    assert_close(native.coords, expected.coords, dtype, relative_to=expected.coords)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("padding_mode", ["border", "zeros"])
+@pytest.mark.parametrize("pose_kind", ["global", "per_pixel"])
+def test_gradients_match_reference(make_pose, make_intrinsics, dtype, padding_mode, pose_kind):
+    src, depth, K, pose = warp_inputs(make_pose, make_intrinsics, dtype, pose_kind, channels=4)
+    generator = torch.Generator().manual_seed(1)
+    weights = [torch.randn(shape, dtype=dtype, generator=generator) for shape in (src.shape, (2, 2, 7, 9), depth.shape)]
+
+    def gradients(function):
+        inputs = [tensor.clone().requires_grad_() for tensor in (src, depth, pose)]
+        warped, coords, z, _ = function(inputs[0], inputs[1], K, inputs[2], padding_mode)
+        # Coordinates of points behind the camera are huge; weight them down so the sum is well scaled.
+        loss = (warped * weights[0]).sum() + (coords * weights[1] * 1e-3).sum() + (z * weights[2]).sum()
+        return torch.autograd.grad(loss, inputs)
+
+    for native, expected in zip(gradients(ops.inverse_warp), gradients(reference.inverse_warp)):
+        assert_close(native, expected, dtype, relative_to=expected)
+
+
+@pytest.mark.parametrize("padding_mode", ["border", "zeros"])
+@pytest.mark.parametrize("pose_kind", ["global", "per_pixel"])
+def test_gradcheck(make_pose, make_intrinsics, padding_mode, pose_kind):
+    src, depth, K, pose = warp_inputs(make_pose, make_intrinsics, torch.float64, pose_kind, channels=2, height=5, width=6)
+    src, depth, pose = (tensor.requires_grad_() for tensor in (src, depth, pose))
+
+    def warp(src, depth, pose):
+        warped, coords, z, _ = ops.inverse_warp(src, depth, K, pose, padding_mode)
+        return warped, coords * 1e-3, z
+
+    assert torch.autograd.gradcheck(warp, (src, depth, pose))
+
+
+@pytest.mark.parametrize("pose_kind", ["global", "per_pixel"])
+def test_opcheck(make_pose, make_intrinsics, pose_kind):
+    for requires_grad in [(True, True, True), (False, True, False), (True, False, True)]:
+        src, depth, K, pose = warp_inputs(make_pose, make_intrinsics, torch.float64, pose_kind, height=5, width=6)
+        src, depth, pose = (t.requires_grad_(flag) for t, flag in zip((src, depth, pose), requires_grad))
+        for padding_mode in ("border", "zeros"):
+            torch.library.opcheck(torch.ops.asanet.inverse_warp.default, (src, depth, K, pose, padding_mode))
+
+
+def test_non_contiguous_inputs(make_pose, make_intrinsics):
+    src, depth, K, pose = warp_inputs(make_pose, make_intrinsics, torch.float64, channels=3, height=8, width=10)
+    src_strided = src.permute(0, 2, 3, 1).contiguous().permute(0, 3, 1, 2)
+    depth_strided = torch.stack([depth, 2 * depth], dim=-1).flatten(-2)[..., ::2]
+    pose_strided = pose.transpose(1, 2).contiguous().transpose(1, 2)
+    K_batched = K.expand(2, 3, 3)
+    assert not (src_strided.is_contiguous() or depth_strided.is_contiguous() or pose_strided.is_contiguous())
+    expected = ops.inverse_warp(src, depth, K, pose)
+    actual = ops.inverse_warp(src_strided, depth_strided, K_batched, pose_strided)
+    for a, e in zip(actual, expected):
+        torch.testing.assert_close(a, e, rtol=0, atol=0)
+
+
+def test_identity_pose_reproduces_source(make_intrinsics):
+    src = torch.rand(2, 5, 6, 8, dtype=torch.float64)
+    depth = 1 + torch.rand(2, 1, 6, 8, dtype=torch.float64)
+    result = ops.inverse_warp(src, depth, make_intrinsics(6, 8, torch.float64), torch.eye(4, dtype=torch.float64).expand(2, 4, 4))
+    torch.testing.assert_close(result.warped, src, rtol=0, atol=1e-12)
+    u = torch.arange(8, dtype=torch.float64).expand(6, 8)
+    torch.testing.assert_close(result.coords[:, 0], u.expand(2, 6, 8), rtol=0, atol=1e-12)
+    torch.testing.assert_close(result.z, depth)
+    # Border pixels land on the image edge up to round-off, so only the interior must be valid.
+    assert bool((result.valid[..., 1:-1, 1:-1] == 1).all())
+
+
+def test_sampling_reads_pixel_centres_at_integer_coordinates(make_intrinsics):
+    # A pure translation by exactly one pixel (tx = depth / fx) samples the right neighbour.
+    height, width = 4, 6
+    K = torch.tensor([[10.0, 0, 2.5], [0, 10.0, 1.5], [0, 0, 1]], dtype=torch.float64)
+    src = torch.arange(height * width, dtype=torch.float64).reshape(1, 1, height, width)
+    depth = torch.full((1, 1, height, width), 2.0, dtype=torch.float64)
+    pose = torch.eye(4, dtype=torch.float64)[None]
+    pose[0, 0, 3] = 2.0 / 10.0
+    result = ops.inverse_warp(src, depth, K, pose, "zeros")
+    torch.testing.assert_close(result.warped[..., :-1], src[..., 1:], rtol=0, atol=1e-12)
+    torch.testing.assert_close(result.warped[..., -1], torch.zeros(1, 1, height, dtype=torch.float64), rtol=0, atol=1e-12)
+    assert bool((result.valid[..., -1] == 0).all()) and bool((result.valid[..., 1:-1, 1:-1] == 1).all())
+
+
+def render_textured_plane(K, world_T_camera, height, width):
+    """Renders the plane z_world = 8 - 0.3 x_world with a smooth multi-frequency texture.
+
+    Returns the image ``(1, 1, H, W)`` and the depth ``(1, 1, H, W)`` seen by the camera.
+    """
+    pixels = reference.pixel_grid(height, width, torch.float64, torch.device("cpu"))
+    rays = torch.linalg.inv(K) @ pixels  # camera frame, z = 1
+    rotation, centre = world_T_camera[:3, :3], world_T_camera[:3, 3:]
+    rays_world = rotation @ rays
+    normal = torch.tensor([[0.3, 0.0, 1.0]], dtype=torch.float64)  # plane: n . X = 8
+    scale = (8.0 - normal @ centre) / (normal @ rays_world)  # X = centre + scale * ray_world
+    points = centre + scale * rays_world
+    x, y = points[0], points[1]
+    texture = (
+        0.5
+        + 0.2 * torch.sin(1.1 * x + 0.4) * torch.cos(0.9 * y)
+        + 0.15 * torch.sin(2.7 * x - 1.9 * y)
+        + 0.1 * torch.cos(4.3 * x + 3.1 * y + 1.0)
+    )
+    return texture.reshape(1, 1, height, width), scale.reshape(1, 1, height, width)  # depth = z since ray z = 1
+
+
+def test_warping_the_rendered_source_view_reproduces_the_target(make_pose):
+    height, width = 48, 64
+    K = torch.tensor([[50.0, 0, 31.7], [0, 50.0, 23.4], [0, 0, 1]], dtype=torch.float64)
+    world_T_target = torch.eye(4, dtype=torch.float64)
+    world_T_source = torch.eye(4, dtype=torch.float64)
+    world_T_source[:3] = make_pose((), torch.float64, rotation_scale=0.03, translation_scale=0.0)
+    world_T_source[:3, 3] = torch.tensor([0.25, -0.05, 0.6], dtype=torch.float64)
+    target, target_depth = render_textured_plane(K, world_T_target, height, width)
+    source, _ = render_textured_plane(K, world_T_source, height, width)
+    src_T_tgt = torch.linalg.inv(world_T_source) @ world_T_target
+
+    result = ops.inverse_warp(source.expand(1, 3, height, width), target_depth, K, src_T_tgt[None])
+    valid = result.valid.bool()
+    assert valid.float().mean() > 0.7
+    warped_error = reference.photometric_error(result.warped, target.expand(1, 3, height, width))[valid]
+    identity_error = reference.photometric_error(source.expand(1, 3, height, width), target.expand(1, 3, height, width))[valid]
+    assert warped_error.mean() < 0.05 * identity_error.mean()
+    assert (result.warped[0, 0] - target[0, 0])[valid[0, 0]].abs().median() < 5e-3
+
+
+def test_bitwise_deterministic_across_runs_and_thread_counts(make_pose, make_intrinsics):
+    threads = torch.get_num_threads()
+    try:
+        outcomes = []
+        for thread_count in (1, 2, 2):
+            torch.set_num_threads(thread_count)
+            for pose_kind in ("global", "per_pixel"):
+                src, depth, K, pose = warp_inputs(make_pose, make_intrinsics, torch.float32, pose_kind, batch=2, channels=4, height=40, width=56)
+                src, depth, pose = (t.requires_grad_() for t in (src, depth, pose))
+                warped, coords, z, valid = ops.inverse_warp(src, depth, K, pose)
+                (warped.square().sum() + coords.sum() * 1e-3 + z.sum()).backward()
+                outcomes.append((pose_kind, [warped, coords, z, valid, src.grad, depth.grad, pose.grad]))
+        for pose_kind, tensors in outcomes[2:]:
+            reference_run = outcomes[0][1] if pose_kind == "global" else outcomes[1][1]
+            for actual, expected in zip(tensors, reference_run):
+                assert torch.equal(actual, expected)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def test_non_finite_depth_propagates_as_nan(make_pose, make_intrinsics):
+    src, depth, K, pose = warp_inputs(make_pose, make_intrinsics, torch.float32)
+    depth[0, 0, 2, 3] = math.nan
+    depth[0, 0, 4, 5] = math.inf
+    src.requires_grad_()
+    result = ops.inverse_warp(src, depth, K, pose)
+    assert bool(result.warped[0, :, 2, 3].isnan().all())
+    assert result.valid[0, 0, 2, 3] == 0
+    finite = torch.ones_like(depth, dtype=torch.bool)
+    finite[0, 0, 2, 3] = finite[0, 0, 4, 5] = False
+    assert bool(result.warped.isfinite()[finite.expand_as(src)].all())
+    result.warped.sum().backward()  # must not read out of bounds or crash
+    assert src.grad.shape == src.shape
+
+
+def test_huge_coordinates_do_not_overflow(make_intrinsics):
+    src = torch.rand(1, 2, 5, 6)
+    depth = torch.ones(1, 1, 5, 6)
+    for axis, offset in [(0, 1e30), (1, -1e30), (2, -1e30)]:
+        pose = torch.eye(4)[None]
+        pose[0, axis, 3] = offset
+        for padding_mode in ("border", "zeros"):
+            result = ops.inverse_warp(src, depth, make_intrinsics(5, 6, torch.float32), pose, padding_mode)
+            assert bool(result.warped.isfinite().all()) and bool((result.valid == 0).all())
+
+
+def good_inputs():
+    K = torch.tensor([[5.0, 0, 3.0], [0, 5.0, 2.0], [0, 0, 1]])
+    return dict(src=torch.rand(2, 3, 4, 6), depth=torch.ones(2, 1, 4, 6), K=K, src_T_tgt=torch.eye(4).expand(2, 4, 4))
+
+
+@pytest.mark.parametrize(
+    "change, error, pattern",
+    [
+        (dict(src=torch.rand(3, 4, 6)), ValueError, "src must have 4 dimensions"),
+        (dict(src=[1.0]), TypeError, "src must be a torch.Tensor"),
+        (dict(src=torch.zeros(2, 3, 4, 6, dtype=torch.int64)), TypeError, "src must be float32 or float64"),
+        (dict(src=torch.zeros(2, 3, 4, 6, dtype=torch.float16)), TypeError, "src must be float32 or float64"),
+        (dict(src=torch.zeros(2, 0, 4, 6)), ValueError, "src must not be empty"),
+        (dict(src=torch.zeros(2, 3, 1, 6)), ValueError, "src must be at least 2x2"),
+        (dict(depth=torch.ones(2, 1, 4, 5)), ValueError, r"depth must have shape \(2, 1, 4, 6\)"),
+        (dict(depth=torch.ones(3, 1, 4, 6)), ValueError, "depth must have shape"),
+        (dict(depth=torch.ones(2, 1, 4, 6, dtype=torch.float64)), TypeError, "depth has dtype torch.float64"),
+        (dict(K=torch.eye(4)), ValueError, r"K must have shape \(3, 3\)"),
+        (dict(K=torch.eye(3).expand(3, 3, 3)), ValueError, r"K must have shape \(2, 3, 3\)"),
+        (dict(K=torch.zeros(3, 3)), ValueError, "K must be invertible"),
+        (dict(src_T_tgt=torch.eye(4)), ValueError, "src_T_tgt must have 3 or 5 dimensions"),
+        (dict(src_T_tgt=torch.eye(4)[:3].expand(3, 3, 4)), ValueError, r"src_T_tgt must have shape \(2, 3, 4\)"),
+        (dict(src_T_tgt=torch.zeros(2, 4, 3)), ValueError, "src_T_tgt must have shape"),
+        (dict(src_T_tgt=torch.zeros(2, 4, 5, 3, 4)), ValueError, r"src_T_tgt must have shape \(2, 4, 6, 3, 4\)"),
+        (dict(padding_mode="reflection"), ValueError, "padding_mode must be one of"),
+    ],
+)
+def test_bad_input_is_rejected(change, error, pattern):
+    arguments = good_inputs()
+    arguments.update(change)
+    with pytest.raises(error, match=pattern):
+        ops.inverse_warp(**arguments)
+
+
+def test_mixed_devices_are_rejected():
+    arguments = good_inputs()
+    arguments["depth"] = arguments["depth"].to("meta")
+    with pytest.raises(ValueError, match="depth is on meta but src is on cpu"):
+        ops.inverse_warp(**arguments)
