@@ -38,6 +38,15 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tenso
     const at::Tensor& pe_rigid_in, const c10::optional<at::Tensor>& pe_identity_in,
     const c10::optional<at::Tensor>& pe_dynamic_in, const c10::optional<at::Tensor>& ge_rigid_in,
     const c10::optional<at::Tensor>& ge_dynamic_in, double eta) {
+  TORCH_CHECK(pe_rigid_in.dim() == 4, "auto_select: pe_rigid must be (B, S, H, W), got ", pe_rigid_in.sizes());
+  for (const auto* other : {&pe_identity_in, &pe_dynamic_in, &ge_rigid_in, &ge_dynamic_in}) {
+    const at::Tensor* tensor = optional_ptr(*other);
+    TORCH_CHECK(tensor == nullptr || (tensor->sizes() == pe_rigid_in.sizes() &&
+                                      tensor->scalar_type() == pe_rigid_in.scalar_type()),
+                "auto_select: every error input must have the shape and dtype of pe_rigid");
+  }
+  TORCH_CHECK(!optional_ptr(ge_dynamic_in) || (optional_ptr(ge_rigid_in) && optional_ptr(pe_dynamic_in)),
+              "auto_select: ge_dynamic needs ge_rigid and pe_dynamic");
   const at::Tensor pe_rigid = pe_rigid_in.contiguous();
   const at::Tensor pe_identity = contiguous_or_undefined(pe_identity_in);
   const at::Tensor pe_dynamic = contiguous_or_undefined(pe_dynamic_in);
@@ -117,6 +126,11 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> auto_select_backward_
     const at::Tensor& grad_pe_in, const at::Tensor& grad_ge_in, const at::Tensor& auto_mask_in,
     const at::Tensor& dynamic_mask_in, const at::Tensor& pe_index_in, const at::Tensor& ge_index_in,
     std::array<bool, 4> output_mask) {
+  TORCH_CHECK(dynamic_mask_in.dim() == 4 && grad_pe_in.numel() * dynamic_mask_in.size(1) == dynamic_mask_in.numel() &&
+                  auto_mask_in.sizes() == grad_pe_in.sizes() && pe_index_in.sizes() == grad_pe_in.sizes(),
+              "auto_select_backward: grad_pe, auto_mask and pe_index must be (B, 1, H, W) for a (B, S, H, W) dynamic_mask");
+  TORCH_CHECK(grad_ge_in.numel() == 0 || (grad_ge_in.sizes() == grad_pe_in.sizes() && ge_index_in.sizes() == grad_pe_in.sizes()),
+              "auto_select_backward: grad_ge and ge_index must be empty or (B, 1, H, W)");
   const at::Tensor grad_pe = grad_pe_in.contiguous(), auto_mask = auto_mask_in.contiguous();
   const at::Tensor dynamic_mask = dynamic_mask_in.contiguous(), pe_index = pe_index_in.contiguous();
   const bool has_ge = grad_ge_in.numel() > 0;

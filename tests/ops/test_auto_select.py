@@ -1,0 +1,172 @@
+"""asanet.ops.auto_select: kernel vs reference, routing of gradients, determinism, bad input (SPEC §3.4)."""
+
+import math
+
+import pytest
+import torch
+
+from asanet import ops
+from asanet.ops import reference
+
+NAMES = ("pe_rigid", "pe_identity", "pe_dynamic", "ge_rigid", "ge_dynamic")
+#: Which inputs are given, in NAMES order: every combination the rule allows.
+COMBINATIONS = [
+    (1, 0, 0, 0, 0),
+    (1, 1, 0, 0, 0),
+    (1, 1, 0, 1, 0),
+    (1, 1, 1, 0, 0),
+    (1, 1, 1, 1, 1),
+    (1, 0, 1, 1, 1),
+    (1, 0, 1, 0, 0),
+]
+
+
+def error_inputs(dtype, present, shape=(2, 2, 5, 7), seed=0):
+    generator = torch.Generator().manual_seed(seed)
+    tensors = [torch.rand(shape, dtype=dtype, generator=generator) if flag else None for flag in present]
+    # Half of the pixels are better explained by the motion field: the dynamic test must fire.
+    if tensors[2] is not None:
+        tensors[2] = tensors[2] * torch.where(torch.rand(shape, generator=generator) < 0.5, 0.3, 1.5).to(dtype)
+    if tensors[4] is not None:
+        tensors[4] = tensors[4] * torch.where(torch.rand(shape, generator=generator) < 0.5, 0.3, 1.5).to(dtype)
+    return tensors
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("present", COMBINATIONS)
+def test_matches_reference_exactly(dtype, present):
+    inputs = error_inputs(dtype, present)
+    native = ops.auto_select(*inputs, eta=1.2)
+    expected = reference.auto_select(*inputs, eta=1.2)
+    for name, actual, wanted in zip(native._fields, native, expected):
+        assert (actual is None) == (wanted is None), name
+        if actual is not None:
+            assert actual.dtype == wanted.dtype and torch.equal(actual, wanted), name
+    if present[2]:
+        assert 0 < native.dynamic_mask.mean() < 1, "inputs must exercise both branches"
+    if present[1]:
+        assert 0 < native.auto_mask.mean() < 1
+
+
+def test_ties_go_to_the_lowest_source():
+    pe = torch.full((1, 3, 2, 2), 0.5)
+    result = ops.auto_select(pe, ge_rigid=pe.clone())
+    assert bool((result.pe_index == 0).all()) and bool((result.ge_index == 0).all())
+
+
+def test_auto_mask_is_strict():
+    pe = torch.full((1, 2, 2, 2), 0.5)
+    result = ops.auto_select(pe, pe_identity=pe.clone())
+    assert bool((result.auto_mask == 0).all()) and bool((result.pe == 0).all())
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("present", COMBINATIONS)
+def test_gradients_match_reference(dtype, present):
+    inputs = error_inputs(dtype, present)
+
+    def gradients(function):
+        leaves = [t.clone().requires_grad_() if t is not None and i != 1 else t for i, t in enumerate(inputs)]
+        result = function(*leaves, eta=1.2)
+        loss = (result.pe * torch.linspace(-1, 2, result.pe.numel(), dtype=dtype).view_as(result.pe)).sum()
+        if result.ge is not None:
+            loss = loss + (3 * result.ge).sum()
+        differentiable = [leaf for leaf in leaves if leaf is not None and leaf.requires_grad]
+        return torch.autograd.grad(loss, differentiable, allow_unused=True)
+
+    for native, expected in zip(gradients(ops.auto_select), gradients(reference.auto_select)):
+        expected = torch.zeros_like(native) if expected is None else expected
+        assert torch.equal(native, expected)
+
+
+@pytest.mark.parametrize("present", [(1, 1, 1, 1, 1), (1, 1, 0, 1, 0), (1, 0, 1, 0, 0)])
+def test_gradcheck(present):
+    inputs = error_inputs(torch.float64, present, shape=(1, 2, 3, 4))
+    differentiable = [i for i, t in enumerate(inputs) if t is not None and i != 1]
+
+    def select(*leaves):
+        arguments = list(inputs)
+        for index, leaf in zip(differentiable, leaves):
+            arguments[index] = leaf
+        result = ops.auto_select(*arguments)
+        return tuple(t for t in (result.pe, result.ge) if t is not None)
+
+    leaves = tuple(inputs[i].clone().requires_grad_() for i in differentiable)
+    assert torch.autograd.gradcheck(select, leaves)
+
+
+def test_identity_error_carries_no_gradient():
+    pe_rigid, pe_identity = error_inputs(torch.float64, (1, 1, 0, 0, 0))[:2]
+    pe_identity.requires_grad_()
+    result = ops.auto_select(pe_rigid.requires_grad_(), pe_identity)
+    result.pe.sum().backward()
+    assert pe_identity.grad is None and pe_rigid.grad is not None
+
+
+@pytest.mark.parametrize("present", [(1, 1, 1, 1, 1), (1, 1, 0, 1, 0), (1, 0, 0, 0, 0)])
+def test_opcheck(present):
+    inputs = error_inputs(torch.float64, present, shape=(2, 2, 3, 4))
+    for requires_grad in (True, False):
+        arguments = [t.clone().requires_grad_(requires_grad and i != 1) if t is not None else None for i, t in enumerate(inputs)]
+        torch.library.opcheck(torch.ops.asanet.auto_select.default, (*arguments, 1.2))
+
+
+def test_non_contiguous_inputs():
+    inputs = error_inputs(torch.float32, (1, 1, 1, 1, 1), shape=(2, 2, 6, 8))
+    strided = [t.transpose(2, 3).contiguous().transpose(2, 3) for t in inputs]
+    assert not strided[0].is_contiguous()
+    for actual, expected in zip(ops.auto_select(*strided), ops.auto_select(*inputs)):
+        assert torch.equal(actual, expected)
+
+
+def test_bitwise_deterministic_across_thread_counts():
+    threads = torch.get_num_threads()
+    try:
+        runs = []
+        for thread_count in (1, 2, 2):
+            torch.set_num_threads(thread_count)
+            leaves = [t.requires_grad_(i != 1) for i, t in enumerate(error_inputs(torch.float32, (1, 1, 1, 1, 1), shape=(4, 2, 48, 64)))]
+            result = ops.auto_select(*leaves)
+            (result.pe.sum() + result.ge.square().sum()).backward()
+            runs.append(list(result) + [leaves[i].grad for i in (0, 2, 3, 4)])
+        for run in runs[1:]:
+            assert all(torch.equal(a, b) for a, b in zip(run, runs[0]))
+    finally:
+        torch.set_num_threads(threads)
+
+
+def test_nan_propagates():
+    inputs = error_inputs(torch.float32, (1, 1, 1, 1, 1))
+    inputs[0][0, 1, 2, 3] = math.nan
+    native = ops.auto_select(*inputs)
+    expected = reference.auto_select(*inputs)
+    assert torch.equal(native.pe.isnan(), expected.pe.isnan())
+    assert torch.equal(native.auto_mask, expected.auto_mask)
+
+
+def good_errors():
+    return {name: torch.rand(2, 2, 4, 5) for name in NAMES}
+
+
+@pytest.mark.parametrize(
+    "change, error, pattern",
+    [
+        (dict(pe_rigid=torch.rand(2, 4, 5)), ValueError, "pe_rigid must have 4 dimensions"),
+        (dict(pe_rigid=None), TypeError, "pe_rigid must be a torch.Tensor"),
+        (dict(pe_identity=torch.rand(2, 3, 4, 5)), ValueError, r"pe_identity must have shape \(2, 2, 4, 5\)"),
+        (dict(pe_dynamic=torch.rand(2, 2, 4, 6)), ValueError, "pe_dynamic must have shape"),
+        (dict(ge_rigid=torch.zeros(2, 2, 4, 5, dtype=torch.int32)), TypeError, "ge_rigid must be float32 or float64"),
+        (dict(ge_dynamic=torch.rand(2, 2, 4, 5, dtype=torch.float64)), TypeError, "ge_dynamic has dtype torch.float64"),
+        (dict(pe_rigid=torch.rand(0, 2, 4, 5)), ValueError, "pe_rigid must not be empty"),
+        (dict(ge_rigid=None), ValueError, "ge_dynamic needs ge_rigid and pe_dynamic"),
+        (dict(ge_dynamic=None), ValueError, "ge_dynamic must be given"),
+        (dict(eta=0.0), ValueError, "eta must be a positive finite number"),
+        (dict(eta=math.nan), ValueError, "eta must be a positive finite number"),
+        (dict(pe_identity=torch.rand(2, 2, 4, 5, device="meta")), ValueError, "pe_identity is on meta"),
+    ],
+)
+def test_bad_input_is_rejected(change, error, pattern):
+    arguments = good_errors()
+    arguments.update(change)
+    with pytest.raises(error, match=pattern):
+        ops.auto_select(**arguments)
