@@ -1,0 +1,57 @@
+// CPU kernels of asanet::photometric_error and asanet::photometric_error_backward (SPEC §3.3,
+// paper eq. 3): SSIM and L1 terms computed in one pass over the images, forward and backward
+// (cpu/vectorized/ssim_kernels.cpp).
+#include <ATen/ATen.h>
+#include <torch/library.h>
+
+#include "cpu/vectorized/ssim_kernels.h"
+
+namespace asanet::cpu {
+namespace {
+
+void check_alpha(const char* op, double alpha) {
+  TORCH_CHECK(alpha >= 0.0 && alpha <= 1.0, op, ": alpha must be in [0, 1], got ", alpha);
+}
+
+at::Tensor photometric_error_cpu(const at::Tensor& pred, const at::Tensor& target, double alpha) {
+  constexpr const char* op = "asanet::photometric_error";
+  check_image_pair(op, "pred", pred, "target", target);
+  check_alpha(op, alpha);
+  TORCH_CHECK(pred.size(1) >= 1, op, ": pred must have at least one channel, got shape ", pred.sizes());
+  const at::Tensor pred_contiguous = pred.contiguous(), target_contiguous = target.contiguous();
+  at::Tensor error = at::empty({pred.size(0), 1, pred.size(2), pred.size(3)}, pred.options());
+  if (error.numel() > 0) {
+    ssim_kernels_for_this_cpu().photometric_error_forward(pred_contiguous, target_contiguous, alpha, error);
+  }
+  return error;
+}
+
+std::tuple<at::Tensor, at::Tensor> photometric_error_backward_cpu(const at::Tensor& grad, const at::Tensor& pred,
+                                                                  const at::Tensor& target, double alpha) {
+  constexpr const char* op = "asanet::photometric_error_backward";
+  check_image_pair(op, "pred", pred, "target", target);
+  check_alpha(op, alpha);
+  TORCH_CHECK(pred.size(1) >= 1, op, ": pred must have at least one channel, got shape ", pred.sizes());
+  TORCH_CHECK(grad.dim() == 4 && grad.size(0) == pred.size(0) && grad.size(1) == 1 &&
+                  grad.size(2) == pred.size(2) && grad.size(3) == pred.size(3),
+              op, ": grad must have shape (B, 1, H, W) of pred, got ", grad.sizes(), " for pred ", pred.sizes());
+  TORCH_CHECK(grad.scalar_type() == pred.scalar_type() && grad.device() == pred.device(), op,
+              ": grad must have the dtype and device of pred");
+  const at::Tensor grad_contiguous = grad.contiguous();
+  const at::Tensor pred_contiguous = pred.contiguous(), target_contiguous = target.contiguous();
+  at::Tensor grad_pred = at::empty_like(pred_contiguous, at::MemoryFormat::Contiguous);
+  at::Tensor grad_target = at::empty_like(target_contiguous, at::MemoryFormat::Contiguous);
+  if (grad_pred.numel() > 0) {
+    ssim_kernels_for_this_cpu().photometric_error_backward(grad_contiguous, pred_contiguous, target_contiguous,
+                                                           alpha, grad_pred, grad_target);
+  }
+  return {grad_pred, grad_target};
+}
+
+}  // namespace
+}  // namespace asanet::cpu
+
+TORCH_LIBRARY_IMPL(asanet, CPU, m) {
+  m.impl("photometric_error", &asanet::cpu::photometric_error_cpu);
+  m.impl("photometric_error_backward", &asanet::cpu::photometric_error_backward_cpu);
+}

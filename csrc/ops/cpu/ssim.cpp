@@ -1,0 +1,93 @@
+// CPU kernels of asanet::ssim and asanet::ssim_backward (SPEC §3.2), and the run-time choice
+// between the generic and the AVX2 build of the SSIM kernels (cpu/vectorized/ssim_kernels.cpp).
+//
+// The Python wrapper (python/asanet/ops/ssim.py) validates inputs with messages that name the
+// argument; the checks here (check_image_pair, shared with photometric_error.cpp) only keep
+// direct torch.ops.asanet calls from reaching the kernels with tensors they cannot handle.
+#include <ATen/ATen.h>
+#include <ATen/Version.h>
+#include <torch/library.h>
+
+#include "cpu/vectorized/ssim_kernels.h"
+
+namespace asanet::cpu {
+namespace {
+
+#ifdef ASANET_HAVE_AVX2_UNIT
+bool cpu_runs_avx2_kernels() {
+  if (!__builtin_cpu_supports("avx2") || !__builtin_cpu_supports("fma")) {
+    return false;
+  }
+  // ATen's own choice, which honours ATEN_CPU_CAPABILITY=default (handy to compare builds).
+  const std::string capability = at::get_cpu_capability();
+  return capability == "AVX2" || capability == "AVX512";
+}
+#endif
+
+SsimKernels select_ssim_kernels() {
+#ifdef ASANET_HAVE_AVX2_UNIT
+  if (cpu_runs_avx2_kernels()) {
+    return AVX2::ssim_kernels();
+  }
+#endif
+  return DEFAULT::ssim_kernels();
+}
+
+at::Tensor ssim_cpu(const at::Tensor& x, const at::Tensor& y) {
+  check_image_pair("asanet::ssim", "x", x, "y", y);
+  const at::Tensor x_contiguous = x.contiguous(), y_contiguous = y.contiguous();
+  at::Tensor ssim = at::empty_like(x_contiguous, at::MemoryFormat::Contiguous);
+  if (ssim.numel() > 0) {
+    ssim_kernels_for_this_cpu().ssim_forward(x_contiguous, y_contiguous, ssim);
+  }
+  return ssim;
+}
+
+std::tuple<at::Tensor, at::Tensor> ssim_backward_cpu(const at::Tensor& grad, const at::Tensor& x,
+                                                     const at::Tensor& y) {
+  check_image_pair("asanet::ssim_backward", "x", x, "y", y);
+  check_same_layout("asanet::ssim_backward", "grad", grad, "x", x);
+  const at::Tensor grad_contiguous = grad.contiguous();
+  const at::Tensor x_contiguous = x.contiguous(), y_contiguous = y.contiguous();
+  at::Tensor grad_x = at::empty_like(x_contiguous, at::MemoryFormat::Contiguous);
+  at::Tensor grad_y = at::empty_like(y_contiguous, at::MemoryFormat::Contiguous);
+  if (grad_x.numel() > 0) {
+    ssim_kernels_for_this_cpu().ssim_backward(grad_contiguous, x_contiguous, y_contiguous, grad_x, grad_y);
+  }
+  return {grad_x, grad_y};
+}
+
+}  // namespace
+
+void check_same_layout(const char* op, const char* name, const at::Tensor& tensor,
+                       const char* reference_name, const at::Tensor& reference) {
+  TORCH_CHECK(tensor.sizes() == reference.sizes(), op, ": ", name, " must have the shape of ", reference_name,
+              " ", reference.sizes(), ", got ", tensor.sizes());
+  TORCH_CHECK(tensor.scalar_type() == reference.scalar_type(), op, ": ", name, " must have the dtype of ",
+              reference_name, " (", reference.scalar_type(), "), got ", tensor.scalar_type());
+  TORCH_CHECK(tensor.device() == reference.device(), op, ": ", name, " must be on the device of ",
+              reference_name, " (", reference.device(), "), got ", tensor.device());
+}
+
+void check_image_pair(const char* op, const char* first_name, const at::Tensor& first,
+                      const char* second_name, const at::Tensor& second) {
+  TORCH_CHECK(first.dim() == 4, op, ": ", first_name, " must have shape (B, C, H, W), got ", first.sizes());
+  TORCH_CHECK(first.scalar_type() == at::kFloat || first.scalar_type() == at::kDouble, op, ": ", first_name,
+              " must be float32 or float64, got ", first.scalar_type());
+  TORCH_CHECK(first.device().is_cpu(), op, ": ", first_name, " must be on the CPU, got ", first.device());
+  TORCH_CHECK(first.size(2) >= 2 && first.size(3) >= 2, op, ": ", first_name,
+              " must be at least 2x2 pixels, got ", first.sizes());
+  check_same_layout(op, second_name, second, first_name, first);
+}
+
+const SsimKernels& ssim_kernels_for_this_cpu() {
+  static const SsimKernels kernels = select_ssim_kernels();
+  return kernels;
+}
+
+}  // namespace asanet::cpu
+
+TORCH_LIBRARY_IMPL(asanet, CPU, m) {
+  m.impl("ssim", &asanet::cpu::ssim_cpu);
+  m.impl("ssim_backward", &asanet::cpu::ssim_backward_cpu);
+}

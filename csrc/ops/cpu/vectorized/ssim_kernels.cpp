@@ -1,0 +1,307 @@
+// SSIM map (SPEC §3.2) and photometric error (SPEC §3.3, paper eq. 3) on the CPU: forward and
+// hand-written backward, vectorised along rows with at::vec::Vectorized.
+//
+// Built once per CPU capability (see ssim_kernels.h); everything here lives in the namespace
+// named by CPU_CAPABILITY so that the generic and the AVX2 copies do not clash.
+//
+// Parallel work is split into "units", one output row of one image plane; at::parallel_for hands
+// each thread a contiguous range of units. Every output value is a fixed function of the input
+// (the rows a thread needs beyond its range are recomputed, never shared), so results are bitwise
+// identical for any thread count and on every run.
+#include "ssim_kernels.h"
+
+#include <ATen/Dispatch.h>
+#include <ATen/Parallel.h>
+#include <ATen/cpu/vec/vec.h>
+
+#include <algorithm>
+#include <vector>
+
+#include "common/ssim_window.h"
+
+namespace asanet::cpu {
+namespace CPU_CAPABILITY {
+namespace {
+
+using namespace ::asanet::ssim_window;
+
+//! Smallest number of rows per parallel task: the backward recomputes two halo rows per task.
+int64_t rows_per_task(int64_t width) { return std::max<int64_t>(16, 32768 / width); }
+
+//! Splits the unit range [begin, end) (unit = plane * height + row) into runs of rows of one
+//! plane and calls run(plane, row_begin, row_end) for each.
+template <typename Run>
+void for_each_plane_run(int64_t begin, int64_t end, int64_t height, Run&& run) {
+  for (int64_t unit = begin; unit < end;) {
+    const int64_t plane = unit / height;
+    const int64_t row_begin = unit % height;
+    const int64_t row_end = std::min(height, row_begin + (end - unit));
+    run(plane, row_begin, row_end);
+    unit += row_end - row_begin;
+  }
+}
+
+//! Per-thread rows of scratch: the five column sums of one output row.
+template <typename S>
+struct ColumnSumRows {
+  explicit ColumnSumRows(int64_t width) : storage(5 * width) {
+    S* base = storage.data();
+    sums = {base, base + width, base + 2 * width, base + 3 * width, base + 4 * width};
+  }
+  std::vector<S> storage;
+  ColumnSums<S> sums;
+};
+
+// ---------------------------------------------------------------------------------------------
+// Backward core, shared by ssim_backward and photometric_error_backward.
+// ---------------------------------------------------------------------------------------------
+
+//! Gradient of one (H, W) plane pair for output rows [row_begin, row_end).
+//!
+//! weight_of(row, j, lane-typed ssim) returns the incoming gradient of SSIM at that window
+//! divided by 9; finish(row, j, x, y, grad_x, grad_y) may add other terms before the store.
+//! A ring of three rows holds the horizontally adjoined coefficients of window rows
+//! row-1, row, row+1; each window row is computed once per call.
+template <typename S>
+class SsimPlaneBackward {
+ public:
+  explicit SsimPlaneBackward(int64_t width)
+      : width_(width), column_sums_(width), storage_((4 + 12) * width) {}
+
+  template <typename WeightOf, typename Finish>
+  void run(const S* x, const S* y, int64_t height, int64_t row_begin, int64_t row_end,
+           WeightOf&& weight_of, Finish&& finish, S* grad_x, S* grad_y) {
+    int64_t next_window_row = std::max<int64_t>(row_begin - 1, 0);
+    for (int64_t row = row_begin; row < row_end; ++row) {
+      for (; next_window_row <= std::min(row + 1, height - 1); ++next_window_row) {
+        adjoint_window_row(x, y, height, next_window_row, weight_of);
+      }
+      gather_row(x, y, height, row, finish, grad_x, grad_y);
+    }
+  }
+
+ private:
+  S* coefficients(int m) { return storage_.data() + m * width_; }
+  S* ring(int64_t row, int m) { return storage_.data() + (4 + (row % 3) * 4 + m) * width_; }
+
+  //! SSIM partials of window row `row`, then the horizontal adjoint into the ring.
+  template <typename WeightOf>
+  void adjoint_window_row(const S* x, const S* y, int64_t height, int64_t row, WeightOf& weight_of) {
+    const ColumnSums<S>& sums = column_sums_.sums;
+    column_sums(x, y, height, width_, row, sums);
+    S* d_mean_x = coefficients(0);
+    S* d_mean_y = coefficients(1);
+    S* d_square = coefficients(2);
+    S* d_cross = coefficients(3);
+    for_each_window(sums, width_, [&](int64_t j, auto sum_x, auto sum_y, auto sum_xx, auto sum_yy, auto sum_xy) {
+      using T = decltype(sum_x);
+      const SsimTerms<T> terms = ssim_terms(sum_x, sum_y, sum_xx, sum_yy, sum_xy);
+      const T weight = weight_of(row, j, ssim_value(terms));
+      const SsimCoefficients<T> c = ssim_coefficients(terms, weight);
+      store(d_mean_x + j, c.d_mean_x);
+      store(d_mean_y + j, c.d_mean_y);
+      store(d_square + j, c.d_square);
+      store(d_cross + j, c.d_cross);
+    });
+    for (int m = 0; m < 4; ++m) {
+      adjoint_row(coefficients(m), width_, ring(row, m));
+    }
+  }
+
+  //! Vertical adjoint of the ring at output row `row`, combined with x and y at that row.
+  template <typename Finish>
+  void gather_row(const S* x, const S* y, int64_t height, int64_t row, Finish& finish, S* grad_x,
+                  S* grad_y) {
+    AdjointRows<S> rows[4];
+    for (int m = 0; m < 4; ++m) {
+      rows[m] = AdjointRows<S>::at(row, height, ring(row + 2, m), ring(row, m), ring(row + 1, m));
+    }
+    const int64_t offset = row * width_;
+    for_each_column<S>(0, width_, [&](int64_t j, auto lane) {
+      using T = typename decltype(lane)::type;
+      const T x_value = load<T>(x + offset + j), y_value = load<T>(y + offset + j);
+      const T d_mean_x = rows[0].template sum<T>(j), d_mean_y = rows[1].template sum<T>(j);
+      const T d_square = rows[2].template sum<T>(j), d_cross = rows[3].template sum<T>(j);
+      T gx = d_mean_x + (x_value + x_value) * d_square + y_value * d_cross;
+      T gy = d_mean_y + (y_value + y_value) * d_square + x_value * d_cross;
+      finish(row, j, x_value, y_value, gx, gy);
+      store(grad_x + offset + j, gx);
+      store(grad_y + offset + j, gy);
+    });
+  }
+
+  int64_t width_;
+  ColumnSumRows<S> column_sums_;
+  std::vector<S> storage_;  // 4 coefficient rows, then the ring: 3 rows x 4 coefficients
+};
+
+// ---------------------------------------------------------------------------------------------
+// ssim
+// ---------------------------------------------------------------------------------------------
+
+template <typename S>
+void ssim_forward_impl(const S* x, const S* y, S* out, int64_t planes, int64_t height, int64_t width) {
+  const int64_t plane_size = height * width;
+  at::parallel_for(0, planes * height, rows_per_task(width), [&](int64_t begin, int64_t end) {
+    ColumnSumRows<S> scratch(width);
+    for_each_plane_run(begin, end, height, [&](int64_t plane, int64_t row_begin, int64_t row_end) {
+      const S* x_plane = x + plane * plane_size;
+      const S* y_plane = y + plane * plane_size;
+      for (int64_t row = row_begin; row < row_end; ++row) {
+        S* out_row = out + plane * plane_size + row * width;
+        column_sums(x_plane, y_plane, height, width, row, scratch.sums);
+        for_each_window(scratch.sums, width, [&](int64_t j, auto sx, auto sy, auto sxx, auto syy, auto sxy) {
+          store(out_row + j, ssim_value(ssim_terms(sx, sy, sxx, syy, sxy)));
+        });
+      }
+    });
+  });
+}
+
+template <typename S>
+void ssim_backward_impl(const S* grad, const S* x, const S* y, S* grad_x, S* grad_y, int64_t planes,
+                        int64_t height, int64_t width) {
+  const int64_t plane_size = height * width;
+  at::parallel_for(0, planes * height, rows_per_task(width), [&](int64_t begin, int64_t end) {
+    SsimPlaneBackward<S> backward(width);
+    for_each_plane_run(begin, end, height, [&](int64_t plane, int64_t row_begin, int64_t row_end) {
+      const int64_t offset = plane * plane_size;
+      const S* grad_plane = grad + offset;
+      auto weight_of = [&](int64_t row, int64_t j, auto ssim) {
+        using T = decltype(ssim);
+        return T(load<T>(grad_plane + row * width + j) * T(S(1) / S(9)));
+      };
+      auto finish = [](int64_t, int64_t, const auto&, const auto&, auto&, auto&) {};
+      backward.run(x + offset, y + offset, height, row_begin, row_end, weight_of, finish,
+                   grad_x + offset, grad_y + offset);
+    });
+  });
+}
+
+// ---------------------------------------------------------------------------------------------
+// photometric_error (paper eq. 3):
+//   pe = alpha mean_c clamp((1 - SSIM_c) / 2, 0, 1) + (1 - alpha) mean_c |pred_c - target_c|.
+// One pass: per output row, the channels are visited in order and both means accumulate in
+// registers-sized rows; no SSIM map is written.
+// ---------------------------------------------------------------------------------------------
+
+template <typename S>
+void photometric_error_forward_impl(const S* pred, const S* target, S alpha, S* error, int64_t batch,
+                                    int64_t channels, int64_t height, int64_t width) {
+  const int64_t plane_size = height * width;
+  at::parallel_for(0, batch * height, rows_per_task(width), [&](int64_t begin, int64_t end) {
+    ColumnSumRows<S> scratch(width);
+    std::vector<S> accumulators(2 * width);
+    S* ssim_sum = accumulators.data();
+    S* l1_sum = accumulators.data() + width;
+    for_each_plane_run(begin, end, height, [&](int64_t image, int64_t row_begin, int64_t row_end) {
+      for (int64_t row = row_begin; row < row_end; ++row) {
+        for (int64_t channel = 0; channel < channels; ++channel) {
+          const int64_t offset = (image * channels + channel) * plane_size;
+          const S* pred_plane = pred + offset;
+          const S* target_plane = target + offset;
+          const bool first = channel == 0;
+          column_sums(pred_plane, target_plane, height, width, row, scratch.sums);
+          for_each_window(scratch.sums, width, [&](int64_t j, auto sx, auto sy, auto sxx, auto syy, auto sxy) {
+            using T = decltype(sx);
+            const T half(S(0.5)), one(S(1));
+            const T ssim_error = clamp_unit_interval(T((one - ssim_value(ssim_terms(sx, sy, sxx, syy, sxy))) * half));
+            const T difference = absolute(T(load<T>(pred_plane + row * width + j) - load<T>(target_plane + row * width + j)));
+            store(ssim_sum + j, first ? ssim_error : T(load<T>(ssim_sum + j) + ssim_error));
+            store(l1_sum + j, first ? difference : T(load<T>(l1_sum + j) + difference));
+          });
+        }
+        S* error_row = error + image * plane_size + row * width;
+        for_each_column<S>(0, width, [&](int64_t j, auto lane) {
+          using T = typename decltype(lane)::type;
+          const T count(static_cast<S>(channels));
+          const T ssim_mean = load<T>(ssim_sum + j) / count;
+          const T l1_mean = load<T>(l1_sum + j) / count;
+          store(error_row + j, T(T(alpha) * ssim_mean + T(S(1) - alpha) * l1_mean));
+        });
+      }
+    });
+  });
+}
+
+template <typename S>
+void photometric_error_backward_impl(const S* grad, const S* pred, const S* target, S alpha, S* grad_pred,
+                                     S* grad_target, int64_t batch, int64_t channels, int64_t height,
+                                     int64_t width) {
+  const int64_t plane_size = height * width;
+  // d pe / d SSIM_c = -alpha / (2 C) inside the clamp's range; the window mean adds 1/9.
+  const S ssim_scale = -alpha / (S(2) * S(channels)) / S(9);
+  const S l1_scale = (S(1) - alpha) / S(channels);
+  at::parallel_for(0, batch * height, rows_per_task(width), [&](int64_t begin, int64_t end) {
+    SsimPlaneBackward<S> backward(width);
+    for_each_plane_run(begin, end, height, [&](int64_t image, int64_t row_begin, int64_t row_end) {
+      const S* grad_image = grad + image * plane_size;
+      for (int64_t channel = 0; channel < channels; ++channel) {
+        const int64_t offset = (image * channels + channel) * plane_size;
+        auto weight_of = [&](int64_t row, int64_t j, auto ssim) {
+          using T = decltype(ssim);
+          const T one(S(1)), half(S(0.5));
+          const T incoming = load<T>(grad_image + row * width + j) * T(ssim_scale);
+          return where_in_unit_interval(T((one - ssim) * half), incoming);
+        };
+        auto finish = [&](int64_t row, int64_t j, const auto& p, const auto& t, auto& gp, auto& gt) {
+          using T = std::decay_t<decltype(p)>;
+          const T l1 = load<T>(grad_image + row * width + j) * T(l1_scale) * sign_of(T(p - t));
+          gp = gp + l1;
+          gt = gt - l1;
+        };
+        backward.run(pred + offset, target + offset, height, row_begin, row_end, weight_of, finish,
+                     grad_pred + offset, grad_target + offset);
+      }
+    });
+  });
+}
+
+}  // namespace
+
+void ssim_forward(const at::Tensor& x, const at::Tensor& y, const at::Tensor& ssim) {
+  AT_DISPATCH_FLOATING_TYPES(x.scalar_type(), "asanet::ssim", [&] {
+    ssim_forward_impl(x.const_data_ptr<scalar_t>(), y.const_data_ptr<scalar_t>(),
+                      ssim.mutable_data_ptr<scalar_t>(), x.size(0) * x.size(1), x.size(2), x.size(3));
+  });
+}
+
+void ssim_backward(const at::Tensor& grad, const at::Tensor& x, const at::Tensor& y,
+                   const at::Tensor& grad_x, const at::Tensor& grad_y) {
+  AT_DISPATCH_FLOATING_TYPES(x.scalar_type(), "asanet::ssim_backward", [&] {
+    ssim_backward_impl(grad.const_data_ptr<scalar_t>(), x.const_data_ptr<scalar_t>(),
+                       y.const_data_ptr<scalar_t>(), grad_x.mutable_data_ptr<scalar_t>(),
+                       grad_y.mutable_data_ptr<scalar_t>(), x.size(0) * x.size(1), x.size(2), x.size(3));
+  });
+}
+
+void photometric_error_forward(const at::Tensor& pred, const at::Tensor& target, double alpha,
+                               const at::Tensor& error) {
+  AT_DISPATCH_FLOATING_TYPES(pred.scalar_type(), "asanet::photometric_error", [&] {
+    photometric_error_forward_impl(pred.const_data_ptr<scalar_t>(), target.const_data_ptr<scalar_t>(),
+                                   static_cast<scalar_t>(alpha), error.mutable_data_ptr<scalar_t>(),
+                                   pred.size(0), pred.size(1), pred.size(2), pred.size(3));
+  });
+}
+
+void photometric_error_backward(const at::Tensor& grad, const at::Tensor& pred, const at::Tensor& target,
+                                double alpha, const at::Tensor& grad_pred, const at::Tensor& grad_target) {
+  AT_DISPATCH_FLOATING_TYPES(pred.scalar_type(), "asanet::photometric_error_backward", [&] {
+    photometric_error_backward_impl(grad.const_data_ptr<scalar_t>(), pred.const_data_ptr<scalar_t>(),
+                                    target.const_data_ptr<scalar_t>(), static_cast<scalar_t>(alpha),
+                                    grad_pred.mutable_data_ptr<scalar_t>(),
+                                    grad_target.mutable_data_ptr<scalar_t>(), pred.size(0), pred.size(1),
+                                    pred.size(2), pred.size(3));
+  });
+}
+
+#define ASANET_STRINGIFY_IMPL(name) #name
+#define ASANET_STRINGIFY(name) ASANET_STRINGIFY_IMPL(name)
+
+SsimKernels ssim_kernels() {
+  return {&ssim_forward, &ssim_backward, &photometric_error_forward, &photometric_error_backward,
+          ASANET_STRINGIFY(CPU_CAPABILITY)};
+}
+
+}  // namespace CPU_CAPABILITY
+}  // namespace asanet::cpu

@@ -1,0 +1,177 @@
+"""asanet.ops.photometric_error: kernel vs reference, gradients, determinism, bad input (SPEC §3.3)."""
+
+import pytest
+import torch
+
+from asanet import ops
+from asanet.ops import reference
+
+TOLERANCE = {torch.float32: 1e-5, torch.float64: 1e-10}
+SHAPES = [(1, 1, 2, 2), (2, 3, 7, 9), (1, 4, 3, 33), (2, 1, 12, 41), (1, 3, 2, 17), (1, 2, 5, 3)]
+
+
+def image_pair(shape, dtype, layout="contiguous", seed=0):
+    """Random ``(B, C, H, W)`` images in [0, 1], contiguous or as non-contiguous views."""
+    generator = torch.Generator().manual_seed(seed)
+    batch, channels, height, width = shape
+
+    def make():
+        if layout == "channels_last":
+            return torch.rand(batch, height, width, channels, dtype=dtype, generator=generator).permute(0, 3, 1, 2)
+        if layout == "sliced":
+            big = torch.rand(batch, channels + 1, 2 * height + 1, 2 * width + 1, dtype=dtype, generator=generator)
+            return big[:, 1:, 1::2, 1::2]
+        return torch.rand(shape, dtype=dtype, generator=generator)
+
+    return make(), make()
+
+
+def assert_close(actual, expected, dtype, relative_to=None):
+    tolerance = TOLERANCE[dtype]
+    scale = 1.0 if relative_to is None else max(1.0, float(relative_to.abs().max()))
+    torch.testing.assert_close(actual, expected, rtol=0, atol=tolerance * scale)
+
+
+def gradients(function, pred, target, grad_output):
+    pred = pred.detach().requires_grad_()
+    target = target.detach().requires_grad_()
+    output = function(pred, target)
+    grad_pred, grad_target = torch.autograd.grad(output, (pred, target), grad_output)
+    return output.detach(), grad_pred, grad_target
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("shape", SHAPES)
+@pytest.mark.parametrize("layout", ["contiguous", "channels_last", "sliced"])
+@pytest.mark.parametrize("alpha", [0.85, 0.0, 1.0])
+def test_matches_reference(dtype, shape, layout, alpha):
+    pred, target = image_pair(shape, dtype, layout)
+    batch, _, height, width = shape
+    grad_output = torch.randn(batch, 1, height, width, dtype=dtype, generator=torch.Generator().manual_seed(1))
+
+    def native_function(p, t):
+        return ops.photometric_error(p, t, alpha)
+
+    def reference_function(p, t):
+        return reference.photometric_error(p, t, alpha)
+
+    native, native_grad_pred, native_grad_target = gradients(native_function, pred, target, grad_output)
+    expected, expected_grad_pred, expected_grad_target = gradients(reference_function, pred, target, grad_output)
+    assert native.shape == (batch, 1, height, width)
+    assert_close(native, expected, dtype)
+    assert_close(native_grad_pred, expected_grad_pred, dtype, relative_to=expected_grad_pred)
+    assert_close(native_grad_target, expected_grad_target, dtype, relative_to=expected_grad_target)
+
+
+def test_gradient_conventions_at_kinks():
+    """Identical images: SSIM = 1 so (1 - SSIM)/2 = 0 sits on the clamp's lower bound (gradient
+    passes, inclusive) and pred - target = 0 where |d| has gradient sign(0) = 0."""
+    pred = torch.rand(1, 3, 6, 7, dtype=torch.float64)
+    target = pred.clone()
+    target[0, :, 0, :] += 0.25  # row 0 differs, the rest is identical
+    grad_output = torch.randn(1, 1, 6, 7, dtype=torch.float64)
+    native = gradients(ops.photometric_error, pred, target, grad_output)
+    expected = gradients(reference.photometric_error, pred, target, grad_output)
+    for got, want in zip(native, expected):
+        assert_close(got, want, torch.float64, relative_to=want)
+    assert float(native[1][0, :, 4:].abs().max()) < 1e-6  # rows far from row 0: no signal
+
+
+@pytest.mark.parametrize("shape", [(1, 2, 5, 6), (1, 1, 2, 3), (2, 3, 3, 2)])
+def test_gradcheck(shape):
+    pred, target = image_pair(shape, torch.float64, seed=3)
+    pred.requires_grad_()
+    target.requires_grad_()
+    assert torch.autograd.gradcheck(ops.photometric_error, (pred, target))
+    assert torch.autograd.gradcheck(lambda p: ops.photometric_error(p, target.detach(), 0.6), (pred,))
+    assert torch.autograd.gradcheck(lambda t: ops.photometric_error(pred.detach(), t, 0.6), (target,))
+
+
+@pytest.mark.parametrize("requires_grad", [(True, True), (True, False), (False, True), (False, False)])
+def test_opcheck(requires_grad):
+    pred, target = image_pair((2, 3, 5, 7), torch.float64)
+    pred.requires_grad_(requires_grad[0])
+    target.requires_grad_(requires_grad[1])
+    torch.library.opcheck(torch.ops.asanet.photometric_error.default, (pred, target, 0.85))
+
+
+def test_opcheck_backward():
+    pred, target = image_pair((1, 2, 4, 6), torch.float64)
+    grad = torch.randn(1, 1, 4, 6, dtype=torch.float64)
+    torch.library.opcheck(torch.ops.asanet.photometric_error_backward.default, (grad, pred, target, 0.85))
+
+
+def test_torch_compile_matches_eager():
+    pred, target = image_pair((2, 3, 8, 12), torch.float32, layout="sliced")
+
+    def loss(pred, target):
+        return ops.photometric_error(pred, target).mean()
+
+    compiled = torch.compile(loss, fullgraph=True, backend="aot_eager")
+    eager = gradients(loss, pred, target, torch.tensor(1.0))
+    compiled_result = gradients(compiled, pred, target, torch.tensor(1.0))
+    for got, want in zip(compiled_result, eager):
+        torch.testing.assert_close(got, want, rtol=0, atol=1e-7)
+
+
+def test_deterministic_across_runs_and_thread_counts():
+    # 3 images of 40 rows at 640 columns: the parallel split falls inside an image.
+    pred, target = image_pair((3, 3, 40, 640), torch.float32, seed=5)
+    grad_output = torch.randn(3, 1, 40, 640, generator=torch.Generator().manual_seed(6))
+    threads = torch.get_num_threads()
+    try:
+        results = []
+        for thread_count in (1, 2, 2, 1):
+            torch.set_num_threads(thread_count)
+            results.append(gradients(ops.photometric_error, pred, target, grad_output))
+    finally:
+        torch.set_num_threads(threads)
+    for other in results[1:]:
+        for got, first in zip(other, results[0]):
+            assert torch.equal(got, first)
+
+
+def test_non_finite_inputs_propagate_as_nan():
+    pred, target = image_pair((2, 3, 6, 20), torch.float32)
+    pred[1, 2, 3, 7] = float("nan")
+    target[0, 0, 5, 19] = float("-inf")
+    native, expected = ops.photometric_error(pred, target), reference.photometric_error(pred, target)
+    assert torch.equal(torch.isnan(native), torch.isnan(expected))
+    assert bool(torch.isnan(native[1, 0, 2:5, 6:9]).all()) and bool(torch.isnan(native[0, 0, 4:, 18:]).all())
+    finite = torch.isfinite(expected)
+    assert int(finite.sum()) == native.numel() - 9 - 4
+    assert_close(native[finite], expected[finite], torch.float32)
+    pred.requires_grad_()
+    grad_pred, = torch.autograd.grad(ops.photometric_error(pred, target).sum(), pred)
+    assert bool(torch.isnan(grad_pred[1]).any()) and bool(torch.isfinite(grad_pred[0, :, :3]).all())
+
+
+@pytest.mark.parametrize(
+    "pred, target, alpha, error, match",
+    [
+        (torch.rand(3, 4, 5), torch.rand(3, 4, 5), 0.85, ValueError, "pred must have 4 dimensions"),
+        (torch.rand(1, 3, 4, 5), torch.rand(1, 3, 5, 5), 0.85, ValueError, "target must have shape"),
+        (torch.rand(2, 3, 4, 5), torch.rand(1, 3, 4, 5), 0.85, ValueError, "target must have shape"),
+        (torch.ones(1, 3, 4, 5, dtype=torch.int32), torch.rand(1, 3, 4, 5), 0.85, TypeError, "pred must be float32"),
+        (torch.rand(1, 3, 4, 5), torch.rand(1, 3, 4, 5).half(), 0.85, TypeError, "target must be float32"),
+        (torch.rand(1, 3, 4, 5, dtype=torch.float64), torch.rand(1, 3, 4, 5), 0.85, TypeError, "target has dtype"),
+        (torch.rand(1, 0, 4, 5), torch.rand(1, 0, 4, 5), 0.85, ValueError, "pred must not be empty"),
+        (torch.rand(1, 3, 1, 9), torch.rand(1, 3, 1, 9), 0.85, ValueError, "pred must be at least 2x2"),
+        (torch.rand(1, 3, 4, 5), torch.rand(1, 3, 4, 5), 1.5, ValueError, "alpha must be a number in"),
+        (torch.rand(1, 3, 4, 5), torch.rand(1, 3, 4, 5), float("nan"), ValueError, "alpha must be a number in"),
+        (torch.rand(1, 3, 4, 5), "image", 0.85, TypeError, "target must be a torch.Tensor"),
+    ],
+)
+def test_bad_input_raises(pred, target, alpha, error, match):
+    with pytest.raises(error, match=match):
+        ops.photometric_error(pred, target, alpha)
+
+
+def test_direct_op_call_rejects_bad_input():
+    image = torch.rand(1, 3, 4, 5)
+    with pytest.raises(RuntimeError, match="alpha must be in"):
+        torch.ops.asanet.photometric_error(image, image, -0.5)
+    with pytest.raises(RuntimeError, match="must be at least 2x2"):
+        torch.ops.asanet.photometric_error(image[:, :, :1], image[:, :, :1], 0.85)
+    with pytest.raises(RuntimeError, match="grad must have shape"):
+        torch.ops.asanet.photometric_error_backward(torch.rand(1, 3, 4, 5), image, image, 0.85)
