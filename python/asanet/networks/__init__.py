@@ -1,0 +1,34 @@
+"""Networks of ASANet (SPEC §5): ResNet encoders, DepthNet, the ASA block and encoder, MotionNet.
+
+Images are ``(B, 3, H, W)`` floats in ``[0, 1]`` with ``H, W`` multiples of 32; every network
+normalises them inside. Poses follow SPEC §2 (``src_T_tgt``, 6-vectors ``(rx, ry, rz, tx, ty, tz)``).
+"""
+
+from .asa import ASABlock, ASANetEncoder, SpatialAttention
+from .decoder import MultiScaleDecoder
+from .depth import DepthNet, disp_to_depth
+from .inference import fuse_for_inference
+from .motion import EgoMotionDecoder, EgoMotionPath, MotionFieldDecoder, MotionNet
+from .pose import axis_angle_to_rotation_matrix, motion_field_src_T_tgt, pose_vector_to_matrix
+from .resnet import BasicBlock, Bottleneck, ResNetEncoder, read_torchvision_resnet
+
+__all__ = [
+    "ASABlock",
+    "ASANetEncoder",
+    "BasicBlock",
+    "Bottleneck",
+    "DepthNet",
+    "EgoMotionDecoder",
+    "EgoMotionPath",
+    "MotionFieldDecoder",
+    "MotionNet",
+    "MultiScaleDecoder",
+    "ResNetEncoder",
+    "SpatialAttention",
+    "axis_angle_to_rotation_matrix",
+    "disp_to_depth",
+    "fuse_for_inference",
+    "motion_field_src_T_tgt",
+    "pose_vector_to_matrix",
+    "read_torchvision_resnet",
+]

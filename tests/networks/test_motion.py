@@ -1,0 +1,109 @@
+"""MotionNet: outputs, zero-initialised motion field, VO path, gradients, bad input."""
+
+import pytest
+import torch
+
+import asanet.networks as networks
+from network_testing import HEIGHT, WIDTH
+
+
+def test_forward_shapes_and_zero_initial_residual(motion_net, image_pair):
+    src_T_tgt, pose_vector, residuals = motion_net.eval()(*image_pair)
+    assert src_T_tgt.shape == (2, 4, 4) and pose_vector.shape == (2, 6)
+    torch.testing.assert_close(src_T_tgt, networks.pose_vector_to_matrix(pose_vector))
+    assert torch.equal(src_T_tgt[:, 3], torch.tensor([[0.0, 0.0, 0.0, 1.0]] * 2))
+    assert bool(pose_vector.abs().max() > 0)
+    assert len(residuals) == 4
+    for scale, residual in enumerate(residuals):
+        assert residual.shape == (2, 6, HEIGHT // 2**scale, WIDTH // 2**scale)
+        assert bool((residual == 0).all())
+
+
+def test_zero_residual_motion_field_equals_ego_motion_everywhere(motion_net, image_pair):
+    with torch.no_grad():
+        src_T_tgt, _, residuals = motion_net.eval()(*image_pair)
+    for residual in residuals:
+        per_pixel = networks.motion_field_src_T_tgt(residual, src_T_tgt, image_size=(HEIGHT, WIDTH))
+        assert per_pixel.shape == (2, HEIGHT, WIDTH, 3, 4)
+        assert torch.equal(per_pixel, src_T_tgt[:, None, None, :3].expand_as(per_pixel))
+
+
+def test_ego_motion_path_matches_full_forward(motion_net, image_pair):
+    with torch.no_grad():
+        full = motion_net.eval()(*image_pair)
+        vo = motion_net.ego_motion(*image_pair)
+    torch.testing.assert_close(vo[0], full[0])
+    torch.testing.assert_close(vo[1], full[1])
+
+
+def test_attention_maps_one_per_block(motion_net, image_pair):
+    with torch.no_grad():
+        maps = motion_net.eval().attention_maps(*image_pair)
+    assert len(maps) == 8 and maps[0].shape == (2, 2, HEIGHT // 4, WIDTH // 4)
+
+
+def assert_all_gradients_nonzero(modules, label):
+    for name, module in modules.items():
+        for parameter_name, parameter in module.named_parameters():
+            assert parameter.grad is not None, f"{label}: no gradient reaches {name}.{parameter_name}"
+            assert bool(parameter.grad.abs().sum() > 0), f"{label}: zero gradient at {name}.{parameter_name}"
+
+
+def weighted_sum(tensors, generator):
+    return sum((torch.randn(t.shape, generator=generator) * t).sum() for t in tensors)
+
+
+def test_phase1_gradients_reach_depth_encoder_and_ego_decoder(image_pair):
+    torch.manual_seed(3)
+    depth_net, motion_net = networks.DepthNet(18).train(), networks.MotionNet(18).train()
+    generator = torch.Generator().manual_seed(4)
+    _, pose_vector, _ = motion_net(*image_pair)
+    loss = weighted_sum(depth_net(image_pair[0]), generator) + 100.0 * weighted_sum([pose_vector], generator)
+    loss.backward()
+    assert_all_gradients_nonzero(
+        {"depth_net": depth_net, "encoder": motion_net.encoder, "ego_motion_decoder": motion_net.ego_motion_decoder},
+        "phase 1",
+    )
+
+
+def test_phase2_gradients_reach_motion_field_decoder(image_pair):
+    torch.manual_seed(5)
+    motion_net = networks.MotionNet(18).train()
+    generator = torch.Generator().manual_seed(6)
+    # At initialisation (zero output layers) the output layers themselves receive gradients ...
+    weighted_sum(motion_net(*image_pair)[2], generator).backward()
+    for output_conv in motion_net.motion_field_decoder.decoder.output_convs:
+        assert bool(output_conv[1].weight.grad.abs().sum() > 0)
+    # ... and once they have moved off zero, every motion-field parameter does.
+    motion_net.zero_grad()
+    with torch.no_grad():
+        for output_conv in motion_net.motion_field_decoder.decoder.output_convs:
+            output_conv[1].weight.normal_(std=0.01)
+    weighted_sum(motion_net(*image_pair)[2], generator).backward()
+    assert_all_gradients_nonzero({"motion_field_decoder": motion_net.motion_field_decoder}, "phase 2")
+
+
+def test_vo_path_takes_32_pixel_images_but_full_forward_needs_64(motion_net):
+    pair = torch.rand(1, 3, 32, 64), torch.rand(1, 3, 32, 64)
+    assert motion_net.eval().ego_motion(*pair)[0].shape == (1, 4, 4)
+    with pytest.raises(ValueError, match="at least 64"):
+        motion_net(*pair)
+
+
+@pytest.mark.parametrize(
+    "target_shape, source_shape, message",
+    [
+        ((1, 4, 64, 96), (1, 4, 64, 96), "target must have 3 channels"),
+        ((1, 3, 64, 96), (1, 1, 64, 96), "source must have 3 channels"),
+        ((1, 3, 48, 96), (1, 3, 48, 96), "multiples of 32"),
+        ((1, 3, 64, 80), (1, 3, 64, 80), "multiples of 32"),
+        ((1, 3, 64, 96), (1, 3, 64, 128), "target and source must have the same shape"),
+        ((2, 3, 64, 96), (1, 3, 64, 96), "target and source must have the same shape"),
+    ],
+)
+def test_bad_pairs_raise(motion_net, target_shape, source_shape, message):
+    target, source = torch.rand(target_shape), torch.rand(source_shape)
+    with pytest.raises(ValueError, match=message):
+        motion_net(target, source)
+    with pytest.raises(ValueError, match=message):
+        motion_net.ego_motion(target, source)
