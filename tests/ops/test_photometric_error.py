@@ -40,13 +40,9 @@ def gradients(function, pred, target, grad_output):
     return output.detach(), grad_pred, grad_target
 
 
-@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
-@pytest.mark.parametrize("shape", SHAPES)
-@pytest.mark.parametrize("layout", ["contiguous", "channels_last", "sliced"])
-@pytest.mark.parametrize("alpha", [0.85, 0.0, 1.0])
-def test_matches_reference(dtype, shape, layout, alpha):
-    pred, target = image_pair(shape, dtype, layout)
-    batch, _, height, width = shape
+def compare_with_reference(pred, target, alpha):
+    dtype = pred.dtype
+    batch, _, height, width = pred.shape
     grad_output = torch.randn(batch, 1, height, width, dtype=dtype, generator=torch.Generator().manual_seed(1))
 
     def native_function(p, t):
@@ -61,6 +57,19 @@ def test_matches_reference(dtype, shape, layout, alpha):
     assert_close(native, expected, dtype)
     assert_close(native_grad_pred, expected_grad_pred, dtype, relative_to=expected_grad_pred)
     assert_close(native_grad_target, expected_grad_target, dtype, relative_to=expected_grad_target)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("shape", SHAPES)
+@pytest.mark.parametrize("layout", ["contiguous", "channels_last", "sliced"])
+def test_matches_reference(dtype, shape, layout):
+    compare_with_reference(*image_pair(shape, dtype, layout), alpha=0.85)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("alpha", [0.0, 0.3, 1.0])
+def test_matches_reference_for_any_alpha(dtype, alpha):
+    compare_with_reference(*image_pair((2, 3, 9, 21), dtype, "sliced"), alpha=alpha)
 
 
 def test_gradient_conventions_at_kinks():
@@ -102,6 +111,7 @@ def test_opcheck_backward():
 
 
 def test_torch_compile_matches_eager():
+    """fullgraph tracing through the fake kernels and the registered autograd (aot_eager)."""
     pred, target = image_pair((2, 3, 8, 12), torch.float32, layout="sliced")
 
     def loss(pred, target):

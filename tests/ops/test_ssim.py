@@ -122,6 +122,8 @@ def test_opcheck_backward():
 
 
 def test_torch_compile_matches_eager():
+    """fullgraph tracing through the fake kernels and the registered autograd (aot_eager: the
+    inductor backend adds a C++ compile of its own, far beyond this file's time budget)."""
     x, y = image_pair((2, 3, 8, 12), torch.float32, layout="channels_last")
 
     def loss(x, y):

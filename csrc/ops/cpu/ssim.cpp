@@ -15,6 +15,7 @@ namespace {
 
 #ifdef ASANET_HAVE_AVX2_UNIT
 bool cpu_runs_avx2_kernels() {
+  __builtin_cpu_init();
   if (!__builtin_cpu_supports("avx2") || !__builtin_cpu_supports("fma")) {
     return false;
   }
