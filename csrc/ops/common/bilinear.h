@@ -23,6 +23,8 @@ struct BilinearTaps {
   bool finite;          // false for NaN/Inf coordinates: the sample is NaN
 };
 
+inline bool inside(int64_t index, int64_t size) { return index >= 0 && index < size; }
+
 // Clamps the coordinate for "border" padding and reports the derivative of the clamp.
 template <typename scalar_t>
 inline scalar_t clamp_to_border(scalar_t coord, int64_t size, scalar_t* derivative) {
@@ -43,10 +45,10 @@ inline scalar_t clamp_to_border(scalar_t coord, int64_t size, scalar_t* derivati
 // never overflow the cast; every saturated tap is outside the image anyway.
 template <typename scalar_t>
 inline int64_t saturated_floor(scalar_t coord, int64_t size) {
-  const scalar_t floored = std::floor(coord);
-  if (floored < scalar_t(-2)) return -2;
-  if (floored > static_cast<scalar_t>(size + 1)) return size + 1;
-  return static_cast<int64_t>(floored);
+  if (coord < scalar_t(-2)) return -2;
+  if (coord >= static_cast<scalar_t>(size + 1)) return size + 1;
+  const int64_t truncated = static_cast<int64_t>(coord);  // in range: the cast is exact
+  return truncated - (coord < static_cast<scalar_t>(truncated) ? 1 : 0);
 }
 
 template <typename scalar_t>
@@ -68,11 +70,13 @@ inline BilinearTaps<scalar_t> bilinear_taps(scalar_t u, scalar_t v, int64_t widt
   }
   taps.x0 = saturated_floor(x, width);
   taps.y0 = saturated_floor(y, height);
-  taps.wx1 = x - std::floor(x);
-  taps.wy1 = y - std::floor(y);
+  taps.wx1 = x - static_cast<scalar_t>(taps.x0);
+  taps.wy1 = y - static_cast<scalar_t>(taps.y0);
+  // A column (row) pair entirely outside the image contributes nothing: zero its weight so
+  // that far-away (saturated) coordinates never produce huge weights.
+  if (!inside(taps.x0, width) && !inside(taps.x0 + 1, width)) taps.wx1 = scalar_t(0);
+  if (!inside(taps.y0, height) && !inside(taps.y0 + 1, height)) taps.wy1 = scalar_t(0);
   return taps;
 }
-
-inline bool inside(int64_t index, int64_t size) { return index >= 0 && index < size; }
 
 }  // namespace asanet

@@ -14,6 +14,23 @@
 namespace asanet {
 namespace {
 
+constexpr int64_t kGrain = 4096;
+
+// Walks the flat (batch, pixel) index without a division per pixel.
+struct PixelCursor {
+  int64_t flat, batch, pixel;
+  const int64_t plane;
+  PixelCursor(int64_t start, int64_t plane_size)
+      : flat(start), batch(start / plane_size), pixel(start % plane_size), plane(plane_size) {}
+  void advance() {
+    ++flat;
+    if (++pixel == plane) {
+      pixel = 0;
+      ++batch;
+    }
+  }
+};
+
 // torch.min's order: a NaN is smaller than every number; the first of equals wins.
 template <typename scalar_t>
 inline bool replaces_minimum(scalar_t candidate, scalar_t current) {
@@ -79,9 +96,9 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tenso
     int64_t* ge_index_out = has_ge ? ge_index.data_ptr<int64_t>() : nullptr;
     const scalar_t margin = static_cast<scalar_t>(eta);
 
-    at::parallel_for(0, batch * plane, 2048, [&](int64_t begin, int64_t end) {
-      for (int64_t flat = begin; flat < end; ++flat) {
-        const int64_t b = flat / plane, pixel = flat % plane;
+    at::parallel_for(0, batch * plane, kGrain, [&](int64_t begin, int64_t end) {
+      for (PixelCursor cursor(begin, plane); cursor.flat < end; cursor.advance()) {
+        const int64_t b = cursor.batch, pixel = cursor.pixel, flat = cursor.flat;
         scalar_t pe_min = 0, ge_min = 0, identity_min = 0;
         int64_t pe_argmin = 0, ge_argmin = 0;
         for (int64_t s = 0; s < sources; ++s) {
@@ -156,9 +173,9 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> auto_select_backward_
     std::array<scalar_t*, 4> out;
     for (int i = 0; i < 4; ++i) out[i] = (output_mask[i] && (i < 2 || has_ge)) ? grads[i].data_ptr<scalar_t>() : nullptr;
 
-    at::parallel_for(0, batch * plane, 2048, [&](int64_t begin, int64_t end) {
-      for (int64_t flat = begin; flat < end; ++flat) {
-        const int64_t b = flat / plane, pixel = flat % plane;
+    at::parallel_for(0, batch * plane, kGrain, [&](int64_t begin, int64_t end) {
+      for (PixelCursor cursor(begin, plane); cursor.flat < end; cursor.advance()) {
+        const int64_t b = cursor.batch, pixel = cursor.pixel, flat = cursor.flat;
         const scalar_t grad_pe_kept = g_pe[flat] * keep[flat];
         const scalar_t grad_ge_kept = has_ge ? g_ge[flat] * keep[flat] : scalar_t(0);
         for (int64_t s = 0; s < sources; ++s) {

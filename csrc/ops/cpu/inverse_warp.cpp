@@ -10,8 +10,7 @@
 //  - grad_depth and a per-pixel grad_src_T_tgt are written per pixel;
 //  - a global pose's gradient is summed per row (fixed partition, double accumulators) and the
 //    row sums are added in row order;
-//  - grad_src is a scatter: the taps are computed once per pixel, then each (b, c) plane is
-//    accumulated by one thread in pixel order.
+//  - grad_src is a scatter: each batch element is one task that visits its pixels in order.
 #include <ATen/ATen.h>
 #include <ATen/Dispatch.h>
 #include <ATen/Parallel.h>
@@ -204,14 +203,6 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> inverse_warp_cpu(
   return {warped, coords, z, valid};
 }
 
-// Taps of one pixel kept between the two passes of the backward kernel.
-template <typename scalar_t>
-struct StoredTaps {
-  int64_t x0, y0;
-  scalar_t wx1, wy1;
-  bool finite;
-};
-
 template <typename scalar_t>
 void inverse_warp_backward_kernel(const at::Tensor& grad_warped, const at::Tensor& grad_coords,
                                   const at::Tensor& grad_z, const at::Tensor& src, const at::Tensor& depth,
@@ -231,82 +222,97 @@ void inverse_warp_backward_kernel(const at::Tensor& grad_warped, const at::Tenso
   const scalar_t nan = std::numeric_limits<scalar_t>::quiet_NaN();
   const bool need_geometry = need_depth || need_pose;
 
-  std::vector<StoredTaps<scalar_t>> stored(need_src ? s.batch * plane : 0);
-  // Per-row partial sums of a global pose's 12 gradient entries.
+  // Per-row partial sums of a global pose's 12 gradient entries, added in row order below.
   const bool global_pose = need_pose && !s.per_pixel_pose;
   std::vector<double> row_sums(global_pose ? s.batch * s.height * 12 : 0, 0.0);
+  scalar_t* grad_src_ptr = need_src ? grad_src.data_ptr<scalar_t>() : nullptr;
   scalar_t* grad_depth_ptr = need_depth ? grad_depth.data_ptr<scalar_t>() : nullptr;
   scalar_t* grad_pose_ptr = need_pose ? grad_pose.data_ptr<scalar_t>() : nullptr;
 
-  // Pass 1: per pixel, the taps and the chain rule back to depth and pose.
-  at::parallel_for(0, s.batch * s.height, 1, [&](int64_t row_begin, int64_t row_end) {
-    for (int64_t row = row_begin; row < row_end; ++row) {
-      const int64_t b = row / s.height, v = row % s.height;
-      double* row_sum = global_pose ? row_sums.data() + row * 12 : nullptr;
-      for (int64_t u = 0; u < s.width; ++u) {
-        const int64_t pixel = v * s.width + u;
-        const scalar_t* pose = pose_of(pose_ptr, s, b, pixel);
-        const auto g = pixel_geometry(intrinsics[b], pose, depth_ptr[b * plane + pixel], u, v);
-        const auto taps = bilinear_taps(g.u_src, g.v_src, s.width, s.height, border);
-        if (need_src) stored[b * plane + pixel] = {taps.x0, taps.y0, taps.wx1, taps.wy1, taps.finite};
-        if (!need_geometry) continue;
-
-        // d(loss)/d(u', v') from the bilinear sample, summed over channels.
-        scalar_t grad_u = 0, grad_v = 0;
-        if (taps.finite) {
+  // The scatter into grad_src may hit any row of its batch element, so each batch element is one
+  // task that visits its pixels in order: race-free and independent of the thread count.
+  at::parallel_for(0, s.batch, 1, [&](int64_t batch_begin, int64_t batch_end) {
+    for (int64_t b = batch_begin; b < batch_end; ++b) {
+      if (need_src) std::fill(grad_src_ptr + b * s.channels * plane, grad_src_ptr + (b + 1) * s.channels * plane, scalar_t(0));
+      for (int64_t v = 0; v < s.height; ++v) {
+        double* row_sum = global_pose ? row_sums.data() + (b * s.height + v) * 12 : nullptr;
+        for (int64_t u = 0; u < s.width; ++u) {
+          const int64_t pixel = v * s.width + u;
+          const scalar_t* pose = pose_of(pose_ptr, s, b, pixel);
+          const auto g = pixel_geometry(intrinsics[b], pose, depth_ptr[b * plane + pixel], u, v);
+          const auto taps = bilinear_taps(g.u_src, g.v_src, s.width, s.height, border);
           const int64_t x1 = taps.x0 + 1, y1 = taps.y0 + 1;
           const bool in_x0 = inside(taps.x0, s.width), in_x1 = inside(x1, s.width);
           const bool in_y0 = inside(taps.y0, s.height), in_y1 = inside(y1, s.height);
+          const int64_t i00 = taps.y0 * s.width + taps.x0, i01 = i00 + 1;
+          const int64_t i10 = i00 + s.width, i11 = i10 + 1;
+          const bool t00 = in_y0 && in_x0, t01 = in_y0 && in_x1, t10 = in_y1 && in_x0, t11 = in_y1 && in_x1;
+          const scalar_t w00 = (1 - taps.wx1) * (1 - taps.wy1), w01 = taps.wx1 * (1 - taps.wy1);
+          const scalar_t w10 = (1 - taps.wx1) * taps.wy1, w11 = taps.wx1 * taps.wy1;
+
+          // Scatter into the source and d(loss)/d(u', v') from the bilinear sample.
+          scalar_t grad_u = 0, grad_v = 0;
           for (int64_t c = 0; c < s.channels; ++c) {
-            const scalar_t* channel = src_ptr + (b * s.channels + c) * plane;
-            const scalar_t v00 = (in_y0 && in_x0) ? channel[taps.y0 * s.width + taps.x0] : scalar_t(0);
-            const scalar_t v01 = (in_y0 && in_x1) ? channel[taps.y0 * s.width + x1] : scalar_t(0);
-            const scalar_t v10 = (in_y1 && in_x0) ? channel[y1 * s.width + taps.x0] : scalar_t(0);
-            const scalar_t v11 = (in_y1 && in_x1) ? channel[y1 * s.width + x1] : scalar_t(0);
-            const scalar_t grad = gw_ptr[(b * s.channels + c) * plane + pixel];
-            grad_u += grad * ((v01 - v00) * (1 - taps.wy1) + (v11 - v10) * taps.wy1);
-            grad_v += grad * ((v10 - v00) * (1 - taps.wx1) + (v11 - v01) * taps.wx1);
-          }
-          grad_u *= taps.dx_dcoord;
-          grad_v *= taps.dy_dcoord;
-        } else {
-          grad_u = grad_v = nan;
-        }
-        grad_u += gc_ptr[(b * 2) * plane + pixel];
-        grad_v += gc_ptr[(b * 2 + 1) * plane + pixel];
-
-        // (u', v') = P_xy / z with P = K X', z = max(X'_z, 1e-3).
-        const scalar_t inv_z = scalar_t(1) / g.z;
-        const scalar_t grad_px = grad_u * inv_z, grad_py = grad_v * inv_z;
-        scalar_t grad_zc = gz_ptr[b * plane + pixel] - (grad_u * g.u_src + grad_v * g.v_src) * inv_z;
-        // torch.clamp passes the gradient where the input is >= the bound.
-        if (!(g.z_unclamped >= min_depth)) grad_zc = std::isnan(g.z_unclamped) ? nan : scalar_t(0);
-        const scalar_t* k = intrinsics[b].k;
-        scalar_t grad_point_src[3];
-        for (int i = 0; i < 3; ++i) grad_point_src[i] = k[i] * grad_px + k[3 + i] * grad_py;
-        grad_point_src[2] += grad_zc;
-
-        if (need_depth) {
-          // X' = R X + t, X = depth * ray: d/d(depth) = (R^T g) . ray
-          scalar_t grad_d = 0;
-          for (int j = 0; j < 3; ++j) {
-            const scalar_t grad_point_j = pose[j] * grad_point_src[0] + pose[4 + j] * grad_point_src[1] +
-                                          pose[8 + j] * grad_point_src[2];
-            grad_d += grad_point_j * g.ray[j];
-          }
-          grad_depth_ptr[b * plane + pixel] = grad_d;
-        }
-        if (need_pose) {
-          if (s.per_pixel_pose) {
-            scalar_t* out = grad_pose_ptr + (b * plane + pixel) * 12;
-            for (int i = 0; i < 3; ++i) {
-              for (int j = 0; j < 3; ++j) out[4 * i + j] = grad_point_src[i] * g.point[j];
-              out[4 * i + 3] = grad_point_src[i];
+            const int64_t offset = (b * s.channels + c) * plane;
+            const scalar_t grad = gw_ptr[offset + pixel];
+            if (need_src && taps.finite) {
+              scalar_t* out = grad_src_ptr + offset;
+              if (t00) out[i00] += grad * w00;
+              if (t01) out[i01] += grad * w01;
+              if (t10) out[i10] += grad * w10;
+              if (t11) out[i11] += grad * w11;
             }
+            if (need_geometry && taps.finite) {
+              const scalar_t* channel = src_ptr + offset;
+              const scalar_t v00 = t00 ? channel[i00] : scalar_t(0), v01 = t01 ? channel[i01] : scalar_t(0);
+              const scalar_t v10 = t10 ? channel[i10] : scalar_t(0), v11 = t11 ? channel[i11] : scalar_t(0);
+              grad_u += grad * ((v01 - v00) * (1 - taps.wy1) + (v11 - v10) * taps.wy1);
+              grad_v += grad * ((v10 - v00) * (1 - taps.wx1) + (v11 - v01) * taps.wx1);
+            }
+          }
+          if (!need_geometry) continue;
+          if (taps.finite) {
+            grad_u *= taps.dx_dcoord;
+            grad_v *= taps.dy_dcoord;
           } else {
-            for (int i = 0; i < 3; ++i) {
-              for (int j = 0; j < 3; ++j) row_sum[4 * i + j] += static_cast<double>(grad_point_src[i] * g.point[j]);
-              row_sum[4 * i + 3] += static_cast<double>(grad_point_src[i]);
+            grad_u = grad_v = nan;
+          }
+          grad_u += gc_ptr[(b * 2) * plane + pixel];
+          grad_v += gc_ptr[(b * 2 + 1) * plane + pixel];
+
+          // (u', v') = P_xy / z with P = K X', z = max(X'_z, 1e-3).
+          const scalar_t inv_z = scalar_t(1) / g.z;
+          const scalar_t grad_px = grad_u * inv_z, grad_py = grad_v * inv_z;
+          scalar_t grad_zc = gz_ptr[b * plane + pixel] - (grad_u * g.u_src + grad_v * g.v_src) * inv_z;
+          // torch.clamp passes the gradient where the input is >= the bound.
+          if (!(g.z_unclamped >= min_depth)) grad_zc = std::isnan(g.z_unclamped) ? nan : scalar_t(0);
+          const scalar_t* k = intrinsics[b].k;
+          scalar_t grad_point_src[3];
+          for (int i = 0; i < 3; ++i) grad_point_src[i] = k[i] * grad_px + k[3 + i] * grad_py;
+          grad_point_src[2] += grad_zc;
+
+          if (need_depth) {
+            // X' = R X + t, X = depth * ray: d/d(depth) = (R^T g) . ray
+            scalar_t grad_d = 0;
+            for (int j = 0; j < 3; ++j) {
+              const scalar_t grad_point_j = pose[j] * grad_point_src[0] + pose[4 + j] * grad_point_src[1] +
+                                            pose[8 + j] * grad_point_src[2];
+              grad_d += grad_point_j * g.ray[j];
+            }
+            grad_depth_ptr[b * plane + pixel] = grad_d;
+          }
+          if (need_pose) {
+            if (s.per_pixel_pose) {
+              scalar_t* out = grad_pose_ptr + (b * plane + pixel) * 12;
+              for (int i = 0; i < 3; ++i) {
+                for (int j = 0; j < 3; ++j) out[4 * i + j] = grad_point_src[i] * g.point[j];
+                out[4 * i + 3] = grad_point_src[i];
+              }
+            } else {
+              for (int i = 0; i < 3; ++i) {
+                for (int j = 0; j < 3; ++j) row_sum[4 * i + j] += static_cast<double>(grad_point_src[i] * g.point[j]);
+                row_sum[4 * i + 3] += static_cast<double>(grad_point_src[i]);
+              }
             }
           }
         }
@@ -323,37 +329,6 @@ void inverse_warp_backward_kernel(const at::Tensor& grad_warped, const at::Tenso
       }
       for (int i = 0; i < 12; ++i) grad_pose_ptr[b * 12 + i] = static_cast<scalar_t>(total[i]);
     }
-  }
-
-  // Pass 2: scatter into the source, one (b, c) plane per task, pixels in order.
-  if (need_src) {
-    scalar_t* grad_src_ptr = grad_src.data_ptr<scalar_t>();
-    at::parallel_for(0, s.batch * s.channels, 1, [&](int64_t plane_begin, int64_t plane_end) {
-      for (int64_t bc = plane_begin; bc < plane_end; ++bc) {
-        const int64_t b = bc / s.channels;
-        scalar_t* out = grad_src_ptr + bc * plane;
-        std::fill(out, out + plane, scalar_t(0));
-        const scalar_t* grad = gw_ptr + bc * plane;
-        const StoredTaps<scalar_t>* taps_of_batch = stored.data() + b * plane;
-        for (int64_t pixel = 0; pixel < plane; ++pixel) {
-          const auto& taps = taps_of_batch[pixel];
-          const scalar_t g = grad[pixel];
-          if (!taps.finite) continue;
-          const int64_t x1 = taps.x0 + 1, y1 = taps.y0 + 1;
-          const bool in_x0 = inside(taps.x0, s.width), in_x1 = inside(x1, s.width);
-          if (inside(taps.y0, s.height)) {
-            scalar_t* row_out = out + taps.y0 * s.width;
-            if (in_x0) row_out[taps.x0] += g * (1 - taps.wx1) * (1 - taps.wy1);
-            if (in_x1) row_out[x1] += g * taps.wx1 * (1 - taps.wy1);
-          }
-          if (inside(y1, s.height)) {
-            scalar_t* row_out = out + y1 * s.width;
-            if (in_x0) row_out[taps.x0] += g * (1 - taps.wx1) * taps.wy1;
-            if (in_x1) row_out[x1] += g * taps.wx1 * taps.wy1;
-          }
-        }
-      }
-    });
   }
 }
 

@@ -1,0 +1,169 @@
+"""Fused operators vs their pure-PyTorch references (SPEC §3), forward and forward + backward.
+
+    PYTHONPATH=python python benchmarks/bench_ops.py [--repeats 7] [--json results.json]
+
+Shapes: B = 4 target frames, S = 2 sources, 640x192, float32, 2 threads. The sources are stacked
+along the batch (B*S = 8 warps), as a training step does. "photometric path" is one training
+step's view-synthesis objective at one scale: warp of [image, source depth] (C = 4) with a
+global pose, photometric error of the warped and of the unwarped (identity) sources, the
+geometric error |z - D'| / (z + D'), auto-select, then the backward pass.
+Each line prints the median time of the native op and of the reference measured in the same
+run, their ratio, and the peak memory each made resident.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from measure import enable_memory_measurement, median_seconds, peak_memory_bytes, write_json_atomically  # noqa: E402
+
+from asanet import ops  # noqa: E402
+from asanet.ops import reference  # noqa: E402
+
+BATCH, SOURCES, HEIGHT, WIDTH = 4, 2, 192, 640
+
+
+def make_inputs(generator: torch.Generator) -> dict:
+    pairs = BATCH * SOURCES
+    K = torch.tensor([[0.58 * WIDTH, 0, 0.5 * WIDTH - 0.5], [0, 1.92 * HEIGHT, 0.5 * HEIGHT - 0.5], [0, 0, 1]])
+    angle = 0.01 * torch.randn(pairs, 3, generator=generator)
+    zero = torch.zeros(pairs)
+    skew = torch.stack([zero, -angle[:, 2], angle[:, 1], angle[:, 2], zero, -angle[:, 0], -angle[:, 1], angle[:, 0], zero], 1)
+    rotation = torch.linalg.matrix_exp(skew.view(pairs, 3, 3))
+    translation = torch.tensor([0.02, 0.01, 1.0]) * torch.randn(pairs, 3, generator=generator)
+    return {
+        "target": torch.rand(pairs, 3, HEIGHT, WIDTH, generator=generator),
+        "sources": torch.rand(pairs, 3, HEIGHT, WIDTH, generator=generator),
+        "source_depth": 1 + 30 * torch.rand(pairs, 1, HEIGHT, WIDTH, generator=generator),
+        "target_depth": 1 + 30 * torch.rand(pairs, 1, HEIGHT, WIDTH, generator=generator),
+        "K": K,
+        "src_T_tgt": torch.cat([rotation, translation[:, :, None]], 2),
+        "errors": [torch.rand(BATCH, SOURCES, HEIGHT, WIDTH, generator=generator) for _ in range(3)],
+    }
+
+
+def by_source(per_pair: torch.Tensor) -> torch.Tensor:
+    """``(B*S, 1, H, W)`` with the sources stacked along the batch -> ``(B, S, H, W)``."""
+    return per_pair.reshape(SOURCES, BATCH, HEIGHT, WIDTH).transpose(0, 1)
+
+
+def photometric_path(implementation, inputs: dict, backward: bool) -> torch.Tensor:
+    target_depth = inputs["target_depth"].clone().requires_grad_(backward)
+    src_T_tgt = inputs["src_T_tgt"].clone().requires_grad_(backward)
+    sources = torch.cat([inputs["sources"], inputs["source_depth"]], 1).requires_grad_(backward)
+    warped, _, z, _ = implementation.inverse_warp(sources, target_depth, inputs["K"], src_T_tgt)
+    image, interpolated_depth = warped[:, :3], warped[:, 3:]
+    pe_rigid = implementation.photometric_error(image, inputs["target"])
+    with torch.no_grad():
+        pe_identity = implementation.photometric_error(inputs["sources"], inputs["target"])
+    ge_rigid = (z - interpolated_depth).abs() / (z + interpolated_depth)  # paper eq. 5
+    selection = implementation.auto_select(by_source(pe_rigid), by_source(pe_identity), ge_rigid=by_source(ge_rigid))
+    loss = selection.pe.mean() + 0.1 * selection.ge.mean()
+    if backward:
+        loss.backward()
+    return loss
+
+
+def cases(inputs: dict):
+    """(name, function(implementation, backward)) for each benchmarked computation."""
+
+    def warp(implementation, backward):
+        src = torch.cat([inputs["sources"], inputs["source_depth"]], 1).requires_grad_(backward)
+        depth = inputs["target_depth"].clone().requires_grad_(backward)
+        pose = inputs["src_T_tgt"].clone().requires_grad_(backward)
+        warped, coords, z, _ = implementation.inverse_warp(src, depth, inputs["K"], pose)
+        if backward:
+            (warped.sum() + z.sum()).backward()
+        return warped
+
+    def ssim(implementation, backward):
+        x = inputs["sources"].clone().requires_grad_(backward)
+        y = inputs["target"].clone().requires_grad_(backward)
+        result = implementation.ssim(x, y)
+        if backward:
+            result.sum().backward()
+        return result
+
+    def photometric_error(implementation, backward):
+        pred = inputs["sources"].clone().requires_grad_(backward)
+        result = implementation.photometric_error(pred, inputs["target"])
+        if backward:
+            result.sum().backward()
+        return result
+
+    def auto_select(implementation, backward):
+        pe_rigid, pe_identity, ge_rigid = (e.clone().requires_grad_(backward) for e in inputs["errors"])
+        selection = implementation.auto_select(pe_rigid, pe_identity.detach(), ge_rigid=ge_rigid)
+        if backward:
+            (selection.pe.sum() + selection.ge.sum()).backward()
+        return selection.pe
+
+    return [
+        ("inverse_warp", warp),
+        ("ssim", ssim),
+        ("photometric_error", photometric_error),
+        ("auto_select", auto_select),
+        ("photometric path", lambda implementation, backward: photometric_path(implementation, inputs, backward)),
+    ]
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--repeats", type=int, default=7, help="timed runs per measurement (median reported)")
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--json", help="also write the results to this JSON file")
+    args = parser.parse_args()
+    if args.repeats < 1:
+        parser.error("--repeats must be at least 1")
+    torch.set_num_threads(args.threads)
+    inputs = make_inputs(torch.Generator().manual_seed(0))
+    results = []
+    runs = []
+    for name, function in cases(inputs):
+        for backward in (False, True):
+            row = {"computation": name, "pass": "forward+backward" if backward else "forward"}
+            for label, implementation in (("native", ops), ("reference", reference)):
+                def run(function=function, implementation=implementation, backward=backward):
+                    return function(implementation, backward)
+
+                row[label] = median_seconds(run, args.repeats)
+                runs.append((row, label, run))
+            row["speedup"] = row["reference"]["median_s"] / row["native"]["median_s"]
+            results.append(row)
+    enable_memory_measurement()  # after every timing: it changes allocation costs
+    for row, label, run in runs:
+        row[label]["peak_bytes"] = peak_memory_bytes(run)
+
+    print(f"B={BATCH} S={SOURCES} {WIDTH}x{HEIGHT} float32, {args.threads} threads, median of {args.repeats}")
+    header = (f"{'computation':<18} {'pass':<16} {'native ms':>10} {'reference ms':>13} {'speed-up':>9} "
+              f"{'native MB':>10} {'reference MB':>13} {'memory':>7}")
+    print(header)
+    print("-" * len(header))
+    for row in results:
+        peaks = row["native"]["peak_bytes"], row["reference"]["peak_bytes"]
+        row["memory_ratio"] = peaks[0] / peaks[1] if None not in peaks and peaks[1] else None
+        memory = "n/a" if row["memory_ratio"] is None else f"{row['memory_ratio']:.2f}"
+        print(
+            f"{row['computation']:<18} {row['pass']:<16} {1e3 * row['native']['median_s']:>10.1f} "
+            f"{1e3 * row['reference']['median_s']:>13.1f} {row['speedup']:>8.1f}x "
+            f"{(peaks[0] or 0) / 2**20:>10.1f} {(peaks[1] or 0) / 2**20:>13.1f} {memory:>7}"
+        )
+    if args.json:
+        write_json_atomically(args.json, {
+            "shape": {"batch": BATCH, "sources": SOURCES, "height": HEIGHT, "width": WIDTH, "dtype": "float32"},
+            "threads": args.threads,
+            "torch": torch.__version__,
+            "machine": platform.processor() or platform.machine(),
+            "results": results,
+        })
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

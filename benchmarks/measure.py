@@ -1,0 +1,90 @@
+"""Timing and peak-memory helpers shared by the benchmarks.
+
+Peak memory on the CPU: torch keeps no CPU allocation statistics, so we read the process's
+resident-set high-water mark. Before each measurement the mark is reset (``/proc/self/clear_refs``)
+and glibc is told to serve every allocation above 64 KiB with ``mmap`` (fixed threshold, so freed
+tensors go back to the system instead of staying resident in the heap). The peak of one call is
+then ``VmHWM - VmRSS`` measured around it: the memory the call itself made resident.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import gc
+import json
+import os
+import statistics
+import tempfile
+import time
+from typing import Callable, Optional
+
+_M_MMAP_THRESHOLD = -3
+_libc = ctypes.CDLL("libc.so.6")
+_memory_measurement_enabled = False
+
+
+def enable_memory_measurement() -> None:
+    """Fixes glibc's mmap threshold at 64 KiB for the rest of the process.
+
+    This changes allocation costs (every large tensor is a fresh mapping), so take all timings
+    before calling it.
+    """
+    global _memory_measurement_enabled
+    _libc.mallopt(_M_MMAP_THRESHOLD, 64 * 1024)
+    _memory_measurement_enabled = True
+
+
+def _status_kib(field: str) -> int:
+    with open("/proc/self/status") as status:
+        for line in status:
+            if line.startswith(field + ":"):
+                return int(line.split()[1])
+    raise RuntimeError(f"{field} not in /proc/self/status")
+
+
+def peak_memory_bytes(function: Callable[[], object]) -> Optional[int]:
+    """Bytes of memory made resident by one call of ``function`` at its peak (None if unsupported).
+
+    Call :func:`enable_memory_measurement` first (after the timings).
+    """
+    if not _memory_measurement_enabled:
+        raise RuntimeError("call enable_memory_measurement() before peak_memory_bytes()")
+    gc.collect()
+    _libc.malloc_trim(0)
+    try:
+        with open("/proc/self/clear_refs", "w") as clear_refs:
+            clear_refs.write("5")
+    except OSError:
+        return None
+    before = _status_kib("VmRSS")
+    result = function()
+    peak = _status_kib("VmHWM")
+    del result
+    return max(0, peak - before) * 1024
+
+
+def median_seconds(function: Callable[[], object], repeats: int, warmup: int = 1) -> dict:
+    """Runs ``function`` ``warmup`` times, then ``repeats`` timed times; min/median/max in seconds."""
+    for _ in range(warmup):
+        function()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        function()
+        times.append(time.perf_counter() - start)
+    return {"median_s": statistics.median(times), "min_s": min(times), "max_s": max(times), "repeats": repeats}
+
+
+def write_json_atomically(path: str, payload: dict) -> None:
+    """Writes ``payload`` as JSON through a temporary file in the same folder, then renames it."""
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".json")
+    try:
+        with os.fdopen(handle, "w") as stream:
+            json.dump(payload, stream, indent=2)
+            stream.write("\n")
+        os.replace(temporary, path)
+    except BaseException:
+        os.unlink(temporary)
+        raise
