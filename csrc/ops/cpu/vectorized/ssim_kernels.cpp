@@ -295,12 +295,8 @@ void photometric_error_backward(const at::Tensor& grad, const at::Tensor& pred, 
   });
 }
 
-#define ASANET_STRINGIFY_IMPL(name) #name
-#define ASANET_STRINGIFY(name) ASANET_STRINGIFY_IMPL(name)
-
 SsimKernels ssim_kernels() {
-  return {&ssim_forward, &ssim_backward, &photometric_error_forward, &photometric_error_backward,
-          ASANET_STRINGIFY(CPU_CAPABILITY)};
+  return {&ssim_forward, &ssim_backward, &photometric_error_forward, &photometric_error_backward};
 }
 
 }  // namespace CPU_CAPABILITY

@@ -27,7 +27,6 @@ struct SsimKernels {
   void (*photometric_error_backward)(const at::Tensor& grad, const at::Tensor& pred,
                                      const at::Tensor& target, double alpha,
                                      const at::Tensor& grad_pred, const at::Tensor& grad_target);
-  const char* capability;
 };
 
 #define ASANET_DECLARE_SSIM_KERNELS                                                               \
