@@ -61,26 +61,33 @@ void check_finite(const Array& array, const char* name, py::ssize_t items) {
   }
 }
 
-// (N, 4, 4) or (N, 3, 4) poses -> Trajectory. A 4x4 bottom row must be (0, 0, 0, 1).
-Trajectory trajectory_from_array(const Array& array, const char* name) {
+// (N, 4, 4) or (N, 3, 4) poses viewed in place. A 4x4 bottom row must be (0, 0, 0, 1).
+PoseSequence pose_sequence_from_array(const Array& array, const char* name) {
   const bool square = array.ndim() == 3 && array.shape(1) == 4 && array.shape(2) == 4;
   const bool compact = array.ndim() == 3 && array.shape(1) == 3 && array.shape(2) == 4;
   if (!square && !compact) fail(std::string(name) + " must have shape (N, 4, 4) or (N, 3, 4), got " + shape_of(array));
   const py::ssize_t count = array.shape(0);
   check_finite(array, name, count);
-  Trajectory trajectory(static_cast<std::size_t>(count));
   const double* data = array.data();
-  const py::ssize_t stride = square ? 16 : 12;
-  for (py::ssize_t i = 0; i < count; ++i) {
-    const double* pose = data + i * stride;
-    trajectory[static_cast<std::size_t>(i)].matrix() = Eigen::Map<const RowMatrix34>(pose);
-    if (square && (pose[12] != 0.0 || pose[13] != 0.0 || pose[14] != 0.0 || pose[15] != 1.0)) {
-      std::ostringstream message;
-      message << name << " pose " << i << " has bottom row (" << pose[12] << ", " << pose[13] << ", "
-              << pose[14] << ", " << pose[15] << "); a rigid or similarity transform has (0, 0, 0, 1)";
-      fail(message.str());
+  if (square) {
+    for (py::ssize_t i = 0; i < count; ++i) {
+      const double* bottom = data + 16 * i + 12;
+      if (bottom[0] != 0.0 || bottom[1] != 0.0 || bottom[2] != 0.0 || bottom[3] != 1.0) {
+        std::ostringstream message;
+        message << name << " pose " << i << " has bottom row (" << bottom[0] << ", " << bottom[1] << ", "
+                << bottom[2] << ", " << bottom[3] << "); a rigid or similarity transform has (0, 0, 0, 1)";
+        fail(message.str());
+      }
     }
   }
+  return PoseSequence(data, static_cast<std::size_t>(count), square ? 16 : 12);
+}
+
+Trajectory trajectory_from_array(const Array& array, const char* name) {
+  const PoseSequence poses = pose_sequence_from_array(array, name);
+  Trajectory trajectory;
+  trajectory.reserve(poses.size());
+  for (std::size_t i = 0; i < poses.size(); ++i) trajectory.push_back(poses[i]);
   return trajectory;
 }
 
@@ -309,23 +316,27 @@ Array apply_similarity_binding(const Array& w_T_c, double scale, const Array& ro
 
 py::tuple align_trajectories_binding(const Array& gt, const Array& est, const std::string& mode) {
   const AlignmentMode alignment_mode = parse_alignment_mode(mode);
-  const Trajectory gt_poses = trajectory_from_array(gt, "gt");
-  const Trajectory est_poses = trajectory_from_array(est, "est");
-  AlignedTrajectories aligned;
+  const PoseSequence gt_poses = pose_sequence_from_array(gt, "gt");
+  const PoseSequence est_poses = pose_sequence_from_array(est, "est");
+  Trajectory gt_relative, est_aligned;
+  Similarity similarity;
   {
     py::gil_scoped_release release;
-    aligned = align_trajectories(gt_poses, est_poses, alignment_mode);
+    const TrajectoryAlignment aligned = align_trajectories(gt_poses, est_poses, alignment_mode);
+    gt_relative = map_poses(aligned.gt_map, gt_poses);
+    est_aligned = map_poses(aligned.est_map, est_poses);
+    similarity = aligned.alignment;
   }
-  return py::make_tuple(array_from_trajectory(aligned.gt), array_from_trajectory(aligned.est),
-                        similarity_tuple(aligned.alignment));
+  return py::make_tuple(array_from_trajectory(gt_relative), array_from_trajectory(est_aligned),
+                        similarity_tuple(similarity));
 }
 
 py::dict odometry_metrics_binding(const Array& gt, const Array& est, const std::string& mode,
                                   const std::vector<double>& lengths, long long step) {
   if (step < 1) fail("step must be at least 1 frame, got " + std::to_string(step));
   const AlignmentMode alignment_mode = parse_alignment_mode(mode);
-  const Trajectory gt_poses = trajectory_from_array(gt, "gt");
-  const Trajectory est_poses = trajectory_from_array(est, "est");
+  const PoseSequence gt_poses = pose_sequence_from_array(gt, "gt");
+  const PoseSequence est_poses = pose_sequence_from_array(est, "est");
   OdometryMetrics metrics;
   {
     py::gil_scoped_release release;

@@ -9,7 +9,9 @@
 
 #include <Eigen/Geometry>
 
+#include <algorithm>
 #include <cmath>
+#include <limits>
 
 namespace asanet::geometry {
 
@@ -72,14 +74,22 @@ inline double rotation_angle_from_trace(const Eigen::Matrix3d& rotation) {
   return std::acos(std::max(-1.0, std::min(1.0, cosine)));
 }
 
-// max|R^T R - I| and det(R): a rotation has 0 and 1.
+// max|R^T R - I| from the six distinct entries of the Gram matrix of the columns (NaN if R has
+// a NaN entry); a rotation has 0.
 inline double orthonormality_error(const Eigen::Matrix3d& rotation) {
-  return (rotation.transpose() * rotation - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff();
+  const auto c0 = rotation.col(0);
+  const auto c1 = rotation.col(1);
+  const auto c2 = rotation.col(2);
+  const double diagonal = std::max({std::abs(c0.squaredNorm() - 1.0), std::abs(c1.squaredNorm() - 1.0),
+                                    std::abs(c2.squaredNorm() - 1.0)});
+  const double off_diagonal = std::max({std::abs(c0.dot(c1)), std::abs(c0.dot(c2)), std::abs(c1.dot(c2))});
+  const double error = std::max(diagonal, off_diagonal);
+  return rotation.allFinite() ? error : std::numeric_limits<double>::quiet_NaN();
 }
 
+// Orthonormal to kRotationTolerance, right-handed (det > 0) and finite.
 inline bool is_rotation(const Eigen::Matrix3d& rotation) {
-  return rotation.allFinite() && orthonormality_error(rotation) <= kRotationTolerance &&
-         rotation.determinant() > 0.0;
+  return orthonormality_error(rotation) <= kRotationTolerance && rotation.determinant() > 0.0;
 }
 
 }  // namespace asanet::geometry

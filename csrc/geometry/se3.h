@@ -35,7 +35,23 @@ inline Eigen::Matrix<double, 6, 1> pose_vector_from_transform(const Transform& t
 
 // Exact inverse [A^-1 | -A^-1 t] of an SE(3) or Sim(3) transform. The KITTI devkit inverts the
 // full matrix too (rather than transposing R), which matters for rotations printed with 7 digits.
-inline Transform invert(const Transform& transform) { return transform.inverse(Eigen::Affine); }
+// Written out on the fixed-size blocks (rather than Transform::inverse) so that it inlines into
+// the metric loops.
+inline Transform invert(const Transform& transform) {
+  Transform inverse;
+  inverse.linear() = transform.linear().inverse();
+  inverse.translation().noalias() = -(inverse.linear() * transform.translation());
+  return inverse;
+}
+
+// a_T_c = a_T_b b_T_c on the fixed-size blocks (inlines, unlike Transform::operator*).
+inline Transform compose(const Transform& a_T_b, const Transform& b_T_c) {
+  Transform a_T_c;
+  a_T_c.linear().noalias() = a_T_b.linear() * b_T_c.linear();
+  a_T_c.translation().noalias() = a_T_b.linear() * b_T_c.translation();
+  a_T_c.translation() += a_T_b.translation();
+  return a_T_c;
+}
 
 // Relative poses of a trajectory, in the direction MotionNet predicts them (SPEC §2):
 // c(i+1)_T_ci = inv(w_T_c(i+1)) w_T_ci, one fewer than the poses.
@@ -44,7 +60,7 @@ inline Trajectory relative_poses(const Trajectory& w_T_c) {
   if (w_T_c.size() < 2) return next_T_current;
   next_T_current.reserve(w_T_c.size() - 1);
   for (std::size_t i = 0; i + 1 < w_T_c.size(); ++i) {
-    next_T_current.push_back(invert(w_T_c[i + 1]) * w_T_c[i]);
+    next_T_current.push_back(compose(invert(w_T_c[i + 1]), w_T_c[i]));
   }
   return next_T_current;
 }
@@ -56,7 +72,7 @@ inline Trajectory chain_relative_poses(const Trajectory& next_T_current, const T
   w_T_c.reserve(next_T_current.size() + 1);
   w_T_c.push_back(first_pose);
   for (const Transform& motion : next_T_current) {
-    w_T_c.push_back(w_T_c.back() * invert(motion));
+    w_T_c.push_back(compose(w_T_c.back(), invert(motion)));
   }
   return w_T_c;
 }
@@ -66,7 +82,7 @@ inline Trajectory relative_to_first_frame(const Trajectory& w_T_c) {
   Trajectory c0_T_c;
   c0_T_c.reserve(w_T_c.size());
   const Transform c0_T_w = invert(w_T_c.front());
-  for (const Transform& pose : w_T_c) c0_T_c.push_back(c0_T_w * pose);
+  for (const Transform& pose : w_T_c) c0_T_c.push_back(compose(c0_T_w, pose));
   return c0_T_c;
 }
 

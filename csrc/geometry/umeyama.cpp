@@ -20,12 +20,21 @@ constexpr double kCollinearRatio = 1e-14;
 
 [[noreturn]] void fail(const std::string& message) { throw std::invalid_argument(message); }
 
+// Sum of (x - mean_x)(y - mean_y)^T over the columns, without temporary copies of the sets.
+Eigen::Matrix3d centred_cross_scatter(const Points& x, const Points& y) {
+  const Eigen::Vector3d mean_x = x.rowwise().mean();
+  const Eigen::Vector3d mean_y = y.rowwise().mean();
+  Eigen::Matrix3d scatter = Eigen::Matrix3d::Zero();
+  for (Eigen::Index i = 0; i < x.cols(); ++i) {
+    scatter.noalias() += (x.col(i) - mean_x) * (y.col(i) - mean_y).transpose();
+  }
+  return scatter;
+}
+
 // Scatter eigenvalues, ascending, of the points about their centroid.
 Eigen::Vector3d centred_scatter_eigenvalues(const Points& points) {
-  const Eigen::Vector3d centroid = points.rowwise().mean();
-  const Points centred = points.colwise() - centroid;
-  const Eigen::Matrix3d scatter = centred * centred.transpose();
-  return Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(scatter, Eigen::EigenvaluesOnly).eigenvalues();
+  return Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(centred_cross_scatter(points, points), Eigen::EigenvaluesOnly)
+      .eigenvalues();
 }
 
 void check_spread(const Points& points, const char* name) {
@@ -86,9 +95,7 @@ Similarity align_points(const Points& source, const Points& target, AlignmentMod
   check_spread(source, source_name);
   check_spread(target, target_name);
   // The rotation is unique only if the cross-covariance has rank >= 2 (Umeyama, lemma 1).
-  const Points source_centred = source.colwise() - source.rowwise().mean();
-  const Points target_centred = target.colwise() - target.rowwise().mean();
-  const Eigen::Matrix3d covariance = target_centred * source_centred.transpose();
+  const Eigen::Matrix3d covariance = centred_cross_scatter(target, source);
   const Eigen::Vector3d singular_values =
       Eigen::JacobiSVD<Eigen::Matrix3d>(covariance).singularValues();
   if (singular_values[1] <= 1e-12 * singular_values[0]) {
