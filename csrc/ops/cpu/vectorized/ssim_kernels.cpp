@@ -181,8 +181,10 @@ void ssim_backward_impl(const S* grad, const S* x, const S* y, S* grad_x, S* gra
 // ---------------------------------------------------------------------------------------------
 // photometric_error (paper eq. 3):
 //   pe = alpha mean_c clamp((1 - SSIM_c) / 2, 0, 1) + (1 - alpha) mean_c |pred_c - target_c|.
-// One pass: per output row, the channels are visited in order and both means accumulate in
-// registers-sized rows; no SSIM map is written.
+// One pass: per output row, the channels are visited in order and both channel sums accumulate
+// in two per-thread rows of W values; no SSIM map is written. The backward is fused the same way:
+// the SSIM gradient of each window is formed from the recomputed window on the fly, and the L1
+// term is added while each gradient pixel is stored.
 // ---------------------------------------------------------------------------------------------
 
 template <typename S>
