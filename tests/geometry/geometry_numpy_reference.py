@@ -25,11 +25,13 @@ def skew(vectors: np.ndarray) -> np.ndarray:
 def so3_exp_series(axis_angles: np.ndarray) -> np.ndarray:
     """exp([r]x) by scaling and squaring of the matrix exponential series (no Rodrigues)."""
     matrices = skew(np.asarray(axis_angles, dtype=np.float64))
-    squarings = 8
+    # Angles up to pi become <= pi / 8 after 3 halvings, where 25 terms are exact to rounding.
+    largest = float(np.abs(axis_angles).max(initial=0.0)) * np.sqrt(3.0)
+    squarings = max(0, int(np.ceil(np.log2(max(largest, 1e-300) / 0.4))))
     scaled = matrices / 2.0**squarings
     result = np.tile(np.eye(3), (len(matrices), 1, 1))
     term = result.copy()
-    for k in range(1, 20):
+    for k in range(1, 26):
         term = term @ scaled / k
         result = result + term
     for _ in range(squarings):
