@@ -7,7 +7,7 @@ normalises them inside. Poses follow SPEC §2 (``src_T_tgt``, 6-vectors ``(rx, r
 from .asa import ASABlock, ASANetEncoder, SpatialAttention
 from .decoder import MultiScaleDecoder
 from .depth import DepthNet, disp_to_depth
-from .inference import fuse_for_inference
+from .inference import compile_for_inference, fuse_for_inference
 from .motion import EgoMotionDecoder, EgoMotionPath, MotionFieldDecoder, MotionNet
 from .pose import axis_angle_to_rotation_matrix, motion_field_src_T_tgt, pose_vector_to_matrix
 from .resnet import BasicBlock, Bottleneck, ResNetEncoder, read_torchvision_resnet
@@ -26,6 +26,7 @@ __all__ = [
     "ResNetEncoder",
     "SpatialAttention",
     "axis_angle_to_rotation_matrix",
+    "compile_for_inference",
     "disp_to_depth",
     "fuse_for_inference",
     "motion_field_src_T_tgt",

@@ -1,6 +1,7 @@
-"""Inference-time rewrites: BatchNorm folded into the preceding convolution, channels-last.
+"""Inference-time rewrites: BatchNorm folded into the preceding convolution, channels-last, and
+an ahead-of-use ``torch.compile`` of the result.
 
-Both are exact up to float rounding. They change the module tree (BatchNorm layers become
+All are exact up to float rounding. They change the module tree (BatchNorm layers become
 ``nn.Identity``), so a fused copy is for inference only: it cannot be trained or loaded from a
 training checkpoint.
 """
@@ -8,6 +9,7 @@ training checkpoint.
 from __future__ import annotations
 
 import copy
+from typing import Callable
 
 import torch
 from torch import nn
@@ -63,3 +65,23 @@ def fuse_for_inference(model: nn.Module, channels_last: bool = True) -> nn.Modul
     if channels_last:
         fused = fused.to(memory_format=torch.channels_last)
     return fused
+
+
+def compile_for_inference(model: nn.Module, channels_last: bool = True) -> Callable:
+    """``torch.compile`` of :func:`fuse_for_inference`'s copy, with Inductor's weight freezing.
+
+    Freezing treats the (now constant) weights as constants: Inductor pre-packs them for oneDNN and
+    fuses each convolution with the element-wise work around it (the ASA blocks' attention
+    products, sums and ReLUs), which removes most of the per-operator overhead of the two-path
+    encoder. Call the result under ``torch.inference_mode()`` or ``torch.no_grad()``; the first
+    call compiles (tens of seconds on a few cores), later calls with the same input shapes reuse
+    the compiled code. Feed channels-last inputs when ``channels_last`` is set.
+
+    Args:
+        model: the module to compile, e.g. ``EgoMotionPath(motion_net)`` for the VO path.
+        channels_last: store the weights NHWC (see :func:`fuse_for_inference`).
+
+    Returns:
+        The compiled callable, with the same signature and outputs as ``model``.
+    """
+    return torch.compile(fuse_for_inference(model, channels_last), options={"freezing": True})
