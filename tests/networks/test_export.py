@@ -1,5 +1,6 @@
 """torch.export of DepthNet and of the VO path; fused inference copies match eval outputs."""
 
+import pytest
 import torch
 
 import asanet.networks as networks
@@ -51,3 +52,19 @@ def test_fused_inference_copies_match_eval_outputs(motion_net, depth_net):
     with torch.no_grad():
         for got_disp, want_disp in zip(depth(target), depth_net(target)):
             torch.testing.assert_close(got_disp, want_disp, rtol=1e-4, atol=1e-5)
+
+
+# Importing Inductor touches torch.jit internals that warn about their own deprecation.
+@pytest.mark.filterwarnings("ignore::DeprecationWarning")
+def test_compile_for_inference_matches_eager():
+    torch.manual_seed(4)
+    block = networks.ASABlock(networks.BasicBlock(8, 16, stride=2))
+    randomise_batch_norm(block, seed=5)
+    block.eval()
+    compiled = networks.compile_for_inference(block)
+    paths = torch.rand(2, 8, 8, 8).contiguous(memory_format=torch.channels_last)
+    with torch.inference_mode():
+        got_features, got_attention = compiled(paths)
+        want_features, want_attention = block(paths)
+    torch.testing.assert_close(got_features, want_features, rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(got_attention, want_attention, rtol=1e-4, atol=1e-5)
