@@ -1,0 +1,144 @@
+"""The common part of all datasets: a snippet ``(I_{t-1}, I_t, I_{t+1})`` as a dict of tensors.
+
+Every dataset yields, for sample ``i``:
+
+=================== ================= ========================================================
+key                 shape, dtype      meaning
+=================== ================= ========================================================
+``image_prev``      (3, H, W) float32 ``I_{t-1}`` in [0, 1], un-augmented (for the losses)
+``image``           (3, H, W) float32 ``I_t`` (the target)
+``image_next``      (3, H, W) float32 ``I_{t+1}``
+``*_aug``           (3, H, W) float32 the same frames after colour jitter (for the networks;
+                                      equal to the above when no jitter was drawn)
+``K``               (3, 3) float32    intrinsics of the output size (SPEC §2 scaling)
+``index``           () int64          ``i``
+``flipped``         () bool           whether the snippet was flipped
+``depth_gt``        (1, H, W) float32 target-frame depth in metres, 0 = none (if available)
+``dynamic_mask_gt`` (1, H, W) float32 1 on moving objects (synthetic data)
+``prev_T_tgt``      (4, 4) float32    true ``src_T_tgt`` of ``I_{t-1}`` (if poses are known)
+``next_T_tgt``      (4, 4) float32    true ``src_T_tgt`` of ``I_{t+1}``
+=================== ================= ========================================================
+
+Frames are decoded with OpenCV and resized once to ``size = (width, height)`` (None keeps the
+original size); a :class:`~asanet.data.images.FrameCache` folder can keep the resized frames.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional, Sequence, Union
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from .images import FrameCache, Size, load_resized
+from .transforms import AUGMENTED_KEYS, IMAGE_KEYS, SnippetAugmentation, scale_intrinsics
+
+PathLike = Union[str, os.PathLike]
+
+
+@dataclass(frozen=True)
+class SnippetRecord:
+    """Where the three frames of a snippet come from.
+
+    Attributes:
+        frames: keys of ``(t-1, t, t+1)`` understood by the dataset (file paths or frame numbers).
+        K: ``(3, 3)`` intrinsics of the original frames.
+        world_T_camera: ``(3, 4, 4)`` poses of the three frames, or None.
+        extras: dataset-specific ground-truth sources of the target frame.
+    """
+
+    frames: tuple
+    K: np.ndarray
+    world_T_camera: Optional[np.ndarray] = None
+    extras: Optional[dict] = None
+
+
+def check_size(size: Optional[Sequence[int]]) -> Optional[Size]:
+    """Validates a ``(width, height)`` output size (None = keep the original size)."""
+    if size is None:
+        return None
+    if len(size) != 2 or any(isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 2 for v in size):
+        raise ValueError(f"size must be (width, height) with integers >= 2, got {size!r}")
+    return int(size[0]), int(size[1])
+
+
+def check_stride(stride: int) -> int:
+    if isinstance(stride, bool) or not isinstance(stride, (int, np.integer)) or stride < 1:
+        raise ValueError(f"stride must be a positive int (frames between I_t and its neighbours), got {stride!r}")
+    return int(stride)
+
+
+def to_tensor_image(image: np.ndarray) -> torch.Tensor:
+    """uint8 ``(H, W, 3)`` RGB -> float32 ``(3, H, W)`` in [0, 1]."""
+    return torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1).float().div_(255.0)
+
+
+def to_tensor_map(array: np.ndarray) -> torch.Tensor:
+    """``(H, W)`` -> float32 ``(1, H, W)``."""
+    return torch.from_numpy(np.ascontiguousarray(array, dtype=np.float32))[None]
+
+
+class SnippetDataset(Dataset):
+    """Base class: subclasses fill ``self.records`` and may override :meth:`load_frame` and
+    :meth:`ground_truth`.
+
+    Args:
+        size: output ``(width, height)``; None keeps each frame's own size.
+        augmentation: a :class:`SnippetAugmentation`, or None for none (evaluation).
+        cache_dir: folder for a cache of resized frames, or None.
+    """
+
+    def __init__(
+        self,
+        size: Optional[Sequence[int]] = (640, 192),
+        augmentation: Optional[SnippetAugmentation] = None,
+        cache_dir: Optional[PathLike] = None,
+    ) -> None:
+        self.size = check_size(size)
+        if augmentation is not None and not isinstance(augmentation, SnippetAugmentation):
+            raise TypeError(f"augmentation must be a SnippetAugmentation or None, got {type(augmentation).__name__}")
+        self.augmentation = augmentation
+        self.cache = FrameCache(cache_dir) if cache_dir is not None else None
+        self.records: list[SnippetRecord] = []
+
+    def __len__(self) -> int:
+        return len(self.records)
+
+    def load_frame(self, key) -> tuple[np.ndarray, Size]:
+        """Resized uint8 RGB frame and its original ``(width, height)``; ``key`` is a path here."""
+        return load_resized(Path(key), self.size, self.cache)
+
+    def ground_truth(self, record: SnippetRecord, original_size: Size, output_size: Size) -> dict:
+        """Extra entries (``depth_gt``, ``dynamic_mask_gt``) of the target frame; none by default."""
+        return {}
+
+    def __getitem__(self, index: int) -> dict:
+        if not 0 <= index < len(self.records):
+            raise IndexError(f"index {index} out of range for a dataset of {len(self.records)} snippets")
+        record = self.records[index]
+        frames = [self.load_frame(key) for key in record.frames]
+        original_size = frames[1][1]
+        output_size = (frames[1][0].shape[1], frames[1][0].shape[0])
+        sample: dict = {}
+        for key, augmented, (image, _) in zip(IMAGE_KEYS, AUGMENTED_KEYS, frames):
+            if image.shape[:2] != frames[1][0].shape[:2]:
+                raise ValueError(f"frames of snippet {index} differ in size: {record.frames}")
+            sample[key] = to_tensor_image(image)
+            sample[augmented] = sample[key]
+        K = scale_intrinsics(record.K, original_size, output_size)
+        sample["K"] = torch.from_numpy(K.astype(np.float32))
+        sample["index"] = torch.tensor(index, dtype=torch.int64)
+        sample["flipped"] = torch.tensor(False)
+        if record.world_T_camera is not None:
+            world_T_prev, world_T_target, world_T_next = record.world_T_camera
+            for key, world_T_source in (("prev_T_tgt", world_T_prev), ("next_T_tgt", world_T_next)):
+                source_T_target = np.linalg.solve(world_T_source, world_T_target)
+                sample[key] = torch.from_numpy(source_T_target.astype(np.float32))
+        sample.update(self.ground_truth(record, original_size, output_size))
+        if self.augmentation is not None:
+            sample = self.augmentation(sample)
+        return sample

@@ -1,0 +1,181 @@
+"""Intrinsics under resizing and flipping, and the snippet augmentation of SPEC §6.
+
+Augmentation follows Monodepth2: with probability 0.5 a colour jitter (brightness, contrast,
+saturation factors in [0.8, 1.2], hue shift in [-0.1, 0.1] of a turn, applied in a random order)
+drawn *once per snippet* and applied to every frame; it produces the ``*_aug`` images that feed
+the networks, while the losses keep the un-augmented ones (SPEC §2). With probability 0.5 the
+whole snippet is flipped horizontally: every image and ground-truth map, ``K``
+(``cx' = W - 1 - cx``) and the ground-truth relative poses (mirrored: ``F T F`` with
+``F = diag(-1, 1, 1)``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+import torch
+
+#: Sample keys holding ``(C, H, W)`` maps that flip with the images.
+IMAGE_KEYS = ("image_prev", "image", "image_next")
+AUGMENTED_KEYS = tuple(f"{key}_aug" for key in IMAGE_KEYS)
+MAP_KEYS = IMAGE_KEYS + AUGMENTED_KEYS + ("depth_gt", "dynamic_mask_gt")
+POSE_KEYS = ("prev_T_tgt", "next_T_tgt")
+
+
+def scale_intrinsics(K: np.ndarray, from_size: tuple[int, int], to_size: tuple[int, int]) -> np.ndarray:
+    """Intrinsics after resizing ``(W0, H0) -> (W, H)`` (SPEC §2, pixel centres at integers):
+    ``fx' = fx W / W0``, ``cx' = (cx + 0.5) W / W0 - 0.5``, and the same along y."""
+    K = np.array(K, dtype=np.float64, copy=True)
+    scale_x, scale_y = to_size[0] / from_size[0], to_size[1] / from_size[1]
+    K[0, 0] *= scale_x
+    K[0, 1] *= scale_x
+    K[0, 2] = (K[0, 2] + 0.5) * scale_x - 0.5
+    K[1, 1] *= scale_y
+    K[1, 2] = (K[1, 2] + 0.5) * scale_y - 0.5
+    return K
+
+
+def flip_intrinsics(K, width: int):
+    """Intrinsics of the horizontally flipped image: ``cx' = W - 1 - cx`` (numpy or torch)."""
+    flipped = K.clone() if isinstance(K, torch.Tensor) else np.array(K, copy=True)
+    flipped[..., 0, 2] = width - 1 - flipped[..., 0, 2]
+    return flipped
+
+
+def flip_pose(a_T_b: torch.Tensor) -> torch.Tensor:
+    """The rigid motion seen in mirrored images: ``F a_T_b F`` with ``F = diag(-1, 1, 1, 1)``."""
+    mirror = torch.ones(a_T_b.shape[-1], dtype=a_T_b.dtype, device=a_T_b.device)
+    mirror[0] = -1.0
+    return a_T_b * mirror[:, None] * mirror[None, :]
+
+
+# -- colour ------------------------------------------------------------------------------------
+
+
+def _grayscale(image: torch.Tensor) -> torch.Tensor:
+    """ITU-R 601 luma ``(..., 1, H, W)`` of RGB ``(..., 3, H, W)``."""
+    weights = torch.tensor([0.299, 0.587, 0.114], dtype=image.dtype, device=image.device)
+    return (image * weights[:, None, None]).sum(-3, keepdim=True)
+
+
+def adjust_brightness(image: torch.Tensor, factor: float) -> torch.Tensor:
+    return (image * factor).clamp(0.0, 1.0)
+
+
+def adjust_contrast(image: torch.Tensor, factor: float) -> torch.Tensor:
+    """Blend with the mean luma of each image (as torchvision)."""
+    mean = _grayscale(image).mean(dim=(-3, -2, -1), keepdim=True)
+    return (factor * image + (1.0 - factor) * mean).clamp(0.0, 1.0)
+
+
+def adjust_saturation(image: torch.Tensor, factor: float) -> torch.Tensor:
+    return (factor * image + (1.0 - factor) * _grayscale(image)).clamp(0.0, 1.0)
+
+
+def adjust_hue(image: torch.Tensor, shift: float) -> torch.Tensor:
+    """Rotates the hue by ``shift`` turns (in [-0.5, 0.5]) in HSV space, as torchvision."""
+    red, green, blue = image.unbind(-3)
+    maximum, _ = image.max(-3)
+    minimum, _ = image.min(-3)
+    chroma = maximum - minimum
+    safe_chroma = torch.where(chroma > 0, chroma, torch.ones_like(chroma))
+    hue_red = ((green - blue) / safe_chroma) % 6.0
+    hue_green = (blue - red) / safe_chroma + 2.0
+    hue_blue = (red - green) / safe_chroma + 4.0
+    hue = torch.where(maximum == red, hue_red, torch.where(maximum == green, hue_green, hue_blue))
+    hue = torch.where(chroma > 0, hue / 6.0, torch.zeros_like(hue))
+    hue = (hue + shift) % 1.0
+    saturation = torch.where(maximum > 0, chroma / torch.where(maximum > 0, maximum, torch.ones_like(maximum)),
+                             torch.zeros_like(maximum))
+    value = maximum
+    # HSV -> RGB: channel n takes v - v s max(0, min(k, 4 - k, 1)), k = (n + 6 h) mod 6.
+    channels = []
+    for offset in (5.0, 3.0, 1.0):
+        k = (offset + hue * 6.0) % 6.0
+        channels.append(value - value * saturation * torch.clamp(torch.minimum(k, 4.0 - k), 0.0, 1.0))
+    return torch.stack(channels, -3).clamp(0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class ColourJitter:
+    """One colour-jitter draw: factors, hue shift and the order of the four adjustments."""
+
+    brightness: float
+    contrast: float
+    saturation: float
+    hue: float
+    order: tuple[int, ...]
+
+    def __call__(self, image: torch.Tensor) -> torch.Tensor:
+        operations = (
+            lambda x: adjust_brightness(x, self.brightness),
+            lambda x: adjust_contrast(x, self.contrast),
+            lambda x: adjust_saturation(x, self.saturation),
+            lambda x: adjust_hue(x, self.hue),
+        )
+        for index in self.order:
+            image = operations[index](image)
+        return image
+
+
+@dataclass(frozen=True)
+class SnippetAugmentation:
+    """SPEC §6 augmentation of a sample dict (see the module docstring).
+
+    Args:
+        jitter_probability: probability of colour jitter for a snippet.
+        flip_probability: probability of a horizontal flip of a snippet.
+        brightness, contrast, saturation: factors drawn from ``[1 - x, 1 + x]``.
+        hue: shift drawn from ``[-hue, hue]`` (turns).
+    """
+
+    jitter_probability: float = 0.5
+    flip_probability: float = 0.5
+    brightness: float = 0.2
+    contrast: float = 0.2
+    saturation: float = 0.2
+    hue: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ("jitter_probability", "flip_probability"):
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {value}")
+        for name in ("brightness", "contrast", "saturation"):
+            value = getattr(self, name)
+            if not 0.0 <= value < 1.0:
+                raise ValueError(f"{name} must be in [0, 1), got {value}")
+        if not 0.0 <= self.hue <= 0.5:
+            raise ValueError(f"hue must be in [0, 0.5], got {self.hue}")
+
+    def draw_jitter(self, generator: Optional[torch.Generator] = None) -> ColourJitter:
+        values = torch.rand(4, generator=generator, dtype=torch.float64).tolist()
+        order = tuple(torch.randperm(4, generator=generator).tolist())
+        return ColourJitter(
+            brightness=1.0 + self.brightness * (2.0 * values[0] - 1.0),
+            contrast=1.0 + self.contrast * (2.0 * values[1] - 1.0),
+            saturation=1.0 + self.saturation * (2.0 * values[2] - 1.0),
+            hue=self.hue * (2.0 * values[3] - 1.0),
+            order=order,
+        )
+
+    def __call__(self, sample: dict, generator: Optional[torch.Generator] = None) -> dict:
+        """Augments a sample in place (and returns it); draws use ``generator`` or torch's global RNG."""
+        jitter_draw, flip_draw = torch.rand(2, generator=generator, dtype=torch.float64).tolist()
+        if jitter_draw < self.jitter_probability:
+            jitter = self.draw_jitter(generator)
+            for key, augmented in zip(IMAGE_KEYS, AUGMENTED_KEYS):
+                sample[augmented] = jitter(sample[key])
+        if flip_draw < self.flip_probability:
+            width = sample["image"].shape[-1]
+            for key in MAP_KEYS:
+                if key in sample:
+                    sample[key] = sample[key].flip(-1)
+            sample["K"] = flip_intrinsics(sample["K"], width)
+            for key in POSE_KEYS:
+                if key in sample:
+                    sample[key] = flip_pose(sample[key])
+            sample["flipped"] = torch.tensor(True)
+        return sample

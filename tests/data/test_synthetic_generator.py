@@ -1,0 +1,153 @@
+"""The synthetic generator: determinism, exact ground truth in the files, self-consistency."""
+
+import filecmp
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+import asanet.ops as ops
+from asanet.cli import main
+from asanet.data import KittiOdometryDataset
+from asanet.data.images import read_depth_png, read_image, read_mask_png
+from asanet.data.synthetic import SyntheticConfig, SyntheticSequence, synthetic_intrinsics, write_synthetic_dataset
+from asanet.data.synthetic.noise import NoiseBank
+from asanet.geometry import read_trajectory
+
+from conftest import SYNTHETIC_CONFIG
+
+
+def all_files(root):
+    return sorted(p.relative_to(root) for p in root.rglob("*") if p.is_file())
+
+
+def test_layout_and_same_seed_gives_identical_bytes(synthetic_root, tmp_path):
+    files = all_files(synthetic_root)
+    assert {str(p) for p in files} >= {
+        "sequences/00/image_2/000000.png", "sequences/00/depth/000005.png",
+        "sequences/00/dynamic_mask/000003.png", "sequences/00/calib.txt", "poses/00.txt"}
+    assert not [p for p in files if p.name.endswith(".tmp")]
+    again = tmp_path / "again"
+    write_synthetic_dataset(again, SYNTHETIC_CONFIG, workers=2)  # parallel rendering, same bytes
+    assert all_files(again) == files
+    _, mismatch, errors = filecmp.cmpfiles(synthetic_root, again, [str(p) for p in files], shallow=False)
+    assert mismatch == [] and errors == []
+    other = tmp_path / "other"
+    write_synthetic_dataset(other, replace(SYNTHETIC_CONFIG, frames=3, seed=SYNTHETIC_CONFIG.seed + 1))
+    first = "sequences/00/image_2/000000.png"
+    assert (other / first).read_bytes() != (synthetic_root / first).read_bytes()
+
+
+def test_files_hold_the_rendered_ground_truth_exactly(synthetic_root):
+    sequence = SyntheticSequence(SYNTHETIC_CONFIG, 0)
+    poses = read_trajectory(synthetic_root / "poses" / "00.txt").poses
+    np.testing.assert_array_equal(poses, sequence.world_T_camera())
+    np.testing.assert_array_equal(poses[0], np.eye(4))
+    for frame in range(len(sequence)):
+        rendered = sequence.render(frame)
+        name = f"{frame:06d}.png"
+        stored_depth = read_depth_png(synthetic_root / "sequences/00/depth" / name)
+        expected = np.round(rendered.depth * 256.0)
+        expected = np.where(expected <= 65535, expected, 0) / 256.0
+        np.testing.assert_array_equal(stored_depth, expected.astype(np.float32))
+        assert np.all(rendered.depth[rendered.depth > 0] > 0.05)
+        np.testing.assert_array_equal(read_mask_png(synthetic_root / "sequences/00/dynamic_mask" / name),
+                                      rendered.dynamic_mask)
+        image = read_image(synthetic_root / "sequences/00/image_2" / name)
+        np.testing.assert_array_equal(image, np.round(rendered.image * 255).astype(np.uint8))
+
+
+def test_camera_moves_like_a_car(synthetic_root):
+    poses = read_trajectory(synthetic_root / "poses" / "00.txt").poses
+    steps = np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1)
+    assert np.all((steps > 0.75) & (steps < 1.25))  # about 1 m per frame
+    assert np.all(np.abs(poses[:, 1, 3]) < 0.1)  # height (y, down) stays near 1.65 m above ground
+    forward = poses[:, :3, 2]
+    assert np.all(forward[:, 2] > 0.99)  # gentle: heading within ~8 degrees over 6 frames
+
+
+def sky_as_far(depth):
+    return torch.where(depth > 0, depth, torch.full_like(depth, 1e4))
+
+
+def test_warp_with_true_depth_and_pose_explains_static_pixels_only(synthetic_root):
+    """SPEC §3.1 warp of I_{t+1} into I_t with the generator's depth and relative pose."""
+    dataset = KittiOdometryDataset(synthetic_root, size=None)
+    next_depths = KittiOdometryDataset(synthetic_root, size=None)
+    static_warp, static_identity, moving_warp, consistency = [], [], [], []
+    for index in range(len(dataset)):
+        sample = dataset[index]
+        target_depth = sample["depth_gt"][None]
+        # Depth of frame t+1 is the target depth of the next snippet (frame t+1 is its target).
+        source_depth = (next_depths[index + 1]["depth_gt"][None] if index + 1 < len(dataset)
+                        else read_next_depth(synthetic_root, index + 2))
+        source = torch.cat([sample["image_next"][None], sky_as_far(source_depth)], 1)
+        result = ops.inverse_warp(source, sky_as_far(target_depth), sample["K"], sample["next_T_tgt"][None, :3])
+        warped, sampled_depth = result.warped[:, :3], result.warped[:, 3:]
+        relative_gap = (result.z - sampled_depth).abs() / (result.z + sampled_depth)
+        error = ops.photometric_error(warped, sample["image"][None])
+        identity = ops.photometric_error(sample["image_next"][None], sample["image"][None])
+        moving = sample["dynamic_mask_gt"][None] > 0
+        seen = (result.valid > 0) & (target_depth > 0)
+        static = seen & ~moving & (relative_gap < 0.01)  # not occluded in the source view
+        static = erode(static)  # SSIM reads a 3x3 window: all of it must be static and seen
+        static_warp.append(error[static])
+        static_identity.append(identity[static])
+        moving_warp.append(error[seen & moving])
+        consistency.append(relative_gap[seen & ~moving])
+    static_warp, static_identity = torch.cat(static_warp), torch.cat(static_identity)
+    moving_warp, consistency = torch.cat(moving_warp), torch.cat(consistency)
+    assert static_warp.numel() > 0.4 * len(dataset) * SYNTHETIC_CONFIG.width * SYNTHETIC_CONFIG.height
+    assert moving_warp.numel() > 100, "the fixture should see moving cars"
+    assert float(static_warp.mean()) < 0.25 * float(static_identity.mean())
+    assert float(moving_warp.mean()) > 3.0 * float(static_warp.mean())
+    # True depth and pose: most static points land where the source sees the same surface.
+    assert float(consistency.median()) < 2e-3
+
+
+def erode(mask):
+    return -torch.nn.functional.max_pool2d(-mask.float(), 3, 1, 1) > 0.5
+
+
+def read_next_depth(root, frame):
+    depth = read_depth_png(root / "sequences/00/depth" / f"{frame:06d}.png")
+    return torch.from_numpy(depth)[None, None]
+
+
+def test_dataset_sample_from_synthetic_output(synthetic_root):
+    sample = KittiOdometryDataset(synthetic_root, size=(64, 24))[0]
+    expected_K = np.array(synthetic_intrinsics(64, 24), np.float32)
+    np.testing.assert_allclose(sample["K"].numpy(), expected_K, rtol=1e-6)
+    assert sample["depth_gt"].shape == (1, 24, 64) and sample["dynamic_mask_gt"].shape == (1, 24, 64)
+    assert set(torch.unique(sample["dynamic_mask_gt"]).tolist()) <= {0.0, 1.0}
+    assert float((sample["depth_gt"] == 0).float().mean()) > 0.01  # some sky
+
+
+def test_noise_is_deterministic_filtered_and_not_periodic():
+    rng = np.random.default_rng(0)
+    a, b = rng.uniform(0, 50, 4000), rng.uniform(0, 50, 4000)
+    first = NoiseBank(7).fbm(a, b, 1, 2.0, 0.01)
+    np.testing.assert_array_equal(first, NoiseBank(7).fbm(a, b, 1, 2.0, 0.01))
+    assert not np.array_equal(first, NoiseBank(8).fbm(a, b, 1, 2.0, 0.01))
+    # No lattice period: shifting by one coarse-lattice period (1024 cells) changes the field.
+    shifted = NoiseBank(7).fbm(a + 1024 * 2.0, b, 1, 2.0, 0.01)
+    assert abs(np.corrcoef(first, shifted)[0, 1]) < 0.3
+    # A footprint larger than the fine cells removes them: smoother, lower variance.
+    blurred = NoiseBank(7).fbm(a, b, 1, 2.0, 0.01, footprint=np.full(a.shape, 0.5, np.float32))
+    assert blurred.std() < first.std()
+    assert np.corrcoef(first, blurred)[0, 1] > 0.5
+
+
+def test_synth_command_and_config_errors(tmp_path, capsys):
+    out = tmp_path / "cli"
+    assert main(["synth", "--out", str(out), "--sequences", "1", "--frames", "3", "--size", "40x16",
+                 "--movers", "1", "--seed", "4"]) == 0
+    assert (out / "sequences/00/image_2/000002.png").is_file()
+    assert read_image(out / "sequences/00/image_2/000002.png").shape == (16, 40, 3)
+    assert main(["synth", "--out", str(out), "--frames", "2"]) == 1
+    assert "frames must be >= 3" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["synth", "--out", str(out), "--size", "40by16"])
+    with pytest.raises(TypeError, match="seed"):
+        SyntheticConfig(seed=1.5)
