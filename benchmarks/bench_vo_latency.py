@@ -174,7 +174,9 @@ def main(argv=None) -> int:
         variants["plain_posenet_compiled"] = lambda: plain_compiled(target_cl, source_cl)
         variants["asanet_vo_compiled"] = lambda: asanet_compiled(target_cl, source_cl)[1]
     check_outputs_agree(variants)
+    load_before = os.getloadavg()[0]
     times = time_rounds(variants, args.rounds, args.warmup)
+    load_after = os.getloadavg()[0]
     medians_ms = {name: 1e3 * statistics.median(values) for name, values in times.items()}
     ratios = {
         name: statistics.median(a / b for a, b in zip(times[name], times["plain_posenet"]))
@@ -183,7 +185,8 @@ def main(argv=None) -> int:
     asanet_names = [name for name in ratios if name.startswith("asanet")]
 
     print(f"VO latency, {args.width}x{args.height}, batch 1, {args.threads} threads, inference mode, "
-          f"median of {args.rounds} interleaved rounds")
+          f"median of {args.rounds} interleaved rounds (1-min load average {load_before:.1f} before, "
+          f"{load_after:.1f} after, on {os.cpu_count()} CPUs)")
     for name, value in medians_ms.items():
         ratio = "" if name == "plain_posenet" else f"   {ratios[name]:.2f}x plain PoseNet"
         print(f"  {name:<24} {value:8.1f} ms{ratio}")
@@ -212,6 +215,8 @@ def main(argv=None) -> int:
         "best_asanet_variant": best,
         "target_ratio": TARGET_RATIO,
         "meets_target": ratios[best] <= TARGET_RATIO,
+        "load_average_before_after": [load_before, load_after],
+        "cpu_count": os.cpu_count(),
         "torch": torch.__version__,
     }
     print(json.dumps(payload))

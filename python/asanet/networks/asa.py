@@ -9,7 +9,8 @@ Because the paths share all weights they run as one batch: the encoder carries t
 the batch dimension, static first, ``(2B, C, H, W)``. BatchNorm therefore normalises over both
 paths in training (one set of statistics per layer, like the weights). The first block sees the
 stem output on both paths, so it runs once on ``B`` images and forms both aggregates from that
-(exactly what the stacked pass would compute, at half the cost).
+(exactly what the stacked pass would compute, at half the cost; in training only the Bessel
+correction of that block's running variances sees ``B·H·W`` instead of ``2B·H·W`` samples).
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ points into the source camera (``src_T_tgt``). Pose 6-vectors are ``(rx, ry, rz,
 from __future__ import annotations
 
 import os
-from typing import Union
+from typing import Sequence, Union
 
 import torch
 from torch import nn
@@ -56,7 +56,7 @@ class MotionFieldDecoder(nn.Module):
         forward: 5 dynamic features -> list of 4 residuals ``(B, 6, H/2^s, W/2^s)``, finest first.
     """
 
-    def __init__(self, encoder_channels) -> None:
+    def __init__(self, encoder_channels: Sequence[int]) -> None:
         super().__init__()
         self.decoder = MultiScaleDecoder(encoder_channels, output_channels=6)
         for output_conv in self.decoder.output_convs:
@@ -64,7 +64,7 @@ class MotionFieldDecoder(nn.Module):
             nn.init.zeros_(conv.weight)
             nn.init.zeros_(conv.bias)
 
-    def forward(self, dynamic_features) -> list[torch.Tensor]:
+    def forward(self, dynamic_features: Sequence[torch.Tensor]) -> list[torch.Tensor]:
         return [POSE_OUTPUT_SCALE * raw for raw in self.decoder(dynamic_features)]
 
 
@@ -92,7 +92,9 @@ class MotionNet(nn.Module):
         self.ego_motion_decoder = EgoMotionDecoder(self.encoder.num_channels[-1])
         self.motion_field_decoder = MotionFieldDecoder(self.encoder.num_channels)
 
-    def forward(self, target: torch.Tensor, source: torch.Tensor):
+    def forward(
+        self, target: torch.Tensor, source: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, list[torch.Tensor]]:
         check_image_pair(target, source, DECODER_MIN_SIZE)
         static_features, dynamic_features = self.encoder(torch.cat([target, source], dim=1))
         pose_vector = self.ego_motion_decoder(static_features[-1])
