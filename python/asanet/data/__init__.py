@@ -4,15 +4,42 @@ Datasets return dicts of tensors described in :mod:`asanet.data.snippets`; augme
 :mod:`asanet.data.transforms`; the generator is :mod:`asanet.data.synthetic`.
 """
 
-from .calibration import read_calibration_file, read_intrinsics_file
-from .ground_truth import export_ground_truth_depth, load_ground_truth_depth
-from .images import FrameCache
-from .kitti_odometry import KittiOdometryDataset
-from .kitti_raw import KittiRawDataset, read_split
-from .snippets import SnippetDataset
-from .transforms import SnippetAugmentation, flip_intrinsics, scale_intrinsics
-from .velodyne import project_velodyne, read_velodyne_points, velodyne_depth
-from .video import VideoDataset
+from importlib import import_module
+from typing import Any
+
+#: Public name -> defining submodule. Imported on first use, so that the synthetic generator's
+#: worker processes (which import only :mod:`asanet.data.synthetic`) do not load torch.
+_EXPORTS = {
+    "read_calibration_file": "calibration",
+    "read_intrinsics_file": "calibration",
+    "export_ground_truth_depth": "ground_truth",
+    "load_ground_truth_depth": "ground_truth",
+    "FrameCache": "images",
+    "KittiOdometryDataset": "kitti_odometry",
+    "KittiRawDataset": "kitti_raw",
+    "read_split": "kitti_raw",
+    "SnippetDataset": "snippets",
+    "SnippetAugmentation": "transforms",
+    "flip_intrinsics": "transforms",
+    "scale_intrinsics": "transforms",
+    "project_velodyne": "velodyne",
+    "read_velodyne_points": "velodyne",
+    "velodyne_depth": "velodyne",
+    "VideoDataset": "video",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        value = getattr(import_module(f".{_EXPORTS[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(list(globals()) + list(_EXPORTS))
+
 
 __all__ = [
     "FrameCache",

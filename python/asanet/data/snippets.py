@@ -74,7 +74,9 @@ def check_stride(stride: int) -> int:
 
 def to_tensor_image(image: np.ndarray) -> torch.Tensor:
     """uint8 ``(H, W, 3)`` RGB -> float32 ``(3, H, W)`` in [0, 1]."""
-    return torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1).float().div_(255.0)
+    planar = image.transpose(2, 0, 1).astype(np.float32)  # numpy: no thread-pool start-up per call
+    planar *= np.float32(1.0 / 255.0)
+    return torch.from_numpy(planar)
 
 
 def to_tensor_map(array: np.ndarray) -> torch.Tensor:

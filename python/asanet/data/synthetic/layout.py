@@ -182,9 +182,12 @@ def _buildings_and_side_streets(rng, side, s_begin, s_end, salt_base):
 
 def generate_layout(rng: np.random.Generator, street_length: float, movers: int) -> StreetLayout:
     """Draws a street of ``street_length`` metres (plus margins) with ``movers`` moving cars."""
-    curvature = 0.0 if rng.random() < 0.25 else float(rng.choice([-1, 1]) * rng.uniform(1 / 900, 1 / 250))
-    road = Road(curvature)
     s_begin, s_end = -60.0, street_length + 200.0
+    curvature = 0.0 if rng.random() < 0.25 else float(rng.choice([-1, 1]) * rng.uniform(1 / 900, 1 / 250))
+    # At most half a turn over the whole street, so a ring road never comes back on itself
+    # (which would give one place two different looks).
+    curvature = math.copysign(min(abs(curvature), math.pi / (s_end - s_begin)), curvature)
+    road = Road(curvature)
     buildings, side_streets = [], []
     for side, salt in ((-1, 1000), (1, 5000)):
         side_buildings, gaps = _buildings_and_side_streets(rng, side, s_begin, s_end, salt)

@@ -6,9 +6,9 @@ value noise read from one large random lattice (``1024 x 1024``, drawn from the 
 rotation, offset and scale, so no pattern repeats: the lattice period of the coarsest octave is
 kilometres and the octaves are mutually rotated.
 
-Anti-aliasing is done by filtering, as a mip-map would: an octave whose lattice cell is smaller
-than a few pixel footprints fades out smoothly (its mean is 0, so fading it is the box-filtered
-value), and hard pattern edges (mortar, tiles, lane markings) are drawn with
+Anti-aliasing is done by filtering, as a mip-map would: an octave fades out linearly as its
+lattice cell shrinks from 4 to 2 pixel footprints (its mean is 0, so fading it gives the
+filtered value), and hard pattern edges (mortar, tiles, lane markings) are drawn with
 :func:`filtered_band`, the exact box filter of a 1-D step over the footprint.
 """
 

@@ -35,7 +35,7 @@ def _mix(a: np.ndarray, b: np.ndarray, weight: np.ndarray) -> np.ndarray:
 
 def _detail_fade(period: float, footprint: np.ndarray) -> np.ndarray:
     """1 where a pattern of ``period`` metres is resolved, fading to 0 as it nears the Nyquist limit."""
-    return smoothstep(1.5, 3.0, period / np.maximum(footprint, 1e-6))
+    return smoothstep(2.0, 4.0, period / np.maximum(footprint, 1e-6))
 
 
 class StreetShader:
@@ -65,6 +65,7 @@ class StreetShader:
             0.30
             + 0.07 * noise.fbm(s, l, 11, 3.0, 0.006, footprint, gain=0.72)  # grain at every scale
             + 0.035 * noise.fbm(s, l, 12, 24.0, 3.0, footprint)  # repaired patches
+            + 0.06 * noise.fbm(s, l, 14, 0.25, 0.006, footprint, gain=0.85)  # gravel grain
         )
         colour = asphalt[:, None] * ASPHALT_TINT
 

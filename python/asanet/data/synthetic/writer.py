@@ -125,7 +125,7 @@ def write_synthetic_dataset(
     (out / "poses").mkdir(parents=True, exist_ok=True)
 
     done = 0
-    chunk = 8
+    chunk = max(1, min(8, config.frames // (4 * workers)))  # several chunks per worker: balanced
     tasks = [(index, list(range(start, min(config.frames, start + chunk))))
              for index in range(config.sequences) for start in range(0, config.frames, chunk)]
     if workers == 1:

@@ -1,0 +1,100 @@
+"""Data throughput: synthetic generator frames/s and loader snippets/s.
+
+    PYTHONPATH=python .venv/bin/python benchmarks/bench_data.py [--frames 24] [--repeats 3] [--json out.json]
+
+Generator: renders and writes ``--frames`` frames of one 640x192 sequence (PNG colour, depth and
+mask, atomically) with 1 and with 2 worker processes; target >= 10 frames/s on 2 cores. The
+2-worker run includes starting the processes; the CPU milliseconds per frame of the 1-worker
+run are printed too, as the machine may be shared. Loader: ``KittiOdometryDataset`` over the generated
+sequence at 640x192, snippets/s for direct decoding, for the resized-frame cache (warm), and
+through a ``DataLoader`` with 2 workers. Each number is the median of ``--repeats`` runs; ratios
+are against the 1-worker generator and the direct-decoding loader of the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+from asanet.data import KittiOdometryDataset
+from asanet.data.synthetic import SyntheticConfig, write_synthetic_dataset
+
+
+def median_time(function, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        function()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def read_all(dataset) -> None:
+    for index in range(len(dataset)):
+        dataset[index]
+
+
+def read_with_loader(dataset, workers: int) -> None:
+    loader = torch.utils.data.DataLoader(dataset, batch_size=4, num_workers=workers)
+    for _ in loader:
+        pass
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=24, help="frames per generator run (default 24)")
+    parser.add_argument("--repeats", type=int, default=3, help="runs per measurement (median; default 3)")
+    parser.add_argument("--json", type=Path, help="also write the results here")
+    args = parser.parse_args()
+    torch.set_num_threads(2)
+    config = SyntheticConfig(sequences=1, frames=args.frames, width=640, height=192, seed=0)
+    results: dict = {"frames": args.frames, "repeats": args.repeats, "size": [640, 192]}
+    with tempfile.TemporaryDirectory() as folder:
+        root = Path(folder) / "synthetic"
+        cpu_start = time.process_time()
+        for workers in (1, 2):
+            seconds = median_time(lambda: write_synthetic_dataset(root, config, workers=workers), args.repeats)
+            results[f"generator_frames_per_s_workers_{workers}"] = args.frames / seconds
+            if workers == 1:  # CPU time of this process only: less sensitive to other load
+                cpu = (time.process_time() - cpu_start) / args.repeats
+                results["generator_cpu_ms_per_frame"] = 1e3 * cpu / args.frames
+        results["generator_ratio_2_vs_1_workers"] = (
+            results["generator_frames_per_s_workers_2"] / results["generator_frames_per_s_workers_1"]
+        )
+
+        direct = KittiOdometryDataset(root, size=(640, 192))
+        snippets = len(direct)
+        results["loader_snippets"] = snippets
+        results["loader_snippets_per_s_direct"] = snippets / median_time(lambda: read_all(direct), args.repeats)
+        cached = KittiOdometryDataset(root, size=(640, 192), cache_dir=Path(folder) / "cache")
+        read_all(cached)  # warm the cache
+        results["loader_snippets_per_s_cached"] = snippets / median_time(lambda: read_all(cached), args.repeats)
+        results["loader_snippets_per_s_dataloader_2_workers"] = snippets / median_time(
+            lambda: read_with_loader(direct, 2), args.repeats)
+        results["loader_ratio_cached_vs_direct"] = (
+            results["loader_snippets_per_s_cached"] / results["loader_snippets_per_s_direct"]
+        )
+
+    print(f"generator 640x192, {args.frames} frames, median of {args.repeats}:")
+    print(f"  1 worker : {results['generator_frames_per_s_workers_1']:6.1f} frames/s "
+          f"({results['generator_cpu_ms_per_frame']:.0f} ms CPU per frame)")
+    print(f"  2 workers: {results['generator_frames_per_s_workers_2']:6.1f} frames/s "
+          f"(x{results['generator_ratio_2_vs_1_workers']:.2f}; target >= 10)")
+    print(f"loader 640x192, {snippets} snippets with depth, mask and poses:")
+    print(f"  direct decoding      : {results['loader_snippets_per_s_direct']:6.1f} snippets/s")
+    print(f"  resized-frame cache  : {results['loader_snippets_per_s_cached']:6.1f} snippets/s "
+          f"(x{results['loader_ratio_cached_vs_direct']:.2f})")
+    print(f"  DataLoader, 2 workers: {results['loader_snippets_per_s_dataloader_2_workers']:6.1f} snippets/s")
+    if args.json is not None:
+        args.json.write_text(json.dumps(results, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
