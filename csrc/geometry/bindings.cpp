@@ -11,6 +11,8 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <algorithm>
+#include <cmath>
 #include <sstream>
 #include <stdexcept>
 #include <string>
@@ -50,7 +52,7 @@ py::ssize_t batch_size(const Array& array, const char* name, std::initializer_li
 }
 
 void check_finite(const Array& array, const char* name, py::ssize_t items) {
-  const py::ssize_t per_item = items ? array.size() / items : 0;
+  const py::ssize_t per_item = std::max<py::ssize_t>(1, items ? array.size() / items : 1);
   const double* data = array.data();
   for (py::ssize_t i = 0; i < array.size(); ++i) {
     if (!std::isfinite(data[i])) {
@@ -61,19 +63,24 @@ void check_finite(const Array& array, const char* name, py::ssize_t items) {
   }
 }
 
-// (N, 4, 4) or (N, 3, 4) poses viewed in place. A 4x4 bottom row must be (0, 0, 0, 1).
+// (N, 4, 4) or (N, 3, 4) poses viewed in place. A 4x4 bottom row must be (0, 0, 0, 1); the
+// [R | t] part is checked by the caller (check_trajectory, or the finite check of
+// trajectory_from_array).
 PoseSequence pose_sequence_from_array(const Array& array, const char* name) {
   const bool square = array.ndim() == 3 && array.shape(1) == 4 && array.shape(2) == 4;
   const bool compact = array.ndim() == 3 && array.shape(1) == 3 && array.shape(2) == 4;
   if (!square && !compact) fail(std::string(name) + " must have shape (N, 4, 4) or (N, 3, 4), got " + shape_of(array));
   const py::ssize_t count = array.shape(0);
-  check_finite(array, name, count);
   const double* data = array.data();
   if (square) {
     for (py::ssize_t i = 0; i < count; ++i) {
       const double* bottom = data + 16 * i + 12;
       if (bottom[0] != 0.0 || bottom[1] != 0.0 || bottom[2] != 0.0 || bottom[3] != 1.0) {
         std::ostringstream message;
+        if (!std::isfinite(bottom[0] + bottom[1] + bottom[2] + bottom[3])) {
+          message << name << " pose " << i << " is not finite (NaN or infinity)";
+          fail(message.str());
+        }
         message << name << " pose " << i << " has bottom row (" << bottom[0] << ", " << bottom[1] << ", "
                 << bottom[2] << ", " << bottom[3] << "); a rigid or similarity transform has (0, 0, 0, 1)";
         fail(message.str());
@@ -85,6 +92,7 @@ PoseSequence pose_sequence_from_array(const Array& array, const char* name) {
 
 Trajectory trajectory_from_array(const Array& array, const char* name) {
   const PoseSequence poses = pose_sequence_from_array(array, name);
+  check_finite(array, name, array.shape(0));
   Trajectory trajectory;
   trajectory.reserve(poses.size());
   for (std::size_t i = 0; i < poses.size(); ++i) trajectory.push_back(poses[i]);

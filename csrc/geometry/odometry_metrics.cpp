@@ -24,31 +24,87 @@ std::vector<double> travelled_distances(const PoseSequence& poses) {
 // The error E = inv(inv(P_a) P_b) inv(G_a) G_b of the estimated motion from frame a to frame b
 // (SPEC §7), reduced to what the metrics read: trace(R_E) and |t_E|. With exact inverses,
 //   R_E = inv(R_Pb) R_Pa inv(R_Ga) R_Gb,   t_E = inv(R_Pb) (M_a (t_Gb - t_Ga) - (t_Pb - t_Pa)),
-// where M_a = R_Pa inv(R_Ga) depends on the first frame only, so a segment costs one 3x3
-// inverse and three small products instead of three full transform inverses and products.
+// where M_a = R_Pa inv(R_Ga) depends on the first frame only. inv(R_Pb) = adj(R_Pb) / det(R_Pb),
+// so a segment costs one adjugate and three 3x3 products, read in place from the pose rows,
+// instead of three transform inverses and products.
+//
+// Written on plain arrays: with 3-vectors and strided rows, Eigen's SSE2 packets cost more
+// shuffles than they save, and this loop runs once per segment and per frame.
 struct FirstFrame {
-  Eigen::Matrix3d est_times_gt_inverse;  // M_a
-  Eigen::Vector3d gt_translation;        // t_Ga
-  Eigen::Vector3d est_translation;       // t_Pa (scaled)
+  double m[3][3];             // M_a = R_Pa inv(R_Ga), row-major
+  double gt_translation[3];   // t_Ga
+  double est_translation[3];  // t_Pa, scaled
 };
 
-inline FirstFrame first_frame(const Transform& gt_a, const Transform& est_a) {
-  return {est_a.linear() * gt_a.linear().inverse(), gt_a.translation(), est_a.translation()};
+// Pose numbers p, row-major [R | t]: R(r, c) = p[4 r + c], t(r) = p[4 r + 3].
+inline double rotation_entry(const double* p, int row, int col) { return p[4 * row + col]; }
+
+// Adjugate (transposed cofactors) of the rotation block: adj(R) R = det(R) I.
+inline void adjugate(const double* p, double adj[3][3]) {
+  const auto r = [p](int row, int col) { return rotation_entry(p, row, col); };
+  adj[0][0] = r(1, 1) * r(2, 2) - r(1, 2) * r(2, 1);
+  adj[0][1] = r(0, 2) * r(2, 1) - r(0, 1) * r(2, 2);
+  adj[0][2] = r(0, 1) * r(1, 2) - r(0, 2) * r(1, 1);
+  adj[1][0] = r(1, 2) * r(2, 0) - r(1, 0) * r(2, 2);
+  adj[1][1] = r(0, 0) * r(2, 2) - r(0, 2) * r(2, 0);
+  adj[1][2] = r(0, 2) * r(1, 0) - r(0, 0) * r(1, 2);
+  adj[2][0] = r(1, 0) * r(2, 1) - r(1, 1) * r(2, 0);
+  adj[2][1] = r(0, 1) * r(2, 0) - r(0, 0) * r(2, 1);
+  adj[2][2] = r(0, 0) * r(1, 1) - r(0, 1) * r(1, 0);
+}
+
+inline double determinant_from_adjugate(const double* p, const double adj[3][3]) {
+  return p[0] * adj[0][0] + p[1] * adj[1][0] + p[2] * adj[2][0];
+}
+
+inline FirstFrame first_frame(const double* gt_a, const double* est_a, double scale) {
+  double adj[3][3];
+  adjugate(gt_a, adj);
+  const double inverse_determinant = 1.0 / determinant_from_adjugate(gt_a, adj);
+  FirstFrame frame;
+  for (int row = 0; row < 3; ++row) {
+    for (int col = 0; col < 3; ++col) {
+      double sum = 0.0;
+      for (int k = 0; k < 3; ++k) sum += rotation_entry(est_a, row, k) * adj[k][col];
+      frame.m[row][col] = sum * inverse_determinant;
+    }
+    frame.gt_translation[row] = gt_a[4 * row + 3];
+    frame.est_translation[row] = scale * est_a[4 * row + 3];
+  }
+  return frame;
 }
 
 struct MotionError {
-  double rotation_angle;     // radians, acos(clamp((trace(R_E) - 1) / 2, -1, 1))
-  double translation_norm;   // |t_E|, metres
+  double rotation_angle;    // radians, acos(clamp((trace(R_E) - 1) / 2, -1, 1))
+  double translation_norm;  // |t_E|, metres
 };
 
-inline MotionError motion_error(const FirstFrame& a, const Transform& gt_b, const Transform& est_b) {
-  const Eigen::Matrix3d est_b_inverse = est_b.linear().inverse();
-  const Eigen::Matrix3d left = a.est_times_gt_inverse * gt_b.linear();  // R_E = inv(R_Pb) left
-  const double trace = (est_b_inverse.transpose().cwiseProduct(left)).sum();
-  const Eigen::Vector3d difference = a.est_times_gt_inverse * (gt_b.translation() - a.gt_translation) -
-                                     (est_b.translation() - a.est_translation);
-  const double cosine = 0.5 * (trace - 1.0);
-  return {std::acos(std::max(-1.0, std::min(1.0, cosine))), (est_b_inverse * difference).norm()};
+inline MotionError motion_error(const FirstFrame& a, const double* gt_b, const double* est_b, double scale) {
+  double adj[3][3];
+  adjugate(est_b, adj);
+  const double inverse_determinant = 1.0 / determinant_from_adjugate(est_b, adj);
+  // R_E = inv(R_Pb) L with L = M_a R_Gb: trace(R_E) = sum_rc adj(r, c) L(c, r) / det.
+  double trace = 0.0;
+  for (int c = 0; c < 3; ++c) {
+    for (int r = 0; r < 3; ++r) {
+      const double left = a.m[c][0] * rotation_entry(gt_b, 0, r) + a.m[c][1] * rotation_entry(gt_b, 1, r) +
+                          a.m[c][2] * rotation_entry(gt_b, 2, r);
+      trace += adj[r][c] * left;
+    }
+  }
+  trace *= inverse_determinant;
+  double gt_step[3], difference[3];
+  for (int row = 0; row < 3; ++row) gt_step[row] = gt_b[4 * row + 3] - a.gt_translation[row];
+  for (int row = 0; row < 3; ++row) {
+    difference[row] = a.m[row][0] * gt_step[0] + a.m[row][1] * gt_step[1] + a.m[row][2] * gt_step[2] -
+                      (scale * est_b[4 * row + 3] - a.est_translation[row]);
+  }
+  double squared_norm = 0.0;
+  for (int row = 0; row < 3; ++row) {
+    const double t = adj[row][0] * difference[0] + adj[row][1] * difference[1] + adj[row][2] * difference[2];
+    squared_norm += t * t;
+  }
+  return {rotation_angle_from_trace(trace), std::sqrt(squared_norm) * std::abs(inverse_determinant)};
 }
 
 Points mapped_positions(const PoseSequence& poses, const PoseMap& map) {
@@ -63,6 +119,24 @@ Points mapped_positions(const PoseSequence& poses, const PoseMap& map) {
 
 void check_trajectory(const PoseSequence& poses, const char* name) {
   for (std::size_t i = 0; i < poses.size(); ++i) {
+    // Fast test on the raw numbers: the columns c_j of R (entries m[j], m[4 + j], m[8 + j]) must
+    // be orthonormal and right-handed, and all 12 numbers finite (a NaN or infinity makes the sum
+    // non-finite). Only a pose failing it is examined again to word the error.
+    const double* m = poses.data(i);
+    const double c00 = m[0] * m[0] + m[4] * m[4] + m[8] * m[8];
+    const double c11 = m[1] * m[1] + m[5] * m[5] + m[9] * m[9];
+    const double c22 = m[2] * m[2] + m[6] * m[6] + m[10] * m[10];
+    const double c01 = m[0] * m[1] + m[4] * m[5] + m[8] * m[9];
+    const double c02 = m[0] * m[2] + m[4] * m[6] + m[8] * m[10];
+    const double c12 = m[1] * m[2] + m[5] * m[6] + m[9] * m[10];
+    const double determinant = m[0] * (m[5] * m[10] - m[6] * m[9]) - m[1] * (m[4] * m[10] - m[6] * m[8]) +
+                               m[2] * (m[4] * m[9] - m[5] * m[8]);
+    double sum = 0.0;
+    for (int k = 0; k < 12; ++k) sum += m[k];
+    const double deviation = std::max({std::abs(c00 - 1.0), std::abs(c11 - 1.0), std::abs(c22 - 1.0),
+                                       std::abs(c01), std::abs(c02), std::abs(c12)});
+    if (std::isfinite(sum) && deviation <= kRotationTolerance && determinant > 0.0) continue;
+
     const Transform pose = poses[i];
     if (!pose.matrix().allFinite()) {
       std::ostringstream message;
@@ -140,11 +214,6 @@ OdometryMetrics odometry_metrics(const PoseSequence& gt, const PoseSequence& est
   // by s) are: the motions of the aligned estimate are those of the raw estimate with its
   // translations scaled by s, and the ground truth's are its raw ones. The segment errors and
   // RPE therefore read the raw poses (as the devkit does), with no per-pose re-expression.
-  const auto est_scaled = [&](std::size_t i) {
-    Transform pose = est[i];
-    pose.translation() *= scale;
-    return pose;
-  };
 
   // KITTI segment errors (devkit calcSequenceErrors). The devkit's last frame of a segment is
   // the first frame whose distance is strictly greater than distances[first] + length; as the
@@ -156,7 +225,7 @@ OdometryMetrics odometry_metrics(const PoseSequence& gt, const PoseSequence& est
   double translation_sum = 0.0;
   double rotation_sum = 0.0;
   for (std::size_t first = 0; first < count; first += step) {
-    const FirstFrame segment_start = first_frame(gt[first], est_scaled(first));
+    const FirstFrame segment_start = first_frame(gt.data(first), est.data(first), scale);
     for (std::size_t k = 0; k < lengths.size(); ++k) {
       const double length = lengths[k];
       const double end_distance = distances[first] + length;
@@ -164,7 +233,7 @@ OdometryMetrics odometry_metrics(const PoseSequence& gt, const PoseSequence& est
       last = std::max(last, first);
       while (last < count && !(distances[last] > end_distance)) ++last;
       if (last == count) continue;
-      const MotionError error = motion_error(segment_start, gt[last], est_scaled(last));
+      const MotionError error = motion_error(segment_start, gt.data(last), est.data(last), scale);
       const double translation_error = error.translation_norm / length;
       const double rotation_error = error.rotation_angle / length;
       per_length[k].segments += 1;
@@ -198,13 +267,9 @@ OdometryMetrics odometry_metrics(const PoseSequence& gt, const PoseSequence& est
   // RPE: frame-to-frame errors, averaged.
   double rpe_translation_sum = 0.0;
   double rpe_rotation_sum = 0.0;
-  Transform gt_next = gt[0];
-  Transform est_next = est_scaled(0);
   for (std::size_t i = 0; i + 1 < count; ++i) {
-    const FirstFrame current = first_frame(gt_next, est_next);
-    gt_next = gt[i + 1];
-    est_next = est_scaled(i + 1);
-    const MotionError error = motion_error(current, gt_next, est_next);
+    const FirstFrame current = first_frame(gt.data(i), est.data(i), scale);
+    const MotionError error = motion_error(current, gt.data(i + 1), est.data(i + 1), scale);
     rpe_translation_sum += error.translation_norm;
     rpe_rotation_sum += error.rotation_angle;
   }

@@ -3,7 +3,8 @@
 // The evaluation reads the poses in place from the caller's row-major buffers and applies the
 // re-expression and the alignment on the fly, so a full KITTI sequence is evaluated without
 // copying either trajectory (at 4541 poses, fresh buffers cost more in page faults than the
-// arithmetic itself).
+// arithmetic itself). Motions between frames are invariant to both (see odometry_metrics.cpp),
+// so segment errors and RPE read the raw poses, with the estimate's translations scaled.
 #pragma once
 
 #include "se3.h"
@@ -28,6 +29,8 @@ class PoseSequence {
     pose.matrix() = Eigen::Map<const Eigen::Matrix<double, 3, 4, Eigen::RowMajor>>(data_ + i * stride_);
     return pose;
   }
+  // The 12 numbers of pose i, row-major [R | t].
+  const double* data(std::size_t i) const { return data_ + i * stride_; }
   Eigen::Vector3d translation(std::size_t i) const {
     const double* row = data_ + i * stride_;
     return {row[3], row[7], row[11]};
@@ -39,9 +42,9 @@ class PoseSequence {
   std::size_t stride_;
 };
 
-// The map P -> [M R_P | s M t_P + d] that re-expresses a pose relative to the first frame and
-// then applies the alignment X -> s R X + t (M = R inv(R_0)-block, d = s R c + t with
-// c0_T_w = [inv(R_0) | c]). With s = 1 and no alignment it is left-multiplication by c0_T_w.
+// The map P -> [M R_P | s M t_P + d] that re-expresses a pose relative to the first frame,
+// c0_T_w = [L | c] = inv(w_T_c0), and then applies the alignment X -> s R X + t: M = R L,
+// d = s R c + t. With s = 1 and R = I, t = 0 it is the left-multiplication by c0_T_w.
 struct PoseMap {
   Eigen::Matrix3d linear = Eigen::Matrix3d::Identity();
   double scale = 1.0;

@@ -67,10 +67,10 @@ inline Eigen::Vector3d axis_angle_from_rotation(const Eigen::Matrix3d& rotation)
   return (theta / sin_half) * q.vec();
 }
 
-// Rotation angle of a (nearly) orthonormal matrix as the KITTI devkit defines it (SPEC §7):
-// acos(clamp((trace(R) - 1) / 2, -1, 1)), in radians.
-inline double rotation_angle_from_trace(const Eigen::Matrix3d& rotation) {
-  const double cosine = 0.5 * (rotation.trace() - 1.0);
+// Rotation angle of a (nearly) orthonormal matrix from its trace, as the KITTI devkit defines it
+// (SPEC §7): acos(clamp((trace(R) - 1) / 2, -1, 1)), in radians.
+inline double rotation_angle_from_trace(double trace) {
+  const double cosine = 0.5 * (trace - 1.0);
   return std::acos(std::max(-1.0, std::min(1.0, cosine)));
 }
 

@@ -20,25 +20,32 @@ constexpr double kCollinearRatio = 1e-14;
 
 [[noreturn]] void fail(const std::string& message) { throw std::invalid_argument(message); }
 
-// Sum of (x - mean_x)(y - mean_y)^T over the columns, without temporary copies of the sets.
-Eigen::Matrix3d centred_cross_scatter(const Points& x, const Points& y) {
+// Scatter matrices of two point sets about their centroids, from one pass over the points:
+// sum (x - mean_x)(x - mean_x)^T, sum (y - mean_y)(y - mean_y)^T and sum (y - mean_y)(x - mean_x)^T.
+struct Scatter {
+  Eigen::Matrix3d source;
+  Eigen::Matrix3d target;
+  Eigen::Matrix3d target_source;
+};
+
+Scatter centred_scatter(const Points& x, const Points& y) {
   const Eigen::Vector3d mean_x = x.rowwise().mean();
   const Eigen::Vector3d mean_y = y.rowwise().mean();
-  Eigen::Matrix3d scatter = Eigen::Matrix3d::Zero();
+  Scatter scatter{Eigen::Matrix3d::Zero(), Eigen::Matrix3d::Zero(), Eigen::Matrix3d::Zero()};
   for (Eigen::Index i = 0; i < x.cols(); ++i) {
-    scatter.noalias() += (x.col(i) - mean_x) * (y.col(i) - mean_y).transpose();
+    const Eigen::Vector3d dx = x.col(i) - mean_x;
+    const Eigen::Vector3d dy = y.col(i) - mean_y;
+    scatter.source.noalias() += dx * dx.transpose();
+    scatter.target.noalias() += dy * dy.transpose();
+    scatter.target_source.noalias() += dy * dx.transpose();
   }
   return scatter;
 }
 
-// Scatter eigenvalues, ascending, of the points about their centroid.
-Eigen::Vector3d centred_scatter_eigenvalues(const Points& points) {
-  return Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(centred_cross_scatter(points, points), Eigen::EigenvaluesOnly)
-      .eigenvalues();
-}
-
-void check_spread(const Points& points, const char* name) {
-  const Eigen::Vector3d eigenvalues = centred_scatter_eigenvalues(points);
+// Coincident or collinear points leave the rotation undetermined.
+void check_spread(const Eigen::Matrix3d& scatter, const char* name) {
+  const Eigen::Vector3d eigenvalues =
+      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(scatter, Eigen::EigenvaluesOnly).eigenvalues();
   if (!(eigenvalues[2] > 0.0)) {
     fail(std::string(name) + " points are coincident: a rotation cannot be determined");
   }
@@ -92,12 +99,12 @@ Similarity align_points(const Points& source, const Points& target, AlignmentMod
     similarity.scale = source.cwiseProduct(target).sum() / source_energy;
     return similarity;
   }
-  check_spread(source, source_name);
-  check_spread(target, target_name);
+  const Scatter scatter = centred_scatter(source, target);
+  check_spread(scatter.source, source_name);
+  check_spread(scatter.target, target_name);
   // The rotation is unique only if the cross-covariance has rank >= 2 (Umeyama, lemma 1).
-  const Eigen::Matrix3d covariance = centred_cross_scatter(target, source);
   const Eigen::Vector3d singular_values =
-      Eigen::JacobiSVD<Eigen::Matrix3d>(covariance).singularValues();
+      Eigen::JacobiSVD<Eigen::Matrix3d>(scatter.target_source).singularValues();
   if (singular_values[1] <= 1e-12 * singular_values[0]) {
     fail(std::string("the cross-covariance of ") + source_name + " and " + target_name +
          " has rank < 2: the rotation is undetermined");

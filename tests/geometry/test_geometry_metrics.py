@@ -143,7 +143,8 @@ def drive() -> np.ndarray:
     [
         (lambda: (drive()[:2], drive()[:2]), "at least 3 poses"),
         (lambda: (drive(), drive()[:19]), "same number of poses"),
-        (lambda: (bad(drive(), 4, np.nan), drive()), "gt entry 4 is not finite"),
+        (lambda: (bad(drive(), 4, np.nan), drive()), "gt pose 4 is not finite"),
+        (lambda: (drive(), drive()[:, :3] + np.where(np.arange(20)[:, None, None] == 5, [[0, 0, 0, np.inf]], 0)), "est pose 5 is not finite"),
         (lambda: (drive(), bad(drive(), 7, np.diag([1.0, 1.0, 1.1, 1.0]))), "est pose 7 has a rotation block that is not a rotation"),
         (lambda: (drive(), bad(drive(), 2, np.diag([1.0, 1.0, -1.0, 1.0]))), "est pose 2 has a rotation block"),
         (lambda: (drive(), bad(drive(), 3, np.full((4, 4), 0.0))), "est pose 3 has bottom row"),
