@@ -176,3 +176,13 @@ def test_collinear_trajectory_cannot_be_aligned_in_6dof_but_scale_works():
         geometry.odometry_metrics(straight, straight, align="6dof")
     metrics = geometry.odometry_metrics(straight, sim3(2.0, np.eye(3), np.zeros(3), straight), align="scale")
     assert metrics["scale"] == pytest.approx(0.5, rel=1e-12) and metrics["ate"] < 1e-12
+
+
+def test_torch_trajectories_give_the_numpy_result():
+    torch = pytest.importorskip("torch")
+    rng = np.random.default_rng(8)
+    gt = random_drive(rng, 250)
+    est = perturb(rng, gt, 1e-3, 0.01)
+    from_numpy = geometry.odometry_metrics(gt, est, lengths=(50, 100))
+    from_torch = geometry.odometry_metrics(torch.from_numpy(gt), torch.from_numpy(est[:, :3]), lengths=(50, 100))
+    assert from_torch == from_numpy
