@@ -275,7 +275,7 @@ Array compose_poses(const Array& a_T_b, const Array& b_T_c) {
   {
     py::gil_scoped_release release;
     for (std::size_t i = 0; i < count; ++i) {
-      composed[i] = left[left.size() == 1 ? 0 : i] * right[right.size() == 1 ? 0 : i];
+      composed[i] = compose(left[left.size() == 1 ? 0 : i], right[right.size() == 1 ? 0 : i]);
     }
   }
   return array_from_trajectory(composed);

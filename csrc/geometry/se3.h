@@ -77,15 +77,6 @@ inline Trajectory chain_relative_poses(const Trajectory& next_T_current, const T
   return w_T_c;
 }
 
-// Re-expresses a trajectory relative to its first frame: c0_T_ci = inv(w_T_c0) w_T_ci.
-inline Trajectory relative_to_first_frame(const Trajectory& w_T_c) {
-  Trajectory c0_T_c;
-  c0_T_c.reserve(w_T_c.size());
-  const Transform c0_T_w = invert(w_T_c.front());
-  for (const Transform& pose : w_T_c) c0_T_c.push_back(compose(c0_T_w, pose));
-  return c0_T_c;
-}
-
 // A similarity (s, R, t) acting on world points X -> s R X + t.
 struct Similarity {
   double scale = 1.0;
