@@ -1,5 +1,7 @@
 """torch.export of DepthNet and of the VO path; fused inference copies match eval outputs."""
 
+import copy
+
 import pytest
 import torch
 
@@ -33,9 +35,8 @@ def test_vo_path_exports_and_matches(motion_net):
 
 def test_fused_inference_copies_match_eval_outputs(motion_net, depth_net):
     generator = torch.Generator().manual_seed(2)
-    target, source = torch.rand(1, 3, 64, 96, generator=generator), torch.rand(1, 3, 64, 96, generator=generator)
-    motion = networks.MotionNet(18)
-    motion.load_state_dict(motion_net.state_dict())
+    target, source = torch.rand(1, 3, 64, 64, generator=generator), torch.rand(1, 3, 64, 64, generator=generator)
+    motion = copy.deepcopy(motion_net)
     randomise_batch_norm(motion, seed=3)
     motion.eval()
     fused = networks.fuse_for_inference(motion)

@@ -53,12 +53,18 @@ def weighted_sum(tensors, generator):
     return sum((torch.randn(t.shape, generator=generator) * t).sum() for t in tensors)
 
 
-def test_phase1_gradients_reach_depth_encoder_and_ego_decoder(image_pair):
+def small_pair(seed):
+    generator = torch.Generator().manual_seed(seed)
+    return torch.rand(1, 3, 64, 64, generator=generator), torch.rand(1, 3, 64, 64, generator=generator)
+
+
+def test_phase1_gradients_reach_depth_encoder_and_ego_decoder():
     torch.manual_seed(3)
     depth_net, motion_net = networks.DepthNet(18).train(), networks.MotionNet(18).train()
     generator = torch.Generator().manual_seed(4)
-    _, pose_vector, _ = motion_net(*image_pair)
-    loss = weighted_sum(depth_net(image_pair[0]), generator) + 100.0 * weighted_sum([pose_vector], generator)
+    target, source = small_pair(7)
+    _, pose_vector = motion_net.ego_motion(target, source)
+    loss = weighted_sum(depth_net(target), generator) + 100.0 * weighted_sum([pose_vector], generator)
     loss.backward()
     assert_all_gradients_nonzero(
         {"depth_net": depth_net, "encoder": motion_net.encoder, "ego_motion_decoder": motion_net.ego_motion_decoder},
@@ -66,21 +72,25 @@ def test_phase1_gradients_reach_depth_encoder_and_ego_decoder(image_pair):
     )
 
 
-def test_phase2_gradients_reach_motion_field_decoder(image_pair):
+def test_phase2_gradients_reach_motion_field_decoder():
     torch.manual_seed(5)
     motion_net = networks.MotionNet(18).train()
     generator = torch.Generator().manual_seed(6)
+    target, source = small_pair(8)
+    with torch.no_grad():  # phase 2 freezes the encoder
+        _, dynamic_features = motion_net.encoder(torch.cat([target, source], dim=1))
+    decoder = motion_net.motion_field_decoder
     # At initialisation (zero output layers) the output layers themselves receive gradients ...
-    weighted_sum(motion_net(*image_pair)[2], generator).backward()
-    for output_conv in motion_net.motion_field_decoder.decoder.output_convs:
+    weighted_sum(decoder(dynamic_features), generator).backward()
+    for output_conv in decoder.decoder.output_convs:
         assert bool(output_conv[1].weight.grad.abs().sum() > 0)
     # ... and once they have moved off zero, every motion-field parameter does.
-    motion_net.zero_grad()
+    decoder.zero_grad()
     with torch.no_grad():
-        for output_conv in motion_net.motion_field_decoder.decoder.output_convs:
+        for output_conv in decoder.decoder.output_convs:
             output_conv[1].weight.normal_(std=0.01)
-    weighted_sum(motion_net(*image_pair)[2], generator).backward()
-    assert_all_gradients_nonzero({"motion_field_decoder": motion_net.motion_field_decoder}, "phase 2")
+    weighted_sum(decoder(dynamic_features), generator).backward()
+    assert_all_gradients_nonzero({"motion_field_decoder": decoder}, "phase 2")
 
 
 def test_vo_path_takes_32_pixel_images_but_full_forward_needs_64(motion_net):
