@@ -94,6 +94,20 @@ def test_load_pretrained_round_trips_torchvision_layout(tmp_path):
         assert torch.equal(tensor, checkpoint[name]), name
 
 
+def test_load_pretrained_accepts_checkpoints_without_batch_counters(tmp_path):
+    # torchvision's published ImageNet files predate BatchNorm's num_batches_tracked buffers.
+    checkpoint = torchvision_layout_state_dict(networks.ResNetEncoder(18), 18)
+    checkpoint = {name: t for name, t in checkpoint.items() if not name.endswith("num_batches_tracked")}
+    path = tmp_path / "resnet18_published_layout.pth"
+    torch.save(checkpoint, path)
+    motion_net = networks.MotionNet(18)
+    motion_net.load_pretrained(path)
+    assert torch.equal(motion_net.encoder.layer2[1].block.conv1.weight, checkpoint["layer2.1.conv1.weight"])
+    depth_net = networks.DepthNet(18)
+    depth_net.load_pretrained(path)
+    assert torch.equal(depth_net.encoder.bn1.running_var, checkpoint["bn1.running_var"])
+
+
 def test_multi_image_conv1_rule(tmp_path):
     checkpoint = torchvision_layout_state_dict(networks.ResNetEncoder(18), 18)
     path = tmp_path / "resnet18.pth"

@@ -168,10 +168,14 @@ def load_state_dict_checked(module: nn.Module, state_dict: Mapping[str, torch.Te
     """Loads ``state_dict`` into ``module``, raising ``ValueError`` on any name or shape mismatch.
 
     Keys of ``module`` matching the regular expression ``optional`` may be absent (they keep their
-    initial values, e.g. the ASA attention that ImageNet checkpoints lack).
+    initial values, e.g. the ASA attention that ImageNet checkpoints lack), and so may BatchNorm's
+    ``num_batches_tracked`` counters, which torchvision's published checkpoints do not store.
     """
     own = module.state_dict()
-    missing = [name for name in own if name not in state_dict and not re.search(optional, name)]
+    missing = [
+        name for name in own
+        if name not in state_dict and not re.search(optional, name) and not name.endswith(".num_batches_tracked")
+    ]
     unexpected = [name for name in state_dict if name not in own]
     if missing or unexpected:
         raise ValueError(
