@@ -117,3 +117,22 @@ def test_bad_pairs_raise(motion_net, target_shape, source_shape, message):
         motion_net(target, source)
     with pytest.raises(ValueError, match=message):
         motion_net.ego_motion(target, source)
+
+
+def test_zero_residual_warp_equals_rigid_warp(motion_net, image_pair):
+    from asanet.ops import inverse_warp
+
+    target, source = image_pair
+    with torch.no_grad():
+        src_T_tgt, _, residuals = motion_net.eval()(target, source)
+    # A pose large enough to move pixels, composed with the network's (small) ego-motion.
+    offset = networks.pose_vector_to_matrix(torch.tensor([[0.01, -0.02, 0.005, 0.3, -0.1, 0.2]]))
+    src_T_tgt = offset @ src_T_tgt
+    depth = torch.full((2, 1, HEIGHT, WIDTH), 5.0)
+    K = torch.tensor([[50.0, 0.0, WIDTH / 2 - 0.5], [0.0, 50.0, HEIGHT / 2 - 0.5], [0.0, 0.0, 1.0]])
+    per_pixel = networks.motion_field_src_T_tgt(residuals[2], src_T_tgt, image_size=(HEIGHT, WIDTH))
+    rigid = inverse_warp(source, depth, K, src_T_tgt)
+    field = inverse_warp(source, depth, K, per_pixel)
+    torch.testing.assert_close(field.coords, rigid.coords, rtol=1e-5, atol=1e-4)
+    torch.testing.assert_close(field.warped, rigid.warped, rtol=1e-5, atol=1e-4)
+    assert bool((rigid.coords[:, 0] - torch.arange(WIDTH).float()).abs().max() > 1.0)
