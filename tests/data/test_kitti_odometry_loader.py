@@ -75,3 +75,20 @@ def test_data_loader_batches_snippets(kitti_odometry):
     assert batch["image"].shape == (3, 3, 16, 40)
     assert batch["K"].shape == (3, 3, 3)
     assert batch["next_T_tgt"].shape == (3, 4, 4)
+
+
+def test_resized_frame_cache_returns_the_same_snippets_without_decoding(kitti_odometry, tmp_path, monkeypatch):
+    cache = tmp_path / "cache"
+    plain = KittiOdometryDataset(kitti_odometry, size=(40, 16))[0]
+    cached = KittiOdometryDataset(kitti_odometry, size=(40, 16), cache_dir=cache)
+    first = cached[0]
+    assert len(list(cache.glob("*.npz"))) == 3 and not list(cache.glob("*.tmp"))
+
+    def no_decoding(path):
+        raise AssertionError(f"decoded {path} although it is cached")
+
+    monkeypatch.setattr("asanet.data.images.read_image", no_decoding)
+    second = cached[0]
+    for key in ("image_prev", "image", "image_next", "K"):
+        torch.testing.assert_close(first[key], plain[key])
+        torch.testing.assert_close(second[key], plain[key])

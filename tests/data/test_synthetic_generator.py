@@ -142,7 +142,7 @@ def test_noise_is_deterministic_filtered_and_not_periodic():
 def test_synth_command_and_config_errors(tmp_path, capsys):
     out = tmp_path / "cli"
     assert main(["synth", "--out", str(out), "--sequences", "1", "--frames", "3", "--size", "40x16",
-                 "--movers", "1", "--seed", "4"]) == 0
+                 "--movers", "1", "--seed", "4", "--workers", "1"]) == 0
     assert (out / "sequences/00/image_2/000002.png").is_file()
     assert read_image(out / "sequences/00/image_2/000002.png").shape == (16, 40, 3)
     assert main(["synth", "--out", str(out), "--frames", "2"]) == 1
@@ -151,3 +151,20 @@ def test_synth_command_and_config_errors(tmp_path, capsys):
         main(["synth", "--out", str(out), "--size", "40by16"])
     with pytest.raises(TypeError, match="seed"):
         SyntheticConfig(seed=1.5)
+
+
+def test_supersampling_changes_colour_only():
+    config = SyntheticConfig(sequences=1, frames=3, width=64, height=24, movers=3, seed=11)
+    single = SyntheticSequence(config, 0).render(1)
+    multi = SyntheticSequence(replace(config, supersample=2), 0).render(1)
+    np.testing.assert_array_equal(multi.depth, single.depth)  # ground truth: pixel centres
+    np.testing.assert_array_equal(multi.dynamic_mask, single.dynamic_mask)
+    difference = np.abs(multi.image - single.image)
+    assert 0.0 < difference.mean() < 0.05
+
+
+def test_long_streets_never_wrap_around_the_ring():
+    for seed in range(4):
+        sequence = SyntheticSequence(SyntheticConfig(frames=3000, seed=seed), 0)
+        travelled = float(sequence.path.arc_length[-1])
+        assert abs(sequence.layout.road.curvature) * (travelled + 300.0) <= np.pi

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -71,7 +72,8 @@ def register(subparsers) -> None:
     synth.add_argument("--movers", type=int, default=4, help="moving cars per sequence (default 4)")
     synth.add_argument("--seed", type=int, default=0, help="random seed (default 0); same seed, same files")
     synth.add_argument("--supersample", type=int, default=1, help="colour rays per pixel per axis (default 1)")
-    synth.add_argument("--workers", type=int, default=1, help="rendering processes (default 1)")
+    workers = min(2, os.cpu_count() or 1)
+    synth.add_argument("--workers", type=int, default=workers, help=f"rendering processes (default {workers})")
     synth.set_defaults(run=run_synth)
 
     export = subparsers.add_parser(
