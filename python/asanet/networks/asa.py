@@ -95,14 +95,14 @@ class ASABlock(nn.Module):
             static_part = 2.0 * mask * residual
             dynamic_part = 2.0 * residual - static_part
             outputs = torch.cat([shortcut + static_part, shortcut + dynamic_part], dim=0)
-            return torch.relu(outputs), torch.cat([mask, mask], dim=0)
+            return outputs.relu_(), torch.cat([mask, mask], dim=0)
         if paths.shape[0] % 2:
             raise ValueError(f"paths must stack the static and dynamic batches (even size), got {tuple(paths.shape)}")
         batch = paths.shape[0] // 2
         weighted = mask * residual  # U_{i->S}
         static_part = weighted[:batch] + weighted[batch:]  # U_{S->S} + U_{D->S}
         dynamic_part = residual[:batch] + residual[batch:] - static_part  # U_{S->D} + U_{D->D}
-        return torch.relu(shortcut + torch.cat([static_part, dynamic_part], dim=0)), mask
+        return (shortcut + torch.cat([static_part, dynamic_part], dim=0)).relu_(), mask
 
 
 class ASANetEncoder(nn.Module):
