@@ -15,9 +15,8 @@ import torch
 from torch import nn
 from torch.nn.utils.fusion import fuse_conv_bn_eval
 
-from .resnet import BasicBlock, Bottleneck
 from .asa import ASANetEncoder
-from .resnet import ResNetEncoder
+from .resnet import BasicBlock, Bottleneck, ResNetEncoder
 
 #: ``(conv, bn)`` attribute pairs of the modules whose forward applies ``bn(conv(x))``.
 _CONV_BN_PAIRS = {
