@@ -246,6 +246,7 @@ class FrameRenderer:
             arc = s * (1.0 - road.curvature * side * FACADE_OFFSET)  # arc length along the wall
             colour[facade] = shader.facade(index, arc, -points[:, 1], footprint, across) * shader.lighting(normal)[:, None]
 
+        car_parts = []
         for number, window in hits.bounds.items():
             mine = surface[window] == FIRST_OBJECT + number
             if not np.any(mine):
@@ -253,6 +254,8 @@ class FrameRenderer:
             instance = instances[number]
             d, t = rays[window][mine], depth[window][mine]
             points = origin + t[:, None] * d
+            rows, columns = np.nonzero(mine)
+            pixels = (rows + window[0].start, columns + window[1].start)
             if instance.pole is not None:
                 radial = points - instance.pose.translation
                 radial[:, 1] = 0.0
@@ -260,13 +263,23 @@ class FrameRenderer:
                 around = np.arctan2(normal[:, 0], normal[:, 2]) * instance.pole.radius
                 footprint = self._footprint(t, d, normal)
                 shaded = shader.pole(around, -points[:, 1], footprint, instance.pole.salt)
+                colour[pixels] = shaded * shader.lighting(normal)[:, None]
             else:
-                shaded, normal = self._shade_car(instance, origin, d, t, points)
-            colour_window = colour[window]
-            colour_window[mine] = shaded * shader.lighting(normal)[:, None]
+                car_parts.append((pixels, instance.car) + self._car_faces(instance, origin, d, t, points))
+        if car_parts:
+            shapes = [part[1] for part in car_parts]
+            car = np.concatenate([np.full(len(part[2]), k) for k, part in enumerate(car_parts)])
+            local, axis, sign, cabin, normal, footprint = (
+                np.concatenate([part[i] for part in car_parts]) for i in range(2, 8)
+            )
+            shaded = shader.cars(shapes, car, local, axis, sign, cabin, footprint)
+            rows = np.concatenate([part[0][0] for part in car_parts])
+            columns = np.concatenate([part[0][1] for part in car_parts])
+            colour[rows, columns] = shaded * shader.lighting(normal)[:, None]
         return colour
 
-    def _shade_car(self, instance: _Instance, origin, d, t, points):
+    def _car_faces(self, instance: _Instance, origin, d, t, points):
+        """Car-frame hit points, the face hit (axis, sign), cabin flags, scene normals, footprints."""
         rotation = instance.pose.rotation
         local = (points - instance.pose.translation) @ rotation
         _, cabin = self._instance_hit(instance, origin, d)
@@ -274,15 +287,13 @@ class FrameRenderer:
         box_min = np.where(cabin[:, None], boxes[1, 0], boxes[0, 0])
         box_max = np.where(cabin[:, None], boxes[1, 1], boxes[0, 1])
         to_min, to_max = np.abs(local - box_min), np.abs(local - box_max)
-        gap = np.minimum(to_min, to_max)
-        axis = np.argmin(gap, axis=1)
+        axis = np.argmin(np.minimum(to_min, to_max), axis=1)
         rows = np.arange(len(axis))
         sign = np.where(to_max[rows, axis] < to_min[rows, axis], 1.0, -1.0)
         local_normal = np.zeros_like(local)
         local_normal[rows, axis] = sign
         normal = local_normal @ rotation.T
-        footprint = self._footprint(t, d, normal)
-        return self.shader.car(instance.car, local, axis, sign, cabin, footprint), normal
+        return local, axis, sign, cabin, normal, self._footprint(t, d, normal)
 
     # -- public --------------------------------------------------------------------------------
 

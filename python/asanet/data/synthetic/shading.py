@@ -151,9 +151,10 @@ class StreetShader:
         value = value * (0.6 + 0.4 * smoothstep(0.0, 0.4, height))
         return np.clip(value[:, None] * np.array([0.95, 1.0, 0.97], np.float32), 0.0, 1.0)
 
-    def car(
+    def cars(
         self,
-        shape: CarShape,
+        shapes: list[CarShape],
+        car: np.ndarray,
         local: np.ndarray,
         axis: np.ndarray,
         sign: np.ndarray,
@@ -162,22 +163,32 @@ class StreetShader:
     ) -> np.ndarray:
         """Car paint with dirt and reflections, tyres on the sides, lights, glass on the cabin.
 
+        All visible cars are shaded in one call; each car's texture is a different window of the
+        same noise fields (offset by its salt).
+
         Args:
+            shapes: the cars' shapes.
+            car: ``(N,)`` index into ``shapes`` per sample.
             local: ``(N, 3)`` hit points in the car frame (x right, y down, z forward, metres).
             axis, sign: ``(N,)`` the face hit: normal along car axis ``axis`` with sign ``sign``.
             is_cabin: ``(N,)`` True for the cabin box.
         """
         noise = self.noise
+        body_colour = np.array([shape.colour for shape in shapes], np.float32)[car]
+        length = np.array([shape.length for shape in shapes])[car]
+        width = np.array([shape.width for shape in shapes])[car]
+        body_height = np.array([shape.body_height for shape in shapes])[car]
+        offset = np.array([float(shape.salt % 4096) * 53.0 for shape in shapes])[car]
         x, y, z = local[:, 0], local[:, 1], local[:, 2]
         # Face coordinates: along the face's horizontal direction, then y (or z on the roof).
-        face_a = np.where(axis == 0, z, x) + 7.0 * axis + 3.0 * sign
+        face_a = np.where(axis == 0, z, x) + 7.0 * axis + 3.0 * sign + offset
         face_b = np.where(axis == 1, z, y)
-        paint = 0.92 + 0.10 * noise.fbm(face_a, face_b, shape.salt, 1.2, 0.006, footprint)
-        reflection = 0.18 * smoothstep(0.2, 1.2, noise.fbm(face_a, face_b, shape.salt + 1, 2.5, 0.2, footprint, stretch=3.0))
-        colour = np.asarray(shape.colour, np.float32) * paint[:, None] + reflection[:, None]
+        paint = 0.92 + 0.10 * noise.fbm(face_a, face_b, 51, 1.2, 0.006, footprint)
+        reflection = 0.18 * smoothstep(0.2, 1.2, noise.fbm(face_a, face_b, 52, 2.5, 0.2, footprint, stretch=3.0))
+        colour = body_colour * paint[:, None] + reflection[:, None]
 
         side = (axis == 0) & ~is_cabin
-        wheel_z = 0.34 * shape.length
+        wheel_z = 0.34 * length
         radius = 0.33
         distance = np.minimum(np.hypot(z - wheel_z, y + radius), np.hypot(z + wheel_z, y + radius))
         tyre = (filtered_band(distance, 0.0, radius, footprint) * side).astype(np.float32)
@@ -185,8 +196,8 @@ class StreetShader:
         colour = _mix(colour, TYRE_COLOUR * (1.0 + 4.0 * hub)[:, None], tyre)
 
         ends = (axis == 2) & ~is_cabin
-        lamp_y = filtered_band(y, -0.72 * shape.body_height, 0.08, footprint)
-        lamp_x = filtered_band(np.abs(x), 0.36 * shape.width, 0.11, footprint)
+        lamp_y = filtered_band(y, -0.72 * body_height, 0.08, footprint)
+        lamp_x = filtered_band(np.abs(x), 0.36 * width, 0.11, footprint)
         lamp = (lamp_y * lamp_x * ends).astype(np.float32)
         lamp_colour = np.where((sign > 0)[:, None], np.array([0.95, 0.93, 0.8], np.float32),
                                np.array([0.75, 0.06, 0.05], np.float32))
@@ -194,7 +205,7 @@ class StreetShader:
 
         glazed = np.flatnonzero(is_cabin & (axis != 1))
         if glazed.size:
-            reflection = noise.fbm(face_a[glazed], face_b[glazed], shape.salt + 2, 1.0, 0.03, footprint[glazed])
+            reflection = noise.fbm(face_a[glazed], face_b[glazed], 53, 1.0, 0.03, footprint[glazed])
             colour[glazed] = GLASS_COLOUR * (1.0 + 1.2 * np.clip(reflection, -0.8, 2.0))[:, None]
         return np.clip(colour, 0.0, 1.0).astype(np.float32)
 
