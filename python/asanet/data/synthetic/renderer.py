@@ -111,7 +111,10 @@ class FrameRenderer:
         """Poles, parked and moving cars that may be visible at ``frame``."""
         camera_s = float(self.path.arc_length[frame])
         road = self.layout.road
-        near = lambda s: (s > camera_s - 15.0) & (s < camera_s + MAX_OBJECT_DISTANCE)  # noqa: E731
+
+        def near(s: np.ndarray) -> np.ndarray:
+            return (s > camera_s - 15.0) & (s < camera_s + MAX_OBJECT_DISTANCE)
+
         result = []
         for index in np.flatnonzero(near(self._pole_s)):
             pole = self.layout.poles[index]

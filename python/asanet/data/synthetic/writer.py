@@ -12,7 +12,8 @@ Layout under ``out``::
     poses/NN.txt                          w_T_ci per frame, world = first camera (SPEC §2)
 
 Every file is written atomically. Frames are pure functions of (config, sequence, frame), so
-the files are identical for the same seed whatever the number of worker processes.
+the files are identical for the same seed whatever the number of worker processes (on the same
+numpy/OpenCV build: their interpolation and PNG encoding define the last bit).
 """
 
 from __future__ import annotations
