@@ -8,22 +8,11 @@
 #include <ATen/Version.h>
 #include <torch/library.h>
 
+#include "common/cpu_dispatch.h"
 #include "cpu/vectorized/ssim_kernels.h"
 
 namespace asanet::cpu {
 namespace {
-
-#ifdef ASANET_HAVE_AVX2_UNIT
-bool cpu_runs_avx2_kernels() {
-  __builtin_cpu_init();
-  if (!__builtin_cpu_supports("avx2") || !__builtin_cpu_supports("fma")) {
-    return false;
-  }
-  // ATen's own choice, which honours ATEN_CPU_CAPABILITY=default (handy to compare builds).
-  const std::string capability = at::get_cpu_capability();
-  return capability == "AVX2" || capability == "AVX512";
-}
-#endif
 
 SsimKernels select_ssim_kernels() {
 #ifdef ASANET_HAVE_AVX2_UNIT

@@ -1,0 +1,372 @@
+// inverse_warp on the CPU (SPEC §3.1, paper eq. 1-2): forward and hand-written backward.
+//
+// Per target pixel p = (u, v, 1):  X = depth(p) K^-1 p,  X' = R(p) X + t(p),
+// z = max(X'_z, 1e-3),  (u', v') = (K X')_xy / z,  warped = bilinear(src, u', v').
+//
+// Each image row is processed in two steps: the projection of the whole row, a branch-free loop
+// over structure-of-arrays buffers that the compiler vectorises, then the bilinear taps pixel by
+// pixel. Built once per CPU capability (see inverse_warp_kernels.h); everything lives in the
+// namespace named by CPU_CAPABILITY.
+//
+// Deterministic by construction: the forward writes every output element from one thread; the
+// backward runs one task per batch element (the scatter into grad_src may reach any row of its
+// image) visiting pixels in order, and a global pose's gradient is summed per row in double
+// precision, then the row sums in row order. Nothing depends on the thread count.
+#include "inverse_warp_kernels.h"
+
+#include <ATen/Dispatch.h>
+#include <ATen/Parallel.h>
+
+#include <algorithm>
+#include <limits>
+#include <type_traits>
+#include <vector>
+
+#include "common/bilinear.h"
+
+namespace asanet::cpu {
+namespace CPU_CAPABILITY {
+namespace {
+
+constexpr double kMinDepth = 1e-3;
+
+template <typename scalar_t>
+struct Camera {
+  scalar_t k[9];
+  scalar_t k_inv[9];
+};
+
+template <typename scalar_t>
+std::vector<Camera<scalar_t>> load_cameras(const at::Tensor& camera) {
+  const double* values = camera.const_data_ptr<double>();
+  std::vector<Camera<scalar_t>> cameras(camera.size(0));
+  for (size_t b = 0; b < cameras.size(); ++b) {
+    for (int i = 0; i < 9; ++i) {
+      cameras[b].k[i] = static_cast<scalar_t>(values[b * 18 + i]);
+      cameras[b].k_inv[i] = static_cast<scalar_t>(values[b * 18 + 9 + i]);
+    }
+  }
+  return cameras;
+}
+
+struct Shape {
+  int64_t batch, channels, height, width;
+  bool per_pixel_pose;
+  int64_t plane() const { return height * width; }
+};
+
+Shape shape_of(const at::Tensor& src, const at::Tensor& src_T_tgt) {
+  return {src.size(0), src.size(1), src.size(2), src.size(3), src_T_tgt.dim() == 5};
+}
+
+// K^-1 (u, v, 1) = step * u + base(v) along a row.
+template <typename scalar_t>
+struct RowRays {
+  scalar_t base[3];
+  scalar_t step[3];
+  RowRays(const Camera<scalar_t>& camera, int64_t v) {
+    const scalar_t pv = static_cast<scalar_t>(v);
+    for (int i = 0; i < 3; ++i) {
+      base[i] = camera.k_inv[3 * i + 1] * pv + camera.k_inv[3 * i + 2];
+      step[i] = camera.k_inv[3 * i];
+    }
+  }
+};
+
+// Projects one row of target pixels into the source camera: (u', v'), clamped and unclamped z.
+// `pose` is the row's first per-pixel pose (12 values a pixel) or the global pose.
+template <typename scalar_t, bool kPerPixelPose>
+void project_row(const Camera<scalar_t>& camera, const RowRays<scalar_t>& rays, const scalar_t* pose,
+                 const scalar_t* depth, int64_t width, scalar_t* u_src, scalar_t* v_src, scalar_t* z_clamped,
+                 scalar_t* z_unclamped) {
+  const scalar_t* k = camera.k;
+  const scalar_t min_depth = static_cast<scalar_t>(kMinDepth);
+  for (int64_t u = 0; u < width; ++u) {
+    const scalar_t* T = kPerPixelPose ? pose + 12 * u : pose;
+    const scalar_t pu = static_cast<scalar_t>(u), d = depth[u];
+    const scalar_t x = d * (rays.step[0] * pu + rays.base[0]);
+    const scalar_t y = d * (rays.step[1] * pu + rays.base[1]);
+    const scalar_t z = d * (rays.step[2] * pu + rays.base[2]);
+    const scalar_t xs = T[0] * x + T[1] * y + T[2] * z + T[3];
+    const scalar_t ys = T[4] * x + T[5] * y + T[6] * z + T[7];
+    const scalar_t zs = T[8] * x + T[9] * y + T[10] * z + T[11];
+    // NaN stays NaN: the comparison is false.
+    const scalar_t zc = zs < min_depth ? min_depth : zs;
+    u_src[u] = (k[0] * xs + k[1] * ys + k[2] * zs) / zc;
+    v_src[u] = (k[3] * xs + k[4] * ys + k[5] * zs) / zc;
+    z_clamped[u] = zc;
+    z_unclamped[u] = zs;
+  }
+}
+
+template <typename scalar_t>
+void project_row(bool per_pixel_pose, const Camera<scalar_t>& camera, const RowRays<scalar_t>& rays,
+                 const scalar_t* pose, const scalar_t* depth, int64_t width, scalar_t* u_src, scalar_t* v_src,
+                 scalar_t* z_clamped, scalar_t* z_unclamped) {
+  if (per_pixel_pose) {
+    project_row<scalar_t, true>(camera, rays, pose, depth, width, u_src, v_src, z_clamped, z_unclamped);
+  } else {
+    project_row<scalar_t, false>(camera, rays, pose, depth, width, u_src, v_src, z_clamped, z_unclamped);
+  }
+}
+
+// The four taps of one sample, with their flat indices and weights.
+template <typename scalar_t>
+struct TapSet {
+  bool finite;
+  scalar_t wx1, wy1;
+  int64_t i00, i01, i10, i11;
+  bool t00, t01, t10, t11;  // which taps are inside the image
+  scalar_t w00, w01, w10, w11;
+  bool all_inside() const { return finite && t00 && t11; }
+
+  TapSet(const RowTaps<scalar_t>& row, int64_t u, int64_t width, int64_t height)
+      : finite(row.finite[u] != 0), wx1(row.wx1[u]), wy1(row.wy1[u]) {
+    const int64_t x0 = row.x0[u], y0 = row.y0[u];
+    const bool in_x0 = inside(x0, width), in_x1 = inside(x0 + 1, width);
+    const bool in_y0 = inside(y0, height), in_y1 = inside(y0 + 1, height);
+    t00 = in_y0 && in_x0;
+    t01 = in_y0 && in_x1;
+    t10 = in_y1 && in_x0;
+    t11 = in_y1 && in_x1;
+    i00 = y0 * width + x0;
+    i01 = i00 + 1;
+    i10 = i00 + width;
+    i11 = i10 + 1;
+    w00 = (1 - wx1) * (1 - wy1);
+    w01 = wx1 * (1 - wy1);
+    w10 = (1 - wx1) * wy1;
+    w11 = wx1 * wy1;
+  }
+};
+
+template <typename scalar_t>
+void forward_kernel(const at::Tensor& src, const at::Tensor& depth, const at::Tensor& camera,
+                    const at::Tensor& src_T_tgt, bool border, const at::Tensor& warped, const at::Tensor& coords,
+                    const at::Tensor& z_out, const at::Tensor& valid) {
+  const Shape s = shape_of(src, src_T_tgt);
+  const auto cameras = load_cameras<scalar_t>(camera);
+  const scalar_t* src_ptr = src.const_data_ptr<scalar_t>();
+  const scalar_t* depth_ptr = depth.const_data_ptr<scalar_t>();
+  const scalar_t* pose_ptr = src_T_tgt.const_data_ptr<scalar_t>();
+  scalar_t* warped_ptr = warped.mutable_data_ptr<scalar_t>();
+  scalar_t* coords_ptr = coords.mutable_data_ptr<scalar_t>();
+  scalar_t* z_ptr = z_out.mutable_data_ptr<scalar_t>();
+  scalar_t* valid_ptr = valid.mutable_data_ptr<scalar_t>();
+  const int64_t plane = s.plane();
+  const scalar_t max_u = static_cast<scalar_t>(s.width - 1), max_v = static_cast<scalar_t>(s.height - 1);
+  const scalar_t min_depth = static_cast<scalar_t>(kMinDepth);
+  const scalar_t nan = std::numeric_limits<scalar_t>::quiet_NaN();
+
+  at::parallel_for(0, s.batch * s.height, 1, [&](int64_t row_begin, int64_t row_end) {
+    std::vector<scalar_t> z_unclamped(s.width);
+    RowTaps<scalar_t> row_taps(s.width);
+    for (int64_t row = row_begin; row < row_end; ++row) {
+      const int64_t b = row / s.height, v = row % s.height, first = v * s.width;
+      const scalar_t* pose = s.per_pixel_pose ? pose_ptr + (b * plane + first) * 12 : pose_ptr + b * 12;
+      scalar_t* u_src = coords_ptr + (b * 2) * plane + first;
+      scalar_t* v_src = coords_ptr + (b * 2 + 1) * plane + first;
+      scalar_t* z_row = z_ptr + b * plane + first;
+      scalar_t* valid_row = valid_ptr + b * plane + first;
+      project_row(s.per_pixel_pose, cameras[b], RowRays<scalar_t>(cameras[b], v), pose, depth_ptr + b * plane + first,
+                  s.width, u_src, v_src, z_row, z_unclamped.data());
+      for (int64_t u = 0; u < s.width; ++u) {
+        valid_row[u] = static_cast<scalar_t>((z_unclamped[u] > min_depth) & (u_src[u] >= 0) & (u_src[u] <= max_u) &
+                                             (v_src[u] >= 0) & (v_src[u] <= max_v));
+      }
+      compute_row_taps(u_src, v_src, s.width, s.width, s.height, border, row_taps);
+      for (int64_t u = 0; u < s.width; ++u) {
+        const TapSet<scalar_t> t(row_taps, u, s.width, s.height);
+        const scalar_t* image = src_ptr + b * s.channels * plane;
+        scalar_t* out = warped_ptr + b * s.channels * plane + first + u;
+        if (t.all_inside()) {
+          for (int64_t c = 0; c < s.channels; ++c) {
+            const scalar_t* channel = image + c * plane;
+            out[c * plane] = t.w00 * channel[t.i00] + t.w01 * channel[t.i01] + t.w10 * channel[t.i10] +
+                             t.w11 * channel[t.i11];
+          }
+          continue;
+        }
+        for (int64_t c = 0; c < s.channels; ++c) {
+          const scalar_t* channel = image + c * plane;
+          scalar_t value = t.finite ? scalar_t(0) : nan;
+          if (t.t00) value += t.w00 * channel[t.i00];
+          if (t.t01) value += t.w01 * channel[t.i01];
+          if (t.t10) value += t.w10 * channel[t.i10];
+          if (t.t11) value += t.w11 * channel[t.i11];
+          out[c * plane] = value;
+        }
+      }
+    }
+  });
+}
+
+template <typename scalar_t>
+void backward_kernel(const at::Tensor& grad_warped, const at::Tensor& grad_coords, const at::Tensor& grad_z,
+                     const at::Tensor& src, const at::Tensor& depth, const at::Tensor& camera,
+                     const at::Tensor& src_T_tgt, bool border, const at::Tensor& grad_src,
+                     const at::Tensor& grad_depth, const at::Tensor& grad_pose) {
+  const Shape s = shape_of(src, src_T_tgt);
+  const auto cameras = load_cameras<scalar_t>(camera);
+  const int64_t plane = s.plane();
+  const scalar_t* src_ptr = src.const_data_ptr<scalar_t>();
+  const scalar_t* depth_ptr = depth.const_data_ptr<scalar_t>();
+  const scalar_t* pose_ptr = src_T_tgt.const_data_ptr<scalar_t>();
+  const scalar_t* gw_ptr = grad_warped.const_data_ptr<scalar_t>();
+  const scalar_t* gc_ptr = grad_coords.const_data_ptr<scalar_t>();
+  const scalar_t* gz_ptr = grad_z.const_data_ptr<scalar_t>();
+  const bool need_src = grad_src.defined(), need_depth = grad_depth.defined(), need_pose = grad_pose.defined();
+  const bool need_geometry = need_depth || need_pose;
+  const bool global_pose = need_pose && !s.per_pixel_pose;
+  scalar_t* grad_src_ptr = need_src ? grad_src.mutable_data_ptr<scalar_t>() : nullptr;
+  scalar_t* grad_depth_ptr = need_depth ? grad_depth.mutable_data_ptr<scalar_t>() : nullptr;
+  scalar_t* grad_pose_ptr = need_pose ? grad_pose.mutable_data_ptr<scalar_t>() : nullptr;
+  const scalar_t min_depth = static_cast<scalar_t>(kMinDepth);
+  const scalar_t nan = std::numeric_limits<scalar_t>::quiet_NaN();
+  std::vector<double> row_sums(global_pose ? s.batch * s.height * 12 : 0, 0.0);
+
+  at::parallel_for(0, s.batch, 1, [&](int64_t batch_begin, int64_t batch_end) {
+    std::vector<scalar_t> buffers(6 * s.width);
+    scalar_t* u_src = buffers.data();
+    scalar_t* v_src = u_src + s.width;
+    scalar_t* z_clamped = v_src + s.width;
+    scalar_t* z_unclamped = z_clamped + s.width;
+    scalar_t* grad_u = z_unclamped + s.width;
+    scalar_t* grad_v = grad_u + s.width;
+    RowTaps<scalar_t> row_taps(s.width);
+    for (int64_t b = batch_begin; b < batch_end; ++b) {
+      const Camera<scalar_t>& cam = cameras[b];
+      const scalar_t* image = src_ptr + b * s.channels * plane;
+      const scalar_t* grad_image = gw_ptr + b * s.channels * plane;
+      scalar_t* grad_image_out = need_src ? grad_src_ptr + b * s.channels * plane : nullptr;
+      if (need_src) std::fill(grad_image_out, grad_image_out + s.channels * plane, scalar_t(0));
+      for (int64_t v = 0; v < s.height; ++v) {
+        const int64_t first = v * s.width;
+        const RowRays<scalar_t> rays(cam, v);
+        const scalar_t* pose = s.per_pixel_pose ? pose_ptr + (b * plane + first) * 12 : pose_ptr + b * 12;
+        const scalar_t* depth_row = depth_ptr + b * plane + first;
+        project_row(s.per_pixel_pose, cam, rays, pose, depth_row, s.width, u_src, v_src, z_clamped, z_unclamped);
+
+        // Bilinear taps: scatter into the source and d(loss)/d(u', v') from the sample.
+        compute_row_taps(u_src, v_src, s.width, s.width, s.height, border, row_taps);
+        for (int64_t u = 0; u < s.width; ++u) {
+          const TapSet<scalar_t> t(row_taps, u, s.width, s.height);
+          scalar_t gu = 0, gv = 0;
+          const auto channel_loop = [&](auto all_inside) {
+            constexpr bool kAllInside = decltype(all_inside)::value;
+            for (int64_t c = 0; c < s.channels; ++c) {
+              const scalar_t grad = grad_image[c * plane + first + u];
+              if (need_src) {
+                scalar_t* out = grad_image_out + c * plane;
+                if (kAllInside || t.t00) out[t.i00] += grad * t.w00;
+                if (kAllInside || t.t01) out[t.i01] += grad * t.w01;
+                if (kAllInside || t.t10) out[t.i10] += grad * t.w10;
+                if (kAllInside || t.t11) out[t.i11] += grad * t.w11;
+              }
+              if (need_geometry) {
+                const scalar_t* channel = image + c * plane;
+                const scalar_t v00 = (kAllInside || t.t00) ? channel[t.i00] : scalar_t(0);
+                const scalar_t v01 = (kAllInside || t.t01) ? channel[t.i01] : scalar_t(0);
+                const scalar_t v10 = (kAllInside || t.t10) ? channel[t.i10] : scalar_t(0);
+                const scalar_t v11 = (kAllInside || t.t11) ? channel[t.i11] : scalar_t(0);
+                gu += grad * ((v01 - v00) * (1 - t.wy1) + (v11 - v10) * t.wy1);
+                gv += grad * ((v10 - v00) * (1 - t.wx1) + (v11 - v01) * t.wx1);
+              }
+            }
+          };
+          if (t.all_inside()) {
+            channel_loop(std::true_type{});
+          } else if (t.finite) {
+            channel_loop(std::false_type{});
+          }
+          grad_u[u] = t.finite ? gu * row_taps.dx[u] : nan;
+          grad_v[u] = t.finite ? gv * row_taps.dy[u] : nan;
+        }
+        if (!need_geometry) continue;
+
+        // Chain rule from (u', v') and z back to depth and pose:
+        // (u', v') = P_xy / z with P = K X', z = max(X'_z, 1e-3), X' = R X + t, X = depth K^-1 p.
+        const scalar_t* k = cam.k;
+        const scalar_t* gc_u = gc_ptr + (b * 2) * plane + first;
+        const scalar_t* gc_v = gc_ptr + (b * 2 + 1) * plane + first;
+        const scalar_t* gz_row = gz_ptr + b * plane + first;
+        double* row_sum = global_pose ? row_sums.data() + (b * s.height + v) * 12 : nullptr;
+        for (int64_t u = 0; u < s.width; ++u) {
+          const scalar_t gu = grad_u[u] + gc_u[u], gv = grad_v[u] + gc_v[u];
+          const scalar_t inv_z = scalar_t(1) / z_clamped[u];
+          const scalar_t grad_px = gu * inv_z, grad_py = gv * inv_z;
+          // torch.clamp passes the gradient where the input is >= the bound (a NaN z makes
+          // everything NaN through inv_z already).
+          const scalar_t grad_zc = z_unclamped[u] >= min_depth
+                                       ? gz_row[u] - (gu * u_src[u] + gv * v_src[u]) * inv_z
+                                       : scalar_t(0);
+          const scalar_t g0 = k[0] * grad_px + k[3] * grad_py;
+          const scalar_t g1 = k[1] * grad_px + k[4] * grad_py;
+          const scalar_t g2 = k[2] * grad_px + k[5] * grad_py + grad_zc;
+          const scalar_t pu = static_cast<scalar_t>(u), d = depth_row[u];
+          const scalar_t ray0 = rays.step[0] * pu + rays.base[0];
+          const scalar_t ray1 = rays.step[1] * pu + rays.base[1];
+          const scalar_t ray2 = rays.step[2] * pu + rays.base[2];
+          const scalar_t* T = s.per_pixel_pose ? pose + 12 * u : pose;
+          if (need_depth) {
+            // d/d(depth) = (R^T g) . K^-1 p
+            grad_depth_ptr[b * plane + first + u] = (T[0] * g0 + T[4] * g1 + T[8] * g2) * ray0 +
+                                                    (T[1] * g0 + T[5] * g1 + T[9] * g2) * ray1 +
+                                                    (T[2] * g0 + T[6] * g1 + T[10] * g2) * ray2;
+          }
+          if (!need_pose) continue;
+          const scalar_t point[3] = {d * ray0, d * ray1, d * ray2};
+          const scalar_t grad_point_src[3] = {g0, g1, g2};
+          if (s.per_pixel_pose) {
+            scalar_t* out = grad_pose_ptr + (b * plane + first + u) * 12;
+            for (int i = 0; i < 3; ++i) {
+              for (int j = 0; j < 3; ++j) out[4 * i + j] = grad_point_src[i] * point[j];
+              out[4 * i + 3] = grad_point_src[i];
+            }
+          } else {
+            for (int i = 0; i < 3; ++i) {
+              for (int j = 0; j < 3; ++j) row_sum[4 * i + j] += static_cast<double>(grad_point_src[i] * point[j]);
+              row_sum[4 * i + 3] += static_cast<double>(grad_point_src[i]);
+            }
+          }
+        }
+      }
+    }
+  });
+
+  if (global_pose) {
+    for (int64_t b = 0; b < s.batch; ++b) {
+      double total[12] = {0};
+      for (int64_t v = 0; v < s.height; ++v) {
+        const double* row_sum = row_sums.data() + (b * s.height + v) * 12;
+        for (int i = 0; i < 12; ++i) total[i] += row_sum[i];
+      }
+      for (int i = 0; i < 12; ++i) grad_pose_ptr[b * 12 + i] = static_cast<scalar_t>(total[i]);
+    }
+  }
+}
+
+void warp_forward(const at::Tensor& src, const at::Tensor& depth, const at::Tensor& camera,
+                  const at::Tensor& src_T_tgt, bool border, const at::Tensor& warped, const at::Tensor& coords,
+                  const at::Tensor& z, const at::Tensor& valid) {
+  AT_DISPATCH_FLOATING_TYPES(src.scalar_type(), "asanet::inverse_warp", [&] {
+    forward_kernel<scalar_t>(src, depth, camera, src_T_tgt, border, warped, coords, z, valid);
+  });
+}
+
+void warp_backward(const at::Tensor& grad_warped, const at::Tensor& grad_coords, const at::Tensor& grad_z,
+                   const at::Tensor& src, const at::Tensor& depth, const at::Tensor& camera,
+                   const at::Tensor& src_T_tgt, bool border, const at::Tensor& grad_src,
+                   const at::Tensor& grad_depth, const at::Tensor& grad_src_T_tgt) {
+  AT_DISPATCH_FLOATING_TYPES(src.scalar_type(), "asanet::inverse_warp_backward", [&] {
+    backward_kernel<scalar_t>(grad_warped, grad_coords, grad_z, src, depth, camera, src_T_tgt, border, grad_src,
+                              grad_depth, grad_src_T_tgt);
+  });
+}
+
+}  // namespace
+
+WarpKernels warp_kernels() { return {&warp_forward, &warp_backward}; }
+
+}  // namespace CPU_CAPABILITY
+}  // namespace asanet::cpu
