@@ -168,3 +168,24 @@ def test_long_streets_never_wrap_around_the_ring():
         sequence = SyntheticSequence(SyntheticConfig(frames=3000, seed=seed), 0)
         travelled = float(sequence.path.arc_length[-1])
         assert abs(sequence.layout.road.curvature) * (travelled + 300.0) <= np.pi
+
+
+def test_movers_drive_on_their_own():
+    """Same-direction cars at another speed, oncoming cars, crossing cars through side streets."""
+    from asanet.data.synthetic.trajectory import mover_pose
+
+    sequence = SyntheticSequence(SyntheticConfig(frames=40, movers=3, seed=2), 0)
+    layout, path = sequence.layout, sequence.path
+    assert [m.kind for m in layout.movers] == ["same", "oncoming", "crossing"]
+    for mover in layout.movers:
+        positions = []
+        for frame in (10, 11):
+            pose = mover_pose(layout, mover, frame, float(path.arc_length[frame]))
+            assert pose is not None
+            positions.append(pose.translation)
+        step = np.linalg.norm(positions[1] - positions[0])
+        assert step == pytest.approx(abs(mover.speed), rel=0.03)  # speed is along the centreline
+        if mover.kind == "crossing":
+            s, _ = layout.road.to_road(positions[0][0], positions[0][2])
+            assert min(abs(s - gap) for gap in layout.side_streets) < 1e-6
+    assert abs(layout.movers[0].speed - 1.0) > 0.3  # not the camera's 1 m/frame
