@@ -1,15 +1,19 @@
 """Data throughput: synthetic generator frames/s and loader snippets/s.
 
-    PYTHONPATH=python .venv/bin/python benchmarks/bench_data.py [--frames 24] [--repeats 3] [--json out.json]
+    PYTHONPATH=python .venv/bin/python benchmarks/bench_data.py [--frames 48] [--repeats 3] [--json out.json]
 
 Generator: renders and writes ``--frames`` frames of one 640x192 sequence (PNG colour, depth and
 mask, atomically) with 1 and with 2 worker processes; target >= 10 frames/s on 2 cores. The
 2-worker run includes starting the processes, so the rate after the first chunk of frames
 (steady state) is printed too, as are the CPU milliseconds per frame of the 1-worker run (the
-machine may be shared). Loader: ``KittiOdometryDataset`` over the generated
-sequence at 640x192, snippets/s for direct decoding, for the resized-frame cache (warm), and
-through a ``DataLoader`` with 2 workers. Each number is the median of ``--repeats`` runs; ratios
-are against the 1-worker generator and the direct-decoding loader of the same run.
+machine may be shared).
+
+Loader: ``KittiOdometryDataset`` over the generated sequence at 640x192, snippets/s for direct
+decoding, for the resized-frame cache (warm), and through a ``DataLoader`` with 2 persistent
+workers (after a first epoch that starts them).
+
+Each number is the median of ``--repeats`` runs; ratios are against the 1-worker generator and
+the direct-decoding loader of the same run.
 """
 
 from __future__ import annotations
@@ -40,17 +44,14 @@ def read_all(dataset) -> None:
         dataset[index]
 
 
-def read_with_loader(dataset, workers: int) -> None:
-    import torch
-
-    loader = torch.utils.data.DataLoader(dataset, batch_size=4, num_workers=workers)
+def read_epoch(loader) -> None:
     for _ in loader:
         pass
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frames", type=int, default=24, help="frames per generator run (default 24)")
+    parser.add_argument("--frames", type=int, default=48, help="frames per generator run (default 48)")
     parser.add_argument("--repeats", type=int, default=3, help="runs per measurement (median; default 3)")
     parser.add_argument("--json", type=Path, help="also write the results here")
     args = parser.parse_args()
@@ -92,8 +93,11 @@ def main() -> int:
         cached = KittiOdometryDataset(root, size=(640, 192), cache_dir=Path(folder) / "cache")
         read_all(cached)  # warm the cache
         results["loader_snippets_per_s_cached"] = snippets / median_time(lambda: read_all(cached), args.repeats)
+        loader = torch.utils.data.DataLoader(direct, batch_size=4, num_workers=2, persistent_workers=True)
+        read_epoch(loader)  # start the workers
         results["loader_snippets_per_s_dataloader_2_workers"] = snippets / median_time(
-            lambda: read_with_loader(direct, 2), args.repeats)
+            lambda: read_epoch(loader), args.repeats)
+        del loader
         results["loader_ratio_cached_vs_direct"] = (
             results["loader_snippets_per_s_cached"] / results["loader_snippets_per_s_direct"]
         )
