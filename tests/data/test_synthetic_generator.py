@@ -172,20 +172,33 @@ def test_long_streets_never_wrap_around_the_ring():
 
 def test_movers_drive_on_their_own():
     """Same-direction cars at another speed, oncoming cars, crossing cars through side streets."""
-    from asanet.data.synthetic.trajectory import mover_pose
+    from asanet.data.synthetic.layout import FACADE_OFFSET
+    from asanet.data.synthetic.trajectory import CROSSING_CLEARANCE, mover_pose
 
-    sequence = SyntheticSequence(SyntheticConfig(frames=40, movers=3, seed=2), 0)
+    sequence = SyntheticSequence(SyntheticConfig(frames=400, movers=3, seed=2), 0)
     layout, path = sequence.layout, sequence.path
     assert [m.kind for m in layout.movers] == ["same", "oncoming", "crossing"]
-    for mover in layout.movers:
-        positions = []
-        for frame in (10, 11):
-            pose = mover_pose(layout, mover, frame, float(path.arc_length[frame]))
-            assert pose is not None
-            positions.append(pose.translation)
-        step = np.linalg.norm(positions[1] - positions[0])
-        assert step == pytest.approx(abs(mover.speed), rel=0.03)  # speed is along the centreline
-        if mover.kind == "crossing":
-            s, _ = layout.road.to_road(positions[0][0], positions[0][2])
-            assert min(abs(s - gap) for gap in layout.side_streets) < 1e-6
-    assert abs(layout.movers[0].speed - 1.0) > 0.3  # not the camera's 1 m/frame
+    same, oncoming, crossing = layout.movers
+    assert abs(same.speed - 1.0) > 0.3  # not the camera's 1 m/frame
+
+    def position(mover, frame):
+        pose = mover_pose(layout, mover, frame, float(path.arc_length[frame]))
+        return None if pose is None else pose.translation
+
+    for mover in (same, oncoming):
+        step = np.linalg.norm(position(mover, 11) - position(mover, 10))
+        assert step == pytest.approx(mover.speed, rel=0.03)  # speed is along the centreline
+    on_road = 0
+    for frame in range(len(path) - 1):
+        here, there = position(crossing, frame), position(crossing, frame + 1)
+        if here is None or there is None:
+            continue
+        s, lateral = layout.road.to_road(here[0], here[2], float(path.arc_length[frame]))
+        assert min(abs(s - gap) for gap in layout.side_streets) < 1e-6
+        if abs(lateral) < FACADE_OFFSET:  # on the road: moving, and never near the camera
+            on_road += 1
+            assert s - path.arc_length[frame] > CROSSING_CLEARANCE
+            camera_step = path.arc_length[frame + 1] - path.arc_length[frame]
+            step = np.linalg.norm(there - here)
+            assert step == pytest.approx(abs(crossing.speed) * camera_step, rel=1e-6)
+    assert on_road > 10

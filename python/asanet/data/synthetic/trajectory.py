@@ -19,10 +19,10 @@ from .road import Road, rotation_about_down
 CAMERA_HEIGHT = 1.65
 #: Moving cars live in this window of road length around the camera (metres, relative).
 MOVER_WINDOW = (-30.0, 110.0)
-#: A crossing car uses the first side street at least this far ahead of the camera (metres).
-CROSSING_LOOKAHEAD = 18.0
-#: Crossing cars cycle over this lateral range (metres).
-CROSSING_RANGE = (-40.0, 40.0)
+#: A crossing car has left the road when the camera is still this far from its side street (metres).
+CROSSING_CLEARANCE = 20.0
+#: Crossing cars drive between these lateral offsets (metres), hidden by the facades at both ends.
+CROSSING_RANGE = (-28.0, 28.0)
 
 
 def _rotation_x(angle: float) -> np.ndarray:
@@ -107,8 +107,12 @@ def mover_pose(layout: StreetLayout, mover: Mover, frame: int, camera_s: float) 
     """Pose of a moving car at ``frame``, or None when it is out of play (no side street ahead).
 
     Same-direction and oncoming cars move at constant speed relative to the nominal camera
-    (1 m/frame) and wrap around :data:`MOVER_WINDOW`; crossing cars wrap around
-    :data:`CROSSING_RANGE` inside the first side street at least :data:`CROSSING_LOOKAHEAD` ahead.
+    (1 m/frame) and wrap around :data:`MOVER_WINDOW` (re-entering far ahead or behind the
+    camera). A crossing car serves one side street at a time, the first one the camera is still
+    more than :data:`CROSSING_CLEARANCE` metres from: it waits hidden in the side street, then
+    crosses :data:`CROSSING_RANGE` at about ``|speed|`` m per metre the camera drives, timed to be
+    off the road when the camera is :data:`CROSSING_CLEARANCE` metres away, then waits on the
+    other side; so it never pops up near the camera.
     """
     road = layout.road
     low, high = MOVER_WINDOW
@@ -120,12 +124,16 @@ def mover_pose(layout: StreetLayout, mover: Mover, frame: int, camera_s: float) 
         lateral = mover.lane
         heading = float(road.heading(s)) + (0.0 if direction > 0 else math.pi)
     elif mover.kind == "crossing":
-        ahead = [gap for gap in layout.side_streets if gap > camera_s + CROSSING_LOOKAHEAD]
+        ahead = [gap for gap in layout.side_streets if gap > camera_s + CROSSING_CLEARANCE]
         if not ahead:
             return None
         s = ahead[0]
         low_l, high_l = CROSSING_RANGE
-        lateral = _wrap(low_l + mover.phase * (high_l - low_l) + mover.speed * frame, low_l, high_l)
+        duration = (high_l - low_l) / abs(mover.speed)  # metres of camera travel to cross
+        distance = s - camera_s
+        progress = min(1.0, max(0.0, (CROSSING_CLEARANCE + duration - distance) / duration))
+        start, end = (low_l, high_l) if mover.speed > 0 else (high_l, low_l)
+        lateral = start + (end - start) * progress
         heading = float(road.heading(s)) + math.copysign(0.5 * math.pi, mover.speed)
     else:
         raise ValueError(f"mover.kind must be 'same', 'oncoming' or 'crossing', got {mover.kind!r}")

@@ -5,7 +5,9 @@ Layout under ``out``::
     sequences/NN/image_2/000000.png       colour (8-bit RGB)
     sequences/NN/depth/000000.png         uint16, depth * 256 (KITTI depth benchmark); 0 = no depth
                                           (the sky, and anything beyond 255.99 m)
-    sequences/NN/dynamic_mask/000000.png  uint8, 255 where a moving car is seen, else 0
+    sequences/NN/dynamic_mask/000000.png  uint8, 255 where a car that moves on its own is seen
+                                          (also while a crossing car waits in its side
+                                          street), else 0
     sequences/NN/calib.txt                P0..P3 (P2 = K [I | 0]: camera 2 *is* the posed camera;
                                           P1/P3 add KITTI's 0.54 m stereo baseline)
     sequences/NN/times.txt                timestamps, 0.1 s apart
