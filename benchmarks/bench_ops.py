@@ -3,12 +3,12 @@
     PYTHONPATH=python python benchmarks/bench_ops.py [--repeats 7] [--json results.json]
 
 Shapes: B = 4 target frames, S = 2 sources, 640x192, float32, 2 threads. The sources are stacked
-along the batch (B*S = 8 warps), as a training step does. "photometric path" is one training
+along the batch (B*S = 8 warps, pair b*S + s), as a training step does. "photometric path" is one training
 step's view-synthesis objective at one scale: warp of [image, source depth] (C = 4) with a
 global pose, photometric error of the warped and of the unwarped (identity) sources, the
 geometric error |z - D'| / (z + D'), auto-select, then the backward pass.
-Each line prints the median time of the native op and of the reference measured in the same
-run, their ratio, and the peak memory each made resident.
+Each line prints the median time of the native op and of the reference, measured in alternation
+in the same run, their ratio, and the peak memory each made resident.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from measure import enable_memory_measurement, median_seconds, peak_memory_bytes, write_json_atomically  # noqa: E402
+from measure import enable_memory_measurement, interleaved_median_seconds, peak_memory_bytes, write_json_atomically  # noqa: E402
 
 from asanet import ops  # noqa: E402
 from asanet.ops import reference  # noqa: E402
@@ -49,8 +49,8 @@ def make_inputs(generator: torch.Generator) -> dict:
 
 
 def by_source(per_pair: torch.Tensor) -> torch.Tensor:
-    """``(B*S, 1, H, W)`` with the sources stacked along the batch -> ``(B, S, H, W)``."""
-    return per_pair.reshape(SOURCES, BATCH, HEIGHT, WIDTH).transpose(0, 1)
+    """``(B*S, 1, H, W)`` with pair ``b*S + s`` at row ``b*S + s`` -> ``(B, S, H, W)`` (a view)."""
+    return per_pair.reshape(BATCH, SOURCES, HEIGHT, WIDTH)
 
 
 def photometric_path(implementation, inputs: dict, backward: bool) -> torch.Tensor:
@@ -58,7 +58,7 @@ def photometric_path(implementation, inputs: dict, backward: bool) -> torch.Tens
     src_T_tgt = inputs["src_T_tgt"].clone().requires_grad_(backward)
     sources = torch.cat([inputs["sources"], inputs["source_depth"]], 1).requires_grad_(backward)
     warped, _, z, _ = implementation.inverse_warp(sources, target_depth, inputs["K"], src_T_tgt)
-    image, interpolated_depth = warped[:, :3], warped[:, 3:]
+    image, interpolated_depth = warped.split([3, 1], dim=1)
     pe_rigid = implementation.photometric_error(image, inputs["target"])
     with torch.no_grad():
         pe_identity = implementation.photometric_error(inputs["sources"], inputs["target"])
@@ -128,12 +128,14 @@ def main() -> int:
     for name, function in cases(inputs):
         for backward in (False, True):
             row = {"computation": name, "pass": "forward+backward" if backward else "forward"}
+            variants = {}
             for label, implementation in (("native", ops), ("reference", reference)):
                 def run(function=function, implementation=implementation, backward=backward):
                     return function(implementation, backward)
 
-                row[label] = median_seconds(run, args.repeats)
+                variants[label] = run
                 runs.append((row, label, run))
+            row.update(interleaved_median_seconds(variants, args.repeats))
             row["speedup"] = row["reference"]["median_s"] / row["native"]["median_s"]
             results.append(row)
     enable_memory_measurement()  # after every timing: it changes allocation costs

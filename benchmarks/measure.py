@@ -63,16 +63,22 @@ def peak_memory_bytes(function: Callable[[], object]) -> Optional[int]:
     return max(0, peak - before) * 1024
 
 
-def median_seconds(function: Callable[[], object], repeats: int, warmup: int = 1) -> dict:
-    """Runs ``function`` ``warmup`` times, then ``repeats`` timed times; min/median/max in seconds."""
+def interleaved_median_seconds(functions: dict, repeats: int, warmup: int = 1) -> dict:
+    """Times several functions in alternation (A, B, A, B, ...), so that a change in the machine's
+    load hits all of them alike; returns name -> min/median/max in seconds."""
     for _ in range(warmup):
-        function()
-    times = []
+        for function in functions.values():
+            function()
+    times = {name: [] for name in functions}
     for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return {"median_s": statistics.median(times), "min_s": min(times), "max_s": max(times), "repeats": repeats}
+        for name, function in functions.items():
+            start = time.perf_counter()
+            function()
+            times[name].append(time.perf_counter() - start)
+    return {
+        name: {"median_s": statistics.median(t), "min_s": min(t), "max_s": max(t), "repeats": repeats}
+        for name, t in times.items()
+    }
 
 
 def write_json_atomically(path: str, payload: dict) -> None:

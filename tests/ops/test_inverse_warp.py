@@ -258,3 +258,19 @@ def test_mixed_devices_are_rejected():
     arguments["depth"] = arguments["depth"].to("meta")
     with pytest.raises(ValueError, match="depth is on meta but src is on cpu"):
         ops.inverse_warp(**arguments)
+
+
+@pytest.mark.parametrize("used", ["warped", "coords", "z"])
+def test_gradients_from_a_single_output(make_pose, make_intrinsics, used):
+    # The unused outputs reach the kernel as empty gradients (read as zeros), not zero tensors.
+    src, depth, K, pose = warp_inputs(make_pose, make_intrinsics, torch.float64, "global")
+
+    def gradients(function):
+        inputs = [tensor.clone().requires_grad_() for tensor in (src, depth, pose)]
+        output = getattr(function(inputs[0], inputs[1], K, inputs[2]), used)
+        (output * torch.linspace(-1, 1, output.numel(), dtype=output.dtype).view_as(output)).sum().backward()
+        return [tensor.grad for tensor in inputs]
+
+    for native, expected in zip(gradients(ops.inverse_warp), gradients(reference.inverse_warp)):
+        expected = torch.zeros_like(native) if expected is None else expected
+        assert_close(native, expected, torch.float64, relative_to=expected)

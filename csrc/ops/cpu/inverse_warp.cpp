@@ -86,10 +86,12 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor> inverse_warp_backward_cpu(
   const at::Tensor grad_warped = grad_warped_in.contiguous(), grad_coords = grad_coords_in.contiguous();
   const at::Tensor grad_z = grad_z_in.contiguous();
   const WarpShape shape = warp_shape(src, depth, K, src_T_tgt);
-  TORCH_CHECK(grad_warped.sizes() == src.sizes() &&
-                  grad_coords.sizes() == at::IntArrayRef({shape.batch, 2, shape.height, shape.width}) &&
-                  grad_z.sizes() == depth.sizes(),
-              "inverse_warp_backward: gradients must have the shapes of warped, coords and z");
+  // An empty gradient stands for zeros (an output that the loss does not use).
+  TORCH_CHECK((grad_warped.numel() == 0 || grad_warped.sizes() == src.sizes()) &&
+                  (grad_coords.numel() == 0 ||
+                   grad_coords.sizes() == at::IntArrayRef({shape.batch, 2, shape.height, shape.width})) &&
+                  (grad_z.numel() == 0 || grad_z.sizes() == depth.sizes()),
+              "inverse_warp_backward: gradients must be empty or have the shapes of warped, coords and z");
   const auto [need_src, need_depth, need_pose] = output_mask;
   at::Tensor grad_src = need_src ? at::empty_like(src) : at::empty({0}, src.options());
   at::Tensor grad_depth = need_depth ? at::empty_like(depth) : at::empty({0}, src.options());

@@ -107,14 +107,18 @@ def _setup_context(ctx, inputs, output):
     ctx.save_for_backward(auto_mask, dynamic_mask, pe_index, ge_index)
     ctx.mark_non_differentiable(auto_mask, dynamic_mask, pe_index, ge_index)
     ctx.has_ge = ge_rigid is not None
+    # The masks and indices carry no gradient: skip their zero-filled gradients.
+    ctx.set_materialize_grads(False)
 
 
 def _backward(ctx, grad_pe, grad_ge, _auto, _dynamic, _pe_index, _ge_index):
     auto_mask, dynamic_mask, pe_index, ge_index = ctx.saved_tensors
     needs = ctx.needs_input_grad
     output_mask = [needs[0], needs[2], needs[3], needs[4]]
+    if grad_pe is None:
+        grad_pe = torch.zeros_like(auto_mask)
     if not ctx.has_ge or grad_ge is None:
-        grad_ge = grad_pe.new_empty((0,))
+        grad_ge = auto_mask.new_empty((0,))
     grads = torch.ops.asanet.auto_select_backward(
         grad_pe, grad_ge, auto_mask, dynamic_mask, pe_index, ge_index, output_mask
     )

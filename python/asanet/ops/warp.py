@@ -105,13 +105,19 @@ def _setup_context(ctx, inputs, output):
     ctx.save_for_backward(src, depth, K, src_T_tgt)
     ctx.padding_mode = padding_mode
     ctx.mark_non_differentiable(output[3])
+    # Outputs the loss does not use (often coords, z) get None instead of a zero-filled tensor.
+    ctx.set_materialize_grads(False)
 
 
 def _backward(ctx, grad_warped, grad_coords, grad_z, _grad_valid):
     src, depth, K, src_T_tgt = ctx.saved_tensors
     output_mask = [ctx.needs_input_grad[0], ctx.needs_input_grad[1], ctx.needs_input_grad[3]]
+    unused = src.new_empty((0,))  # the kernel reads an empty gradient as zeros
     grad_src, grad_depth, grad_pose = torch.ops.asanet.inverse_warp_backward(
-        grad_warped, grad_coords, grad_z, src, depth, K, src_T_tgt, ctx.padding_mode, output_mask
+        unused if grad_warped is None else grad_warped,
+        unused if grad_coords is None else grad_coords,
+        unused if grad_z is None else grad_z,
+        src, depth, K, src_T_tgt, ctx.padding_mode, output_mask,
     )
     return (
         grad_src if output_mask[0] else None,

@@ -212,9 +212,12 @@ void backward_kernel(const at::Tensor& grad_warped, const at::Tensor& grad_coord
   const scalar_t* src_ptr = src.const_data_ptr<scalar_t>();
   const scalar_t* depth_ptr = depth.const_data_ptr<scalar_t>();
   const scalar_t* pose_ptr = src_T_tgt.const_data_ptr<scalar_t>();
-  const scalar_t* gw_ptr = grad_warped.const_data_ptr<scalar_t>();
-  const scalar_t* gc_ptr = grad_coords.const_data_ptr<scalar_t>();
-  const scalar_t* gz_ptr = grad_z.const_data_ptr<scalar_t>();
+  // Empty output gradients are zeros: their terms are skipped.
+  const bool has_grad_warped = grad_warped.numel() > 0, has_grad_coords = grad_coords.numel() > 0;
+  const bool has_grad_z = grad_z.numel() > 0;
+  const scalar_t* gw_ptr = has_grad_warped ? grad_warped.const_data_ptr<scalar_t>() : nullptr;
+  const scalar_t* gc_ptr = has_grad_coords ? grad_coords.const_data_ptr<scalar_t>() : nullptr;
+  const scalar_t* gz_ptr = has_grad_z ? grad_z.const_data_ptr<scalar_t>() : nullptr;
   const bool need_src = grad_src.defined(), need_depth = grad_depth.defined(), need_pose = grad_pose.defined();
   const bool need_geometry = need_depth || need_pose;
   const bool global_pose = need_pose && !s.per_pixel_pose;
@@ -237,7 +240,7 @@ void backward_kernel(const at::Tensor& grad_warped, const at::Tensor& grad_coord
     for (int64_t b = batch_begin; b < batch_end; ++b) {
       const Camera<scalar_t>& cam = cameras[b];
       const scalar_t* image = src_ptr + b * s.channels * plane;
-      const scalar_t* grad_image = gw_ptr + b * s.channels * plane;
+      const scalar_t* grad_image = has_grad_warped ? gw_ptr + b * s.channels * plane : nullptr;
       scalar_t* grad_image_out = need_src ? grad_src_ptr + b * s.channels * plane : nullptr;
       if (need_src) std::fill(grad_image_out, grad_image_out + s.channels * plane, scalar_t(0));
       for (int64_t v = 0; v < s.height; ++v) {
@@ -249,7 +252,11 @@ void backward_kernel(const at::Tensor& grad_warped, const at::Tensor& grad_coord
 
         // Bilinear taps: scatter into the source and d(loss)/d(u', v') from the sample.
         compute_row_taps(u_src, v_src, s.width, s.width, s.height, border, row_taps);
-        for (int64_t u = 0; u < s.width; ++u) {
+        if (!has_grad_warped) {
+          std::fill(grad_u, grad_u + s.width, scalar_t(0));
+          std::fill(grad_v, grad_v + s.width, scalar_t(0));
+        }
+        for (int64_t u = 0; has_grad_warped && u < s.width; ++u) {
           const TapSet<scalar_t> t(row_taps, u, s.width, s.height);
           scalar_t gu = 0, gv = 0;
           const auto channel_loop = [&](auto all_inside) {
@@ -287,18 +294,24 @@ void backward_kernel(const at::Tensor& grad_warped, const at::Tensor& grad_coord
         // Chain rule from (u', v') and z back to depth and pose:
         // (u', v') = P_xy / z with P = K X', z = max(X'_z, 1e-3), X' = R X + t, X = depth K^-1 p.
         const scalar_t* k = cam.k;
-        const scalar_t* gc_u = gc_ptr + (b * 2) * plane + first;
-        const scalar_t* gc_v = gc_ptr + (b * 2 + 1) * plane + first;
-        const scalar_t* gz_row = gz_ptr + b * plane + first;
+        if (has_grad_coords) {
+          const scalar_t* gc_u = gc_ptr + (b * 2) * plane + first;
+          const scalar_t* gc_v = gc_ptr + (b * 2 + 1) * plane + first;
+          for (int64_t u = 0; u < s.width; ++u) {
+            grad_u[u] += gc_u[u];
+            grad_v[u] += gc_v[u];
+          }
+        }
+        const scalar_t* gz_row = has_grad_z ? gz_ptr + b * plane + first : nullptr;
         double* row_sum = global_pose ? row_sums.data() + (b * s.height + v) * 12 : nullptr;
         for (int64_t u = 0; u < s.width; ++u) {
-          const scalar_t gu = grad_u[u] + gc_u[u], gv = grad_v[u] + gc_v[u];
+          const scalar_t gu = grad_u[u], gv = grad_v[u];
           const scalar_t inv_z = scalar_t(1) / z_clamped[u];
           const scalar_t grad_px = gu * inv_z, grad_py = gv * inv_z;
           // torch.clamp passes the gradient where the input is >= the bound (a NaN z makes
           // everything NaN through inv_z already).
           const scalar_t grad_zc = z_unclamped[u] >= min_depth
-                                       ? gz_row[u] - (gu * u_src[u] + gv * v_src[u]) * inv_z
+                                       ? (gz_row ? gz_row[u] : scalar_t(0)) - (gu * u_src[u] + gv * v_src[u]) * inv_z
                                        : scalar_t(0);
           const scalar_t g0 = k[0] * grad_px + k[3] * grad_py;
           const scalar_t g1 = k[1] * grad_px + k[4] * grad_py;

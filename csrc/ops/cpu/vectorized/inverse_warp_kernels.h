@@ -6,7 +6,7 @@
 //   src (B, C, H, W), depth (B, 1, H, W), src_T_tgt (B, 3, 4) or (B, H, W, 3, 4);
 //   camera: (B, 18) float64, per batch element K (row-major 3x3) then K^-1.
 // forward  -> warped (B, C, H, W), coords (B, 2, H, W), z (B, 1, H, W), valid (B, 1, H, W).
-// backward <- grad_warped, grad_coords, grad_z (shapes of the outputs);
+// backward <- grad_warped, grad_coords, grad_z (shapes of the outputs, or empty for zeros);
 //          -> grad_src, grad_depth, grad_src_T_tgt (shapes of the inputs), each only if defined.
 #pragma once
 
