@@ -108,8 +108,9 @@ def mover_pose(layout: StreetLayout, mover: Mover, frame: int, camera_s: float) 
 
     Same-direction and oncoming cars move at constant speed relative to the nominal camera
     (1 m/frame) and wrap around :data:`MOVER_WINDOW` (re-entering far ahead or behind the
-    camera). A crossing car serves one side street at a time, the first one the camera is still
-    more than :data:`CROSSING_CLEARANCE` metres from: it waits hidden in the side street, then
+    camera). A crossing car serves one side street at a time (skipping those too close after the
+    previous one), the first one the camera is still more than :data:`CROSSING_CLEARANCE` metres
+    from: it waits hidden in the side street, then
     crosses :data:`CROSSING_RANGE` at about ``|speed|`` m per metre the camera drives, timed to be
     off the road when the camera is :data:`CROSSING_CLEARANCE` metres away, then waits on the
     other side; so it never pops up near the camera.
@@ -124,12 +125,13 @@ def mover_pose(layout: StreetLayout, mover: Mover, frame: int, camera_s: float) 
         lateral = mover.lane
         heading = float(road.heading(s)) + (0.0 if direction > 0 else math.pi)
     elif mover.kind == "crossing":
-        ahead = [gap for gap in layout.side_streets if gap > camera_s + CROSSING_CLEARANCE]
+        low_l, high_l = CROSSING_RANGE
+        duration = (high_l - low_l) / abs(mover.speed)  # metres of camera travel to cross
+        ahead = [gap for gap in _served_side_streets(layout.side_streets, duration)
+                 if gap > camera_s + CROSSING_CLEARANCE]
         if not ahead:
             return None
         s = ahead[0]
-        low_l, high_l = CROSSING_RANGE
-        duration = (high_l - low_l) / abs(mover.speed)  # metres of camera travel to cross
         distance = s - camera_s
         progress = min(1.0, max(0.0, (CROSSING_CLEARANCE + duration - distance) / duration))
         start, end = (low_l, high_l) if mover.speed > 0 else (high_l, low_l)
@@ -139,6 +141,16 @@ def mover_pose(layout: StreetLayout, mover: Mover, frame: int, camera_s: float) 
         raise ValueError(f"mover.kind must be 'same', 'oncoming' or 'crossing', got {mover.kind!r}")
     x, z = road.to_scene(s, lateral)
     return ObjectPose(rotation_about_down(heading), np.array([float(x), 0.0, float(z)]))
+
+
+def _served_side_streets(side_streets: list[float], duration: float) -> list[float]:
+    """The side streets a crossing car can serve one after the other: each at least ``duration``
+    metres after the previous, so a crossing starts only once the previous one is done."""
+    served: list[float] = []
+    for gap in side_streets:
+        if not served or gap - served[-1] >= duration:
+            served.append(gap)
+    return served
 
 
 def parked_pose(road: Road, s: float, lateral: float, heading_offset: float) -> ObjectPose:
