@@ -195,6 +195,9 @@ def test_movers_drive_on_their_own():
             continue
         s, lateral = layout.road.to_road(here[0], here[2], float(path.arc_length[frame]))
         assert min(abs(s - gap) for gap in layout.side_streets) < 1e-6
+        next_s, next_lateral = layout.road.to_road(there[0], there[2], float(path.arc_length[frame + 1]))
+        if abs(next_s - s) > 1e-6:  # moving on to another side street: only while hidden
+            assert min(abs(lateral), abs(next_lateral)) >= FACADE_OFFSET
         if abs(lateral) < FACADE_OFFSET:  # on the road: moving, and never near the camera
             on_road += 1
             assert s - path.arc_length[frame] > CROSSING_CLEARANCE
