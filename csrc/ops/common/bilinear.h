@@ -9,6 +9,7 @@
 // reading memory. The row loop is branch-free so that the compiler vectorises it.
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
 #include <vector>
 
@@ -27,36 +28,53 @@ struct RowTaps {
 
 // Coordinate actually sampled along one axis of `size` pixels, and its derivative. Far-away
 // coordinates are saturated to [-2, size + 1], where every tap is outside: the integer cast stays
-// exact and the weights stay in [0, 1).
-template <typename scalar_t>
-inline scalar_t sampling_coordinate(scalar_t coord, bool is_finite, int64_t size, bool border, scalar_t* derivative) {
+// exact and the weights stay in [0, 1). Non-finite coordinates sample at 0 (flagged by the caller).
+template <bool kBorder, typename scalar_t>
+inline scalar_t sampling_coordinate(scalar_t coord, bool is_finite, int64_t size, scalar_t* derivative) {
   const scalar_t high = static_cast<scalar_t>(size - 1);
   const scalar_t safe = is_finite ? coord : scalar_t(0);
-  if (border) {
-    *derivative = (safe > scalar_t(0) && safe < high) ? scalar_t(1) : scalar_t(0);
-    return safe < scalar_t(0) ? scalar_t(0) : (safe > high ? high : safe);
+  if (kBorder) {
+    *derivative = static_cast<scalar_t>((safe > scalar_t(0)) & (safe < high));
+    return std::min(std::max(safe, scalar_t(0)), high);
   }
   *derivative = scalar_t(1);
-  const scalar_t low_limit = scalar_t(-2), high_limit = static_cast<scalar_t>(size + 1);
-  return safe < low_limit ? low_limit : (safe > high_limit ? high_limit : safe);
+  return std::min(std::max(safe, scalar_t(-2)), static_cast<scalar_t>(size + 1));
+}
+
+template <bool kBorder, typename scalar_t>
+void compute_row_taps(const scalar_t* u_src, const scalar_t* v_src, int64_t count, int64_t width, int64_t height,
+                      RowTaps<scalar_t>& taps) {
+  int32_t* __restrict x0_out = taps.x0.data();
+  int32_t* __restrict y0_out = taps.y0.data();
+  scalar_t* __restrict wx_out = taps.wx1.data();
+  scalar_t* __restrict wy_out = taps.wy1.data();
+  scalar_t* __restrict dx_out = taps.dx.data();
+  scalar_t* __restrict dy_out = taps.dy.data();
+  uint8_t* __restrict finite_out = taps.finite.data();
+  const int32_t length = static_cast<int32_t>(count);  // an int32 counter lets the loop vectorise
+  for (int32_t i = 0; i < length; ++i) {
+    // x - x is 0 for finite x, NaN for NaN and Inf.
+    const bool is_finite = (u_src[i] - u_src[i] == scalar_t(0)) & (v_src[i] - v_src[i] == scalar_t(0));
+    const scalar_t x = sampling_coordinate<kBorder>(u_src[i], is_finite, width, &dx_out[i]);
+    const scalar_t y = sampling_coordinate<kBorder>(v_src[i], is_finite, height, &dy_out[i]);
+    const int32_t x_truncated = static_cast<int32_t>(x), y_truncated = static_cast<int32_t>(y);
+    const int32_t x0 = x_truncated - static_cast<int32_t>(x < static_cast<scalar_t>(x_truncated));  // floor
+    const int32_t y0 = y_truncated - static_cast<int32_t>(y < static_cast<scalar_t>(y_truncated));
+    x0_out[i] = x0;
+    y0_out[i] = y0;
+    wx_out[i] = x - static_cast<scalar_t>(x0);
+    wy_out[i] = y - static_cast<scalar_t>(y0);
+    finite_out[i] = static_cast<uint8_t>(is_finite);
+  }
 }
 
 template <typename scalar_t>
 void compute_row_taps(const scalar_t* u_src, const scalar_t* v_src, int64_t count, int64_t width, int64_t height,
                       bool border, RowTaps<scalar_t>& taps) {
-  for (int64_t i = 0; i < count; ++i) {
-    // x - x is 0 for finite x, NaN for NaN and Inf.
-    const bool is_finite = (u_src[i] - u_src[i] == scalar_t(0)) & (v_src[i] - v_src[i] == scalar_t(0));
-    const scalar_t x = sampling_coordinate(u_src[i], is_finite, width, border, &taps.dx[i]);
-    const scalar_t y = sampling_coordinate(v_src[i], is_finite, height, border, &taps.dy[i]);
-    const int32_t x_truncated = static_cast<int32_t>(x), y_truncated = static_cast<int32_t>(y);
-    const int32_t x0 = x_truncated - (x < static_cast<scalar_t>(x_truncated) ? 1 : 0);  // floor
-    const int32_t y0 = y_truncated - (y < static_cast<scalar_t>(y_truncated) ? 1 : 0);
-    taps.x0[i] = x0;
-    taps.y0[i] = y0;
-    taps.wx1[i] = x - static_cast<scalar_t>(x0);
-    taps.wy1[i] = y - static_cast<scalar_t>(y0);
-    taps.finite[i] = static_cast<uint8_t>(is_finite);
+  if (border) {
+    compute_row_taps<true>(u_src, v_src, count, width, height, taps);
+  } else {
+    compute_row_taps<false>(u_src, v_src, count, width, height, taps);
   }
 }
 

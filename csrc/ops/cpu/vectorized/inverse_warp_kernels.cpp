@@ -77,23 +77,28 @@ struct RowRays {
 // `pose` is the row's first per-pixel pose (12 values a pixel) or the global pose.
 template <typename scalar_t, bool kPerPixelPose>
 void project_row(const Camera<scalar_t>& camera, const RowRays<scalar_t>& rays, const scalar_t* pose,
-                 const scalar_t* depth, int64_t width, scalar_t* u_src, scalar_t* v_src, scalar_t* z_clamped,
-                 scalar_t* z_unclamped) {
-  const scalar_t* k = camera.k;
+                 const scalar_t* depth, int64_t width, scalar_t* __restrict u_src, scalar_t* __restrict v_src,
+                 scalar_t* __restrict z_clamped, scalar_t* __restrict z_unclamped) {
+  // Local copies: the loop-invariant values stay in registers and the loop vectorises.
+  const scalar_t k0 = camera.k[0], k1 = camera.k[1], k2 = camera.k[2];
+  const scalar_t k3 = camera.k[3], k4 = camera.k[4], k5 = camera.k[5];
+  const scalar_t b0 = rays.base[0], b1 = rays.base[1], b2 = rays.base[2];
+  const scalar_t s0 = rays.step[0], s1 = rays.step[1], s2 = rays.step[2];
+  scalar_t global[12];
+  for (int i = 0; i < 12; ++i) global[i] = kPerPixelPose ? scalar_t(0) : pose[i];
   const scalar_t min_depth = static_cast<scalar_t>(kMinDepth);
-  for (int64_t u = 0; u < width; ++u) {
-    const scalar_t* T = kPerPixelPose ? pose + 12 * u : pose;
+  const int32_t count = static_cast<int32_t>(width);
+  for (int32_t u = 0; u < count; ++u) {
+    const scalar_t* T = kPerPixelPose ? pose + 12 * static_cast<int64_t>(u) : global;
     const scalar_t pu = static_cast<scalar_t>(u), d = depth[u];
-    const scalar_t x = d * (rays.step[0] * pu + rays.base[0]);
-    const scalar_t y = d * (rays.step[1] * pu + rays.base[1]);
-    const scalar_t z = d * (rays.step[2] * pu + rays.base[2]);
+    const scalar_t x = d * (s0 * pu + b0), y = d * (s1 * pu + b1), z = d * (s2 * pu + b2);
     const scalar_t xs = T[0] * x + T[1] * y + T[2] * z + T[3];
     const scalar_t ys = T[4] * x + T[5] * y + T[6] * z + T[7];
     const scalar_t zs = T[8] * x + T[9] * y + T[10] * z + T[11];
     // NaN stays NaN: the comparison is false.
     const scalar_t zc = zs < min_depth ? min_depth : zs;
-    u_src[u] = (k[0] * xs + k[1] * ys + k[2] * zs) / zc;
-    v_src[u] = (k[3] * xs + k[4] * ys + k[5] * zs) / zc;
+    u_src[u] = (k0 * xs + k1 * ys + k2 * zs) / zc;
+    v_src[u] = (k3 * xs + k4 * ys + k5 * zs) / zc;
     z_clamped[u] = zc;
     z_unclamped[u] = zs;
   }
