@@ -1,0 +1,38 @@
+// Entry points of the auto_select CPU kernels (SPEC §3.4), built once per CPU capability like
+// ssim_kernels.h; csrc/ops/cpu/auto_select.cpp checks the inputs, allocates the outputs and
+// picks the copy for this CPU (common/cpu_dispatch.h).
+//
+// All tensors are contiguous CPU tensors; error inputs (B, S, H, W) of one floating dtype, with
+// undefined tensors for the inputs not given (ge_dynamic implies ge_rigid and pe_dynamic).
+// forward  -> pe, auto_mask (B, 1, H, W), dynamic_mask (B, S, H, W), pe_index (B, 1, H, W) int64,
+//             and ge, ge_index (B, 1, H, W) when ge_rigid is given.
+// backward <- grad_pe (B, 1, H, W), grad_ge (undefined without ge), the saved masks and indices;
+//          -> grads {pe_rigid, pe_dynamic, ge_rigid, ge_dynamic} (B, S, H, W), each only if defined.
+#pragma once
+
+#include <ATen/core/Tensor.h>
+
+#include <array>
+
+namespace asanet::cpu {
+
+struct AutoSelectKernels {
+  void (*forward)(const at::Tensor& pe_rigid, const at::Tensor& pe_identity, const at::Tensor& pe_dynamic,
+                  const at::Tensor& ge_rigid, const at::Tensor& ge_dynamic, double eta, const at::Tensor& pe,
+                  const at::Tensor& ge, const at::Tensor& auto_mask, const at::Tensor& dynamic_mask,
+                  const at::Tensor& pe_index, const at::Tensor& ge_index);
+  void (*backward)(const at::Tensor& grad_pe, const at::Tensor& grad_ge, const at::Tensor& auto_mask,
+                   const at::Tensor& dynamic_mask, const at::Tensor& pe_index, const at::Tensor& ge_index,
+                   const std::array<at::Tensor, 4>& grads);
+};
+
+namespace DEFAULT {
+AutoSelectKernels auto_select_kernels();
+}  // namespace DEFAULT
+#ifdef ASANET_HAVE_AVX2_UNIT
+namespace AVX2 {
+AutoSelectKernels auto_select_kernels();
+}  // namespace AVX2
+#endif
+
+}  // namespace asanet::cpu
