@@ -149,6 +149,32 @@ def test_bad_input_raises_value_error(call, message):
         call()
 
 
+@pytest.mark.parametrize(
+    "call, name",
+    [
+        (lambda vector: geometry.pose_vector_to_matrix(vector), "pose_vector"),
+        (lambda vector: geometry.so3_exp(vector[..., :3]), "axis_angle"),
+        (lambda vector: geometry.compose_poses(np.eye(4), geometry.pose_vector_to_matrix(vector.detach())
+                                               .requires_grad_()), "b_T_c"),
+    ],
+)
+def test_tensor_requiring_grad_raises_type_error(call, name):
+    # The Eigen computation would cut the graph; refusing beats returning a grad-less tensor.
+    vector = torch.tensor([0.1, -0.2, 0.3, 1.0, 2.0, 3.0], requires_grad=True)
+    with pytest.raises(TypeError, match=rf"{name} requires grad.*not differentiable.*asanet\.networks\.pose_vector_to_matrix"):
+        call(vector)
+
+
+def test_detached_tensor_is_accepted_and_networks_version_keeps_grad():
+    from asanet.networks import pose_vector_to_matrix as differentiable_pose_vector_to_matrix
+
+    vector = torch.tensor([0.1, -0.2, 0.3, 1.0, 2.0, 3.0], dtype=torch.float64, requires_grad=True)
+    facade = geometry.pose_vector_to_matrix(vector.detach())
+    differentiable = differentiable_pose_vector_to_matrix(vector)
+    assert differentiable.requires_grad
+    torch.testing.assert_close(facade, differentiable.detach(), atol=1e-12, rtol=0)
+
+
 def test_non_numeric_input_raises_type_error():
     with pytest.raises(TypeError, match="axis_angle must be an array of real numbers"):
         geometry.so3_exp(["a", "b", "c"])

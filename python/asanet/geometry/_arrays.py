@@ -1,10 +1,12 @@
 """Input conversion and shape checks at the boundary of :mod:`asanet.geometry`.
 
-Every public function accepts numpy arrays, torch tensors (detached, any device) or nested
-sequences, and computes in float64 with the Eigen module. Functions whose main input is a torch
+Every public function accepts numpy arrays, torch tensors (any device, not requiring grad) or
+nested sequences, and computes in float64 with the Eigen module, so nothing here is
+differentiable: a tensor with ``requires_grad=True`` is refused rather than silently detached
+(:func:`asanet.networks.pose_vector_to_matrix` is the differentiable pose exponential). Functions whose main input is a torch
 tensor return torch tensors of the input's dtype and device; otherwise numpy float64 arrays.
 Errors name the argument and what was expected: ``TypeError`` for a value that is not an array
-of numbers, ``ValueError`` for a wrong shape.
+of numbers or a tensor that requires grad, ``ValueError`` for a wrong shape.
 """
 
 from __future__ import annotations
@@ -22,8 +24,19 @@ def is_torch_tensor(value: object) -> bool:
 
 
 def to_float64(name: str, value: ArrayLike) -> np.ndarray:
-    """Returns ``value`` as a C-contiguous float64 numpy array (a copy only when needed)."""
+    """Returns ``value`` as a C-contiguous float64 numpy array (a copy only when needed).
+
+    Raises:
+        TypeError: ``value`` is not an array of real numbers, or is a torch tensor with
+            ``requires_grad=True`` (the Eigen computation would cut the autograd graph).
+    """
     if is_torch_tensor(value):
+        if value.requires_grad:
+            raise TypeError(
+                f"{name} requires grad, but asanet.geometry computes in float64 numpy/Eigen and is "
+                f"not differentiable; use asanet.networks.pose_vector_to_matrix for a differentiable "
+                f"pose exponential, or pass {name}.detach()"
+            )
         value = value.detach().cpu().double().numpy()
     try:
         array = np.asarray(value)

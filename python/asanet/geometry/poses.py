@@ -7,7 +7,9 @@ A trajectory is a sequence of camera-to-world poses ``w_T_ci``. A Sim(3) transfo
 ``[s R | t]`` with ``s > 0``.
 
 All functions compute in float64 with the Eigen module; a single item (no batch dimension) gives a
-single result. Torch tensors are accepted (without autograd) and give tensors back.
+single result. Torch tensors are accepted and give tensors back, but nothing here is
+differentiable: a tensor that requires grad raises ``TypeError`` (the differentiable pose
+exponential for training is :func:`asanet.networks.pose_vector_to_matrix`).
 """
 
 from __future__ import annotations
@@ -61,6 +63,10 @@ def so3_log(rotation: ArrayLike) -> Any:
 
 def pose_vector_to_matrix(pose_vector: ArrayLike) -> Any:
     """``(rx, ry, rz, tx, ty, tz)`` -> ``[exp([r]x) | t]`` as 4x4 (SPEC §2).
+
+    Float64 through the Eigen module, not differentiable: a tensor that requires grad raises
+    ``TypeError``. For training, :func:`asanet.networks.pose_vector_to_matrix` computes the same
+    transform in torch with autograd.
 
     Args:
         pose_vector: ``(6,)`` or ``(N, 6)``; rotation in radians, translation in metres.

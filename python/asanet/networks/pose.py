@@ -63,6 +63,10 @@ def axis_angle_to_rotation_matrix(axis_angle: torch.Tensor) -> torch.Tensor:
 def pose_vector_to_matrix(pose_vector: torch.Tensor) -> torch.Tensor:
     """Turns 6-vector poses ``(rx, ry, rz, tx, ty, tz)`` into 4x4 rigid transforms ``[R | t]``.
 
+    The differentiable torch version, for training. :func:`asanet.geometry.pose_vector_to_matrix`
+    gives the same transform in float64 through the Eigen module (numpy or tensors without
+    grad), for evaluation and trajectory work.
+
     Args:
         pose_vector: ``(..., 6)``; rotation (axis-angle, radians) first, then translation.
 
