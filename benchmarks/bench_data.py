@@ -19,11 +19,12 @@ the direct-decoding loader of the same run.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import tempfile
 import time
 from pathlib import Path
+
+from asanet._atomic import write_json_atomic  # standard library only: cheap for spawned workers
 
 
 # torch and the datasets are imported inside the functions: the generator's worker processes are
@@ -115,7 +116,7 @@ def main() -> int:
           f"(x{results['loader_ratio_cached_vs_direct']:.2f})")
     print(f"  DataLoader, 2 workers: {results['loader_snippets_per_s_dataloader_2_workers']:6.1f} snippets/s")
     if args.json is not None:
-        args.json.write_text(json.dumps(results, indent=2) + "\n")
+        write_json_atomic(args.json, results)
     return 0
 
 

@@ -12,7 +12,6 @@ memory (file reading is not timed). The results are checked to agree to 1e-9 bef
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import sys
@@ -30,6 +29,7 @@ sys.path.insert(0, str(ROOT / "tests" / "geometry"))
 from geometry_numpy_reference import odometry_metrics as numpy_odometry_metrics  # noqa: E402
 
 from asanet import geometry  # noqa: E402
+from asanet._atomic import write_json_atomic  # noqa: E402
 
 TRAJECTORIES = ROOT.parent / "shared" / "data" / "trajectories"
 TARGET_SPEEDUP = 20.0
@@ -90,9 +90,7 @@ def main() -> int:
     print(f"  speedup         {speedup:8.1f}x  (target {TARGET_SPEEDUP:.0f}x; load average {results['load_average_1min']:.2f})")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        temporary = args.json.with_name(f".{args.json.name}.tmp")
-        temporary.write_text(json.dumps(results, indent=2) + "\n")
-        os.replace(temporary, args.json)
+        write_json_atomic(args.json, results)
     return 0
 
 

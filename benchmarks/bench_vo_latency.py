@@ -23,13 +23,13 @@ import json
 import os
 import statistics
 import sys
-import tempfile
 import time
 from typing import Callable
 
 import torch
 from torch import nn
 
+from asanet._atomic import write_json_atomic
 from asanet.networks import EgoMotionPath, MotionNet, compile_for_inference, fuse_for_inference
 
 TARGET_RATIO = 1.3
@@ -118,18 +118,6 @@ def time_rounds(variants: dict[str, Callable[[], object]], rounds: int, warmup: 
                 variants[name]()
                 times[name].append(time.perf_counter() - start)
     return times
-
-
-def write_json_atomically(path: str, payload: dict) -> None:
-    folder = os.path.dirname(os.path.abspath(path))
-    handle, temporary = tempfile.mkstemp(dir=folder, prefix=".bench_vo_latency.", suffix=".json")
-    try:
-        with os.fdopen(handle, "w") as stream:
-            json.dump(payload, stream, indent=2)
-        os.replace(temporary, path)
-    except BaseException:
-        os.unlink(temporary)
-        raise
 
 
 def main(argv=None) -> int:
@@ -221,7 +209,7 @@ def main(argv=None) -> int:
     }
     print(json.dumps(payload))
     if args.json:
-        write_json_atomically(args.json, payload)
+        write_json_atomic(args.json, payload)
     return 0
 
 

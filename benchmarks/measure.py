@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import ctypes
 import gc
-import json
 import os
 import statistics
-import tempfile
 import time
 from typing import Callable, Optional
+
+from asanet._atomic import write_json_atomic
 
 _M_MMAP_THRESHOLD = -3
 _libc = ctypes.CDLL("libc.so.6")
@@ -82,15 +82,6 @@ def interleaved_median_seconds(functions: dict, repeats: int, warmup: int = 1) -
 
 
 def write_json_atomically(path: str, payload: dict) -> None:
-    """Writes ``payload`` as JSON through a temporary file in the same folder, then renames it."""
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=".json")
-    try:
-        with os.fdopen(handle, "w") as stream:
-            json.dump(payload, stream, indent=2)
-            stream.write("\n")
-        os.replace(temporary, path)
-    except BaseException:
-        os.unlink(temporary)
-        raise
+    """:func:`asanet._atomic.write_json_atomic`, creating the folder of ``path`` first."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    write_json_atomic(path, payload)

@@ -1,39 +1,27 @@
-"""Atomic file writes: write a temporary file in the target folder, then ``os.replace`` it.
+"""Atomic writes of the data package's files: PNG images and ``.npz`` archives.
 
-A reader never sees a half-written file, and an interrupted run leaves either the old file or
-the new one (plus, at worst, a ``.tmp`` file beside it).
+Built on :mod:`asanet._atomic` (temporary file in the target folder, then ``os.replace``), whose
+``write_bytes_atomic``, ``write_text_atomic``, ``write_json_atomic`` and ``PathLike`` are
+re-exported here so that ``from asanet.data.atomic import write_text_atomic`` keeps working.
 """
 
 from __future__ import annotations
 
-import os
-import tempfile
-from pathlib import Path
-from typing import Union
+import io
 
 import cv2
 import numpy as np
 
-PathLike = Union[str, os.PathLike]
+from .._atomic import PathLike, write_bytes_atomic, write_json_atomic, write_text_atomic
 
-
-def write_bytes_atomic(path: PathLike, data: bytes) -> None:
-    """Writes ``data`` to ``path`` atomically (the parent folder must exist)."""
-    path = Path(path)
-    descriptor, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(descriptor, "wb") as handle:
-            handle.write(data)
-        os.replace(temporary, path)
-    except BaseException:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
-        raise
-
-
-def write_text_atomic(path: PathLike, text: str) -> None:
-    """Writes ``text`` (UTF-8) to ``path`` atomically."""
-    write_bytes_atomic(path, text.encode("utf-8"))
+__all__ = [
+    "PathLike",
+    "write_bytes_atomic",
+    "write_json_atomic",
+    "write_npz_atomic",
+    "write_png_atomic",
+    "write_text_atomic",
+]
 
 
 def write_png_atomic(path: PathLike, image: np.ndarray) -> None:
@@ -48,8 +36,6 @@ def write_png_atomic(path: PathLike, image: np.ndarray) -> None:
 
 def write_npz_atomic(path: PathLike, **arrays: np.ndarray) -> None:
     """Writes arrays as a compressed ``.npz`` atomically (``path`` should end in ``.npz``)."""
-    import io
-
     buffer = io.BytesIO()
     np.savez_compressed(buffer, **arrays)
     write_bytes_atomic(path, buffer.getvalue())

@@ -3,13 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
+from .._atomic import write_json_atomic
 from .alignment import ALIGNMENTS, align_trajectories
 from .metrics import KITTI_SEGMENT_LENGTHS, KITTI_SEGMENT_STEP, odometry_metrics
 from .trajectory_io import associate_trajectories, detect_trajectory_format, read_trajectory
@@ -54,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     metrics = odometry_metrics(gt.poses, est.poses, align=args.align, lengths=lengths, step=args.step)
     print(format_metrics(metrics))
     if args.json is not None:
-        write_json(args.json, {"gt": str(args.gt), "est": str(args.est), "format": gt_format, **metrics})
+        write_json_atomic(args.json, {"gt": str(args.gt), "est": str(args.est), "format": gt_format, **metrics})
     if args.plot is not None:
         from .plot import draw_top_view
 
@@ -85,24 +83,3 @@ def format_metrics(metrics: dict[str, Any]) -> str:
             f"   ({errors['segments']} segments)"
         )
     return "\n".join(lines)
-
-
-def _json_safe(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None  # JSON has no NaN
-    if isinstance(value, dict):
-        return {str(key): _json_safe(item) for key, item in value.items()}
-    return value
-
-
-def write_json(path: Path, data: dict[str, Any]) -> None:
-    """Writes ``data`` as JSON atomically (temporary file in the same folder, then ``os.replace``)."""
-    descriptor, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(descriptor, "w", encoding="utf-8") as file:
-            json.dump(_json_safe(data), file, indent=2, allow_nan=False)
-            file.write("\n")
-        os.replace(temporary, path)
-    except BaseException:
-        os.unlink(temporary)
-        raise

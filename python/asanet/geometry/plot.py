@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
-from pathlib import Path
-from typing import Sequence, Union
+from typing import Sequence
 
 import numpy as np
+
+from .._atomic import PathLike, write_bytes_atomic
 
 _AXIS_NAMES = ("x", "y", "z")
 _GT_COLOUR = (60, 60, 60)  # BGR
@@ -25,7 +24,7 @@ def top_view_axes(positions: np.ndarray) -> tuple[int, int]:
 
 
 def draw_top_view(
-    path: Union[str, "os.PathLike[str]"],
+    path: PathLike,
     gt_positions: np.ndarray,
     est_positions: np.ndarray,
     labels: Sequence[str] = ("ground truth", "estimate"),
@@ -86,15 +85,7 @@ def draw_top_view(
     ok, encoded = cv2.imencode(".png", image)
     if not ok:
         raise OSError(f"OpenCV could not encode the plot for {path}")
-    path = Path(path)
-    descriptor, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(descriptor, "wb") as file:
-            file.write(encoded.tobytes())
-        os.replace(temporary, path)
-    except BaseException:
-        os.unlink(temporary)
-        raise
+    write_bytes_atomic(path, encoded.tobytes())
 
 
 def _round_length(length: float) -> float:

@@ -10,17 +10,14 @@ Empty lines are skipped in both. Errors name the file and the 1-based line numbe
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import NamedTuple, Optional, Union
 
 import numpy as np
 
+from .._atomic import PathLike, write_text_atomic
 from ._arrays import ArrayLike, poses_batch, to_float64
 from ._native import native
-
-PathLike = Union[str, "os.PathLike[str]"]
 
 #: Supported file formats and the numbers on each of their lines.
 TRAJECTORY_FORMATS = {"kitti": 12, "tum": 8}
@@ -163,17 +160,8 @@ def write_trajectory(
             " ".join(repr(float(value)) for value in (stamp, *pose[:3, 3], *quaternion))
             for stamp, pose, quaternion in zip(stamps, pose_array, quaternions)
         ]
-    path = Path(path)
-    descriptor, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(descriptor, "w", encoding="utf-8") as file:
-            if format == "tum":
-                file.write("# timestamp tx ty tz qx qy qz qw\n")
-            file.write("\n".join(lines) + "\n")
-        os.replace(temporary, path)
-    except BaseException:
-        os.unlink(temporary)
-        raise
+    header = "# timestamp tx ty tz qx qy qz qw\n" if format == "tum" else ""
+    write_text_atomic(path, header + "\n".join(lines) + "\n")
 
 
 def detect_trajectory_format(path: PathLike) -> str:

@@ -1,0 +1,91 @@
+"""Atomic file writes: write a temporary file in the target folder, then ``os.replace`` it.
+
+A reader never sees a half-written file, and an interrupted run leaves either the old file or
+the new one (plus, at worst, a hidden ``.<name>.<random>.tmp`` file beside it). The parent
+folder must exist. Files get the permissions of an ordinary ``open(path, "w")`` (``0o666``
+less the umask), not the owner-only ``0o600`` of :func:`tempfile.mkstemp`.
+
+Only the standard library is imported, so every part of the package (and the benchmarks) can
+use these helpers without pulling in torch or OpenCV.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import secrets
+from pathlib import Path
+from typing import Any, Union
+
+PathLike = Union[str, os.PathLike]
+
+_TEMPORARY_NAME_TRIES = 100
+
+
+def _create_temporary_beside(path: Path) -> tuple[int, Path]:
+    """Creates (exclusively) a new hidden file in ``path``'s folder; returns its descriptor and path."""
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
+    for _ in range(_TEMPORARY_NAME_TRIES):
+        temporary = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+        try:
+            return os.open(temporary, flags, 0o666), temporary
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"could not create a temporary file beside {path} ({_TEMPORARY_NAME_TRIES} names taken)")
+
+
+def write_bytes_atomic(path: PathLike, data: bytes) -> None:
+    """Writes ``data`` to ``path`` atomically, replacing any existing file.
+
+    Args:
+        path: the file to write; its folder must exist.
+        data: the complete new content.
+    """
+    path = Path(path)
+    descriptor, temporary = _create_temporary_beside(path)
+    try:
+        with os.fdopen(descriptor, "wb") as handle:
+            handle.write(data)
+        os.replace(temporary, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(temporary)
+        raise
+
+
+def write_text_atomic(path: PathLike, text: str) -> None:
+    """Writes ``text`` (UTF-8, newlines as given) to ``path`` atomically."""
+    write_bytes_atomic(path, text.encode("utf-8"))
+
+
+def json_safe(value: Any) -> Any:
+    """``value`` with every non-finite float (NaN, +-inf) replaced by ``None``, recursively.
+
+    JSON has no NaN or infinity; ``null`` is what readers of the files expect for "undefined"
+    (e.g. a t_err over a trajectory too short for any segment). Dict keys become strings and
+    tuples become lists, as :func:`json.dumps` would make them.
+    """
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {str(key): json_safe(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(item) for item in value]
+    return value
+
+
+def write_json_atomic(path: PathLike, data: Any, *, indent: int = 2) -> None:
+    """Writes ``data`` as JSON (non-finite floats as ``null``, then a newline) atomically.
+
+    Args:
+        path: the file to write; its folder must exist.
+        data: dicts, lists, strings, numbers, booleans and None.
+        indent: spaces per nesting level.
+
+    Raises:
+        TypeError: ``data`` holds a value JSON cannot represent (e.g. a numpy array).
+    """
+    text = json.dumps(json_safe(data), indent=indent, allow_nan=False)
+    write_text_atomic(path, text + "\n")
