@@ -7,6 +7,7 @@ along the batch (B*S = 8 warps, pair b*S + s), as a training step does. "photome
 step's view-synthesis objective at one scale: warp of [image, source depth] (C = 4) with a
 global pose, photometric error of the warped and of the unwarped (identity) sources, the
 geometric error |z - D'| / (z + D'), auto-select, then the backward pass.
+Timings run on a steady-state heap (measure.use_steady_state_heap), peak memory afterwards.
 Each line prints the median time of the native op and of the reference, measured in alternation
 in the same run, their ratio, and the peak memory each made resident.
 """
@@ -21,8 +22,13 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from measure import enable_memory_measurement, interleaved_median_seconds, peak_memory_bytes, write_json_atomically  # noqa: E402
-
+from measure import (  # noqa: E402
+    enable_memory_measurement,
+    interleaved_median_seconds,
+    peak_memory_bytes,
+    use_steady_state_heap,
+    write_json_atomically,
+)
 from asanet import ops  # noqa: E402
 from asanet.ops import reference  # noqa: E402
 
@@ -122,6 +128,7 @@ def main() -> int:
     if args.repeats < 1:
         parser.error("--repeats must be at least 1")
     torch.set_num_threads(args.threads)
+    use_steady_state_heap()
     inputs = make_inputs(torch.Generator().manual_seed(0))
     results = []
     runs = []

@@ -18,9 +18,23 @@ from typing import Callable, Optional
 
 from asanet._atomic import write_json_atomic
 
+_M_TRIM_THRESHOLD = -1
 _M_MMAP_THRESHOLD = -3
 _libc = ctypes.CDLL("libc.so.6")
 _memory_measurement_enabled = False
+
+
+def use_steady_state_heap() -> None:
+    """Keeps freed memory in glibc's heap instead of returning it to the system.
+
+    By default glibc hands large freed blocks back to the kernel, depending on the history of
+    allocations, and the next tensor of that size pays a page fault every 4 KiB (seen here: 20 ms
+    for the 30 MB of one warp's outputs, on some runs and not others). A training loop
+    allocates the same sizes every step; with this setting every run sees that steady state, for
+    the native ops and the references alike, and timings measure computation.
+    """
+    _libc.mallopt(_M_MMAP_THRESHOLD, 32 * 1024 * 1024)  # glibc's largest threshold on 64-bit
+    _libc.mallopt(_M_TRIM_THRESHOLD, 1 << 30)
 
 
 def enable_memory_measurement() -> None:

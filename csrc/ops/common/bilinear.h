@@ -11,14 +11,20 @@
 
 #include <algorithm>
 #include <cstdint>
+#include <type_traits>
 #include <vector>
 
 namespace asanet::cpu {
 namespace CPU_CAPABILITY {
 
+// Integer type of a tap index with the size of scalar_t (int32 for float, int64 for double), so
+// that the indices load straight into the index vectors of at::vec::gather.
+template <typename scalar_t>
+using TapIndex = std::conditional_t<sizeof(scalar_t) == 4, int32_t, int64_t>;
+
 template <typename scalar_t>
 struct RowTaps {
-  std::vector<int32_t> x0, y0;      // top-left tap (may lie outside the image)
+  std::vector<TapIndex<scalar_t>> x0, y0;  // top-left tap (may lie outside the image)
   std::vector<scalar_t> wx1, wy1;   // weights of the right column / bottom row (others: 1 - w)
   std::vector<scalar_t> dx, dy;     // d(sampling coordinate)/d(u', v'): 0 where "border" clamped
   std::vector<uint8_t> finite;      // 0 for NaN/Inf coordinates: the sample is NaN
@@ -44,8 +50,9 @@ inline scalar_t sampling_coordinate(scalar_t coord, bool is_finite, int64_t size
 template <bool kBorder, typename scalar_t>
 void compute_row_taps(const scalar_t* u_src, const scalar_t* v_src, int64_t count, int64_t width, int64_t height,
                       RowTaps<scalar_t>& taps) {
-  int32_t* __restrict x0_out = taps.x0.data();
-  int32_t* __restrict y0_out = taps.y0.data();
+  using Index = TapIndex<scalar_t>;
+  Index* __restrict x0_out = taps.x0.data();
+  Index* __restrict y0_out = taps.y0.data();
   scalar_t* __restrict wx_out = taps.wx1.data();
   scalar_t* __restrict wy_out = taps.wy1.data();
   scalar_t* __restrict dx_out = taps.dx.data();
@@ -57,9 +64,9 @@ void compute_row_taps(const scalar_t* u_src, const scalar_t* v_src, int64_t coun
     const bool is_finite = (u_src[i] - u_src[i] == scalar_t(0)) & (v_src[i] - v_src[i] == scalar_t(0));
     const scalar_t x = sampling_coordinate<kBorder>(u_src[i], is_finite, width, &dx_out[i]);
     const scalar_t y = sampling_coordinate<kBorder>(v_src[i], is_finite, height, &dy_out[i]);
-    const int32_t x_truncated = static_cast<int32_t>(x), y_truncated = static_cast<int32_t>(y);
-    const int32_t x0 = x_truncated - static_cast<int32_t>(x < static_cast<scalar_t>(x_truncated));  // floor
-    const int32_t y0 = y_truncated - static_cast<int32_t>(y < static_cast<scalar_t>(y_truncated));
+    const Index x_truncated = static_cast<Index>(x), y_truncated = static_cast<Index>(y);
+    const Index x0 = x_truncated - static_cast<Index>(x < static_cast<scalar_t>(x_truncated));  // floor
+    const Index y0 = y_truncated - static_cast<Index>(y < static_cast<scalar_t>(y_truncated));
     x0_out[i] = x0;
     y0_out[i] = y0;
     wx_out[i] = x - static_cast<scalar_t>(x0);

@@ -16,6 +16,7 @@
 
 #include <ATen/Dispatch.h>
 #include <ATen/Parallel.h>
+#include <ATen/cpu/vec/vec.h>
 
 #include <algorithm>
 #include <limits>
@@ -145,6 +146,59 @@ struct TapSet {
   }
 };
 
+// Samples one row of target pixels from all channels of one source image. Blocks of
+// Vectorized::size() pixels whose taps all lie inside the image (most of them) gather the four
+// taps of every lane at once; the others take the per-pixel path with its per-tap tests.
+template <typename scalar_t>
+void sample_row(const scalar_t* image, const Shape& s, const RowTaps<scalar_t>& taps, scalar_t* out) {
+  using Vec = at::vec::Vectorized<scalar_t>;
+  using IndexVec = at::vec::Vectorized<TapIndex<scalar_t>>;
+  constexpr int64_t kLanes = Vec::size();
+  const int64_t plane = s.plane();
+  const scalar_t nan = std::numeric_limits<scalar_t>::quiet_NaN();
+  // int32 gather indices must reach the last tap of a plane.
+  const bool indices_fit = plane + s.width + 1 < static_cast<int64_t>(std::numeric_limits<TapIndex<scalar_t>>::max());
+
+  const auto sample_pixel = [&](int64_t u) {
+    const TapSet<scalar_t> t(taps, u, s.width, s.height);
+    for (int64_t c = 0; c < s.channels; ++c) {
+      const scalar_t* channel = image + c * plane;
+      scalar_t value = t.finite ? scalar_t(0) : nan;
+      if (t.t00) value += t.w00 * channel[t.i00];
+      if (t.t01) value += t.w01 * channel[t.i01];
+      if (t.t10) value += t.w10 * channel[t.i10];
+      if (t.t11) value += t.w11 * channel[t.i11];
+      out[c * plane + u] = value;
+    }
+  };
+
+  int64_t u = 0;
+  for (; indices_fit && u + kLanes <= s.width; u += kLanes) {
+    bool all_inside = true;
+    for (int64_t i = u; i < u + kLanes; ++i) {
+      all_inside &= (taps.finite[i] != 0) & (taps.x0[i] >= 0) & (taps.x0[i] < s.width - 1) & (taps.y0[i] >= 0) &
+                    (taps.y0[i] < s.height - 1);
+    }
+    if (!all_inside) {
+      for (int64_t i = u; i < u + kLanes; ++i) sample_pixel(i);
+      continue;
+    }
+    const IndexVec top_left = IndexVec::loadu(&taps.y0[u]) * IndexVec(static_cast<TapIndex<scalar_t>>(s.width)) +
+                              IndexVec::loadu(&taps.x0[u]);
+    const Vec wx = Vec::loadu(&taps.wx1[u]), wy = Vec::loadu(&taps.wy1[u]), one(scalar_t(1));
+    const Vec w00 = (one - wx) * (one - wy), w01 = wx * (one - wy), w10 = (one - wx) * wy, w11 = wx * wy;
+    for (int64_t c = 0; c < s.channels; ++c) {
+      const scalar_t* channel = image + c * plane;
+      const Vec value = w00 * at::vec::gather<sizeof(scalar_t)>(channel, top_left) +
+                        w01 * at::vec::gather<sizeof(scalar_t)>(channel + 1, top_left) +
+                        w10 * at::vec::gather<sizeof(scalar_t)>(channel + s.width, top_left) +
+                        w11 * at::vec::gather<sizeof(scalar_t)>(channel + s.width + 1, top_left);
+      value.store(out + c * plane + u);
+    }
+  }
+  for (; u < s.width; ++u) sample_pixel(u);
+}
+
 template <typename scalar_t>
 void forward_kernel(const at::Tensor& src, const at::Tensor& depth, const at::Tensor& camera,
                     const at::Tensor& src_T_tgt, bool border, const at::Tensor& warped, const at::Tensor& coords,
@@ -161,7 +215,6 @@ void forward_kernel(const at::Tensor& src, const at::Tensor& depth, const at::Te
   const int64_t plane = s.plane();
   const scalar_t max_u = static_cast<scalar_t>(s.width - 1), max_v = static_cast<scalar_t>(s.height - 1);
   const scalar_t min_depth = static_cast<scalar_t>(kMinDepth);
-  const scalar_t nan = std::numeric_limits<scalar_t>::quiet_NaN();
 
   at::parallel_for(0, s.batch * s.height, 1, [&](int64_t row_begin, int64_t row_end) {
     std::vector<scalar_t> z_unclamped(s.width);
@@ -180,28 +233,7 @@ void forward_kernel(const at::Tensor& src, const at::Tensor& depth, const at::Te
                                              (v_src[u] >= 0) & (v_src[u] <= max_v));
       }
       compute_row_taps(u_src, v_src, s.width, s.width, s.height, border, row_taps);
-      for (int64_t u = 0; u < s.width; ++u) {
-        const TapSet<scalar_t> t(row_taps, u, s.width, s.height);
-        const scalar_t* image = src_ptr + b * s.channels * plane;
-        scalar_t* out = warped_ptr + b * s.channels * plane + first + u;
-        if (t.all_inside()) {
-          for (int64_t c = 0; c < s.channels; ++c) {
-            const scalar_t* channel = image + c * plane;
-            out[c * plane] = t.w00 * channel[t.i00] + t.w01 * channel[t.i01] + t.w10 * channel[t.i10] +
-                             t.w11 * channel[t.i11];
-          }
-          continue;
-        }
-        for (int64_t c = 0; c < s.channels; ++c) {
-          const scalar_t* channel = image + c * plane;
-          scalar_t value = t.finite ? scalar_t(0) : nan;
-          if (t.t00) value += t.w00 * channel[t.i00];
-          if (t.t01) value += t.w01 * channel[t.i01];
-          if (t.t10) value += t.w10 * channel[t.i10];
-          if (t.t11) value += t.w11 * channel[t.i11];
-          out[c * plane] = value;
-        }
-      }
+      sample_row(src_ptr + b * s.channels * plane, s, row_taps, warped_ptr + b * s.channels * plane + first);
     }
   });
 }
