@@ -7,6 +7,7 @@ import torch
 
 from asanet import ops
 from asanet.ops import reference
+from op_testing import assert_all_bitwise_equal, results_for_thread_counts
 
 NAMES = ("pe_rigid", "pe_identity", "pe_dynamic", "ge_rigid", "ge_dynamic")
 #: Which inputs are given, in NAMES order: every combination the rule allows.
@@ -120,19 +121,13 @@ def test_non_contiguous_inputs():
 
 
 def test_bitwise_deterministic_across_thread_counts():
-    threads = torch.get_num_threads()
-    try:
-        runs = []
-        for thread_count in (1, 2, 2):
-            torch.set_num_threads(thread_count)
-            leaves = [t.requires_grad_(i != 1) for i, t in enumerate(error_inputs(torch.float32, (1, 1, 1, 1, 1), shape=(4, 2, 48, 64)))]
-            result = ops.auto_select(*leaves)
-            (result.pe.sum() + result.ge.square().sum()).backward()
-            runs.append(list(result) + [leaves[i].grad for i in (0, 2, 3, 4)])
-        for run in runs[1:]:
-            assert all(torch.equal(a, b) for a, b in zip(run, runs[0]))
-    finally:
-        torch.set_num_threads(threads)
+    def run():
+        leaves = [t.requires_grad_(i != 1) for i, t in enumerate(error_inputs(torch.float32, (1, 1, 1, 1, 1), shape=(4, 2, 48, 64)))]
+        result = ops.auto_select(*leaves)
+        (result.pe.sum() + result.ge.square().sum()).backward()
+        return list(result) + [leaves[i].grad for i in (0, 2, 3, 4)]
+
+    assert_all_bitwise_equal(results_for_thread_counts(run))
 
 
 def test_nan_propagates():

@@ -7,8 +7,8 @@ import torch
 
 from asanet import ops
 from asanet.ops import reference
+from op_testing import TOLERANCE, assert_all_bitwise_equal, assert_close, results_for_thread_counts
 
-TOLERANCE = {torch.float32: 1e-5, torch.float64: 1e-10}
 
 
 def warp_inputs(make_pose, make_intrinsics, dtype, pose_kind="global", batch=2, channels=3, height=7, width=9, seed=0):
@@ -31,12 +31,6 @@ def warp_inputs(make_pose, make_intrinsics, dtype, pose_kind="global", batch=2, 
     return src, depth, K, pose
 
 
-def assert_close(actual, expected, dtype, relative_to=None):
-    tolerance = TOLERANCE[dtype]
-    scale = 1.0 if relative_to is None else max(1.0, float(relative_to.abs().max()))
-    torch.testing.assert_close(actual, expected, rtol=tolerance, atol=tolerance * scale)
-
-
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 @pytest.mark.parametrize("padding_mode", ["border", "zeros"])
 @pytest.mark.parametrize("pose_kind", ["global", "homogeneous", "per_pixel"])
@@ -47,8 +41,8 @@ def test_forward_matches_reference(make_pose, make_intrinsics, dtype, padding_mo
     assert native.valid.min() == 0 and native.valid.max() == 1, "the inputs must mix valid and invalid pixels"
     assert bool((native.z == reference.MIN_DEPTH).any()), "some points must lie behind the source camera"
     for name in ("warped", "z", "valid"):
-        assert_close(getattr(native, name), getattr(expected, name), dtype)
-    assert_close(native.coords, expected.coords, dtype, relative_to=expected.coords)
+        assert_close(getattr(native, name), getattr(expected, name), dtype, rtol=TOLERANCE[dtype])
+    assert_close(native.coords, expected.coords, dtype, relative_to=expected.coords, rtol=TOLERANCE[dtype])
 
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
@@ -67,7 +61,7 @@ def test_gradients_match_reference(make_pose, make_intrinsics, dtype, padding_mo
         return torch.autograd.grad(loss, inputs)
 
     for native, expected in zip(gradients(ops.inverse_warp), gradients(reference.inverse_warp)):
-        assert_close(native, expected, dtype, relative_to=expected)
+        assert_close(native, expected, dtype, relative_to=expected, rtol=TOLERANCE[dtype])
 
 
 @pytest.mark.parametrize("padding_mode", ["border", "zeros"])
@@ -173,24 +167,16 @@ def test_warping_the_rendered_source_view_reproduces_the_target(make_pose):
     assert (result.warped[0, 0] - target[0, 0])[valid[0, 0]].abs().median() < 5e-3
 
 
-def test_bitwise_deterministic_across_runs_and_thread_counts(make_pose, make_intrinsics):
-    threads = torch.get_num_threads()
-    try:
-        outcomes = []
-        for thread_count in (1, 2, 2):
-            torch.set_num_threads(thread_count)
-            for pose_kind in ("global", "per_pixel"):
-                src, depth, K, pose = warp_inputs(make_pose, make_intrinsics, torch.float32, pose_kind, batch=2, channels=4, height=40, width=56)
-                src, depth, pose = (t.requires_grad_() for t in (src, depth, pose))
-                warped, coords, z, valid = ops.inverse_warp(src, depth, K, pose)
-                (warped.square().sum() + coords.sum() * 1e-3 + z.sum()).backward()
-                outcomes.append((pose_kind, [warped, coords, z, valid, src.grad, depth.grad, pose.grad]))
-        for pose_kind, tensors in outcomes[2:]:
-            reference_run = outcomes[0][1] if pose_kind == "global" else outcomes[1][1]
-            for actual, expected in zip(tensors, reference_run):
-                assert torch.equal(actual, expected)
-    finally:
-        torch.set_num_threads(threads)
+@pytest.mark.parametrize("pose_kind", ["global", "per_pixel"])
+def test_bitwise_deterministic_across_runs_and_thread_counts(make_pose, make_intrinsics, pose_kind):
+    def run():
+        src, depth, K, pose = warp_inputs(make_pose, make_intrinsics, torch.float32, pose_kind, batch=2, channels=4, height=40, width=56)
+        src, depth, pose = (t.requires_grad_() for t in (src, depth, pose))
+        warped, coords, z, valid = ops.inverse_warp(src, depth, K, pose)
+        (warped.square().sum() + coords.sum() * 1e-3 + z.sum()).backward()
+        return [warped, coords, z, valid, src.grad, depth.grad, pose.grad]
+
+    assert_all_bitwise_equal(results_for_thread_counts(run))
 
 
 def test_non_finite_depth_propagates_as_nan(make_pose, make_intrinsics):
@@ -273,4 +259,4 @@ def test_gradients_from_a_single_output(make_pose, make_intrinsics, used):
 
     for native, expected in zip(gradients(ops.inverse_warp), gradients(reference.inverse_warp)):
         expected = torch.zeros_like(native) if expected is None else expected
-        assert_close(native, expected, torch.float64, relative_to=expected)
+        assert_close(native, expected, torch.float64, relative_to=expected, rtol=TOLERANCE[torch.float64])

@@ -5,40 +5,8 @@ import torch
 
 from asanet import ops
 from asanet.ops import reference
-
-TOLERANCE = {torch.float32: 1e-5, torch.float64: 1e-10}
-SHAPES = [(1, 1, 2, 2), (2, 3, 7, 9), (1, 4, 3, 33), (2, 1, 12, 41), (1, 3, 2, 17), (1, 2, 5, 3)]
-
-
-def image_pair(shape, dtype, layout="contiguous", seed=0):
-    """Random ``(B, C, H, W)`` images in [0, 1], contiguous or as non-contiguous views."""
-    generator = torch.Generator().manual_seed(seed)
-    batch, channels, height, width = shape
-
-    def make():
-        if layout == "channels_last":
-            return torch.rand(batch, height, width, channels, dtype=dtype, generator=generator).permute(0, 3, 1, 2)
-        if layout == "sliced":
-            big = torch.rand(batch, channels + 1, 2 * height + 1, 2 * width + 1, dtype=dtype, generator=generator)
-            return big[:, 1:, 1::2, 1::2]
-        return torch.rand(shape, dtype=dtype, generator=generator)
-
-    return make(), make()
-
-
-def assert_close(actual, expected, dtype, relative_to=None):
-    tolerance = TOLERANCE[dtype]
-    scale = 1.0 if relative_to is None else max(1.0, float(relative_to.abs().max()))
-    torch.testing.assert_close(actual, expected, rtol=0, atol=tolerance * scale)
-
-
-def gradients(function, pred, target, grad_output):
-    pred = pred.detach().requires_grad_()
-    target = target.detach().requires_grad_()
-    output = function(pred, target)
-    grad_pred, grad_target = torch.autograd.grad(output, (pred, target), grad_output)
-    return output.detach(), grad_pred, grad_target
-
+from op_testing import IMAGE_SHAPES as SHAPES
+from op_testing import assert_all_bitwise_equal, assert_close, gradients, image_pair, results_for_thread_counts
 
 def compare_with_reference(pred, target, alpha):
     dtype = pred.dtype
@@ -128,17 +96,8 @@ def test_deterministic_across_runs_and_thread_counts():
     # 3 images of 40 rows at 640 columns: the parallel split falls inside an image.
     pred, target = image_pair((3, 3, 40, 640), torch.float32, seed=5)
     grad_output = torch.randn(3, 1, 40, 640, generator=torch.Generator().manual_seed(6))
-    threads = torch.get_num_threads()
-    try:
-        results = []
-        for thread_count in (1, 2, 2, 1):
-            torch.set_num_threads(thread_count)
-            results.append(gradients(ops.photometric_error, pred, target, grad_output))
-    finally:
-        torch.set_num_threads(threads)
-    for other in results[1:]:
-        for got, first in zip(other, results[0]):
-            assert torch.equal(got, first)
+    results = results_for_thread_counts(lambda: gradients(ops.photometric_error, pred, target, grad_output))
+    assert_all_bitwise_equal(results)
 
 
 def test_non_finite_inputs_propagate_as_nan():

@@ -10,47 +10,8 @@ import torch
 
 from asanet import ops
 from asanet.ops import reference
-
-TOLERANCE = {torch.float32: 1e-5, torch.float64: 1e-10}
-
-# 2x2 and 3-wide images exercise every reflection border case; odd and wider sizes leave vector
-# tails; 41 columns span several vector chunks.
-SHAPES = [(1, 1, 2, 2), (2, 3, 7, 9), (1, 4, 3, 33), (2, 1, 12, 41), (1, 3, 2, 17), (1, 2, 5, 3)]
-
-
-def image_pair(shape, dtype, layout="contiguous", seed=0):
-    """Random images in [0, 1] of ``shape`` (B, C, H, W), contiguous or as non-contiguous views."""
-    generator = torch.Generator().manual_seed(seed)
-    batch, channels, height, width = shape
-
-    def make():
-        if layout == "channels_last":  # a permuted view
-            return torch.rand(batch, height, width, channels, dtype=dtype, generator=generator).permute(0, 3, 1, 2)
-        if layout == "sliced":  # strided in every spatial dimension, offset storage
-            big = torch.rand(batch, channels + 1, 2 * height + 1, 2 * width + 1, dtype=dtype, generator=generator)
-            return big[:, 1:, 1::2, 1::2]
-        return torch.rand(shape, dtype=dtype, generator=generator)
-
-    x, y = make(), make()
-    if layout == "sliced" or (layout == "channels_last" and channels > 1):
-        assert not (x.is_contiguous() or y.is_contiguous())
-    return x, y
-
-
-def assert_close(actual, expected, dtype, relative_to=None):
-    """Absolute tolerance per dtype; gradients are compared relative to their largest magnitude."""
-    tolerance = TOLERANCE[dtype]
-    scale = 1.0 if relative_to is None else max(1.0, float(relative_to.abs().max()))
-    torch.testing.assert_close(actual, expected, rtol=0, atol=tolerance * scale)
-
-
-def gradients(function, x, y, grad_output):
-    x = x.detach().requires_grad_()
-    y = y.detach().requires_grad_()
-    output = function(x, y)
-    grad_x, grad_y = torch.autograd.grad(output, (x, y), grad_output)
-    return output.detach(), grad_x, grad_y
-
+from op_testing import IMAGE_SHAPES as SHAPES
+from op_testing import assert_all_bitwise_equal, assert_close, gradients, image_pair, results_for_thread_counts
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 @pytest.mark.parametrize("shape", SHAPES)
@@ -141,17 +102,8 @@ def test_deterministic_across_runs_and_thread_counts():
     # 640 columns: the parallel split then falls inside an image plane (halo rows recomputed).
     x, y = image_pair((1, 3, 40, 640), torch.float32, seed=5)
     grad_output = torch.randn(1, 3, 40, 640, generator=torch.Generator().manual_seed(6))
-    threads = torch.get_num_threads()
-    try:
-        results = []
-        for thread_count in (1, 2, 2, 1):
-            torch.set_num_threads(thread_count)
-            results.append(gradients(ops.ssim, x, y, grad_output))
-    finally:
-        torch.set_num_threads(threads)
-    for other in results[1:]:
-        for got, first in zip(other, results[0]):
-            assert torch.equal(got, first)
+    results = results_for_thread_counts(lambda: gradients(ops.ssim, x, y, grad_output))
+    assert_all_bitwise_equal(results)
 
 
 def test_non_finite_inputs_propagate_as_nan():
