@@ -8,6 +8,7 @@ from asanet.ops import reference
 from op_testing import IMAGE_SHAPES as SHAPES
 from op_testing import assert_all_bitwise_equal, assert_close, gradients, image_pair, results_for_thread_counts
 
+
 def compare_with_reference(pred, target, alpha):
     dtype = pred.dtype
     batch, _, height, width = pred.shape

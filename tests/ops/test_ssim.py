@@ -13,6 +13,7 @@ from asanet.ops import reference
 from op_testing import IMAGE_SHAPES as SHAPES
 from op_testing import assert_all_bitwise_equal, assert_close, gradients, image_pair, results_for_thread_counts
 
+
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 @pytest.mark.parametrize("shape", SHAPES)
 @pytest.mark.parametrize("layout", ["contiguous", "channels_last", "sliced"])
