@@ -170,5 +170,5 @@ def test_bad_construction_arguments():
         networks.DepthNet(34)
     with pytest.raises(ValueError, match="num_input_images must be a positive int"):
         networks.ResNetEncoder(18, num_input_images=0)
-    with pytest.raises(TypeError, match="images must be a floating-point tensor"):
+    with pytest.raises(TypeError, match="images must be a floating-point torch.Tensor, got dtype torch.uint8"):
         networks.ResNetEncoder(18)(torch.zeros(1, 3, 32, 32, dtype=torch.uint8))

@@ -119,6 +119,22 @@ def test_bad_pairs_raise(motion_net, target_shape, source_shape, message):
         motion_net.ego_motion(target, source)
 
 
+@pytest.mark.parametrize(
+    "source, error, message",
+    [
+        (torch.rand(1, 3, HEIGHT, WIDTH, dtype=torch.float64), TypeError, "target and source must have the same dtype"),
+        (torch.rand(1, 3, HEIGHT, WIDTH, device="meta"), ValueError, "target and source must be on the same device"),
+        (torch.zeros(1, 3, HEIGHT, WIDTH, dtype=torch.uint8), TypeError, "source must be a floating-point torch.Tensor, got dtype"),
+        (torch.rand(1, 3, HEIGHT, WIDTH).numpy(), TypeError, "source must be a floating-point torch.Tensor, got ndarray"),
+    ],
+)
+def test_pairs_of_wrong_dtype_or_device_raise(motion_net, source, error, message):
+    # The ops' rule: TypeError for type and dtype, ValueError for device.
+    target = torch.rand(1, 3, HEIGHT, WIDTH)
+    with pytest.raises(error, match=message):
+        motion_net.ego_motion(target, source)
+
+
 def test_zero_residual_warp_equals_rigid_warp(motion_net, image_pair):
     from asanet.ops import inverse_warp
 

@@ -74,8 +74,18 @@ def test_residual_is_upsampled_bilinearly_to_the_image_size():
 def test_bad_inputs_raise():
     with pytest.raises(ValueError, match=r"pose_vector must have shape \(\.\.\., 6\)"):
         pose_vector_to_matrix(torch.zeros(2, 7))
-    with pytest.raises(TypeError, match="pose_vector must be a floating-point"):
+    with pytest.raises(TypeError, match="pose_vector must be a floating-point torch.Tensor, got dtype torch.int64"):
         pose_vector_to_matrix(torch.zeros(2, 6, dtype=torch.int64))
+    with pytest.raises(TypeError, match="pose_vector must be a floating-point torch.Tensor, got list"):
+        pose_vector_to_matrix([0.0] * 6)
+    with pytest.raises(TypeError, match="axis_angle must be a floating-point torch.Tensor, got dtype torch.int32"):
+        axis_angle_to_rotation_matrix(torch.zeros(3, dtype=torch.int32))
+    with pytest.raises(TypeError, match="residual must be a floating-point torch.Tensor, got ndarray"):
+        motion_field_src_T_tgt(torch.zeros(1, 6, 2, 2).numpy(), torch.eye(4)[None])
+    with pytest.raises(TypeError, match="residual and src_T_tgt must have the same dtype"):
+        motion_field_src_T_tgt(torch.zeros(1, 6, 2, 2), torch.eye(4, dtype=torch.float64)[None])
+    with pytest.raises(ValueError, match="residual and src_T_tgt must be on the same device"):
+        motion_field_src_T_tgt(torch.zeros(1, 6, 2, 2), torch.eye(4, device="meta")[None])
     with pytest.raises(ValueError, match=r"residual must be a \(B, 6, h, w\)"):
         motion_field_src_T_tgt(torch.zeros(1, 3, 2, 2), torch.eye(4)[None])
     with pytest.raises(ValueError, match="src_T_tgt must be a"):

@@ -1,8 +1,9 @@
 """Input checks at the boundary of the networks.
 
 The encoders downsample five times by 2, so images must have a height and a width that are
-multiples of 32. Each check raises ``TypeError`` (not a float tensor) or ``ValueError`` (rank,
-channel count, size) with a message that names the argument, what was expected and what was given.
+multiples of 32. The rule is that of :mod:`asanet.ops`: ``TypeError`` for a wrong type or dtype
+(not a tensor, not floating point, dtypes that differ), ``ValueError`` for a wrong shape, size,
+device or value; the message names the argument, what was expected and what was given.
 """
 
 from __future__ import annotations
@@ -16,7 +17,28 @@ SUPPORTED_NUM_LAYERS = (18, 50)
 
 
 def describe(tensor: torch.Tensor) -> str:
-    return f"shape {tuple(tensor.shape)}, dtype {tensor.dtype}"
+    return f"shape {tuple(tensor.shape)}, dtype {tensor.dtype}, device {tensor.device}"
+
+
+def check_floating_tensor(name: str, value: object) -> torch.Tensor:
+    """Checks ``value`` is a floating-point tensor (``TypeError`` naming its type or dtype)."""
+    if not isinstance(value, torch.Tensor):
+        raise TypeError(f"{name} must be a floating-point torch.Tensor, got {type(value).__name__}")
+    if not value.is_floating_point():
+        raise TypeError(f"{name} must be a floating-point torch.Tensor, got dtype {value.dtype}")
+    return value
+
+
+def check_same_dtype_and_device(first_name: str, first: torch.Tensor, second_name: str, second: torch.Tensor) -> None:
+    """``TypeError`` if the dtypes differ, ``ValueError`` if the devices differ."""
+    if first.dtype != second.dtype:
+        raise TypeError(
+            f"{first_name} and {second_name} must have the same dtype, got {first.dtype} and {second.dtype}"
+        )
+    if first.device != second.device:
+        raise ValueError(
+            f"{first_name} and {second_name} must be on the same device, got {first.device} and {second.device}"
+        )
 
 
 def check_num_layers(num_layers: object) -> int:
@@ -32,10 +54,7 @@ DECODER_MIN_SIZE = 2 * ENCODER_STRIDE
 
 def check_images(name: str, images: object, channels: int, min_size: int = ENCODER_STRIDE) -> torch.Tensor:
     """Checks ``images`` is a float ``(B, channels, H, W)`` tensor, ``H, W`` multiples of 32, ``>= min_size``."""
-    if not isinstance(images, torch.Tensor):
-        raise TypeError(f"{name} must be a torch.Tensor, got {type(images).__name__}")
-    if not images.is_floating_point():
-        raise TypeError(f"{name} must be a floating-point tensor, got {images.dtype}")
+    check_floating_tensor(name, images)
     if images.dim() != 4:
         raise ValueError(f"{name} must have shape (B, {channels}, H, W), got {describe(images)}")
     batch, got_channels, height, width = images.shape
@@ -67,8 +86,4 @@ def check_image_pair(target: object, source: object, min_size: int = ENCODER_STR
             f"target and source must have the same shape, got target {describe(target)} "
             f"and source {describe(source)}"
         )
-    if target.dtype != source.dtype or target.device != source.device:
-        raise ValueError(
-            f"target and source must share dtype and device, got {target.dtype} on {target.device} "
-            f"and {source.dtype} on {source.device}"
-        )
+    check_same_dtype_and_device("target", target, "source", source)

@@ -12,6 +12,8 @@ from typing import Optional, Sequence
 import torch
 import torch.nn.functional as F
 
+from ._validation import check_floating_tensor, check_same_dtype_and_device, describe
+
 #: Below this squared angle (rad^2) Rodrigues' coefficients use their Taylor series.
 SMALL_ANGLE_SQUARED = 1e-6
 
@@ -38,10 +40,9 @@ def axis_angle_to_rotation_matrix(axis_angle: torch.Tensor) -> torch.Tensor:
     Returns:
         ``(..., 3, 3)`` rotation matrices, same dtype and device.
     """
-    if not isinstance(axis_angle, torch.Tensor) or not axis_angle.is_floating_point():
-        raise TypeError(f"axis_angle must be a floating-point torch.Tensor, got {type(axis_angle).__name__}")
+    check_floating_tensor("axis_angle", axis_angle)
     if axis_angle.dim() < 1 or axis_angle.shape[-1] != 3:
-        raise ValueError(f"axis_angle must have shape (..., 3), got {tuple(axis_angle.shape)}")
+        raise ValueError(f"axis_angle must have shape (..., 3), got {describe(axis_angle)}")
     theta_squared = (axis_angle * axis_angle).sum(-1, keepdim=True).unsqueeze(-1)  # (..., 1, 1)
     small = theta_squared < SMALL_ANGLE_SQUARED
     # Keep the exact branch away from θ = 0 so that its (discarded) gradient stays finite.
@@ -78,10 +79,9 @@ def pose_vector_to_matrix(pose_vector: torch.Tensor) -> torch.Tensor:
         >>> T[0, :3, 3].tolist()
         [1.0, 2.0, 3.0]
     """
-    if not isinstance(pose_vector, torch.Tensor) or not pose_vector.is_floating_point():
-        raise TypeError(f"pose_vector must be a floating-point torch.Tensor, got {type(pose_vector).__name__}")
+    check_floating_tensor("pose_vector", pose_vector)
     if pose_vector.dim() < 1 or pose_vector.shape[-1] != 6:
-        raise ValueError(f"pose_vector must have shape (..., 6), got {tuple(pose_vector.shape)}")
+        raise ValueError(f"pose_vector must have shape (..., 6), got {describe(pose_vector)}")
     rotation = axis_angle_to_rotation_matrix(pose_vector[..., :3])
     translation = pose_vector[..., 3:].unsqueeze(-1)
     top = torch.cat([rotation, translation], dim=-1)  # (..., 3, 4)
@@ -111,20 +111,20 @@ def motion_field_src_T_tgt(
     Returns:
         ``(B, H, W, 3, 4)`` per-pixel ``src_T_tgt``, the layout ``asanet.ops.inverse_warp`` takes.
     """
-    if not isinstance(residual, torch.Tensor) or residual.dim() != 4 or residual.shape[1] != 6:
-        raise ValueError(
-            f"residual must be a (B, 6, h, w) tensor, got "
-            f"{tuple(residual.shape) if isinstance(residual, torch.Tensor) else type(residual).__name__}"
-        )
+    check_floating_tensor("residual", residual)
+    check_floating_tensor("src_T_tgt", src_T_tgt)
+    if residual.dim() != 4 or residual.shape[1] != 6:
+        raise ValueError(f"residual must be a (B, 6, h, w) tensor, got {describe(residual)}")
     batch = residual.shape[0]
     if (
-        not isinstance(src_T_tgt, torch.Tensor) or src_T_tgt.dim() != 3
-        or src_T_tgt.shape[0] != batch or src_T_tgt.shape[1] not in (3, 4) or src_T_tgt.shape[2] != 4
+        src_T_tgt.dim() != 3 or src_T_tgt.shape[0] != batch
+        or src_T_tgt.shape[1] not in (3, 4) or src_T_tgt.shape[2] != 4
     ):
         raise ValueError(
             f"src_T_tgt must be a ({batch}, 4, 4) or ({batch}, 3, 4) tensor matching the residual's "
-            f"batch, got {tuple(src_T_tgt.shape) if isinstance(src_T_tgt, torch.Tensor) else type(src_T_tgt).__name__}"
+            f"batch, got {describe(src_T_tgt)}"
         )
+    check_same_dtype_and_device("residual", residual, "src_T_tgt", src_T_tgt)
     if image_size is not None:
         if len(image_size) != 2 or any(int(size) <= 0 for size in image_size):
             raise ValueError(f"image_size must be a positive (H, W), got {image_size!r}")
