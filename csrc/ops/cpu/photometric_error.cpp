@@ -4,6 +4,7 @@
 #include <ATen/ATen.h>
 #include <torch/library.h>
 
+#include "common/checks.h"
 #include "cpu/vectorized/ssim_kernels.h"
 
 namespace asanet::cpu {

@@ -2,12 +2,13 @@
 // between the generic and the AVX2 build of the SSIM kernels (cpu/vectorized/ssim_kernels.cpp).
 //
 // The Python wrapper (python/asanet/ops/ssim.py) validates inputs with messages that name the
-// argument; the checks here (check_image_pair, shared with photometric_error.cpp) only keep
+// argument; the checks here (common/checks.h, shared with photometric_error.cpp) only keep
 // direct torch.ops.asanet calls from reaching the kernels with tensors they cannot handle.
 #include <ATen/ATen.h>
 #include <ATen/Version.h>
 #include <torch/library.h>
 
+#include "common/checks.h"
 #include "common/cpu_dispatch.h"
 #include "cpu/vectorized/ssim_kernels.h"
 
@@ -48,27 +49,6 @@ std::tuple<at::Tensor, at::Tensor> ssim_backward_cpu(const at::Tensor& grad, con
 }
 
 }  // namespace
-
-void check_same_layout(const char* op, const char* name, const at::Tensor& tensor,
-                       const char* reference_name, const at::Tensor& reference) {
-  TORCH_CHECK(tensor.sizes() == reference.sizes(), op, ": ", name, " must have the shape of ", reference_name,
-              " ", reference.sizes(), ", got ", tensor.sizes());
-  TORCH_CHECK(tensor.scalar_type() == reference.scalar_type(), op, ": ", name, " must have the dtype of ",
-              reference_name, " (", reference.scalar_type(), "), got ", tensor.scalar_type());
-  TORCH_CHECK(tensor.device() == reference.device(), op, ": ", name, " must be on the device of ",
-              reference_name, " (", reference.device(), "), got ", tensor.device());
-}
-
-void check_image_pair(const char* op, const char* first_name, const at::Tensor& first,
-                      const char* second_name, const at::Tensor& second) {
-  TORCH_CHECK(first.dim() == 4, op, ": ", first_name, " must have shape (B, C, H, W), got ", first.sizes());
-  TORCH_CHECK(first.scalar_type() == at::kFloat || first.scalar_type() == at::kDouble, op, ": ", first_name,
-              " must be float32 or float64, got ", first.scalar_type());
-  TORCH_CHECK(first.device().is_cpu(), op, ": ", first_name, " must be on the CPU, got ", first.device());
-  TORCH_CHECK(first.size(2) >= 2 && first.size(3) >= 2, op, ": ", first_name,
-              " must be at least 2x2 pixels, got ", first.sizes());
-  check_same_layout(op, second_name, second, first_name, first);
-}
 
 const SsimKernels& ssim_kernels_for_this_cpu() {
   static const SsimKernels kernels = select_ssim_kernels();

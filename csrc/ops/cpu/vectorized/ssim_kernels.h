@@ -56,14 +56,4 @@ ASANET_DECLARE_SSIM_KERNELS
 //! Defined in csrc/ops/cpu/ssim.cpp (a translation unit built without AVX2 flags).
 const SsimKernels& ssim_kernels_for_this_cpu();
 
-//! Defensive checks for direct torch.ops.asanet calls (the Python wrappers run the user-facing
-//! checks first): two (B, C, H, W) float32/float64 CPU tensors of one shape and dtype, H, W >= 2.
-//! Defined in csrc/ops/cpu/ssim.cpp.
-void check_image_pair(const char* op, const char* first_name, const at::Tensor& first,
-                      const char* second_name, const at::Tensor& second);
-
-//! `tensor` has the shape, dtype and device of `reference`.
-void check_same_layout(const char* op, const char* name, const at::Tensor& tensor,
-                       const char* reference_name, const at::Tensor& reference);
-
 }  // namespace asanet::cpu
