@@ -111,3 +111,17 @@ def test_asa_block_rejects_odd_stack_and_wrong_block():
         block(torch.rand(3, 8, 4, 4))
     with pytest.raises(TypeError, match="block must be a BasicBlock or Bottleneck"):
         networks.ASABlock(torch.nn.Conv2d(8, 8, 3))
+
+
+def test_stem_matches_the_resnet_encoders(encoder):
+    # Both encoders build their stem from the same helper: same names, same output for same weights.
+    resnet = networks.ResNetEncoder(18, num_input_images=2).eval()
+    stem_names = [name for name in encoder.state_dict() if name.startswith(("conv1.", "bn1."))]
+    assert stem_names == [name for name in resnet.state_dict() if name.startswith(("conv1.", "bn1."))]
+    resnet.load_state_dict({name: encoder.state_dict()[name] for name in stem_names}, strict=False)
+    images = torch.rand(2, 6, HEIGHT, WIDTH, generator=torch.Generator().manual_seed(5))
+    with torch.no_grad():
+        static, dynamic = encoder(images)
+        expected = resnet(images)[0]
+    torch.testing.assert_close(static[0], expected, rtol=0, atol=0)
+    torch.testing.assert_close(dynamic[0], expected, rtol=0, atol=0)

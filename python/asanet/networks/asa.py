@@ -21,15 +21,13 @@ from typing import Union
 import torch
 from torch import nn
 
-from ._validation import check_images, check_num_layers
 from .resnet import (
     BasicBlock,
     Bottleneck,
-    encoder_channels,
+    ResNetStemEncoder,
     initialise_resnet_weights,
     load_state_dict_checked,
     make_resnet_layers,
-    normalise_images,
     read_torchvision_resnet,
 )
 
@@ -105,7 +103,7 @@ class ASABlock(nn.Module):
         return (shortcut + torch.cat([static_part, dynamic_part], dim=0)).relu_(), mask
 
 
-class ASANetEncoder(nn.Module):
+class ASANetEncoder(ResNetStemEncoder):
     """ResNet-18/50 encoder whose residual blocks are ASA blocks (paper §3.1, SPEC §5).
 
     The stem (normalisation ``(x - 0.45) / 0.225``, ``conv1``, ``bn1``, ReLU) feeds both paths;
@@ -127,29 +125,20 @@ class ASANetEncoder(nn.Module):
     """
 
     def __init__(self, num_layers: int = 18, num_input_images: int = 2) -> None:
-        super().__init__()
-        num_layers = check_num_layers(num_layers)
-        if isinstance(num_input_images, bool) or not isinstance(num_input_images, int) or num_input_images < 1:
-            raise ValueError(f"num_input_images must be a positive int, got {num_input_images!r}")
-        self.num_layers = num_layers
-        self.num_input_images = num_input_images
-        self.num_channels = encoder_channels(num_layers)
-        self.conv1 = nn.Conv2d(3 * num_input_images, 64, 7, 2, 3, bias=False)
-        self.bn1 = nn.BatchNorm2d(64)
-        self.relu = nn.ReLU(inplace=True)
-        self.maxpool = nn.MaxPool2d(3, 2, 1)
-        layers = make_resnet_layers(num_layers)
+        super().__init__(num_layers, num_input_images)
+        layers = make_resnet_layers(self.num_layers)
         initialise_resnet_weights(nn.ModuleList(layers))
-        initialise_resnet_weights(self.bn1)
-        nn.init.kaiming_normal_(self.conv1.weight, mode="fan_out", nonlinearity="relu")
+        # Before the ASA blocks wrap the layers: only the stem is registered yet, and the
+        # attention keeps PyTorch's default initialisation.
+        initialise_resnet_weights(self)
         self.layer1, self.layer2, self.layer3, self.layer4 = (
             nn.ModuleList(ASABlock(block) for block in layer) for layer in layers
         )
 
     def forward(self, images: torch.Tensor, return_attention: bool = False):
-        check_images("images", images, 3 * self.num_input_images)
+        self.check_input(images)
         batch = images.shape[0]
-        stem = self.relu(self.bn1(self.conv1(normalise_images(images))))
+        stem = self.stem(images)
         static_features, dynamic_features = [stem], [stem]
         attention_maps: list[torch.Tensor] = []
         paths = self.maxpool(stem)

@@ -191,7 +191,42 @@ def load_state_dict_checked(module: nn.Module, state_dict: Mapping[str, torch.Te
     module.load_state_dict(state_dict, strict=False)
 
 
-class ResNetEncoder(nn.Module):
+class ResNetStemEncoder(nn.Module):
+    """What every ResNet encoder here shares: the argument checks and the stem (SPEC §5).
+
+    Builds ``conv1`` (7x7, stride 2, ``3 * num_input_images`` -> 64 channels), ``bn1``, ``relu``
+    and ``maxpool`` under torchvision's names, and sets :attr:`num_layers`,
+    :attr:`num_input_images` and :attr:`num_channels`. Subclasses add ``layer1..layer4`` and
+    initialise the weights (the stem keeps PyTorch's default initialisation until then).
+
+    Args:
+        num_layers: 18 or 50.
+        num_input_images: images stacked along channels.
+    """
+
+    def __init__(self, num_layers: int, num_input_images: int) -> None:
+        super().__init__()
+        num_layers = check_num_layers(num_layers)
+        if isinstance(num_input_images, bool) or not isinstance(num_input_images, int) or num_input_images < 1:
+            raise ValueError(f"num_input_images must be a positive int, got {num_input_images!r}")
+        self.num_layers = num_layers
+        self.num_input_images = num_input_images
+        self.num_channels = encoder_channels(num_layers)
+        self.conv1 = nn.Conv2d(3 * num_input_images, 64, 7, 2, 3, bias=False)
+        self.bn1 = nn.BatchNorm2d(64)
+        self.relu = nn.ReLU(inplace=True)
+        self.maxpool = nn.MaxPool2d(3, 2, 1)
+
+    def check_input(self, images: object) -> torch.Tensor:
+        """Checks ``images`` is ``(B, 3 * num_input_images, H, W)``, ``H, W`` multiples of 32."""
+        return check_images("images", images, 3 * self.num_input_images)
+
+    def stem(self, images: torch.Tensor) -> torch.Tensor:
+        """Normalisation, ``conv1``, ``bn1``, ReLU: the stride-2 features ``(B, 64, H/2, W/2)``."""
+        return self.relu(self.bn1(self.conv1(normalise_images(images))))
+
+
+class ResNetEncoder(ResNetStemEncoder):
     """ResNet-18/50 feature encoder over ``num_input_images`` stacked RGB images (SPEC §5).
 
     Parameter names are torchvision's (``conv1``, ``bn1``, ``layer1.0.conv1``, ...), without
@@ -208,26 +243,12 @@ class ResNetEncoder(nn.Module):
     """
 
     def __init__(self, num_layers: int = 18, num_input_images: int = 1) -> None:
-        super().__init__()
-        num_layers = check_num_layers(num_layers)
-        if isinstance(num_input_images, bool) or not isinstance(num_input_images, int) or num_input_images < 1:
-            raise ValueError(f"num_input_images must be a positive int, got {num_input_images!r}")
-        self.num_layers = num_layers
-        self.num_input_images = num_input_images
-        self.num_channels = encoder_channels(num_layers)
-        self.conv1 = nn.Conv2d(3 * num_input_images, 64, 7, 2, 3, bias=False)
-        self.bn1 = nn.BatchNorm2d(64)
-        self.relu = nn.ReLU(inplace=True)
-        self.maxpool = nn.MaxPool2d(3, 2, 1)
-        self.layer1, self.layer2, self.layer3, self.layer4 = make_resnet_layers(num_layers)
+        super().__init__(num_layers, num_input_images)
+        self.layer1, self.layer2, self.layer3, self.layer4 = make_resnet_layers(self.num_layers)
         initialise_resnet_weights(self)
 
-    def stem(self, images: torch.Tensor) -> torch.Tensor:
-        """Normalisation, ``conv1``, ``bn1``, ReLU: the stride-2 features ``(B, 64, H/2, W/2)``."""
-        return self.relu(self.bn1(self.conv1(normalise_images(images))))
-
     def forward(self, images: torch.Tensor) -> list[torch.Tensor]:
-        check_images("images", images, 3 * self.num_input_images)
+        self.check_input(images)
         features = [self.stem(images)]
         x = self.maxpool(features[0])
         for layer in (self.layer1, self.layer2, self.layer3, self.layer4):
