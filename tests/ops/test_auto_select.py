@@ -165,3 +165,15 @@ def test_bad_input_is_rejected(change, error, pattern):
     arguments.update(change)
     with pytest.raises(error, match=pattern):
         ops.auto_select(**arguments)
+
+
+def test_opcheck_backward():
+    inputs = error_inputs(torch.float64, (1, 1, 1, 1, 1), shape=(2, 2, 3, 4))
+    result = torch.ops.asanet.auto_select(*inputs, 1.2)
+    _, _, auto_mask, dynamic_mask, pe_index, ge_index = result
+    grad_pe, grad_ge = torch.randn_like(result[0]), torch.randn_like(result[1])
+    for output_mask in ([True, True, True, True], [True, False, False, True]):
+        torch.library.opcheck(
+            torch.ops.asanet.auto_select_backward.default,
+            (grad_pe, grad_ge, auto_mask, dynamic_mask, pe_index, ge_index, output_mask),
+        )

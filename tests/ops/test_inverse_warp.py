@@ -260,3 +260,21 @@ def test_gradients_from_a_single_output(make_pose, make_intrinsics, used):
     for native, expected in zip(gradients(ops.inverse_warp), gradients(reference.inverse_warp)):
         expected = torch.zeros_like(native) if expected is None else expected
         assert_close(native, expected, torch.float64, relative_to=expected, rtol=TOLERANCE[torch.float64])
+
+
+@pytest.mark.parametrize("pose_kind", ["global", "per_pixel"])
+def test_opcheck_backward(make_pose, make_intrinsics, pose_kind):
+    src, depth, K, pose = warp_inputs(make_pose, make_intrinsics, torch.float64, pose_kind, height=5, width=6)
+    warped, coords, z, _ = ops.inverse_warp(src, depth, K, pose)
+    grads = [torch.randn_like(t) for t in (warped, coords, z)]
+    empty = src.new_empty((0,))
+    for output_mask in ([True, True, True], [False, True, False]):
+        torch.library.opcheck(
+            torch.ops.asanet.inverse_warp_backward.default,
+            (*grads, src, depth, K.expand(2, 3, 3), pose, "zeros", output_mask),
+        )
+    # Empty output gradients stand for zeros.
+    torch.library.opcheck(
+        torch.ops.asanet.inverse_warp_backward.default,
+        (grads[0], empty, empty, src, depth, K.expand(2, 3, 3), pose, "border", [True, True, True]),
+    )
