@@ -49,12 +49,21 @@ def to_float64(name: str, value: ArrayLike) -> np.ndarray:
     return np.ascontiguousarray(array, dtype=np.float64)
 
 
+def format_shape(pattern: Sequence[Optional[int]]) -> str:
+    """A shape as Python prints tuples, ``None`` as ``*``: ``(6,)``, ``(*, 6)``, ``(4, 4)``."""
+    sizes = ["*" if size is None else str(size) for size in pattern]
+    return "(" + ", ".join(sizes) + ("," if len(sizes) == 1 else "") + ")"
+
+
 def check_shape(name: str, array: np.ndarray, patterns: Sequence[Sequence[Optional[int]]], meaning: str) -> int:
-    """Checks ``array.shape`` against one of ``patterns`` (None matches any size); returns its index."""
+    """Checks ``array.shape`` against one of ``patterns`` (None matches any size); returns its index.
+
+    ``meaning`` is a parenthesised hint appended to the message, e.g. ``"(rotation matrices)"``.
+    """
     for index, pattern in enumerate(patterns):
         if array.ndim == len(pattern) and all(want is None or want == got for want, got in zip(pattern, array.shape)):
             return index
-    expected = " or ".join("(" + ", ".join("*" if size is None else str(size) for size in pattern) + ")" for pattern in patterns)
+    expected = " or ".join(format_shape(pattern) for pattern in patterns)
     raise ValueError(f"{name} must have shape {expected} {meaning}, got shape {array.shape}")
 
 

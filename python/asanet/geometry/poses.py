@@ -74,7 +74,7 @@ def pose_vector_to_matrix(pose_vector: ArrayLike) -> Any:
     Returns:
         ``(4, 4)`` or ``(N, 4, 4)`` rigid transforms.
     """
-    array, had_batch = batched("pose_vector", pose_vector, (6,), "((rx, ry, rz, tx, ty, tz))")
+    array, had_batch = batched("pose_vector", pose_vector, (6,), "(rx, ry, rz, tx, ty, tz)")
     return result_like(pose_vector)(_single_or_batch(native.pose_vectors_to_matrices(array), had_batch))
 
 
@@ -100,7 +100,7 @@ def quaternion_to_rotation(quaternion: ArrayLike) -> Any:
     Returns:
         ``(3, 3)`` or ``(N, 3, 3)`` rotations.
     """
-    array, had_batch = batched("quaternion", quaternion, (4,), "((qx, qy, qz, qw))")
+    array, had_batch = batched("quaternion", quaternion, (4,), "(qx, qy, qz, qw)")
     return result_like(quaternion)(_single_or_batch(native.quaternions_to_rotations(array), had_batch))
 
 
