@@ -84,6 +84,25 @@ def to_tensor_map(array: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(array, dtype=np.float32))[None]
 
 
+def source_T_target_poses(world_T_camera: np.ndarray) -> dict[str, torch.Tensor]:
+    """``prev_T_tgt`` and ``next_T_tgt``, ``src_T_tgt = inv(w_T_src) w_T_tgt`` (SPEC §2).
+
+    Args:
+        world_T_camera: ``(3, 4, 4)`` camera-to-world poses of ``(t-1, t, t+1)``.
+
+    Returns:
+        ``{"prev_T_tgt": (4, 4), "next_T_tgt": (4, 4)}`` float32 tensors.
+    """
+    from ..geometry import compose_poses, invert_pose  # the Eigen module: loaded only when poses exist
+
+    world_T_prev, world_T_target, world_T_next = world_T_camera
+    source_T_target = compose_poses(invert_pose(np.stack([world_T_prev, world_T_next])), world_T_target)
+    return {
+        "prev_T_tgt": torch.from_numpy(source_T_target[0].astype(np.float32)),
+        "next_T_tgt": torch.from_numpy(source_T_target[1].astype(np.float32)),
+    }
+
+
 class SnippetDataset(Dataset):
     """Base class: subclasses fill ``self.records`` and may override :meth:`load_frame` and
     :meth:`ground_truth`.
@@ -136,10 +155,7 @@ class SnippetDataset(Dataset):
         sample["index"] = torch.tensor(index, dtype=torch.int64)
         sample["flipped"] = torch.tensor(False)
         if record.world_T_camera is not None:
-            world_T_prev, world_T_target, world_T_next = record.world_T_camera
-            for key, world_T_source in (("prev_T_tgt", world_T_prev), ("next_T_tgt", world_T_next)):
-                source_T_target = np.linalg.solve(world_T_source, world_T_target)
-                sample[key] = torch.from_numpy(source_T_target.astype(np.float32))
+            sample.update(source_T_target_poses(record.world_T_camera))
         sample.update(self.ground_truth(record, original_size, output_size))
         if self.augmentation is not None:
             sample = self.augmentation(sample)
