@@ -6,7 +6,7 @@ import torch
 
 import asanet.ops as ops
 from asanet.data import KittiOdometryDataset, SnippetAugmentation, flip_intrinsics, scale_intrinsics
-from asanet.data.transforms import adjust_hue
+from asanet.data.transforms import adjust_brightness, adjust_hue, adjust_saturation, flip_pose
 
 
 def test_scale_intrinsics_follows_the_pixel_centre_rule():
@@ -73,3 +73,43 @@ def test_augmentation_rejects_bad_parameters():
         SnippetAugmentation(hue=0.7)
     with pytest.raises(TypeError, match="augmentation"):
         KittiOdometryDataset("unused", augmentation="flip")
+
+
+def test_flip_pose_mirrors_x_and_keeps_a_rotation():
+    from asanet.networks import pose_vector_to_matrix
+
+    a_T_b = pose_vector_to_matrix(torch.tensor([[0.1, -0.2, 0.3, 1.0, 2.0, 3.0]], dtype=torch.float64))
+    mirror = torch.diag(torch.tensor([-1.0, 1.0, 1.0, 1.0], dtype=torch.float64))
+    flipped = flip_pose(a_T_b)
+    torch.testing.assert_close(flipped, mirror @ a_T_b @ mirror)
+    assert torch.linalg.det(flipped[0, :3, :3]).item() == pytest.approx(1.0)
+    torch.testing.assert_close(flip_pose(flipped), a_T_b)
+
+
+def test_brightness_and_saturation_follow_their_formulas():
+    image = torch.tensor([0.2, 0.5, 0.9]).reshape(3, 1, 1)
+    torch.testing.assert_close(adjust_brightness(image, 1.5).flatten(), torch.tensor([0.3, 0.75, 1.0]))
+    luma = 0.299 * 0.2 + 0.587 * 0.5 + 0.114 * 0.9
+    torch.testing.assert_close(adjust_saturation(image, 0.0).flatten(), torch.full((3,), luma))
+    torch.testing.assert_close(adjust_saturation(image, 1.0), image)
+
+
+@pytest.mark.parametrize(
+    "call, error, message",
+    [
+        (lambda: scale_intrinsics(np.eye(4), (10, 10), (5, 5)), ValueError, r"K must have shape \(3, 3\), got shape \(4, 4\)"),
+        (lambda: scale_intrinsics(np.eye(3), (10, 0), (5, 5)), ValueError, r"from_size must be a positive \(width, height\)"),
+        (lambda: scale_intrinsics(np.eye(3), (10, 10), 5), TypeError, r"to_size must be a \(width, height\) pair"),
+        (lambda: flip_intrinsics(np.eye(3)[:2], 640), ValueError, r"K must have shape \(\.\.\., 3, 3\)"),
+        (lambda: flip_intrinsics(np.eye(3), 0), ValueError, "width must be a positive whole number"),
+        (lambda: flip_pose(torch.eye(4)[:3]), ValueError, r"a_T_b must have shape \(\.\.\., 4, 4\), got shape \(3, 4\)"),
+        (lambda: flip_pose(np.eye(4)), TypeError, "a_T_b must be a torch.Tensor"),
+        (lambda: adjust_brightness(torch.rand(1, 4, 4), 1.1), ValueError, r"image must have shape \(\.\.\., 3, H, W\)"),
+        (lambda: adjust_saturation(torch.zeros(3, 2, 2, dtype=torch.uint8), 1.1), TypeError,
+         "image must be a floating-point torch.Tensor, got dtype torch.uint8"),
+        (lambda: adjust_saturation(torch.rand(3, 2, 2), -0.5), ValueError, "factor must be a finite number >= 0"),
+    ],
+)
+def test_bad_transform_inputs_raise(call, error, message):
+    with pytest.raises(error, match=message):
+        call()

@@ -11,6 +11,7 @@ whole snippet is flipped horizontally: every image and ground-truth map, ``K``
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Optional
 
@@ -24,11 +25,45 @@ MAP_KEYS = IMAGE_KEYS + AUGMENTED_KEYS + ("depth_gt", "dynamic_mask_gt")
 POSE_KEYS = ("prev_T_tgt", "next_T_tgt")
 
 
+def _check_size(name: str, size: object) -> tuple[float, float]:
+    """Checks ``size`` is a ``(width, height)`` pair of positive numbers."""
+    try:
+        width, height = (float(value) for value in size)
+    except (TypeError, ValueError) as error:
+        raise TypeError(f"{name} must be a (width, height) pair of numbers, got {size!r}") from error
+    if not (width > 0 and height > 0):
+        raise ValueError(f"{name} must be a positive (width, height), got {size!r}")
+    return width, height
+
+
+def _check_matrix_shape(name: str, matrix, rows: int, columns: int, batched: bool) -> None:
+    """Checks ``matrix.shape`` is ``(rows, columns)`` (or ``(..., rows, columns)`` if ``batched``)."""
+    shape = tuple(matrix.shape)
+    if shape[-2:] != (rows, columns) or (not batched and len(shape) != 2):
+        expected = f"(..., {rows}, {columns})" if batched else f"({rows}, {columns})"
+        raise ValueError(f"{name} must have shape {expected}, got shape {shape}")
+
+
 def scale_intrinsics(K: np.ndarray, from_size: tuple[int, int], to_size: tuple[int, int]) -> np.ndarray:
-    """Intrinsics after resizing ``(W0, H0) -> (W, H)`` (SPEC §2, pixel centres at integers):
-    ``fx' = fx W / W0``, ``cx' = (cx + 0.5) W / W0 - 0.5``, and the same along y."""
+    """Intrinsics after resizing an image from ``from_size`` to ``to_size`` (SPEC §2).
+
+    Pixel centres sit at integer coordinates, so a resize by ``s = W / W0`` maps ``u`` to
+    ``(u + 0.5) s - 0.5``: ``fx' = fx s``, ``skew' = skew s``, ``cx' = (cx + 0.5) s - 0.5``, and
+    the same along y with ``H / H0``.
+
+    Args:
+        K: ``(3, 3)`` intrinsics of the original image, pixels.
+        from_size: ``(W0, H0)`` original image size, pixels.
+        to_size: ``(W, H)`` resized image size, pixels.
+
+    Returns:
+        ``(3, 3)`` float64 intrinsics of the resized image (a new array).
+    """
     K = np.array(K, dtype=np.float64, copy=True)
-    scale_x, scale_y = to_size[0] / from_size[0], to_size[1] / from_size[1]
+    _check_matrix_shape("K", K, 3, 3, batched=False)
+    from_width, from_height = _check_size("from_size", from_size)
+    to_width, to_height = _check_size("to_size", to_size)
+    scale_x, scale_y = to_width / from_width, to_height / from_height
     K[0, 0] *= scale_x
     K[0, 1] *= scale_x
     K[0, 2] = (K[0, 2] + 0.5) * scale_x - 0.5
@@ -38,20 +73,58 @@ def scale_intrinsics(K: np.ndarray, from_size: tuple[int, int], to_size: tuple[i
 
 
 def flip_intrinsics(K, width: int):
-    """Intrinsics of the horizontally flipped image: ``cx' = W - 1 - cx`` (numpy or torch)."""
+    """Intrinsics of the horizontally flipped image: ``cx' = W - 1 - cx`` (SPEC §2).
+
+    Args:
+        K: ``(..., 3, 3)`` intrinsics, numpy array or torch tensor.
+        width: ``W``, the image width in pixels.
+
+    Returns:
+        A copy of ``K`` of the same type, dtype and shape, with ``cx`` mirrored.
+    """
     flipped = K.clone() if isinstance(K, torch.Tensor) else np.array(K, copy=True)
+    _check_matrix_shape("K", flipped, 3, 3, batched=True)
+    if isinstance(width, bool) or not float(width).is_integer() or width <= 0:
+        raise ValueError(f"width must be a positive whole number of pixels, got {width!r}")
     flipped[..., 0, 2] = width - 1 - flipped[..., 0, 2]
     return flipped
 
 
 def flip_pose(a_T_b: torch.Tensor) -> torch.Tensor:
-    """The rigid motion seen in mirrored images: ``F a_T_b F`` with ``F = diag(-1, 1, 1, 1)``."""
-    mirror = torch.ones(a_T_b.shape[-1], dtype=a_T_b.dtype, device=a_T_b.device)
+    """The rigid motion seen in mirrored images: ``F a_T_b F`` with ``F = diag(-1, 1, 1, 1)``.
+
+    Mirroring ``x`` negates the rotation's off-diagonal entries of the first row and column and
+    the translation's ``x``; the result is again a rotation (``det`` stays ``+1``).
+
+    Args:
+        a_T_b: ``(..., 4, 4)`` rigid transforms.
+
+    Returns:
+        ``(..., 4, 4)`` mirrored transforms, same dtype and device.
+    """
+    if not isinstance(a_T_b, torch.Tensor):
+        raise TypeError(f"a_T_b must be a torch.Tensor, got {type(a_T_b).__name__}")
+    _check_matrix_shape("a_T_b", a_T_b, 4, 4, batched=True)
+    mirror = torch.ones(4, dtype=a_T_b.dtype, device=a_T_b.device)
     mirror[0] = -1.0
     return a_T_b * mirror[:, None] * mirror[None, :]
 
 
 # -- colour ------------------------------------------------------------------------------------
+
+
+def _check_rgb(image: object) -> None:
+    """Checks ``image`` is a floating-point ``(..., 3, H, W)`` tensor."""
+    if not isinstance(image, torch.Tensor) or not image.is_floating_point():
+        got = f"dtype {image.dtype}" if isinstance(image, torch.Tensor) else type(image).__name__
+        raise TypeError(f"image must be a floating-point torch.Tensor, got {got}")
+    if image.dim() < 3 or image.shape[-3] != 3:
+        raise ValueError(f"image must have shape (..., 3, H, W) (RGB), got shape {tuple(image.shape)}")
+
+
+def _check_factor(factor: float) -> None:
+    if not (math.isfinite(factor) and factor >= 0.0):
+        raise ValueError(f"factor must be a finite number >= 0, got {factor!r}")
 
 
 def _grayscale(image: torch.Tensor) -> torch.Tensor:
@@ -61,21 +134,51 @@ def _grayscale(image: torch.Tensor) -> torch.Tensor:
 
 
 def adjust_brightness(image: torch.Tensor, factor: float) -> torch.Tensor:
+    """Scales the intensities, ``clamp(factor * x, 0, 1)`` (as torchvision).
+
+    Args:
+        image: ``(..., 3, H, W)`` RGB in ``[0, 1]``.
+        factor: ``>= 0``; 1 keeps the image, 0 makes it black.
+
+    Returns:
+        ``(..., 3, H, W)`` in ``[0, 1]``, same dtype and device.
+    """
+    _check_rgb(image)
+    _check_factor(factor)
     return (image * factor).clamp(0.0, 1.0)
 
 
 def adjust_contrast(image: torch.Tensor, factor: float) -> torch.Tensor:
-    """Blend with the mean luma of each image (as torchvision)."""
+    """Blend with the mean luma of each image (as torchvision); ``image`` ``(..., 3, H, W)``."""
+    _check_rgb(image)
+    _check_factor(factor)
     mean = _grayscale(image).mean(dim=(-3, -2, -1), keepdim=True)
     return (factor * image + (1.0 - factor) * mean).clamp(0.0, 1.0)
 
 
 def adjust_saturation(image: torch.Tensor, factor: float) -> torch.Tensor:
+    """Blends each pixel with its luma, ``clamp(f x + (1 - f) Y(x), 0, 1)`` (as torchvision).
+
+    ``Y = 0.299 R + 0.587 G + 0.114 B`` (ITU-R 601).
+
+    Args:
+        image: ``(..., 3, H, W)`` RGB in ``[0, 1]``.
+        factor: ``>= 0``; 1 keeps the image, 0 gives its grey version, above 1 saturates.
+
+    Returns:
+        ``(..., 3, H, W)`` in ``[0, 1]``, same dtype and device.
+    """
+    _check_rgb(image)
+    _check_factor(factor)
     return (factor * image + (1.0 - factor) * _grayscale(image)).clamp(0.0, 1.0)
 
 
 def adjust_hue(image: torch.Tensor, shift: float) -> torch.Tensor:
-    """Rotates the hue by ``shift`` turns (in [-0.5, 0.5]) in HSV space, as torchvision."""
+    """Rotates the hue by ``shift`` turns (in [-0.5, 0.5]) in HSV space, as torchvision.
+
+    ``image`` is ``(..., 3, H, W)`` RGB in ``[0, 1]``; the result has the same shape.
+    """
+    _check_rgb(image)
     red, green, blue = image.unbind(-3)
     maximum, _ = image.max(-3)
     minimum, _ = image.min(-3)
