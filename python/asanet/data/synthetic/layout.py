@@ -1,11 +1,11 @@
 """What a synthetic street contains, drawn once per sequence from its seed.
 
 Cross-section (lateral offset ``l`` in metres, positive to the right; traffic drives on the
-right): lanes of 3.5 m centred at ``±1.75`` and ``±5.25``, parking strips out to ``±8.5``,
-sidewalks out to the facades at ``±FACADE_OFFSET``. The camera car drives in lane ``+1.75``;
-cars in the same direction use lane ``+5.25`` (so nobody runs into the camera), oncoming cars the
-lanes at ``-1.75`` / ``-5.25``, and crossing cars drive through the side streets (gaps between
-buildings).
+right): two lanes each way of ``LANE_WIDTH`` = 3.5 m, centred at ``±1.75`` and ``±5.25``, parking
+strips out to ``±8.5``, sidewalks out to the facades at ``±FACADE_OFFSET``. The camera car drives
+in lane ``+1.75``; cars in the same direction use lane ``+5.25`` (so nobody runs into the camera),
+oncoming cars the lanes at ``-1.75`` / ``-5.25``, and crossing cars drive through the side streets
+(gaps between buildings).
 """
 
 from __future__ import annotations
@@ -17,10 +17,11 @@ import numpy as np
 
 from .road import Road
 
+#: Width of a lane, metres; lane centres sit at odd multiples of half of it.
 LANE_WIDTH = 3.5
-CAMERA_LANE = 1.75
-SAME_DIRECTION_LANE = 5.25
-ONCOMING_LANES = (-1.75, -5.25)
+CAMERA_LANE = 0.5 * LANE_WIDTH  # 1.75: inner lane on the right
+SAME_DIRECTION_LANE = 1.5 * LANE_WIDTH  # 5.25: outer lane on the right
+ONCOMING_LANES = (-CAMERA_LANE, -SAME_DIRECTION_LANE)
 ROAD_HALF_WIDTH = 8.5
 PARKING_OFFSET = 7.65
 POLE_OFFSET = 9.3

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .layout import FACADE_OFFSET, ROAD_HALF_WIDTH, CarShape, StreetLayout
+from .layout import FACADE_OFFSET, LANE_WIDTH, ROAD_HALF_WIDTH, CarShape, StreetLayout
 from .noise import NoiseBank, filtered_band, filtered_grid_lines, hash_cells, smoothstep
 
 ASPHALT_TINT = np.array([0.95, 0.97, 1.0], np.float32)
@@ -69,13 +69,14 @@ class StreetShader:
         )
         colour = asphalt[:, None] * ASPHALT_TINT
 
-        # Lane markings: solid edge and centre lines, dashed lane dividers, worn by noise.
+        # Lane markings: solid centre and edge lines (0 and 2 lane widths out), dashed lane dividers
+        # (1 lane width out), worn by noise.
         distance = np.abs(l)
         dash_phase = np.mod(s, 9.0)
-        dashes = filtered_band(dash_phase, 1.5, 1.5, footprint) * filtered_band(distance, 3.5, 0.06, footprint_across)
+        dashes = filtered_band(dash_phase, 1.5, 1.5, footprint) * filtered_band(distance, LANE_WIDTH, 0.06, footprint_across)
         solid = (
             filtered_band(distance, 0.12, 0.06, footprint_across)
-            + filtered_band(distance, 7.0, 0.08, footprint_across)
+            + filtered_band(distance, 2.0 * LANE_WIDTH, 0.08, footprint_across)
         )
         marked = np.flatnonzero(dashes + solid)
         if marked.size:
