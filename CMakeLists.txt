@@ -8,7 +8,7 @@ if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE Release)
 endif()
 
-# ASANET_INPLACE=ON (scripts/dev_build.sh) writes the modules into python/asanet/ so the source
+# ASANET_INPLACE=ON (scripts/dev_build.sh) builds the modules for python/asanet/ so the source
 # tree runs with PYTHONPATH=python; wheels (pip install) use the install() rules below.
 option(ASANET_INPLACE "Write the native modules into python/asanet/" OFF)
 
@@ -94,9 +94,11 @@ set(ASANET_BUILD_INFO "${CMAKE_CURRENT_BINARY_DIR}/_build_info.py")
 file(WRITE "${ASANET_BUILD_INFO}" "# Written by CMake at build time.\nTORCH_VERSION = \"${ASANET_TORCH_VERSION}\"\n")
 
 if(ASANET_INPLACE)
+  # scripts/dev_build.sh moves these into python/asanet/ atomically (a running test never loads
+  # a half-written module).
   set_target_properties(${ASANET_NATIVE_TARGETS} PROPERTIES
-    LIBRARY_OUTPUT_DIRECTORY "${CMAKE_CURRENT_SOURCE_DIR}/python/asanet")
-  file(COPY "${ASANET_BUILD_INFO}" DESTINATION "${CMAKE_CURRENT_SOURCE_DIR}/python/asanet")
+    LIBRARY_OUTPUT_DIRECTORY "${CMAKE_CURRENT_BINARY_DIR}/inplace")
+  file(COPY "${ASANET_BUILD_INFO}" DESTINATION "${CMAKE_CURRENT_BINARY_DIR}/inplace")
 else()
   install(TARGETS ${ASANET_NATIVE_TARGETS} LIBRARY DESTINATION asanet)
   install(FILES "${ASANET_BUILD_INFO}" DESTINATION asanet)
