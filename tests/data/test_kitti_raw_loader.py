@@ -32,8 +32,8 @@ def test_velodyne_projection_lands_points_at_known_pixels(kitti_raw):
 
 def test_velodyne_projection_matrix_composition(kitti_raw):
     root, _ = kitti_raw
-    matrix, shape = velodyne_to_image(root / RAW_DATE, camera=2)
-    assert shape == (RAW_SIZE[1], RAW_SIZE[0])
+    matrix, size = velodyne_to_image(root / RAW_DATE, camera=2)
+    assert size == RAW_SIZE  # (width, height)
     point = np.array([10.0, 1.0, -0.5, 1.0])  # forward, left, up
     camera = np.array([-1.0, 0.5, 10.0]) + VELO_TO_CAM_TRANSLATION
     pixel = matrix @ point

@@ -71,7 +71,8 @@ def velodyne_to_image(calib_folder: PathLike, camera: int = 2) -> tuple[np.ndarr
 
     Returns:
         ``(3, 4)`` float64 matrix mapping homogeneous Velodyne points to homogeneous pixels, and
-        the rectified image size ``(height, width)`` from ``S_rect_0c``.
+        the rectified image size ``(width, height)`` from ``S_rect_0c`` (the data package's
+        size order; ``project_velodyne`` takes the ``(height, width)`` shape of its output).
     """
     folder = Path(calib_folder)
     cam_path, velo_path = folder / "calib_cam_to_cam.txt", folder / "calib_velo_to_cam.txt"
@@ -85,7 +86,7 @@ def velodyne_to_image(calib_folder: PathLike, camera: int = 2) -> tuple[np.ndarr
     rectify[:3, :3] = require_entry(cam_to_cam, "R_rect_00", 9, cam_path).reshape(3, 3)
     projection = require_entry(cam_to_cam, f"P_rect_0{camera}", 12, cam_path).reshape(3, 4)
     width, height = require_entry(cam_to_cam, f"S_rect_0{camera}", 2, cam_path)
-    return projection @ rectify @ cam_T_velo, (int(round(height)), int(round(width)))
+    return projection @ rectify @ cam_T_velo, (int(round(width)), int(round(height)))
 
 
 def intrinsics_from_values(values: Sequence[float], source: str = "intrinsics") -> np.ndarray:

@@ -27,6 +27,9 @@ def read_velodyne_points(path: PathLike) -> np.ndarray:
 def project_velodyne(points: np.ndarray, velodyne_to_pixels: np.ndarray, image_shape: tuple[int, int]) -> np.ndarray:
     """Sparse ``(H, W)`` float32 depth map from Velodyne points (SPEC §7).
 
+    ``image_shape`` is the ``(H, W)`` shape of the result (numpy order, unlike the
+    ``(width, height)`` sizes elsewhere in the data package).
+
     Monodepth2's conventions: drop points behind the sensor (``x < 0``); project with the
     ``(3, 4)`` matrix; pixel = ``round(u) - 1, round(v) - 1`` (the MATLAB devkit's 1-based
     rounding, kept for comparable numbers); keep points inside the image; where several land on
@@ -52,5 +55,5 @@ def project_velodyne(points: np.ndarray, velodyne_to_pixels: np.ndarray, image_s
 
 def velodyne_depth(calib_folder: PathLike, scan_path: PathLike, camera: int = 2) -> np.ndarray:
     """Ground-truth depth of camera ``camera`` (2 or 3) at its rectified size, from one scan."""
-    matrix, shape = velodyne_to_image(calib_folder, camera)
-    return project_velodyne(read_velodyne_points(scan_path), matrix, shape)
+    matrix, (width, height) = velodyne_to_image(calib_folder, camera)
+    return project_velodyne(read_velodyne_points(scan_path), matrix, (height, width))
