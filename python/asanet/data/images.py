@@ -21,25 +21,25 @@ PathLike = Union[str, os.PathLike]
 Size = tuple[int, int]
 
 
-def read_image(path: PathLike) -> np.ndarray:
-    """``(H, W, 3)`` uint8 RGB image; FileNotFoundError / ValueError name the file."""
+def _read_with_opencv(path: PathLike, flags: int, what: str) -> np.ndarray:
+    """``cv2.imread`` with errors that name the file: FileNotFoundError, ValueError if undecodable."""
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"image not found: {path}")
-    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        raise FileNotFoundError(f"{what} not found: {path}")
+    image = cv2.imread(str(path), flags)
     if image is None:
-        raise ValueError(f"could not decode image {path} (corrupt or not an image)")
-    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+        raise ValueError(f"could not decode {what} {path} (corrupt or not an image)")
+    return image
+
+
+def read_image(path: PathLike) -> np.ndarray:
+    """``(H, W, 3)`` uint8 RGB image; FileNotFoundError / ValueError name the file."""
+    return cv2.cvtColor(_read_with_opencv(path, cv2.IMREAD_COLOR, "image"), cv2.COLOR_BGR2RGB)
 
 
 def read_depth_png(path: PathLike) -> np.ndarray:
     """``(H, W)`` float32 depth in metres from a KITTI-style uint16 PNG (``value / 256``, 0 = none)."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"depth image not found: {path}")
-    raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if raw is None:
-        raise ValueError(f"could not decode depth image {path} (corrupt or not an image)")
+    raw = _read_with_opencv(path, cv2.IMREAD_UNCHANGED, "depth image")
     if raw.dtype != np.uint16 or raw.ndim != 2:
         raise ValueError(f"depth image {path} must be a single-channel uint16 PNG, got {raw.dtype} {raw.shape}")
     return raw.astype(np.float32) / 256.0
@@ -47,12 +47,7 @@ def read_depth_png(path: PathLike) -> np.ndarray:
 
 def read_mask_png(path: PathLike) -> np.ndarray:
     """``(H, W)`` bool mask from a single-channel 8-bit PNG (nonzero = True)."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"mask image not found: {path}")
-    raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if raw is None:
-        raise ValueError(f"could not decode mask image {path} (corrupt or not an image)")
+    raw = _read_with_opencv(path, cv2.IMREAD_UNCHANGED, "mask image")
     if raw.ndim != 2:
         raise ValueError(f"mask image {path} must be single-channel, got shape {raw.shape}")
     return raw > 0
