@@ -23,17 +23,18 @@ def warp_inputs(make_pose, make_intrinsics, dtype, pose_kind="global", batch=2, 
     if pose_kind == "homogeneous":
         bottom = torch.tensor([0, 0, 0, 1], dtype=dtype).expand(batch, 1, 4)
         pose = torch.cat([pose, bottom], dim=1)
-    elif pose_kind == "per_pixel":
+    elif pose_kind in ("per_pixel", "per_pixel_homogeneous"):
         jitter = make_pose((batch, height, width), dtype, rotation_scale=0.02, translation_scale=0.05, generator=generator)
         jitter_4x4 = torch.cat([jitter, torch.tensor([0, 0, 0, 1], dtype=dtype).expand(batch, height, width, 1, 4)], -2)
         pose_4x4 = torch.cat([pose, torch.tensor([0, 0, 0, 1], dtype=dtype).expand(batch, 1, 4)], 1)
-        pose = (jitter_4x4 @ pose_4x4[:, None, None])[..., :3, :]
+        pose = jitter_4x4 @ pose_4x4[:, None, None]
+        pose = pose if pose_kind == "per_pixel_homogeneous" else pose[..., :3, :]
     return src, depth, K, pose
 
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 @pytest.mark.parametrize("padding_mode", ["border", "zeros"])
-@pytest.mark.parametrize("pose_kind", ["global", "homogeneous", "per_pixel"])
+@pytest.mark.parametrize("pose_kind", ["global", "homogeneous", "per_pixel", "per_pixel_homogeneous"])
 def test_forward_matches_reference(make_pose, make_intrinsics, dtype, padding_mode, pose_kind):
     src, depth, K, pose = warp_inputs(make_pose, make_intrinsics, dtype, pose_kind)
     native = ops.inverse_warp(src, depth, K, pose, padding_mode)
@@ -229,6 +230,7 @@ def good_inputs():
         (dict(src_T_tgt=torch.eye(4)[:3].expand(3, 3, 4)), ValueError, r"src_T_tgt must have shape \(2, 3, 4\)"),
         (dict(src_T_tgt=torch.zeros(2, 4, 3)), ValueError, "src_T_tgt must have shape"),
         (dict(src_T_tgt=torch.zeros(2, 4, 5, 3, 4)), ValueError, r"src_T_tgt must have shape \(2, 4, 6, 3, 4\)"),
+        (dict(src_T_tgt=torch.zeros(2, 4, 6, 2, 4)), ValueError, r"src_T_tgt must have shape \(2, 4, 6, 3, 4\)"),
         (dict(padding_mode="reflection"), ValueError, "padding_mode must be one of"),
     ],
 )

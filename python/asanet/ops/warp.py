@@ -36,8 +36,8 @@ def inverse_warp(
             ``[image, source depth]`` as ``C = 4`` warps both in one pass).
         depth: ``(B, 1, H, W)`` depth of the target view (camera z, not ray length).
         K: ``(B, 3, 3)`` or ``(3, 3)`` intrinsics in pixels; a constant (no gradient).
-        src_T_tgt: global ``(B, 3, 4)`` / ``(B, 4, 4)`` or per-pixel ``(B, H, W, 3, 4)`` pose
-            mapping target-camera points to the source camera.
+        src_T_tgt: global ``(B, 3, 4)`` / ``(B, 4, 4)`` or per-pixel ``(B, H, W, 3, 4)`` /
+            ``(B, H, W, 4, 4)`` pose mapping target-camera points to the source camera.
         padding_mode: ``"border"`` clamps the sampling coordinate into the image (Monodepth2);
             ``"zeros"`` reads taps outside the image as 0 (SC-SfMLearner).
 
@@ -65,7 +65,8 @@ def inverse_warp(
         rows = 4 if src_T_tgt.shape[1] == 4 else 3
         check_shape("src_T_tgt", src_T_tgt, (batch, rows, 4), "(global (B, 3, 4) or (B, 4, 4))")
     else:
-        check_shape("src_T_tgt", src_T_tgt, (batch, height, width, 3, 4), "(per-pixel (B, H, W, 3, 4))")
+        rows = 4 if src_T_tgt.shape[-2] == 4 else 3
+        check_shape("src_T_tgt", src_T_tgt, (batch, height, width, rows, 4), "(per-pixel (B, H, W, 3, 4) or (B, H, W, 4, 4))")
     check_same_device_and_dtype([("src", src), ("depth", depth), ("K", K), ("src_T_tgt", src_T_tgt)])
     if padding_mode not in PADDING_MODES:
         raise ValueError(f"padding_mode must be one of {PADDING_MODES}, got {padding_mode!r}")
