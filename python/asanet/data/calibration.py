@@ -12,13 +12,12 @@ Every error names the file and what was expected in it.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
-from typing import Sequence, Union
+from typing import Sequence
 
 import numpy as np
 
-PathLike = Union[str, os.PathLike]
+from .._atomic import PathLike
 
 
 def read_calibration_file(path: PathLike) -> dict[str, np.ndarray]:

@@ -8,17 +8,15 @@ no pickled objects are involved.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Callable, Optional, Sequence, Union
 
 import numpy as np
 
-from .atomic import write_npz_atomic
+from .atomic import PathLike, write_npz_atomic
 from .kitti_raw import raw_velodyne_path, read_split
 from .velodyne import velodyne_depth
 
-PathLike = Union[str, os.PathLike]
 GROUND_TRUTH_CAMERA = 2
 
 

@@ -8,16 +8,14 @@ from __future__ import annotations
 
 import hashlib
 import io
-import os
 from pathlib import Path
-from typing import Optional, Union
+from typing import Optional
 
 import cv2
 import numpy as np
 
-from .atomic import write_bytes_atomic
+from .atomic import PathLike, write_bytes_atomic
 
-PathLike = Union[str, os.PathLike]
 Size = tuple[int, int]
 
 

@@ -15,18 +15,17 @@ synthetic data (its ``P2`` has no offset).
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Optional, Sequence, Union
 
 import numpy as np
 
+from .._atomic import PathLike
 from .calibration import odometry_projection
 from .images import Size, read_depth_png, read_mask_png, resize_nearest
 from .snippets import SnippetDataset, SnippetRecord, check_stride, to_tensor_map
 from .transforms import SnippetAugmentation
 
-PathLike = Union[str, os.PathLike]
 IMAGE_EXTENSIONS = (".png", ".jpg")
 
 

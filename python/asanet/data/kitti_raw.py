@@ -19,13 +19,13 @@ from typing import Iterable, Optional, Sequence, Union
 
 import numpy as np
 
+from .._atomic import PathLike
 from .calibration import raw_projection
 from .images import Size, resize_sparse_depth
 from .snippets import SnippetDataset, SnippetRecord, check_stride, to_tensor_map
 from .transforms import SnippetAugmentation
 from .velodyne import velodyne_depth
 
-PathLike = Union[str, os.PathLike]
 SIDE_TO_CAMERA = {"l": 2, "r": 3}
 IMAGE_EXTENSIONS = (".png", ".jpg")
 

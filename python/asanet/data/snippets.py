@@ -25,19 +25,17 @@ original size); a :class:`~asanet.data.images.FrameCache` folder can keep the re
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional, Sequence, Union
+from typing import Optional, Sequence
 
 import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from .._atomic import PathLike
 from .images import FrameCache, Size, load_resized
 from .transforms import AUGMENTED_KEYS, IMAGE_KEYS, SnippetAugmentation, scale_intrinsics
-
-PathLike = Union[str, os.PathLike]
 
 
 @dataclass(frozen=True)

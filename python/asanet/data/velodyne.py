@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
-from typing import Union
 
 import numpy as np
 
+from .._atomic import PathLike
 from .calibration import velodyne_to_image
-
-PathLike = Union[str, os.PathLike]
 
 
 def read_velodyne_points(path: PathLike) -> np.ndarray:

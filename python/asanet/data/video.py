@@ -16,12 +16,12 @@ from typing import Optional, Sequence, Union
 import cv2
 import numpy as np
 
+from .._atomic import PathLike
 from .calibration import intrinsics_from_values, read_intrinsics_file
 from .images import Size, image_size, resize_image
 from .snippets import SnippetDataset, SnippetRecord, check_stride
 from .transforms import SnippetAugmentation
 
-PathLike = Union[str, os.PathLike]
 FRAME_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp")
 
 

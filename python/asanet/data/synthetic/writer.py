@@ -21,20 +21,18 @@ numpy/OpenCV build: their interpolation and PNG encoding define the last bit).
 from __future__ import annotations
 
 import multiprocessing
-import os
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
-from typing import Callable, Optional, Union
+from typing import Callable, Optional
 
 import cv2
 import numpy as np
 
-from ..atomic import write_png_atomic, write_text_atomic
+from ..atomic import PathLike, write_png_atomic, write_text_atomic
 from ..calibration import format_calibration_line
 from .renderer import RenderedFrame
 from .sequence import SyntheticConfig, SyntheticSequence
 
-PathLike = Union[str, os.PathLike]
 #: Largest depth a uint16 PNG holds at 1/256 m resolution.
 MAX_STORED_DEPTH = 65535 / 256.0
 STEREO_BASELINE = 0.54
