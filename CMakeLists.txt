@@ -36,6 +36,10 @@ file(GLOB ASANET_OPS_SOURCES CONFIGURE_DEPENDS
 Python_add_library(_C MODULE WITH_SOABI ${ASANET_OPS_SOURCES})
 target_include_directories(_C PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}/csrc/ops")
 target_link_libraries(_C PRIVATE ${TORCH_LIBRARIES})
+# at::parallel_for is inline and, in torch's OpenMP build, parallel only where the including
+# unit is compiled with OpenMP. The libgomp.so.1 it then needs is the one torch has loaded.
+find_package(OpenMP REQUIRED COMPONENTS CXX)
+target_link_libraries(_C PRIVATE OpenMP::OpenMP_CXX)
 target_compile_definitions(_C PRIVATE ASANET_TORCH_VERSION="${ASANET_TORCH_VERSION}")
 target_compile_options(_C PRIVATE -O3 -Wall -Wno-unused-parameter)
 

@@ -238,6 +238,106 @@ void forward_kernel(const at::Tensor& src, const at::Tensor& depth, const at::Te
   });
 }
 
+// Backward of sample_row for one row: scatters grad_warped into grad_src (when asked for) and
+// writes d(loss)/d(u', v') from the bilinear sample into grad_u / grad_v. Interior blocks gather
+// their taps as vectors; the scatter stays scalar (lanes may hit the same source pixel) and
+// visits pixels in order, as the per-pixel path does.
+template <typename scalar_t>
+void sample_row_backward(const scalar_t* image, const scalar_t* grad_row, scalar_t* grad_image_out, const Shape& s,
+                         const RowTaps<scalar_t>& taps, bool need_geometry, scalar_t* grad_u, scalar_t* grad_v) {
+  using Vec = at::vec::Vectorized<scalar_t>;
+  using Index = TapIndex<scalar_t>;
+  using IndexVec = at::vec::Vectorized<Index>;
+  constexpr int64_t kLanes = Vec::size();
+  const int64_t plane = s.plane(), width = s.width;
+  const scalar_t nan = std::numeric_limits<scalar_t>::quiet_NaN();
+  const bool indices_fit = plane + width + 1 < static_cast<int64_t>(std::numeric_limits<Index>::max());
+
+  const auto pixel = [&](int64_t u) {
+    const TapSet<scalar_t> t(taps, u, s.width, s.height);
+    scalar_t gu = 0, gv = 0;
+    const auto channel_loop = [&](auto all_inside) {
+      constexpr bool kAllInside = decltype(all_inside)::value;
+      for (int64_t c = 0; c < s.channels; ++c) {
+        const scalar_t grad = grad_row[c * plane + u];
+        if (grad_image_out) {
+          scalar_t* out = grad_image_out + c * plane;
+          if (kAllInside || t.t00) out[t.i00] += grad * t.w00;
+          if (kAllInside || t.t01) out[t.i01] += grad * t.w01;
+          if (kAllInside || t.t10) out[t.i10] += grad * t.w10;
+          if (kAllInside || t.t11) out[t.i11] += grad * t.w11;
+        }
+        if (need_geometry) {
+          const scalar_t* channel = image + c * plane;
+          const scalar_t v00 = (kAllInside || t.t00) ? channel[t.i00] : scalar_t(0);
+          const scalar_t v01 = (kAllInside || t.t01) ? channel[t.i01] : scalar_t(0);
+          const scalar_t v10 = (kAllInside || t.t10) ? channel[t.i10] : scalar_t(0);
+          const scalar_t v11 = (kAllInside || t.t11) ? channel[t.i11] : scalar_t(0);
+          gu += grad * ((v01 - v00) * (1 - t.wy1) + (v11 - v10) * t.wy1);
+          gv += grad * ((v10 - v00) * (1 - t.wx1) + (v11 - v01) * t.wx1);
+        }
+      }
+    };
+    if (t.all_inside()) {
+      channel_loop(std::true_type{});
+    } else if (t.finite) {
+      channel_loop(std::false_type{});
+    }
+    grad_u[u] = t.finite ? gu * taps.dx[u] : nan;
+    grad_v[u] = t.finite ? gv * taps.dy[u] : nan;
+  };
+
+  int64_t u = 0;
+  for (; indices_fit && u + kLanes <= width; u += kLanes) {
+    bool all_inside = true;
+    for (int64_t i = u; i < u + kLanes; ++i) {
+      all_inside &= (taps.finite[i] != 0) & (taps.x0[i] >= 0) & (taps.x0[i] < width - 1) & (taps.y0[i] >= 0) &
+                    (taps.y0[i] < s.height - 1);
+    }
+    if (!all_inside) {
+      for (int64_t i = u; i < u + kLanes; ++i) pixel(i);
+      continue;
+    }
+    const IndexVec top_left =
+        IndexVec::loadu(&taps.y0[u]) * IndexVec(static_cast<Index>(width)) + IndexVec::loadu(&taps.x0[u]);
+    Index index[kLanes];
+    top_left.store(index);
+    const Vec wx = Vec::loadu(&taps.wx1[u]), wy = Vec::loadu(&taps.wy1[u]), one(scalar_t(1));
+    const Vec w00 = (one - wx) * (one - wy), w01 = wx * (one - wy), w10 = (one - wx) * wy, w11 = wx * wy;
+    Vec gu(scalar_t(0)), gv(scalar_t(0));
+    for (int64_t c = 0; c < s.channels; ++c) {
+      const Vec grad = Vec::loadu(grad_row + c * plane + u);
+      if (grad_image_out) {
+        scalar_t g00[kLanes], g01[kLanes], g10[kLanes], g11[kLanes];
+        (grad * w00).store(g00);
+        (grad * w01).store(g01);
+        (grad * w10).store(g10);
+        (grad * w11).store(g11);
+        scalar_t* out = grad_image_out + c * plane;
+        for (int64_t lane = 0; lane < kLanes; ++lane) {
+          scalar_t* tap = out + index[lane];
+          tap[0] += g00[lane];
+          tap[1] += g01[lane];
+          tap[width] += g10[lane];
+          tap[width + 1] += g11[lane];
+        }
+      }
+      if (need_geometry) {
+        const scalar_t* channel = image + c * plane;
+        const Vec v00 = at::vec::gather<sizeof(scalar_t)>(channel, top_left);
+        const Vec v01 = at::vec::gather<sizeof(scalar_t)>(channel + 1, top_left);
+        const Vec v10 = at::vec::gather<sizeof(scalar_t)>(channel + width, top_left);
+        const Vec v11 = at::vec::gather<sizeof(scalar_t)>(channel + width + 1, top_left);
+        gu = gu + grad * ((v01 - v00) * (one - wy) + (v11 - v10) * wy);
+        gv = gv + grad * ((v10 - v00) * (one - wx) + (v11 - v01) * wx);
+      }
+    }
+    (gu * Vec::loadu(&taps.dx[u])).store(grad_u + u);
+    (gv * Vec::loadu(&taps.dy[u])).store(grad_v + u);
+  }
+  for (; u < width; ++u) pixel(u);
+}
+
 template <typename scalar_t>
 void backward_kernel(const at::Tensor& grad_warped, const at::Tensor& grad_coords, const at::Tensor& grad_z,
                      const at::Tensor& src, const at::Tensor& depth, const at::Tensor& camera,
@@ -262,7 +362,6 @@ void backward_kernel(const at::Tensor& grad_warped, const at::Tensor& grad_coord
   scalar_t* grad_depth_ptr = need_depth ? grad_depth.mutable_data_ptr<scalar_t>() : nullptr;
   scalar_t* grad_pose_ptr = need_pose ? grad_pose.mutable_data_ptr<scalar_t>() : nullptr;
   const scalar_t min_depth = static_cast<scalar_t>(kMinDepth);
-  const scalar_t nan = std::numeric_limits<scalar_t>::quiet_NaN();
   std::vector<double> row_sums(global_pose ? s.batch * s.height * 12 : 0, 0.0);
 
   at::parallel_for(0, s.batch, 1, [&](int64_t batch_begin, int64_t batch_end) {
@@ -293,38 +392,8 @@ void backward_kernel(const at::Tensor& grad_warped, const at::Tensor& grad_coord
           std::fill(grad_u, grad_u + s.width, scalar_t(0));
           std::fill(grad_v, grad_v + s.width, scalar_t(0));
         }
-        for (int64_t u = 0; has_grad_warped && u < s.width; ++u) {
-          const TapSet<scalar_t> t(row_taps, u, s.width, s.height);
-          scalar_t gu = 0, gv = 0;
-          const auto channel_loop = [&](auto all_inside) {
-            constexpr bool kAllInside = decltype(all_inside)::value;
-            for (int64_t c = 0; c < s.channels; ++c) {
-              const scalar_t grad = grad_image[c * plane + first + u];
-              if (need_src) {
-                scalar_t* out = grad_image_out + c * plane;
-                if (kAllInside || t.t00) out[t.i00] += grad * t.w00;
-                if (kAllInside || t.t01) out[t.i01] += grad * t.w01;
-                if (kAllInside || t.t10) out[t.i10] += grad * t.w10;
-                if (kAllInside || t.t11) out[t.i11] += grad * t.w11;
-              }
-              if (need_geometry) {
-                const scalar_t* channel = image + c * plane;
-                const scalar_t v00 = (kAllInside || t.t00) ? channel[t.i00] : scalar_t(0);
-                const scalar_t v01 = (kAllInside || t.t01) ? channel[t.i01] : scalar_t(0);
-                const scalar_t v10 = (kAllInside || t.t10) ? channel[t.i10] : scalar_t(0);
-                const scalar_t v11 = (kAllInside || t.t11) ? channel[t.i11] : scalar_t(0);
-                gu += grad * ((v01 - v00) * (1 - t.wy1) + (v11 - v10) * t.wy1);
-                gv += grad * ((v10 - v00) * (1 - t.wx1) + (v11 - v01) * t.wx1);
-              }
-            }
-          };
-          if (t.all_inside()) {
-            channel_loop(std::true_type{});
-          } else if (t.finite) {
-            channel_loop(std::false_type{});
-          }
-          grad_u[u] = t.finite ? gu * row_taps.dx[u] : nan;
-          grad_v[u] = t.finite ? gv * row_taps.dy[u] : nan;
+        if (has_grad_warped) {
+          sample_row_backward(image, grad_image + first, grad_image_out, s, row_taps, need_geometry, grad_u, grad_v);
         }
         if (!need_geometry) continue;
 
