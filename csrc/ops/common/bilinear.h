@@ -9,6 +9,8 @@
 // reading memory. The row loop is branch-free so that the compiler vectorises it.
 #pragma once
 
+#include <ATen/cpu/vec/vec.h>
+
 #include <algorithm>
 #include <cstdint>
 #include <type_traits>
@@ -27,29 +29,17 @@ struct RowTaps {
   std::vector<TapIndex<scalar_t>> x0, y0;  // top-left tap (may lie outside the image)
   std::vector<scalar_t> wx1, wy1;   // weights of the right column / bottom row (others: 1 - w)
   std::vector<scalar_t> dx, dy;     // d(sampling coordinate)/d(u', v'): 0 where "border" clamped
-  std::vector<uint8_t> finite;      // 0 for NaN/Inf coordinates: the sample is NaN
+  std::vector<scalar_t> finite;     // 1, or 0 for NaN/Inf coordinates: the sample is NaN
 
   explicit RowTaps(int64_t width) : x0(width), y0(width), wx1(width), wy1(width), dx(width), dy(width), finite(width) {}
 };
 
-// Coordinate actually sampled along one axis of `size` pixels, and its derivative. Far-away
-// coordinates are saturated to [-2, size + 1], where every tap is outside: the integer cast stays
-// exact and the weights stay in [0, 1). Non-finite coordinates sample at 0 (flagged by the caller).
+// Far-away coordinates are saturated to [-2, size + 1], where every tap is outside: the integer
+// cast stays exact and the weights stay in [0, 1). Non-finite coordinates sample at 0 (flagged).
+// Branch-free: value selects only.
 template <bool kBorder, typename scalar_t>
-inline scalar_t sampling_coordinate(scalar_t coord, bool is_finite, int64_t size, scalar_t* derivative) {
-  const scalar_t high = static_cast<scalar_t>(size - 1);
-  const scalar_t safe = is_finite ? coord : scalar_t(0);
-  if (kBorder) {
-    *derivative = static_cast<scalar_t>((safe > scalar_t(0)) & (safe < high));
-    return std::min(std::max(safe, scalar_t(0)), high);
-  }
-  *derivative = scalar_t(1);
-  return std::min(std::max(safe, scalar_t(-2)), static_cast<scalar_t>(size + 1));
-}
-
-template <bool kBorder, typename scalar_t>
-void compute_row_taps(const scalar_t* u_src, const scalar_t* v_src, int64_t count, int64_t width, int64_t height,
-                      RowTaps<scalar_t>& taps) {
+void compute_row_taps(const scalar_t* __restrict u_src, const scalar_t* __restrict v_src, int64_t count,
+                      int64_t width, int64_t height, RowTaps<scalar_t>& taps) {
   using Index = TapIndex<scalar_t>;
   Index* __restrict x0_out = taps.x0.data();
   Index* __restrict y0_out = taps.y0.data();
@@ -57,21 +47,54 @@ void compute_row_taps(const scalar_t* u_src, const scalar_t* v_src, int64_t coun
   scalar_t* __restrict wy_out = taps.wy1.data();
   scalar_t* __restrict dx_out = taps.dx.data();
   scalar_t* __restrict dy_out = taps.dy.data();
-  uint8_t* __restrict finite_out = taps.finite.data();
-  const int32_t length = static_cast<int32_t>(count);  // an int32 counter lets the loop vectorise
-  for (int32_t i = 0; i < length; ++i) {
+  scalar_t* __restrict finite_out = taps.finite.data();
+  const scalar_t zero(0), one(1);
+  const scalar_t high_x = static_cast<scalar_t>(width - 1), high_y = static_cast<scalar_t>(height - 1);
+  const scalar_t low = kBorder ? zero : scalar_t(-2);
+  const scalar_t limit_x = kBorder ? high_x : static_cast<scalar_t>(width + 1);
+  const scalar_t limit_y = kBorder ? high_y : static_cast<scalar_t>(height + 1);
+  // Whole vectors first (explicit: the compiler does not vectorise the float-to-int floor),
+  // then the remainder one by one with the same arithmetic.
+  using Vec = at::vec::Vectorized<scalar_t>;
+  const Vec zeros(zero), ones(one), lows(low), limits_x(limit_x), limits_y(limit_y);
+  const Vec highs_x(high_x), highs_y(high_y);
+  int64_t start = 0;
+  for (; start + Vec::size() <= count; start += Vec::size()) {
+    const Vec u = Vec::loadu(u_src + start), v = Vec::loadu(v_src + start);
+    const Vec finite_mask = ((u - u) == zeros) & ((v - v) == zeros);  // all bits set where finite
+    const Vec safe_u = Vec::blendv(zeros, u, finite_mask), safe_v = Vec::blendv(zeros, v, finite_mask);
+    const Vec dx = kBorder ? (safe_u > zeros) & (safe_u < highs_x) & ones : ones;
+    const Vec dy = kBorder ? (safe_v > zeros) & (safe_v < highs_y) & ones : ones;
+    const Vec x = at::vec::minimum(at::vec::maximum(safe_u, lows), limits_x);
+    const Vec y = at::vec::minimum(at::vec::maximum(safe_v, lows), limits_y);
+    const Vec x_floor = x.floor(), y_floor = y.floor();
+    at::vec::convert_to_int_of_same_size(x_floor).store(x0_out + start);
+    at::vec::convert_to_int_of_same_size(y_floor).store(y0_out + start);
+    (x - x_floor).store(wx_out + start);
+    (y - y_floor).store(wy_out + start);
+    dx.store(dx_out + start);
+    dy.store(dy_out + start);
+    (finite_mask & ones).store(finite_out + start);
+  }
+  const int32_t length = static_cast<int32_t>(count);
+  for (int32_t i = static_cast<int32_t>(start); i < length; ++i) {
+    const scalar_t u = u_src[i], v = v_src[i];
     // x - x is 0 for finite x, NaN for NaN and Inf.
-    const bool is_finite = (u_src[i] - u_src[i] == scalar_t(0)) & (v_src[i] - v_src[i] == scalar_t(0));
-    const scalar_t x = sampling_coordinate<kBorder>(u_src[i], is_finite, width, &dx_out[i]);
-    const scalar_t y = sampling_coordinate<kBorder>(v_src[i], is_finite, height, &dy_out[i]);
+    const bool is_finite = (u - u == zero) & (v - v == zero);
+    const scalar_t safe_u = is_finite ? u : zero, safe_v = is_finite ? v : zero;
+    // "border": the clamp's derivative is 0 outside and on the borders (as in grid_sample).
+    dx_out[i] = kBorder ? (safe_u > zero ? one : zero) * (safe_u < high_x ? one : zero) : one;
+    dy_out[i] = kBorder ? (safe_v > zero ? one : zero) * (safe_v < high_y ? one : zero) : one;
+    const scalar_t x = std::min(std::max(safe_u, low), limit_x);
+    const scalar_t y = std::min(std::max(safe_v, low), limit_y);
     const Index x_truncated = static_cast<Index>(x), y_truncated = static_cast<Index>(y);
-    const Index x0 = x_truncated - static_cast<Index>(x < static_cast<scalar_t>(x_truncated));  // floor
-    const Index y0 = y_truncated - static_cast<Index>(y < static_cast<scalar_t>(y_truncated));
+    const Index x0 = x_truncated - (x < static_cast<scalar_t>(x_truncated) ? 1 : 0);  // floor
+    const Index y0 = y_truncated - (y < static_cast<scalar_t>(y_truncated) ? 1 : 0);
     x0_out[i] = x0;
     y0_out[i] = y0;
     wx_out[i] = x - static_cast<scalar_t>(x0);
     wy_out[i] = y - static_cast<scalar_t>(y0);
-    finite_out[i] = static_cast<uint8_t>(is_finite);
+    finite_out[i] = is_finite ? one : zero;
   }
 }
 

@@ -240,8 +240,8 @@ void forward_kernel(const at::Tensor& src, const at::Tensor& depth, const at::Te
 
 // Backward of sample_row for one row: scatters grad_warped into grad_src (when asked for) and
 // writes d(loss)/d(u', v') from the bilinear sample into grad_u / grad_v. Interior blocks gather
-// their taps as vectors; the scatter stays scalar (lanes may hit the same source pixel) and
-// visits pixels in order, as the per-pixel path does.
+// their taps as vectors; the scatter stays scalar (lanes may hit the same source pixel), in a
+// fixed order, so the result does not depend on the thread count.
 template <typename scalar_t>
 void sample_row_backward(const scalar_t* image, const scalar_t* grad_row, scalar_t* grad_image_out, const Shape& s,
                          const RowTaps<scalar_t>& taps, bool need_geometry, scalar_t* grad_u, scalar_t* grad_v) {
@@ -313,13 +313,16 @@ void sample_row_backward(const scalar_t* image, const scalar_t* grad_row, scalar
         (grad * w01).store(g01);
         (grad * w10).store(g10);
         (grad * w11).store(g11);
+        // Left taps of every lane first, then right taps: neighbouring pixels share taps, and
+        // back-to-back updates of one address would wait on each other's stores.
         scalar_t* out = grad_image_out + c * plane;
         for (int64_t lane = 0; lane < kLanes; ++lane) {
-          scalar_t* tap = out + index[lane];
-          tap[0] += g00[lane];
-          tap[1] += g01[lane];
-          tap[width] += g10[lane];
-          tap[width + 1] += g11[lane];
+          out[index[lane]] += g00[lane];
+          out[index[lane] + width] += g10[lane];
+        }
+        for (int64_t lane = 0; lane < kLanes; ++lane) {
+          out[index[lane] + 1] += g01[lane];
+          out[index[lane] + width + 1] += g11[lane];
         }
       }
       if (need_geometry) {
