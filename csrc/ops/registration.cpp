@@ -16,11 +16,12 @@ TORCH_LIBRARY(asanet, m) {
 
   // SPEC §3.2. x, y (B,C,H,W) -> SSIM map (B,C,H,W).
   m.def("ssim(Tensor x, Tensor y) -> Tensor");
-  m.def("ssim_backward(Tensor grad, Tensor x, Tensor y) -> (Tensor grad_x, Tensor grad_y)");
+  // output_mask says which gradients to compute; the others come back empty (numel 0).
+  m.def("ssim_backward(Tensor grad, Tensor x, Tensor y, bool[2] output_mask) -> (Tensor grad_x, Tensor grad_y)");
 
   // SPEC §3.3. pred, target (B,C,H,W) -> photometric error (B,1,H,W).
   m.def("photometric_error(Tensor pred, Tensor target, float alpha) -> Tensor");
-  m.def("photometric_error_backward(Tensor grad, Tensor pred, Tensor target, float alpha) "
+  m.def("photometric_error_backward(Tensor grad, Tensor pred, Tensor target, float alpha, bool[2] output_mask) "
         "-> (Tensor grad_pred, Tensor grad_target)");
 
   // SPEC §3.4. All error inputs (B,S,H,W). Without ge inputs, ge and ge_index come back empty

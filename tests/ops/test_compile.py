@@ -1,6 +1,8 @@
 """torch.compile(fullgraph=True) traces all four fused operators and matches eager mode."""
 
 import torch
+import torch._functorch.config
+import torch._inductor.config
 
 from asanet import ops
 
@@ -34,5 +36,9 @@ def test_compiled_objective_matches_eager(make_pose, make_intrinsics):
         return [loss, *torch.autograd.grad(loss, leaves)]
 
     compiled = torch.compile(view_synthesis_objective, fullgraph=True, backend="inductor")
-    for eager, traced in zip(run(view_synthesis_objective), run(compiled)):
+    # No on-disk compile caches: a cached graph from an older build of the ops (another schema)
+    # would be replayed instead of tracing the ops as they are now.
+    with torch._inductor.config.patch(fx_graph_cache=False), torch._functorch.config.patch(enable_autograd_cache=False):
+        traced_results = run(compiled)
+    for eager, traced in zip(run(view_synthesis_objective), traced_results):
         torch.testing.assert_close(traced, eager, rtol=1e-10, atol=1e-12)

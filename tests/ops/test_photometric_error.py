@@ -76,7 +76,8 @@ def test_opcheck(requires_grad):
 def test_opcheck_backward():
     pred, target = image_pair((1, 2, 4, 6), torch.float64)
     grad = torch.randn(1, 1, 4, 6, dtype=torch.float64)
-    torch.library.opcheck(torch.ops.asanet.photometric_error_backward.default, (grad, pred, target, 0.85))
+    for output_mask in ([True, True], [True, False], [False, True]):
+        torch.library.opcheck(torch.ops.asanet.photometric_error_backward.default, (grad, pred, target, 0.85, output_mask))
 
 
 def test_torch_compile_matches_eager():
@@ -144,4 +145,17 @@ def test_direct_op_call_rejects_bad_input():
     with pytest.raises(RuntimeError, match="must be at least 2x2"):
         torch.ops.asanet.photometric_error(image[:, :, :1], image[:, :, :1], 0.85)
     with pytest.raises(RuntimeError, match="grad must have shape"):
-        torch.ops.asanet.photometric_error_backward(torch.rand(1, 3, 4, 5), image, image, 0.85)
+        torch.ops.asanet.photometric_error_backward(torch.rand(1, 3, 4, 5), image, image, 0.85, [True, True])
+
+
+def test_gradient_of_one_input_only():
+    # The backward op skips the gradient nobody asked for; the other one is unchanged.
+    pred, target = image_pair((2, 3, 9, 13), torch.float64, seed=7)
+    grad_output = torch.randn(2, 1, 9, 13, dtype=torch.float64, generator=torch.Generator().manual_seed(8))
+    _, both_pred, both_target = gradients(ops.photometric_error, pred, target, grad_output)
+    leaf = pred.clone().requires_grad_()
+    (grad_pred,) = torch.autograd.grad(ops.photometric_error(leaf, target), leaf, grad_output)
+    assert torch.equal(grad_pred, both_pred)
+    leaf = target.clone().requires_grad_()
+    (grad_target,) = torch.autograd.grad(ops.photometric_error(pred, leaf), leaf, grad_output)
+    assert torch.equal(grad_target, both_target)

@@ -80,7 +80,8 @@ def test_opcheck(requires_grad):
 def test_opcheck_backward():
     x, y = image_pair((1, 2, 4, 6), torch.float64)
     grad = torch.randn(1, 2, 4, 6, dtype=torch.float64)
-    torch.library.opcheck(torch.ops.asanet.ssim_backward.default, (grad, x, y))
+    for output_mask in ([True, True], [True, False], [False, True]):
+        torch.library.opcheck(torch.ops.asanet.ssim_backward.default, (grad, x, y, output_mask))
 
 
 def test_torch_compile_matches_eager():

@@ -4,6 +4,8 @@
 #include <ATen/ATen.h>
 #include <torch/library.h>
 
+#include <array>
+
 #include "common/checks.h"
 #include "cpu/vectorized/ssim_kernels.h"
 
@@ -28,7 +30,8 @@ at::Tensor photometric_error_cpu(const at::Tensor& pred, const at::Tensor& targe
 }
 
 std::tuple<at::Tensor, at::Tensor> photometric_error_backward_cpu(const at::Tensor& grad, const at::Tensor& pred,
-                                                                  const at::Tensor& target, double alpha) {
+                                                                  const at::Tensor& target, double alpha,
+                                                                  std::array<bool, 2> output_mask) {
   constexpr const char* op = "asanet::photometric_error_backward";
   check_image_pair(op, "pred", pred, "target", target);
   check_alpha(op, alpha);
@@ -40,11 +43,15 @@ std::tuple<at::Tensor, at::Tensor> photometric_error_backward_cpu(const at::Tens
               ": grad must have the dtype and device of pred");
   const at::Tensor grad_contiguous = grad.contiguous();
   const at::Tensor pred_contiguous = pred.contiguous(), target_contiguous = target.contiguous();
-  at::Tensor grad_pred = at::empty_like(pred_contiguous, at::MemoryFormat::Contiguous);
-  at::Tensor grad_target = at::empty_like(target_contiguous, at::MemoryFormat::Contiguous);
-  if (grad_pred.numel() > 0) {
+  // Gradients not asked for by output_mask come back empty and are never computed.
+  at::Tensor grad_pred =
+      output_mask[0] ? at::empty_like(pred_contiguous, at::MemoryFormat::Contiguous) : pred.new_empty({0});
+  at::Tensor grad_target =
+      output_mask[1] ? at::empty_like(target_contiguous, at::MemoryFormat::Contiguous) : target.new_empty({0});
+  if (pred.numel() > 0 && (output_mask[0] || output_mask[1])) {
     ssim_kernels_for_this_cpu().photometric_error_backward(grad_contiguous, pred_contiguous, target_contiguous,
-                                                           alpha, grad_pred, grad_target);
+                                                           alpha, output_mask[0] ? grad_pred : at::Tensor(),
+                                                           output_mask[1] ? grad_target : at::Tensor());
   }
   return {grad_pred, grad_target};
 }

@@ -8,6 +8,8 @@
 #include <ATen/Version.h>
 #include <torch/library.h>
 
+#include <array>
+
 #include "common/checks.h"
 #include "common/cpu_dispatch.h"
 #include "cpu/vectorized/ssim_kernels.h"
@@ -35,15 +37,17 @@ at::Tensor ssim_cpu(const at::Tensor& x, const at::Tensor& y) {
 }
 
 std::tuple<at::Tensor, at::Tensor> ssim_backward_cpu(const at::Tensor& grad, const at::Tensor& x,
-                                                     const at::Tensor& y) {
+                                                     const at::Tensor& y, std::array<bool, 2> output_mask) {
   check_image_pair("asanet::ssim_backward", "x", x, "y", y);
   check_same_layout("asanet::ssim_backward", "grad", grad, "x", x);
   const at::Tensor grad_contiguous = grad.contiguous();
   const at::Tensor x_contiguous = x.contiguous(), y_contiguous = y.contiguous();
-  at::Tensor grad_x = at::empty_like(x_contiguous, at::MemoryFormat::Contiguous);
-  at::Tensor grad_y = at::empty_like(y_contiguous, at::MemoryFormat::Contiguous);
-  if (grad_x.numel() > 0) {
-    ssim_kernels_for_this_cpu().ssim_backward(grad_contiguous, x_contiguous, y_contiguous, grad_x, grad_y);
+  at::Tensor grad_x = output_mask[0] ? at::empty_like(x_contiguous, at::MemoryFormat::Contiguous) : x.new_empty({0});
+  at::Tensor grad_y = output_mask[1] ? at::empty_like(y_contiguous, at::MemoryFormat::Contiguous) : y.new_empty({0});
+  if (x.numel() > 0 && (output_mask[0] || output_mask[1])) {
+    ssim_kernels_for_this_cpu().ssim_backward(grad_contiguous, x_contiguous, y_contiguous,
+                                              output_mask[0] ? grad_x : at::Tensor(),
+                                              output_mask[1] ? grad_y : at::Tensor());
   }
   return {grad_x, grad_y};
 }

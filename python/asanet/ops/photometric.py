@@ -8,7 +8,7 @@ import torch
 
 from . import reference
 from ._validation import uses_native_kernel
-from .ssim import check_image_pair
+from .ssim import check_image_pair, empty_gradients
 
 
 def photometric_error(pred: torch.Tensor, target: torch.Tensor, alpha: float = 0.85) -> torch.Tensor:
@@ -44,11 +44,8 @@ def _photometric_error_fake(pred, target, alpha):
 
 
 @torch.library.register_fake("asanet::photometric_error_backward")
-def _photometric_error_backward_fake(grad, pred, target, alpha):
-    return (
-        torch.empty_like(pred, memory_format=torch.contiguous_format),
-        torch.empty_like(target, memory_format=torch.contiguous_format),
-    )
+def _photometric_error_backward_fake(grad, pred, target, alpha, output_mask):
+    return empty_gradients((pred, target), output_mask)
 
 
 def _setup_context(ctx, inputs, output):
@@ -59,12 +56,9 @@ def _setup_context(ctx, inputs, output):
 
 def _backward(ctx, grad):
     pred, target = ctx.saved_tensors
-    grad_pred, grad_target = torch.ops.asanet.photometric_error_backward(grad, pred, target, ctx.alpha)
-    return (
-        grad_pred if ctx.needs_input_grad[0] else None,
-        grad_target if ctx.needs_input_grad[1] else None,
-        None,
-    )
+    output_mask = [ctx.needs_input_grad[0], ctx.needs_input_grad[1]]
+    grad_pred, grad_target = torch.ops.asanet.photometric_error_backward(grad, pred, target, ctx.alpha, output_mask)
+    return grad_pred if output_mask[0] else None, grad_target if output_mask[1] else None, None
 
 
 torch.library.register_autograd("asanet::photometric_error", _backward, setup_context=_setup_context)

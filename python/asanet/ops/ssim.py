@@ -46,9 +46,17 @@ def _ssim_fake(x, y):
     return torch.empty_like(x, memory_format=torch.contiguous_format)
 
 
+def empty_gradients(inputs, output_mask):
+    """Fake gradients of a backward op: full-size where asked for by output_mask, else empty."""
+    return tuple(
+        torch.empty_like(tensor, memory_format=torch.contiguous_format) if needed else tensor.new_empty((0,))
+        for tensor, needed in zip(inputs, output_mask)
+    )
+
+
 @torch.library.register_fake("asanet::ssim_backward")
-def _ssim_backward_fake(grad, x, y):
-    return torch.empty_like(x, memory_format=torch.contiguous_format), torch.empty_like(y, memory_format=torch.contiguous_format)
+def _ssim_backward_fake(grad, x, y, output_mask):
+    return empty_gradients((x, y), output_mask)
 
 
 def _setup_context(ctx, inputs, output):
@@ -57,8 +65,9 @@ def _setup_context(ctx, inputs, output):
 
 def _backward(ctx, grad):
     x, y = ctx.saved_tensors
-    grad_x, grad_y = torch.ops.asanet.ssim_backward(grad, x, y)
-    return grad_x if ctx.needs_input_grad[0] else None, grad_y if ctx.needs_input_grad[1] else None
+    output_mask = [ctx.needs_input_grad[0], ctx.needs_input_grad[1]]
+    grad_x, grad_y = torch.ops.asanet.ssim_backward(grad, x, y, output_mask)
+    return grad_x if output_mask[0] else None, grad_y if output_mask[1] else None
 
 
 torch.library.register_autograd("asanet::ssim", _backward, setup_context=_setup_context)

@@ -25,6 +25,12 @@ namespace {
 
 using namespace ::asanet::ssim_window;
 
+//! Data of an output gradient, or nullptr for an undefined tensor (a gradient not asked for).
+template <typename S>
+S* optional_output(const at::Tensor& tensor) {
+  return tensor.defined() ? tensor.mutable_data_ptr<S>() : nullptr;
+}
+
 //! Smallest number of rows per parallel task: the backward recomputes two halo rows per task.
 int64_t rows_per_task(int64_t width) { return std::max<int64_t>(16, 32768 / width); }
 
@@ -125,8 +131,8 @@ class SsimPlaneBackward {
       T gx = d_mean_x + (x_value + x_value) * d_square + y_value * d_cross;
       T gy = d_mean_y + (y_value + y_value) * d_square + x_value * d_cross;
       finish(row, j, x_value, y_value, gx, gy);
-      store(grad_x + offset + j, gx);
-      store(grad_y + offset + j, gy);
+      if (grad_x != nullptr) store(grad_x + offset + j, gx);
+      if (grad_y != nullptr) store(grad_y + offset + j, gy);
     });
   }
 
@@ -173,7 +179,7 @@ void ssim_backward_impl(const S* grad, const S* x, const S* y, S* grad_x, S* gra
       };
       auto finish = [](int64_t, int64_t, const auto&, const auto&, auto&, auto&) {};
       backward.run(x + offset, y + offset, height, row_begin, row_end, weight_of, finish,
-                   grad_x + offset, grad_y + offset);
+                   grad_x ? grad_x + offset : nullptr, grad_y ? grad_y + offset : nullptr);
     });
   });
 }
@@ -253,7 +259,7 @@ void photometric_error_backward_impl(const S* grad, const S* pred, const S* targ
           gt = gt - l1;
         };
         backward.run(pred + offset, target + offset, height, row_begin, row_end, weight_of, finish,
-                     grad_pred + offset, grad_target + offset);
+                     grad_pred ? grad_pred + offset : nullptr, grad_target ? grad_target + offset : nullptr);
       }
     });
   });
@@ -272,8 +278,8 @@ void ssim_backward(const at::Tensor& grad, const at::Tensor& x, const at::Tensor
                    const at::Tensor& grad_x, const at::Tensor& grad_y) {
   AT_DISPATCH_FLOATING_TYPES(x.scalar_type(), "asanet::ssim_backward", [&] {
     ssim_backward_impl(grad.const_data_ptr<scalar_t>(), x.const_data_ptr<scalar_t>(),
-                       y.const_data_ptr<scalar_t>(), grad_x.mutable_data_ptr<scalar_t>(),
-                       grad_y.mutable_data_ptr<scalar_t>(), x.size(0) * x.size(1), x.size(2), x.size(3));
+                       y.const_data_ptr<scalar_t>(), optional_output<scalar_t>(grad_x),
+                       optional_output<scalar_t>(grad_y), x.size(0) * x.size(1), x.size(2), x.size(3));
   });
 }
 
@@ -291,8 +297,8 @@ void photometric_error_backward(const at::Tensor& grad, const at::Tensor& pred, 
   AT_DISPATCH_FLOATING_TYPES(pred.scalar_type(), "asanet::photometric_error_backward", [&] {
     photometric_error_backward_impl(grad.const_data_ptr<scalar_t>(), pred.const_data_ptr<scalar_t>(),
                                     target.const_data_ptr<scalar_t>(), static_cast<scalar_t>(alpha),
-                                    grad_pred.mutable_data_ptr<scalar_t>(),
-                                    grad_target.mutable_data_ptr<scalar_t>(), pred.size(0), pred.size(1),
+                                    optional_output<scalar_t>(grad_pred),
+                                    optional_output<scalar_t>(grad_target), pred.size(0), pred.size(1),
                                     pred.size(2), pred.size(3));
   });
 }

@@ -6,7 +6,8 @@
 // (ssim_kernels_for_this_cpu) and the op wrappers call through it.
 //
 // All tensors are contiguous, on the CPU, of one floating dtype (float32 or float64), already
-// checked by the op wrappers; outputs are preallocated and fully overwritten:
+// checked by the op wrappers; outputs are preallocated and fully overwritten (an undefined
+// gradient output is skipped):
 //   ssim_forward:                x, y (B, C, H, W), H, W >= 2          -> ssim (B, C, H, W)
 //   ssim_backward:               grad, x, y (B, C, H, W)               -> grad_x, grad_y (B, C, H, W)
 //   photometric_error_forward:   pred, target (B, C, H, W), C >= 1     -> error (B, 1, H, W)
