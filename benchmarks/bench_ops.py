@@ -30,6 +30,7 @@ from measure import (  # noqa: E402
     write_json_atomically,
 )
 from asanet import ops  # noqa: E402
+from asanet.networks import axis_angle_to_rotation_matrix  # noqa: E402
 from asanet.ops import reference  # noqa: E402
 
 BATCH, SOURCES, HEIGHT, WIDTH = 4, 2, 192, 640
@@ -38,10 +39,7 @@ BATCH, SOURCES, HEIGHT, WIDTH = 4, 2, 192, 640
 def make_inputs(generator: torch.Generator) -> dict:
     pairs = BATCH * SOURCES
     K = torch.tensor([[0.58 * WIDTH, 0, 0.5 * WIDTH - 0.5], [0, 1.92 * HEIGHT, 0.5 * HEIGHT - 0.5], [0, 0, 1]])
-    angle = 0.01 * torch.randn(pairs, 3, generator=generator)
-    zero = torch.zeros(pairs)
-    skew = torch.stack([zero, -angle[:, 2], angle[:, 1], angle[:, 2], zero, -angle[:, 0], -angle[:, 1], angle[:, 0], zero], 1)
-    rotation = torch.linalg.matrix_exp(skew.view(pairs, 3, 3))
+    rotation = axis_angle_to_rotation_matrix(0.01 * torch.randn(pairs, 3, generator=generator))
     translation = torch.tensor([0.02, 0.01, 1.0]) * torch.randn(pairs, 3, generator=generator)
     return {
         "target": torch.rand(pairs, 3, HEIGHT, WIDTH, generator=generator),
