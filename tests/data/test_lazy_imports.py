@@ -7,14 +7,18 @@ from pathlib import Path
 
 import pytest
 
-PYTHON_SOURCE = Path(__file__).resolve().parents[2] / "python"
+import asanet
+
+# The folder holding the asanet package under test (the source tree or site-packages), so the
+# subprocess imports the same build as this process.
+PACKAGE_PARENT = Path(asanet.__file__).resolve().parents[1]
 
 
 def loaded_after(statement: str, modules: list[str]) -> list[bool]:
     probe = f"import sys; {statement}; print(*[name in sys.modules for name in {modules!r}])"
     result = subprocess.run(
         [sys.executable, "-c", probe], capture_output=True, text=True, check=True,
-        env={**os.environ, "PYTHONPATH": str(PYTHON_SOURCE)},
+        env={**os.environ, "PYTHONPATH": str(PACKAGE_PARENT)},
     )
     return [word == "True" for word in result.stdout.split()]
 
