@@ -341,6 +341,68 @@ void sample_row_backward(const scalar_t* image, const scalar_t* grad_row, scalar
   for (; u < width; ++u) pixel(u);
 }
 
+// The chain rule of the backward pass for whole vectors of a row with a global pose: from
+// d(loss)/d(u', v') and d(loss)/dz back to depth (written) and to the pose (summed into
+// row_sum: 12 vector accumulators, then their lanes in order, in double). Same arithmetic as the
+// per-pixel code in backward_kernel, which handles the remaining pixels. Returns how many
+// pixels it handled.
+template <typename scalar_t>
+int64_t chain_rule_row_global_pose(const Camera<scalar_t>& camera, const RowRays<scalar_t>& rays,
+                                   const scalar_t* pose, const scalar_t* depth, const scalar_t* grad_u,
+                                   const scalar_t* grad_v, const scalar_t* u_src, const scalar_t* v_src,
+                                   const scalar_t* z_clamped, const scalar_t* z_unclamped, const scalar_t* grad_z,
+                                   int64_t width, scalar_t* grad_depth, double* row_sum) {
+  using Vec = at::vec::Vectorized<scalar_t>;
+  constexpr int64_t kLanes = Vec::size();
+  const Vec zero(scalar_t(0)), one(scalar_t(1)), min_depth(static_cast<scalar_t>(kMinDepth));
+  Vec k[6], T[12], step[3], base[3], sums[12];
+  for (int i = 0; i < 6; ++i) k[i] = Vec(camera.k[i]);
+  for (int i = 0; i < 12; ++i) {
+    T[i] = Vec(pose[i]);
+    sums[i] = zero;
+  }
+  for (int i = 0; i < 3; ++i) {
+    step[i] = Vec(rays.step[i]);
+    base[i] = Vec(rays.base[i]);
+  }
+  const Vec lane_offsets = Vec::arange(scalar_t(0), scalar_t(1));
+  int64_t u = 0;
+  for (; u + kLanes <= width; u += kLanes) {
+    const Vec gu = Vec::loadu(grad_u + u), gv = Vec::loadu(grad_v + u);
+    const Vec inv_z = one / Vec::loadu(z_clamped + u);
+    const Vec grad_px = gu * inv_z, grad_py = gv * inv_z;
+    const Vec incoming_z = grad_z ? Vec::loadu(grad_z + u) : zero;
+    const Vec passes_clamp = Vec::loadu(z_unclamped + u) >= min_depth;
+    const Vec grad_zc =
+        Vec::blendv(zero, incoming_z - (gu * Vec::loadu(u_src + u) + gv * Vec::loadu(v_src + u)) * inv_z, passes_clamp);
+    const Vec g[3] = {k[0] * grad_px + k[3] * grad_py, k[1] * grad_px + k[4] * grad_py,
+                      k[2] * grad_px + k[5] * grad_py + grad_zc};
+    const Vec pu = Vec(static_cast<scalar_t>(u)) + lane_offsets, d = Vec::loadu(depth + u);
+    const Vec ray[3] = {step[0] * pu + base[0], step[1] * pu + base[1], step[2] * pu + base[2]};
+    if (grad_depth) {
+      const Vec value = (T[0] * g[0] + T[4] * g[1] + T[8] * g[2]) * ray[0] +
+                        (T[1] * g[0] + T[5] * g[1] + T[9] * g[2]) * ray[1] +
+                        (T[2] * g[0] + T[6] * g[1] + T[10] * g[2]) * ray[2];
+      value.store(grad_depth + u);
+    }
+    if (row_sum) {
+      const Vec point[3] = {d * ray[0], d * ray[1], d * ray[2]};
+      for (int i = 0; i < 3; ++i) {
+        for (int j = 0; j < 3; ++j) sums[4 * i + j] = sums[4 * i + j] + g[i] * point[j];
+        sums[4 * i + 3] = sums[4 * i + 3] + g[i];
+      }
+    }
+  }
+  if (row_sum) {
+    for (int i = 0; i < 12; ++i) {
+      scalar_t lanes[kLanes];
+      sums[i].store(lanes);
+      for (int64_t lane = 0; lane < kLanes; ++lane) row_sum[i] += static_cast<double>(lanes[lane]);
+    }
+  }
+  return u;
+}
+
 template <typename scalar_t>
 void backward_kernel(const at::Tensor& grad_warped, const at::Tensor& grad_coords, const at::Tensor& grad_z,
                      const at::Tensor& src, const at::Tensor& depth, const at::Tensor& camera,
@@ -413,7 +475,7 @@ void backward_kernel(const at::Tensor& grad_warped, const at::Tensor& grad_coord
         }
         const scalar_t* gz_row = has_grad_z ? gz_ptr + b * plane + first : nullptr;
         double* row_sum = global_pose ? row_sums.data() + (b * s.height + v) * 12 : nullptr;
-        for (int64_t u = 0; u < s.width; ++u) {
+        const auto pixel = [&](int64_t u) {
           const scalar_t gu = grad_u[u], gv = grad_v[u];
           const scalar_t inv_z = scalar_t(1) / z_clamped[u];
           const scalar_t grad_px = gu * inv_z, grad_py = gv * inv_z;
@@ -436,7 +498,7 @@ void backward_kernel(const at::Tensor& grad_warped, const at::Tensor& grad_coord
                                                     (T[1] * g0 + T[5] * g1 + T[9] * g2) * ray1 +
                                                     (T[2] * g0 + T[6] * g1 + T[10] * g2) * ray2;
           }
-          if (!need_pose) continue;
+          if (!need_pose) return;
           const scalar_t point[3] = {d * ray0, d * ray1, d * ray2};
           const scalar_t grad_point_src[3] = {g0, g1, g2};
           if (s.per_pixel_pose) {
@@ -451,7 +513,14 @@ void backward_kernel(const at::Tensor& grad_warped, const at::Tensor& grad_coord
               row_sum[4 * i + 3] += static_cast<double>(grad_point_src[i]);
             }
           }
+        };
+        int64_t u = 0;
+        if (!s.per_pixel_pose) {
+          u = chain_rule_row_global_pose(cam, rays, pose, depth_row, grad_u, grad_v, u_src, v_src, z_clamped,
+                                         z_unclamped, gz_row, s.width,
+                                         need_depth ? grad_depth_ptr + b * plane + first : nullptr, row_sum);
         }
+        for (; u < s.width; ++u) pixel(u);
       }
     }
   });
