@@ -159,3 +159,19 @@ def test_gradient_of_one_input_only():
     leaf = target.clone().requires_grad_()
     (grad_target,) = torch.autograd.grad(ops.photometric_error(pred, leaf), leaf, grad_output)
     assert torch.equal(grad_target, both_target)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_channel_slices_are_read_in_place(dtype):
+    # Rows stay contiguous in warped[:, :3] and in a batch-strided view: the kernel takes the
+    # batch and channel strides instead of copying.
+    generator = torch.Generator().manual_seed(11)
+    warped = torch.rand(3, 4, 10, 17, dtype=dtype, generator=generator)
+    target = torch.rand(6, 3, 10, 17, dtype=dtype, generator=generator)[::2]
+    pred = warped[:, :3]
+    assert not pred.is_contiguous() and not target.is_contiguous()
+    grad_output = torch.randn(3, 1, 10, 17, dtype=dtype, generator=generator)
+    native = gradients(ops.photometric_error, pred, target, grad_output)
+    expected = gradients(reference.photometric_error, pred.contiguous(), target.contiguous(), grad_output)
+    for got, want in zip(native, expected):
+        assert_close(got, want, dtype, relative_to=want)

@@ -30,4 +30,12 @@ inline void check_image_pair(const char* op, const char* first_name, const at::T
   check_same_layout(op, second_name, second, first_name, first);
 }
 
+//! `tensor` itself when its rows are contiguous ((B, C, H, W) with strides (*, *, W, 1)), else a
+//! contiguous copy: kernels that take batch and channel strides then read channel slices
+//! (such as warped[:, :3]) without a copy.
+inline at::Tensor with_contiguous_rows(const at::Tensor& tensor) {
+  const bool rows_contiguous = tensor.stride(3) == 1 && tensor.stride(2) == tensor.size(3);
+  return rows_contiguous ? tensor : tensor.contiguous();
+}
+
 }  // namespace asanet::cpu

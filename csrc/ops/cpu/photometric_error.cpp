@@ -21,7 +21,7 @@ at::Tensor photometric_error_cpu(const at::Tensor& pred, const at::Tensor& targe
   check_image_pair(op, "pred", pred, "target", target);
   check_alpha(op, alpha);
   TORCH_CHECK(pred.size(1) >= 1, op, ": pred must have at least one channel, got shape ", pred.sizes());
-  const at::Tensor pred_contiguous = pred.contiguous(), target_contiguous = target.contiguous();
+  const at::Tensor pred_contiguous = with_contiguous_rows(pred), target_contiguous = with_contiguous_rows(target);
   at::Tensor error = at::empty({pred.size(0), 1, pred.size(2), pred.size(3)}, pred.options());
   if (error.numel() > 0) {
     ssim_kernels_for_this_cpu().photometric_error_forward(pred_contiguous, target_contiguous, alpha, error);
@@ -42,12 +42,12 @@ std::tuple<at::Tensor, at::Tensor> photometric_error_backward_cpu(const at::Tens
   TORCH_CHECK(grad.scalar_type() == pred.scalar_type() && grad.device() == pred.device(), op,
               ": grad must have the dtype and device of pred");
   const at::Tensor grad_contiguous = grad.contiguous();
-  const at::Tensor pred_contiguous = pred.contiguous(), target_contiguous = target.contiguous();
+  const at::Tensor pred_contiguous = with_contiguous_rows(pred), target_contiguous = with_contiguous_rows(target);
   // Gradients not asked for by output_mask come back empty and are never computed.
   at::Tensor grad_pred =
-      output_mask[0] ? at::empty_like(pred_contiguous, at::MemoryFormat::Contiguous) : pred.new_empty({0});
+      output_mask[0] ? at::empty(pred.sizes(), pred.options()) : pred.new_empty({0});
   at::Tensor grad_target =
-      output_mask[1] ? at::empty_like(target_contiguous, at::MemoryFormat::Contiguous) : target.new_empty({0});
+      output_mask[1] ? at::empty(target.sizes(), target.options()) : target.new_empty({0});
   if (pred.numel() > 0 && (output_mask[0] || output_mask[1])) {
     ssim_kernels_for_this_cpu().photometric_error_backward(grad_contiguous, pred_contiguous, target_contiguous,
                                                            alpha, output_mask[0] ? grad_pred : at::Tensor(),

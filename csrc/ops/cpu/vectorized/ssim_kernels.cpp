@@ -193,8 +193,18 @@ void ssim_backward_impl(const S* grad, const S* x, const S* y, S* grad_x, S* gra
 // term is added while each gradient pixel is stored.
 // ---------------------------------------------------------------------------------------------
 
+//! Offsets of the (image, channel) planes of an input whose rows are contiguous: batch and
+//! channel strides are free, so channel slices such as warped[:, :3] are read in place.
+struct PlaneStrides {
+  int64_t batch, channel;
+  int64_t of(int64_t image, int64_t channel_index) const { return image * batch + channel_index * channel; }
+};
+
+inline PlaneStrides plane_strides(const at::Tensor& tensor) { return {tensor.stride(0), tensor.stride(1)}; }
+
 template <typename S>
-void photometric_error_forward_impl(const S* pred, const S* target, S alpha, S* error, int64_t batch,
+void photometric_error_forward_impl(const S* pred, PlaneStrides pred_strides, const S* target,
+                                    PlaneStrides target_strides, S alpha, S* error, int64_t batch,
                                     int64_t channels, int64_t height, int64_t width) {
   const int64_t plane_size = height * width;
   at::parallel_for(0, batch * height, rows_per_task(width), [&](int64_t begin, int64_t end) {
@@ -205,9 +215,8 @@ void photometric_error_forward_impl(const S* pred, const S* target, S alpha, S* 
     for_each_plane_run(begin, end, height, [&](int64_t image, int64_t row_begin, int64_t row_end) {
       for (int64_t row = row_begin; row < row_end; ++row) {
         for (int64_t channel = 0; channel < channels; ++channel) {
-          const int64_t offset = (image * channels + channel) * plane_size;
-          const S* pred_plane = pred + offset;
-          const S* target_plane = target + offset;
+          const S* pred_plane = pred + pred_strides.of(image, channel);
+          const S* target_plane = target + target_strides.of(image, channel);
           const bool first = channel == 0;
           column_sums(pred_plane, target_plane, height, width, row, scratch.sums);
           for_each_window(scratch.sums, width, [&](int64_t j, auto sx, auto sy, auto sxx, auto syy, auto sxy) {
@@ -233,9 +242,9 @@ void photometric_error_forward_impl(const S* pred, const S* target, S alpha, S* 
 }
 
 template <typename S>
-void photometric_error_backward_impl(const S* grad, const S* pred, const S* target, S alpha, S* grad_pred,
-                                     S* grad_target, int64_t batch, int64_t channels, int64_t height,
-                                     int64_t width) {
+void photometric_error_backward_impl(const S* grad, const S* pred, PlaneStrides pred_strides, const S* target,
+                                     PlaneStrides target_strides, S alpha, S* grad_pred, S* grad_target,
+                                     int64_t batch, int64_t channels, int64_t height, int64_t width) {
   const int64_t plane_size = height * width;
   // d pe / d SSIM_c = -alpha / (2 C) inside the clamp's range; the window mean adds 1/9.
   const S ssim_scale = -alpha / (S(2) * S(channels)) / S(9);
@@ -258,7 +267,8 @@ void photometric_error_backward_impl(const S* grad, const S* pred, const S* targ
           gp = gp + l1;
           gt = gt - l1;
         };
-        backward.run(pred + offset, target + offset, height, row_begin, row_end, weight_of, finish,
+        backward.run(pred + pred_strides.of(image, channel), target + target_strides.of(image, channel), height,
+                     row_begin, row_end, weight_of, finish,
                      grad_pred ? grad_pred + offset : nullptr, grad_target ? grad_target + offset : nullptr);
       }
     });
@@ -286,7 +296,8 @@ void ssim_backward(const at::Tensor& grad, const at::Tensor& x, const at::Tensor
 void photometric_error_forward(const at::Tensor& pred, const at::Tensor& target, double alpha,
                                const at::Tensor& error) {
   AT_DISPATCH_FLOATING_TYPES(pred.scalar_type(), "asanet::photometric_error", [&] {
-    photometric_error_forward_impl(pred.const_data_ptr<scalar_t>(), target.const_data_ptr<scalar_t>(),
+    photometric_error_forward_impl(pred.const_data_ptr<scalar_t>(), plane_strides(pred),
+                                   target.const_data_ptr<scalar_t>(), plane_strides(target),
                                    static_cast<scalar_t>(alpha), error.mutable_data_ptr<scalar_t>(),
                                    pred.size(0), pred.size(1), pred.size(2), pred.size(3));
   });
@@ -296,7 +307,8 @@ void photometric_error_backward(const at::Tensor& grad, const at::Tensor& pred, 
                                 double alpha, const at::Tensor& grad_pred, const at::Tensor& grad_target) {
   AT_DISPATCH_FLOATING_TYPES(pred.scalar_type(), "asanet::photometric_error_backward", [&] {
     photometric_error_backward_impl(grad.const_data_ptr<scalar_t>(), pred.const_data_ptr<scalar_t>(),
-                                    target.const_data_ptr<scalar_t>(), static_cast<scalar_t>(alpha),
+                                    plane_strides(pred), target.const_data_ptr<scalar_t>(), plane_strides(target),
+                                    static_cast<scalar_t>(alpha),
                                     optional_output<scalar_t>(grad_pred),
                                     optional_output<scalar_t>(grad_target), pred.size(0), pred.size(1),
                                     pred.size(2), pred.size(3));

@@ -5,7 +5,8 @@
 // defines these functions in its own namespace. csrc/ops/cpu/ssim.cpp picks one at run time
 // (ssim_kernels_for_this_cpu) and the op wrappers call through it.
 //
-// All tensors are contiguous, on the CPU, of one floating dtype (float32 or float64), already
+// All tensors are contiguous (photometric_error's pred and target: rows contiguous, batch and
+// channel strides free), on the CPU, of one floating dtype (float32 or float64), already
 // checked by the op wrappers; outputs are preallocated and fully overwritten (an undefined
 // gradient output is skipped):
 //   ssim_forward:                x, y (B, C, H, W), H, W >= 2          -> ssim (B, C, H, W)
