@@ -3,15 +3,18 @@
 // Per target pixel p = (u, v, 1):  X = depth(p) K^-1 p,  X' = R(p) X + t(p),
 // z = max(X'_z, 1e-3),  (u', v') = (K X')_xy / z,  warped = bilinear(src, u', v').
 //
-// Each image row is processed in two steps: the projection of the whole row, a branch-free loop
-// over structure-of-arrays buffers that the compiler vectorises, then the bilinear taps pixel by
-// pixel. Built once per CPU capability (see inverse_warp_kernels.h); everything lives in the
-// namespace named by CPU_CAPABILITY.
+// Each image row is processed in steps over structure-of-arrays row buffers: the projection of
+// the whole row (a branch-free loop the compiler vectorises), the taps of the row (at::vec), then
+// the sampling, where blocks of pixels whose four taps all lie inside the image gather the taps
+// of every lane at once and the others take a per-pixel path with per-tap tests. The backward
+// adds the scatter into grad_src (scalar: lanes may hit the same source pixel) and a vectorised
+// chain rule to depth and pose. Built once per CPU capability (see inverse_warp_kernels.h);
+// everything lives in the namespace named by CPU_CAPABILITY.
 //
 // Deterministic by construction: the forward writes every output element from one thread; the
 // backward runs one task per batch element (the scatter into grad_src may reach any row of its
-// image) visiting pixels in order, and a global pose's gradient is summed per row in double
-// precision, then the row sums in row order. Nothing depends on the thread count.
+// image) visiting pixels in a fixed order, and a global pose's gradient is summed per row (vector
+// lanes, then double), then the row sums in row order. Nothing depends on the thread count.
 #include "inverse_warp_kernels.h"
 
 #include <ATen/Dispatch.h>
