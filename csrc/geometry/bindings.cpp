@@ -123,6 +123,14 @@ void check_rotations(const Array& rotations, const char* name) {
   }
 }
 
+// Checks an (N, 3, 3) array of finite rotations; returns N.
+py::ssize_t checked_rotation_batch(const Array& rotations) {
+  const py::ssize_t count = batch_size(rotations, "rotation", {3, 3}, "(N, 3, 3)");
+  check_finite(rotations, "rotation", count);
+  check_rotations(rotations, "rotation");
+  return count;
+}
+
 Points points_from_array(const Array& array, const char* name) {
   const py::ssize_t count = batch_size(array, name, {3}, "(N, 3)");
   // Row-major (N, 3) has the memory layout of column-major (3, N).
@@ -168,9 +176,7 @@ Array so3_exp(const Array& axis_angles) {
 }
 
 Array so3_log(const Array& rotations) {
-  const py::ssize_t count = batch_size(rotations, "rotation", {3, 3}, "(N, 3, 3)");
-  check_finite(rotations, "rotation", count);
-  check_rotations(rotations, "rotation");
+  const py::ssize_t count = checked_rotation_batch(rotations);
   Array axis_angles({count, py::ssize_t{3}});
   const double* in = rotations.data();
   double* out = axis_angles.mutable_data();
@@ -234,9 +240,7 @@ Array quaternions_to_rotations(const Array& quaternions) {
 }
 
 Array rotations_to_quaternions(const Array& rotations) {
-  const py::ssize_t count = batch_size(rotations, "rotation", {3, 3}, "(N, 3, 3)");
-  check_finite(rotations, "rotation", count);
-  check_rotations(rotations, "rotation");
+  const py::ssize_t count = checked_rotation_batch(rotations);
   Array quaternions({count, py::ssize_t{4}});
   for (py::ssize_t i = 0; i < count; ++i) {
     const Eigen::Quaterniond q = canonical_quaternion(Eigen::Map<const RowMatrix3>(rotations.data() + 9 * i));
