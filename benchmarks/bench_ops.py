@@ -52,14 +52,19 @@ def make_inputs(generator: torch.Generator) -> dict:
     }
 
 
+def fresh_leaf(tensor: torch.Tensor, requires_grad: bool) -> torch.Tensor:
+    """A new leaf sharing ``tensor``'s memory (no copy is timed), so each run starts with no ``.grad``."""
+    return tensor.detach().requires_grad_(requires_grad)
+
+
 def by_source(per_pair: torch.Tensor) -> torch.Tensor:
     """``(B*S, 1, H, W)`` with pair ``b*S + s`` at row ``b*S + s`` -> ``(B, S, H, W)`` (a view)."""
     return per_pair.reshape(BATCH, SOURCES, HEIGHT, WIDTH)
 
 
 def photometric_path(implementation, inputs: dict, backward: bool) -> torch.Tensor:
-    target_depth = inputs["target_depth"].clone().requires_grad_(backward)
-    src_T_tgt = inputs["src_T_tgt"].clone().requires_grad_(backward)
+    target_depth = fresh_leaf(inputs["target_depth"], backward)
+    src_T_tgt = fresh_leaf(inputs["src_T_tgt"], backward)
     sources = torch.cat([inputs["sources"], inputs["source_depth"]], 1).requires_grad_(backward)
     warped, _, z, _ = implementation.inverse_warp(sources, target_depth, inputs["K"], src_T_tgt)
     image, interpolated_depth = warped.split([3, 1], dim=1)
@@ -79,30 +84,30 @@ def cases(inputs: dict):
 
     def warp(implementation, backward):
         src = torch.cat([inputs["sources"], inputs["source_depth"]], 1).requires_grad_(backward)
-        depth = inputs["target_depth"].clone().requires_grad_(backward)
-        pose = inputs["src_T_tgt"].clone().requires_grad_(backward)
+        depth = fresh_leaf(inputs["target_depth"], backward)
+        pose = fresh_leaf(inputs["src_T_tgt"], backward)
         warped, coords, z, _ = implementation.inverse_warp(src, depth, inputs["K"], pose)
         if backward:
             (warped.sum() + z.sum()).backward()
         return warped
 
     def ssim(implementation, backward):
-        x = inputs["sources"].clone().requires_grad_(backward)
-        y = inputs["target"].clone().requires_grad_(backward)
+        x = fresh_leaf(inputs["sources"], backward)
+        y = fresh_leaf(inputs["target"], backward)
         result = implementation.ssim(x, y)
         if backward:
             result.sum().backward()
         return result
 
     def photometric_error(implementation, backward):
-        pred = inputs["sources"].clone().requires_grad_(backward)
+        pred = fresh_leaf(inputs["sources"], backward)
         result = implementation.photometric_error(pred, inputs["target"])
         if backward:
             result.sum().backward()
         return result
 
     def auto_select(implementation, backward):
-        pe_rigid, pe_identity, ge_rigid = (e.clone().requires_grad_(backward) for e in inputs["errors"])
+        pe_rigid, pe_identity, ge_rigid = (fresh_leaf(e, backward) for e in inputs["errors"])
         selection = implementation.auto_select(pe_rigid, pe_identity.detach(), ge_rigid=ge_rigid)
         if backward:
             (selection.pe.sum() + selection.ge.sum()).backward()

@@ -139,6 +139,29 @@ def test_nan_propagates():
     assert torch.equal(native.auto_mask, expected.auto_mask)
 
 
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_three_sources_with_nans_match_reference(dtype):
+    """Vector lanes and the per-pixel remainder (plane 9 x 13 = 117 pixels), NaNs in both, S = 3."""
+    inputs = error_inputs(dtype, (1, 1, 1, 1, 1), shape=(2, 3, 9, 13), seed=3)
+    for tensor, index in zip(inputs, [(0, 0, 0, 1), (1, 2, 8, 12), (0, 1, 4, 4), (1, 0, 8, 11), (0, 2, 2, 2)]):
+        tensor[index] = math.nan
+
+    def run(function):
+        leaves = [t.clone().requires_grad_(i != 1) for i, t in enumerate(inputs)]
+        result = function(*leaves, eta=1.2)
+        weights = torch.linspace(-1, 2, result.pe.numel(), dtype=dtype).view_as(result.pe)
+        gradients = torch.autograd.grad((result.pe.nan_to_num() * weights).sum() + result.ge.nan_to_num().sum(),
+                                        [leaf for leaf in leaves if leaf.requires_grad])
+        return list(result) + list(gradients)
+
+    native, expected = run(ops.auto_select), run(reference.auto_select)
+    assert bool(native[0].isnan().any()), "a NaN must reach the selected error"
+    assert bool((native[4] == 2).any()) and bool((native[5] == 2).any()), "every source must win somewhere"
+    for actual, wanted in zip(native, expected):
+        assert actual.dtype == wanted.dtype and torch.equal(actual.nan_to_num(7.0), wanted.nan_to_num(7.0))
+        assert torch.equal(actual.isnan(), wanted.isnan())
+
+
 def good_errors():
     return {name: torch.rand(2, 2, 4, 5) for name in NAMES}
 

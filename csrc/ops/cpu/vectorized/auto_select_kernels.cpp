@@ -3,9 +3,12 @@
 // Per pixel and source s: the dynamic test, the selected errors, their running minima over s
 // (ties keep the lowest s; a NaN wins over numbers, as torch.min), and the identity minimum for
 // the auto-mask. The errors are random-looking, so every choice is a select, never a branch
-// (a mispredicted branch per pixel cost 3x the whole kernel); the loops run over contiguous
-// blocks of pixels, sources outermost, so that the compiler vectorises them. Every output
-// element is written by one thread: the result does not depend on the thread count.
+// (a mispredicted branch per pixel cost 3x the whole kernel). Each loop body is written once
+// over "lanes" (at::vec vectors of pixels, then the remainder one pixel at a time) with the
+// sources innermost, so the running minima stay in registers. The source indices are carried
+// as floating-point lanes (exact small integers) and widened to int64 only when written:
+// mixing 64-bit indices into 32-bit lanes had kept the compiler from vectorising at all.
+// Every output element is written by one thread: the result does not depend on the thread count.
 //
 // Built once per CPU capability (see auto_select_kernels.h); everything lives in the namespace
 // named by CPU_CAPABILITY.
@@ -13,6 +16,7 @@
 
 #include <ATen/Dispatch.h>
 #include <ATen/Parallel.h>
+#include <ATen/cpu/vec/vec.h>
 
 #include <algorithm>
 #include <array>
@@ -24,17 +28,10 @@ namespace asanet::cpu {
 namespace CPU_CAPABILITY {
 namespace {
 
+// Pixels per parallel task.
+constexpr int64_t kBlock = 2048;
 
-// Pixels per block: the running minima of a block stay in L1.
-constexpr int64_t kBlock = 512;
-
-template <typename scalar_t>
-inline bool is_nan(scalar_t value) {
-  return value != value;
-}
-
-// Branch-free choice between two values: a bit mask instead of a conditional jump, which the
-// compiler keeps branch-free (and vectorises) even without AVX2 blend instructions.
+// Branch-free choice between two scalars: a bit mask instead of a conditional jump.
 template <typename scalar_t>
 struct SameSizeUnsigned;
 template <>
@@ -55,26 +52,85 @@ inline scalar_t pick(bool take_first, scalar_t first, scalar_t second) {
   return result;
 }
 
-inline int64_t pick(bool take_first, int64_t first, int64_t second) {
-  const int64_t mask = -static_cast<int64_t>(take_first);
-  return (first & mask) | (second & ~mask);
-}
+// The operations of the loop bodies on one pixel (Value = scalar_t, Mask = bool) ...
+template <typename scalar_t>
+struct ScalarLanes {
+  using Value = scalar_t;
+  using Mask = bool;
+  static constexpr int64_t kSize = 1;
+  static Value load(const scalar_t* at) { return *at; }
+  static void store(Value value, scalar_t* at) { *at = value; }
+  static Value broadcast(scalar_t value) { return value; }
+  static Mask less(Value a, Value b) { return a < b; }
+  static Mask is_nan(Value a) { return a != a; }
+  static Mask is_number(Value a) { return a == a; }
+  static Value select(Mask take_first, Value first, Value second) { return pick(take_first, first, second); }
+  static Value indicator(Mask mask) { return static_cast<scalar_t>(mask); }  // 1 or 0
+  static void store_index(Value index, int64_t* at) { *at = static_cast<int64_t>(index); }
+  static Mask index_equals(const int64_t* at, int64_t source) { return *at == source; }
+};
+
+// ... and on a vector of pixels (Mask = all bits set where true).
+template <typename scalar_t>
+struct VectorLanes {
+  using Value = at::vec::Vectorized<scalar_t>;
+  using Mask = Value;
+  static constexpr int64_t kSize = Value::size();
+  static Value load(const scalar_t* at) { return Value::loadu(at); }
+  static void store(const Value& value, scalar_t* at) { value.store(at); }
+  static Value broadcast(scalar_t value) { return Value(value); }
+  static Mask less(const Value& a, const Value& b) { return a < b; }
+  static Mask is_nan(const Value& a) { return a != a; }
+  static Mask is_number(const Value& a) { return a == a; }
+  static Value select(const Mask& take_first, const Value& first, const Value& second) {
+    return Value::blendv(second, first, take_first);
+  }
+  static Value indicator(const Mask& mask) { return mask & Value(scalar_t(1)); }
+  // Source index lanes (exact small integers) <-> the int64 index maps, converted as vectors.
+  static void store_index(const Value& index, int64_t* at) {
+    if constexpr (sizeof(scalar_t) == sizeof(int64_t)) {
+      at::vec::convert_to_int_of_same_size(index).store(at);
+    } else {
+      const auto wide = at::vec::VecConvert<int64_t, 2, int32_t, 1>::apply(
+          at::vec::VectorizedN<int32_t, 1>(at::vec::convert_to_int_of_same_size(index)));
+      wide[0].store(at);
+      wide[1].store(at + kSize / 2);
+    }
+  }
+  static Mask index_equals(const int64_t* at, int64_t source) {
+    if constexpr (sizeof(scalar_t) == sizeof(int64_t)) {
+      using Integers = at::vec::Vectorized<int64_t>;
+      return at::vec::cast<scalar_t>(Integers::loadu(at) == Integers(source));
+    } else {
+      using Integers = at::vec::Vectorized<int32_t>;
+      const auto narrow = at::vec::VecConvert<int32_t, 1, int64_t, 2>::apply(
+          at::vec::VectorizedN<int64_t, 2>::loadu(at));
+      return at::vec::cast<scalar_t>(narrow[0] == Integers(static_cast<int32_t>(source)));
+    }
+  }
+};
 
 // torch.min's order: a NaN is smaller than every number; the first of equals wins.
-template <typename scalar_t>
-inline bool replaces_minimum(scalar_t candidate, scalar_t current) {
-  return (candidate < current) | (is_nan(candidate) & !is_nan(current));
+template <typename Lanes>
+inline typename Lanes::Mask replaces_minimum(const typename Lanes::Value& candidate,
+                                             const typename Lanes::Value& current) {
+  return Lanes::less(candidate, current) | (Lanes::is_nan(candidate) & Lanes::is_number(current));
 }
 
-// Calls body(b, first_pixel, count) for blocks of at most kBlock pixels of one batch element,
-// in parallel over blocks.
-template <typename Body>
-void for_each_block(int64_t batch, int64_t plane, const Body& body) {
+// Runs body(lanes, b, pixel) over every pixel of every batch element: vectors of pixels, then
+// the rest one by one, in parallel over blocks of kBlock pixels of one batch element.
+template <typename scalar_t, typename Body>
+void for_each_pixel(int64_t batch, int64_t plane, const Body& body) {
   const int64_t blocks_per_plane = (plane + kBlock - 1) / kBlock;
-  at::parallel_for(0, batch * blocks_per_plane, 8, [&](int64_t begin, int64_t end) {
+  at::parallel_for(0, batch * blocks_per_plane, 1, [&](int64_t begin, int64_t end) {
     for (int64_t block = begin; block < end; ++block) {
       const int64_t b = block / blocks_per_plane, first = (block % blocks_per_plane) * kBlock;
-      body(b, first, std::min(kBlock, plane - first));
+      const int64_t last = std::min(first + kBlock, plane);
+      int64_t pixel = first;
+      for (; pixel + VectorLanes<scalar_t>::kSize <= last; pixel += VectorLanes<scalar_t>::kSize) {
+        body(VectorLanes<scalar_t>{}, b, pixel);
+      }
+      for (; pixel < last; ++pixel) body(ScalarLanes<scalar_t>{}, b, pixel);
     }
   });
 }
@@ -97,45 +153,54 @@ void auto_select_forward_kernel(const ErrorPointers& in, int64_t batch, int64_t 
   const auto* ge_r = static_cast<const scalar_t*>(in.ge_rigid);
   const auto* ge_d = static_cast<const scalar_t*>(in.ge_dynamic);
 
-  for_each_block(batch, plane, [&](int64_t b, int64_t first, int64_t count) {
-    scalar_t pe_min[kBlock], ge_min[kBlock], identity_min[kBlock];
-    int64_t pe_arg[kBlock], ge_arg[kBlock];
+  for_each_pixel<scalar_t>(batch, plane, [&](auto lanes, int64_t b, int64_t pixel) {
+    using L = decltype(lanes);
+    using Value = typename L::Value;
+    const Value zero = L::broadcast(scalar_t(0)), eta = L::broadcast(margin);
+    Value pe_min = zero, ge_min = zero, identity_min = zero, pe_arg = zero, ge_arg = zero;
     for (int64_t s = 0; s < sources; ++s) {
-      const int64_t offset = (b * sources + s) * plane + first;
-      for (int64_t i = 0; i < count; ++i) {
-        const int64_t at = offset + i;
-        // eq. 10-11: dynamic where the rigid errors exceed eta times the dynamic ones.
-        bool dynamic = false;
-        if (kDynamic) dynamic = pe_r[at] > margin * pe_d[at];
-        if (kGeDynamic) dynamic = dynamic & (ge_r[at] > margin * ge_d[at]);
-        dynamic_out[at] = static_cast<scalar_t>(dynamic);
-        const scalar_t pe_selected = kDynamic ? pick(dynamic, pe_d[at], pe_r[at]) : pe_r[at];
-        const bool pe_take = (s == 0) | replaces_minimum(pe_selected, pe_min[i]);
-        pe_min[i] = pick(pe_take, pe_selected, pe_min[i]);
-        pe_arg[i] = pick(pe_take, s, pe_arg[i]);
-        if (kGe) {
-          const scalar_t ge_selected = kGeDynamic ? pick(dynamic, ge_d[at], ge_r[at]) : ge_r[at];
-          const bool ge_take = (s == 0) | replaces_minimum(ge_selected, ge_min[i]);
-          ge_min[i] = pick(ge_take, ge_selected, ge_min[i]);
-          ge_arg[i] = pick(ge_take, s, ge_arg[i]);
+      const int64_t at = (b * sources + s) * plane + pixel;
+      const Value source = L::broadcast(static_cast<scalar_t>(s));
+      // eq. 10-11: dynamic where the rigid errors exceed eta times the dynamic ones.
+      typename L::Mask dynamic{};
+      const Value pe_rigid = L::load(pe_r + at);
+      if (kDynamic) dynamic = L::less(eta * L::load(pe_d + at), pe_rigid);
+      if (kGeDynamic) dynamic = dynamic & L::less(eta * L::load(ge_d + at), L::load(ge_r + at));
+      L::store(kDynamic ? L::indicator(dynamic) : zero, dynamic_out + at);
+      const Value pe_selected = kDynamic ? L::select(dynamic, L::load(pe_d + at), pe_rigid) : pe_rigid;
+      if (s == 0) {
+        pe_min = pe_selected;
+      } else {
+        const auto take = replaces_minimum<L>(pe_selected, pe_min);
+        pe_min = L::select(take, pe_selected, pe_min);
+        pe_arg = L::select(take, source, pe_arg);
+      }
+      if (kGe) {
+        const Value ge_rigid = L::load(ge_r + at);
+        const Value ge_selected = kGeDynamic ? L::select(dynamic, L::load(ge_d + at), ge_rigid) : ge_rigid;
+        if (s == 0) {
+          ge_min = ge_selected;
+        } else {
+          const auto take = replaces_minimum<L>(ge_selected, ge_min);
+          ge_min = L::select(take, ge_selected, ge_min);
+          ge_arg = L::select(take, source, ge_arg);
         }
-        if (kIdentity) {
-          const bool identity_take = (s == 0) | replaces_minimum(pe_id[at], identity_min[i]);
-          identity_min[i] = pick(identity_take, pe_id[at], identity_min[i]);
-        }
+      }
+      if (kIdentity) {
+        const Value identity = L::load(pe_id + at);
+        identity_min = s == 0 ? identity : L::select(replaces_minimum<L>(identity, identity_min), identity, identity_min);
       }
     }
-    const int64_t out = b * plane + first;
-    for (int64_t i = 0; i < count; ++i) {
-      // Monodepth2's auto-mask (strict): keep pixels the warp explains better than no motion.
-      const scalar_t keep = static_cast<scalar_t>(!kIdentity || pe_min[i] < identity_min[i]);
-      auto_out[out + i] = keep;
-      pe_out[out + i] = keep * pe_min[i];
-      pe_index_out[out + i] = pe_arg[i];
-      if (kGe) {
-        ge_out[out + i] = keep * ge_min[i];
-        ge_index_out[out + i] = ge_arg[i];
-      }
+    // Monodepth2's auto-mask (strict): keep pixels the warp explains better than no motion.
+    // keep * minimum (not a select): a NaN minimum stays NaN, as in the reference.
+    const Value keep = kIdentity ? L::indicator(L::less(pe_min, identity_min)) : L::broadcast(scalar_t(1));
+    const int64_t out = b * plane + pixel;
+    L::store(keep, auto_out + out);
+    L::store(keep * pe_min, pe_out + out);
+    L::store_index(pe_arg, pe_index_out + out);
+    if (kGe) {
+      L::store(keep * ge_min, ge_out + out);
+      L::store_index(ge_arg, ge_index_out + out);
     }
   });
 }
@@ -188,7 +253,7 @@ void auto_select_backward(const at::Tensor& grad_pe, const at::Tensor& grad_ge, 
   std::array<bool, 4> computed;
   for (int i = 0; i < 4; ++i) computed[i] = grads[i].defined();
   AT_DISPATCH_FLOATING_TYPES(dynamic_mask.scalar_type(), "asanet::auto_select_backward", [&] {
-    const scalar_t* g_pe = grad_pe.mutable_data_ptr<scalar_t>();
+    const scalar_t* g_pe = grad_pe.const_data_ptr<scalar_t>();
     const scalar_t* g_ge = has_ge ? grad_ge.data_ptr<scalar_t>() : nullptr;
     const scalar_t* keep = auto_mask.data_ptr<scalar_t>();
     const scalar_t* dynamic = dynamic_mask.data_ptr<scalar_t>();
@@ -197,25 +262,30 @@ void auto_select_backward(const at::Tensor& grad_pe, const at::Tensor& grad_ge, 
     std::array<scalar_t*, 4> out{};
     for (int i = 0; i < 4; ++i) out[i] = computed[i] ? grads[i].mutable_data_ptr<scalar_t>() : nullptr;
 
-    // Routes one (B,1,H,W) gradient into the rigid / dynamic entries of the argmin source.
-    const auto route = [&](const scalar_t* grad, const int64_t* arg, scalar_t* rigid_out, scalar_t* dynamic_out) {
-      if (rigid_out == nullptr && dynamic_out == nullptr) return;
-      for_each_block(batch, plane, [&](int64_t b, int64_t first, int64_t count) {
-        const int64_t single = b * plane + first;
-        for (int64_t s = 0; s < sources; ++s) {
-          const int64_t offset = (b * sources + s) * plane + first;
-          for (int64_t i = 0; i < count; ++i) {
-            const scalar_t kept = grad[single + i] * keep[single + i];
-            const scalar_t selected = pick(arg[single + i] == s, kept, scalar_t(0));
-            const bool is_dynamic = dynamic[offset + i] != scalar_t(0);
-            if (rigid_out) rigid_out[offset + i] = pick(is_dynamic, scalar_t(0), selected);
-            if (dynamic_out) dynamic_out[offset + i] = pick(is_dynamic, selected, scalar_t(0));
-          }
+    // One pass routes both (B,1,H,W) gradients into the rigid / dynamic entries of their argmin
+    // source (the masks are read once). The output pointers are the same for every pixel, so
+    // their tests are perfectly predicted.
+    for_each_pixel<scalar_t>(batch, plane, [&](auto lanes, int64_t b, int64_t pixel) {
+      using L = decltype(lanes);
+      using Value = typename L::Value;
+      const Value zero = L::broadcast(scalar_t(0));
+      const int64_t single = b * plane + pixel;
+      const Value kept = L::load(keep + single);
+      const Value pe_kept = L::load(g_pe + single) * kept;
+      const Value ge_kept = has_ge ? L::load(g_ge + single) * kept : zero;
+      for (int64_t s = 0; s < sources; ++s) {
+        const int64_t at = (b * sources + s) * plane + pixel;
+        const auto is_dynamic = L::less(zero, L::load(dynamic + at));  // the mask is 0 or 1
+        const Value pe_selected = L::select(L::index_equals(pe_arg + single, s), pe_kept, zero);
+        if (out[0]) L::store(L::select(is_dynamic, zero, pe_selected), out[0] + at);
+        if (out[1]) L::store(L::select(is_dynamic, pe_selected, zero), out[1] + at);
+        if (has_ge) {
+          const Value ge_selected = L::select(L::index_equals(ge_arg + single, s), ge_kept, zero);
+          if (out[2]) L::store(L::select(is_dynamic, zero, ge_selected), out[2] + at);
+          if (out[3]) L::store(L::select(is_dynamic, ge_selected, zero), out[3] + at);
         }
-      });
-    };
-    route(g_pe, pe_arg, out[0], out[1]);
-    if (has_ge) route(g_ge, ge_arg, out[2], out[3]);
+      }
+    });
   });
 }
 
