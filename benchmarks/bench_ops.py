@@ -1,6 +1,6 @@
 """Fused operators vs their pure-PyTorch references (SPEC §3), forward and forward + backward.
 
-    PYTHONPATH=python python benchmarks/bench_ops.py [--repeats 7] [--json results.json]
+    PYTHONPATH=python python benchmarks/bench_ops.py [--repeats 7] [--json results.json] [--only NAME]
 
 Shapes: B = 4 target frames, S = 2 sources, 640x192, float32, 2 threads. The sources are stacked
 along the batch (B*S = 8 warps, pair b*S + s), as a training step does. "photometric path" is one training
@@ -127,6 +127,8 @@ def main() -> int:
     parser.add_argument("--repeats", type=int, default=7, help="timed runs per measurement (median reported)")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--json", help="also write the results to this JSON file")
+    parser.add_argument("--only", action="append", metavar="COMPUTATION",
+                        help="measure only this computation (repeatable), e.g. --only auto_select")
     args = parser.parse_args()
     if args.repeats < 1:
         parser.error("--repeats must be at least 1")
@@ -135,7 +137,14 @@ def main() -> int:
     inputs = make_inputs(torch.Generator().manual_seed(0))
     results = []
     runs = []
-    for name, function in cases(inputs):
+    selected = cases(inputs)
+    if args.only:
+        known = [name for name, _ in selected]
+        unknown = sorted(set(args.only) - set(known))
+        if unknown:
+            parser.error(f"--only: unknown computation(s) {unknown}; choose from {known}")
+        selected = [(name, function) for name, function in selected if name in args.only]
+    for name, function in selected:
         for backward in (False, True):
             row = {"computation": name, "pass": "forward+backward" if backward else "forward"}
             variants = {}

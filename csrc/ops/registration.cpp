@@ -30,8 +30,10 @@ TORCH_LIBRARY(asanet, m) {
         "Tensor? ge_dynamic, float eta) "
         "-> (Tensor pe, Tensor ge, Tensor auto_mask, Tensor dynamic_mask, Tensor pe_index, Tensor ge_index)");
   // Routes grad_pe / grad_ge (B,1,H,W) into the selected entry of the (B,S,H,W) inputs.
+  // has_dynamic: whether a dynamic candidate was given; without one, dynamic_mask is all zeros
+  // and only its shape is used.
   m.def("auto_select_backward(Tensor grad_pe, Tensor grad_ge, Tensor auto_mask, Tensor dynamic_mask, "
-        "Tensor pe_index, Tensor ge_index, bool[4] output_mask) "
+        "Tensor pe_index, Tensor ge_index, bool has_dynamic, bool[4] output_mask) "
         "-> (Tensor grad_pe_rigid, Tensor grad_pe_dynamic, Tensor grad_ge_rigid, Tensor grad_ge_dynamic)");
 }
 

@@ -198,5 +198,30 @@ def test_opcheck_backward():
     for output_mask in ([True, True, True, True], [True, False, False, True]):
         torch.library.opcheck(
             torch.ops.asanet.auto_select_backward.default,
-            (grad_pe, grad_ge, auto_mask, dynamic_mask, pe_index, ge_index, output_mask),
+            (grad_pe, grad_ge, auto_mask, dynamic_mask, pe_index, ge_index, True, output_mask),
         )
+    # The gradient of a mean (constant per image, expanded) and no dynamic candidate.
+    mean_gradient = torch.tensor([0.5, -2.0], dtype=torch.float64).view(2, 1, 1, 1).expand_as(grad_pe)
+    no_dynamic = torch.zeros_like(dynamic_mask)
+    torch.library.opcheck(
+        torch.ops.asanet.auto_select_backward.default,
+        (mean_gradient, grad_ge, auto_mask, no_dynamic, pe_index, ge_index, False, [True, False, True, False]),
+    )
+
+
+def test_gradient_of_a_mean_is_routed_like_a_full_gradient():
+    inputs = error_inputs(torch.float32, (1, 1, 1, 1, 1), shape=(2, 2, 5, 7))
+    result = torch.ops.asanet.auto_select(*inputs, 1.2)
+    _, _, auto_mask, dynamic_mask, pe_index, ge_index = result
+    per_image = torch.tensor([0.25, -3.0]).view(2, 1, 1, 1)
+    for has_dynamic in (True, False):
+        mask = dynamic_mask if has_dynamic else torch.zeros_like(dynamic_mask)
+        expanded = torch.ops.asanet.auto_select_backward(
+            per_image.expand_as(auto_mask), per_image.expand_as(auto_mask), auto_mask, mask, pe_index, ge_index,
+            has_dynamic, [True, True, True, True])
+        full = torch.ops.asanet.auto_select_backward(
+            per_image.expand_as(auto_mask).contiguous(), per_image.expand_as(auto_mask).contiguous(), auto_mask,
+            mask, pe_index, ge_index, True, [True, True, True, True])
+        for actual, expected in zip(expanded, full):
+            assert torch.equal(actual, expected)
+        assert bool((full[1] != 0).any()) == has_dynamic

@@ -69,19 +69,32 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tenso
 // grad_pe/grad_ge (B,1,H,W) go to the selected (rigid or dynamic) entry of the argmin source,
 // scaled by the auto-mask; every other entry gets exactly 0 (selects, as torch.where and the
 // min backward do: a NaN gradient stays where it belongs).
+//
+// A gradient that is constant over each image (strides 0 over H and W: the expanded gradient of
+// a mean or a sum, the usual case) is passed to the kernel as its B values instead of being
+// copied out to (B,1,H,W) first.
+at::Tensor contiguous_gradient(const at::Tensor& grad) {
+  if (grad.numel() > 0 && grad.stride(2) == 0 && grad.stride(3) == 0) {
+    return grad.as_strided({grad.size(0)}, {grad.stride(0)}).contiguous();
+  }
+  return grad.contiguous();
+}
+
 std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> auto_select_backward_cpu(
     const at::Tensor& grad_pe_in, const at::Tensor& grad_ge_in, const at::Tensor& auto_mask_in,
     const at::Tensor& dynamic_mask_in, const at::Tensor& pe_index_in, const at::Tensor& ge_index_in,
-    std::array<bool, 4> output_mask) {
+    bool has_dynamic, std::array<bool, 4> output_mask) {
   TORCH_CHECK(dynamic_mask_in.dim() == 4 && grad_pe_in.numel() * dynamic_mask_in.size(1) == dynamic_mask_in.numel() &&
                   auto_mask_in.sizes() == grad_pe_in.sizes() && pe_index_in.sizes() == grad_pe_in.sizes(),
               "auto_select_backward: grad_pe, auto_mask and pe_index must be (B, 1, H, W) for a (B, S, H, W) dynamic_mask");
   TORCH_CHECK(grad_ge_in.numel() == 0 || (grad_ge_in.sizes() == grad_pe_in.sizes() && ge_index_in.sizes() == grad_pe_in.sizes()),
               "auto_select_backward: grad_ge and ge_index must be empty or (B, 1, H, W)");
-  const at::Tensor grad_pe = grad_pe_in.contiguous(), auto_mask = auto_mask_in.contiguous();
-  const at::Tensor dynamic_mask = dynamic_mask_in.contiguous(), pe_index = pe_index_in.contiguous();
+  const at::Tensor grad_pe = contiguous_gradient(grad_pe_in), auto_mask = auto_mask_in.contiguous();
+  // Without a dynamic candidate the mask is all zeros: only its shape is used.
+  const at::Tensor dynamic_mask = has_dynamic ? dynamic_mask_in.contiguous() : dynamic_mask_in;
+  const at::Tensor pe_index = pe_index_in.contiguous();
   const bool has_ge = grad_ge_in.numel() > 0;
-  const at::Tensor grad_ge = has_ge ? grad_ge_in.contiguous() : at::Tensor();
+  const at::Tensor grad_ge = has_ge ? contiguous_gradient(grad_ge_in) : at::Tensor();
   const at::Tensor ge_index = has_ge ? ge_index_in.contiguous() : at::Tensor();
 
   // Without ge inputs there is no ge gradient to route: asked-for ge gradients are zeros.
@@ -89,14 +102,14 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> auto_select_backward_
   std::array<bool, 4> computed;
   for (int i = 0; i < 4; ++i) {
     computed[i] = output_mask[i] && (i < 2 || has_ge);
-    grads[i] = computed[i] ? at::empty_like(dynamic_mask)
-               : output_mask[i] ? at::zeros_like(dynamic_mask)
+    grads[i] = computed[i] ? at::empty(dynamic_mask.sizes(), dynamic_mask.options())
+               : output_mask[i] ? at::zeros(dynamic_mask.sizes(), dynamic_mask.options())
                                 : at::empty({0}, dynamic_mask.options());
   }
   std::array<at::Tensor, 4> computed_grads;
   for (int i = 0; i < 4; ++i) computed_grads[i] = computed[i] ? grads[i] : at::Tensor();
   auto_select_kernels_for_this_cpu().backward(grad_pe, grad_ge, auto_mask, dynamic_mask, pe_index, ge_index,
-                                              computed_grads);
+                                              has_dynamic, computed_grads);
   return {grads[0], grads[1], grads[2], grads[3]};
 }
 

@@ -94,9 +94,9 @@ def _auto_select_fake(pe_rigid, pe_identity, pe_dynamic, ge_rigid, ge_dynamic, e
 
 
 @torch.library.register_fake("asanet::auto_select_backward")
-def _auto_select_backward_fake(grad_pe, grad_ge, auto_mask, dynamic_mask, pe_index, ge_index, output_mask):
+def _auto_select_backward_fake(grad_pe, grad_ge, auto_mask, dynamic_mask, pe_index, ge_index, has_dynamic, output_mask):
     def gradient(needed: bool) -> torch.Tensor:
-        return torch.empty_like(dynamic_mask) if needed else dynamic_mask.new_empty((0,))
+        return dynamic_mask.new_empty(dynamic_mask.shape) if needed else dynamic_mask.new_empty((0,))
 
     return tuple(gradient(needed) for needed in output_mask)
 
@@ -107,6 +107,7 @@ def _setup_context(ctx, inputs, output):
     ctx.save_for_backward(auto_mask, dynamic_mask, pe_index, ge_index)
     ctx.mark_non_differentiable(auto_mask, dynamic_mask, pe_index, ge_index)
     ctx.has_ge = ge_rigid is not None
+    ctx.has_dynamic = pe_dynamic is not None  # without it the dynamic mask is all zeros
     # The masks and indices carry no gradient: skip their zero-filled gradients.
     ctx.set_materialize_grads(False)
 
@@ -115,12 +116,12 @@ def _backward(ctx, grad_pe, grad_ge, _auto, _dynamic, _pe_index, _ge_index):
     auto_mask, dynamic_mask, pe_index, ge_index = ctx.saved_tensors
     needs = ctx.needs_input_grad
     output_mask = [needs[0], needs[2], needs[3], needs[4]]
-    if grad_pe is None:
-        grad_pe = torch.zeros_like(auto_mask)
+    if grad_pe is None:  # a zero per image (the kernel reads an expanded gradient without copying it)
+        grad_pe = auto_mask.new_zeros(()).expand_as(auto_mask)
     if not ctx.has_ge or grad_ge is None:
         grad_ge = auto_mask.new_empty((0,))
     grads = torch.ops.asanet.auto_select_backward(
-        grad_pe, grad_ge, auto_mask, dynamic_mask, pe_index, ge_index, output_mask
+        grad_pe, grad_ge, auto_mask, dynamic_mask, pe_index, ge_index, ctx.has_dynamic, output_mask
     )
     grad_pe_rigid, grad_pe_dynamic, grad_ge_rigid, grad_ge_dynamic = (
         grad if needed else None for grad, needed in zip(grads, output_mask)

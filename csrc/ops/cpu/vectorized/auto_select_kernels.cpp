@@ -246,10 +246,12 @@ void auto_select_forward(const at::Tensor& pe_rigid, const at::Tensor& pe_identi
 
 void auto_select_backward(const at::Tensor& grad_pe, const at::Tensor& grad_ge, const at::Tensor& auto_mask,
                           const at::Tensor& dynamic_mask, const at::Tensor& pe_index, const at::Tensor& ge_index,
-                          const std::array<at::Tensor, 4>& grads) {
+                          bool has_dynamic, const std::array<at::Tensor, 4>& grads) {
   const int64_t batch = dynamic_mask.size(0), sources = dynamic_mask.size(1);
   const int64_t plane = dynamic_mask.size(2) * dynamic_mask.size(3);
   const bool has_ge = grad_ge.defined();
+  // A (B) gradient holds one value per batch element (numel B; for H = W = 1 both layouts agree).
+  const bool pe_per_batch = grad_pe.numel() == batch, ge_per_batch = has_ge && grad_ge.numel() == batch;
   std::array<bool, 4> computed;
   for (int i = 0; i < 4; ++i) computed[i] = grads[i].defined();
   AT_DISPATCH_FLOATING_TYPES(dynamic_mask.scalar_type(), "asanet::auto_select_backward", [&] {
@@ -271,11 +273,12 @@ void auto_select_backward(const at::Tensor& grad_pe, const at::Tensor& grad_ge, 
       const Value zero = L::broadcast(scalar_t(0));
       const int64_t single = b * plane + pixel;
       const Value kept = L::load(keep + single);
-      const Value pe_kept = L::load(g_pe + single) * kept;
-      const Value ge_kept = has_ge ? L::load(g_ge + single) * kept : zero;
+      const Value pe_kept = (pe_per_batch ? L::broadcast(g_pe[b]) : L::load(g_pe + single)) * kept;
+      const Value ge_kept = !has_ge ? zero : (ge_per_batch ? L::broadcast(g_ge[b]) : L::load(g_ge + single)) * kept;
       for (int64_t s = 0; s < sources; ++s) {
         const int64_t at = (b * sources + s) * plane + pixel;
-        const auto is_dynamic = L::less(zero, L::load(dynamic + at));  // the mask is 0 or 1
+        // The mask is 0 or 1 (all 0 without a dynamic candidate).
+        const auto is_dynamic = has_dynamic ? L::less(zero, L::load(dynamic + at)) : L::less(zero, zero);
         const Value pe_selected = L::select(L::index_equals(pe_arg + single, s), pe_kept, zero);
         if (out[0]) L::store(L::select(is_dynamic, zero, pe_selected), out[0] + at);
         if (out[1]) L::store(L::select(is_dynamic, pe_selected, zero), out[1] + at);

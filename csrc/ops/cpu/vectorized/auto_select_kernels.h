@@ -6,7 +6,9 @@
 // undefined tensors for the inputs not given (ge_dynamic implies ge_rigid and pe_dynamic).
 // forward  -> pe, auto_mask (B, 1, H, W), dynamic_mask (B, S, H, W), pe_index (B, 1, H, W) int64,
 //             and ge, ge_index (B, 1, H, W) when ge_rigid is given.
-// backward <- grad_pe (B, 1, H, W), grad_ge (undefined without ge), the saved masks and indices;
+// backward <- grad_pe (B, 1, H, W) or (B) (one value per batch element, e.g. the gradient of a
+//             mean), grad_ge likewise (undefined without ge), the saved masks and indices,
+//             has_dynamic (false: dynamic_mask is all zeros and is not read);
 //          -> grads {pe_rigid, pe_dynamic, ge_rigid, ge_dynamic} (B, S, H, W), each only if defined.
 #pragma once
 
@@ -23,7 +25,7 @@ struct AutoSelectKernels {
                   const at::Tensor& pe_index, const at::Tensor& ge_index);
   void (*backward)(const at::Tensor& grad_pe, const at::Tensor& grad_ge, const at::Tensor& auto_mask,
                    const at::Tensor& dynamic_mask, const at::Tensor& pe_index, const at::Tensor& ge_index,
-                   const std::array<at::Tensor, 4>& grads);
+                   bool has_dynamic, const std::array<at::Tensor, 4>& grads);
 };
 
 namespace DEFAULT {
