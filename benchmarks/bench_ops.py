@@ -6,7 +6,7 @@ Shapes: B = 4 target frames, S = 2 sources, 640x192, float32, 2 threads. The sou
 along the batch (B*S = 8 warps, pair b*S + s), as a training step does. "photometric path" is one training
 step's view-synthesis objective at one scale: warp of [image, source depth] (C = 4) with a
 global pose, photometric error of the warped and of the unwarped (identity) sources, the
-geometric error |z - D'| / (z + D'), auto-select, then the backward pass.
+geometric error |z - D'| / (z + D') (paper eq. 5), auto-select, then the backward pass.
 Timings run on a steady-state heap (measure.use_steady_state_heap), peak memory afterwards.
 Each line prints the median time of the native op and of the reference, measured in alternation
 in the same run, their ratio, and the peak memory each made resident.
@@ -71,7 +71,7 @@ def photometric_path(implementation, inputs: dict, backward: bool) -> torch.Tens
     pe_rigid = implementation.photometric_error(image, inputs["target"])
     with torch.no_grad():
         pe_identity = implementation.photometric_error(inputs["sources"], inputs["target"])
-    ge_rigid = (z - interpolated_depth).abs() / (z + interpolated_depth)  # paper eq. 5
+    ge_rigid = implementation.geometric_error(z, interpolated_depth)  # paper eq. 5
     selection = implementation.auto_select(by_source(pe_rigid), by_source(pe_identity), ge_rigid=by_source(ge_rigid))
     loss = selection.pe.mean() + 0.1 * selection.ge.mean()
     if backward:
@@ -106,6 +106,14 @@ def cases(inputs: dict):
             result.sum().backward()
         return result
 
+    def geometric_error(implementation, backward):
+        z = fresh_leaf(inputs["target_depth"], backward)
+        sampled = fresh_leaf(inputs["source_depth"], backward)
+        result = implementation.geometric_error(z, sampled)
+        if backward:
+            result.sum().backward()
+        return result
+
     def auto_select(implementation, backward):
         pe_rigid, pe_identity, ge_rigid = (fresh_leaf(e, backward) for e in inputs["errors"])
         selection = implementation.auto_select(pe_rigid, pe_identity.detach(), ge_rigid=ge_rigid)
@@ -117,6 +125,7 @@ def cases(inputs: dict):
         ("inverse_warp", warp),
         ("ssim", ssim),
         ("photometric_error", photometric_error),
+        ("geometric_error", geometric_error),
         ("auto_select", auto_select),
         ("photometric path", lambda implementation, backward: photometric_path(implementation, inputs, backward)),
     ]

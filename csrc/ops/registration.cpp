@@ -24,6 +24,11 @@ TORCH_LIBRARY(asanet, m) {
   m.def("photometric_error_backward(Tensor grad, Tensor pred, Tensor target, float alpha, bool[2] output_mask) "
         "-> (Tensor grad_pred, Tensor grad_target)");
 
+  // SPEC §4, paper eq. 5. z, interpolated_depth (B,1,H,W) -> |z - D'| / (z + D') (B,1,H,W).
+  m.def("geometric_error(Tensor z, Tensor interpolated_depth) -> Tensor");
+  m.def("geometric_error_backward(Tensor grad, Tensor z, Tensor interpolated_depth, bool[2] output_mask) "
+        "-> (Tensor grad_z, Tensor grad_interpolated_depth)");
+
   // SPEC §3.4. All error inputs (B,S,H,W). Without ge inputs, ge and ge_index come back empty
   // (numel 0) and the Python wrapper returns None for them.
   m.def("auto_select(Tensor pe_rigid, Tensor? pe_identity, Tensor? pe_dynamic, Tensor? ge_rigid, "

@@ -1,4 +1,4 @@
-"""torch.compile(fullgraph=True) traces all four fused operators and matches eager mode."""
+"""torch.compile(fullgraph=True) traces all the fused operators and matches eager mode."""
 
 import torch
 import torch._functorch.config
@@ -13,7 +13,7 @@ def view_synthesis_objective(src, depth, K, src_T_tgt, target):
     image, interpolated_depth = warped[:, :3], warped[:, 3:]
     pe_rigid = ops.photometric_error(image, target)
     pe_identity = ops.photometric_error(src[:, :3], target)
-    ge_rigid = (z - interpolated_depth).abs() / (z + interpolated_depth)
+    ge_rigid = ops.geometric_error(z, interpolated_depth)
     structure = ops.ssim(image, target).mean()
     selection = ops.auto_select(pe_rigid, pe_identity, ge_rigid=ge_rigid)
     return selection.pe.mean() + 0.1 * selection.ge.mean() + 0.01 * structure

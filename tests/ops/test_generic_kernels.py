@@ -16,6 +16,7 @@ def test_generic_kernels_match_the_references():
     command = [
         sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
         str(here / "test_inverse_warp.py"), str(here / "test_auto_select.py"), str(here / "test_photometric_error.py"),
+        str(here / "test_geometric_error.py"),
         "-k", "matches_reference or gradients or nan or non_finite or huge or channel_slices or one_input",
     ]
     environment = dict(os.environ, ATEN_CPU_CAPABILITY="default")

@@ -2,6 +2,13 @@
 // inverse_warp (SPEC §3.1). Include only from csrc/ops/cpu/vectorized/ units: the code lives in
 // the CPU_CAPABILITY namespace so that the generic and the AVX2 copies stay apart.
 //
+// Every pixel takes the same vector path, whether its taps lie inside the image or not: each
+// tap has a flat index clamped into the image (always safe to read) and a mask that is set only
+// where the tap really lies inside and the sample is finite. Outside taps are selected away, not
+// multiplied by 0, so a NaN or Inf elsewhere in the image cannot leak into them. (A per-pixel
+// path for the blocks with a tap outside had cost more than the vector path of all the others:
+// a quarter of the blocks take it under strong motion.)
+//
 // Pixel centres sit at integer coordinates (align_corners=True): sampling at (u, v) = (3, 2)
 // reads exactly src[2][3]. Out-of-image taps read 0; "border" first clamps the coordinate into
 // [0, W-1] x [0, H-1] (its derivative is then 0, the borders themselves counting as outside, as
@@ -24,6 +31,8 @@ namespace CPU_CAPABILITY {
 template <typename scalar_t>
 using TapIndex = std::conditional_t<sizeof(scalar_t) == 4, int32_t, int64_t>;
 
+// Structure-of-arrays taps of one row, padded to whole vectors: the padding lanes keep the
+// zeros they start with (tap (0, 0), not finite), so they read safely and contribute nothing.
 template <typename scalar_t>
 struct RowTaps {
   std::vector<TapIndex<scalar_t>> x0, y0;  // top-left tap (may lie outside the image)
@@ -31,7 +40,13 @@ struct RowTaps {
   std::vector<scalar_t> dx, dy;     // d(sampling coordinate)/d(u', v'): 0 where "border" clamped
   std::vector<scalar_t> finite;     // 1, or 0 for NaN/Inf coordinates: the sample is NaN
 
-  explicit RowTaps(int64_t width) : x0(width), y0(width), wx1(width), wy1(width), dx(width), dy(width), finite(width) {}
+  static int64_t padded(int64_t width) {
+    constexpr int64_t lanes = at::vec::Vectorized<scalar_t>::size();
+    return (width + lanes - 1) / lanes * lanes;
+  }
+  explicit RowTaps(int64_t width)
+      : x0(padded(width)), y0(padded(width)), wx1(padded(width)), wy1(padded(width)), dx(padded(width)),
+        dy(padded(width)), finite(padded(width)) {}
 };
 
 // Far-away coordinates are saturated to [-2, size + 1], where every tap is outside: the integer
@@ -108,7 +123,49 @@ void compute_row_taps(const scalar_t* u_src, const scalar_t* v_src, int64_t coun
   }
 }
 
-inline bool inside(int64_t index, int64_t size) { return static_cast<uint64_t>(index) < static_cast<uint64_t>(size); }
+// The four taps of Vectorized::size() consecutive pixels of a row, starting at pixel u: tap k is
+// (y0 + k / 2, x0 + k % 2), i.e. 00, 01, 10, 11. Flat indices clamped into the image plane,
+// masks (all bits set) of the taps inside the image for finite samples, bilinear weights.
+template <typename scalar_t>
+struct VectorTaps {
+  using Vec = at::vec::Vectorized<scalar_t>;
+  using IndexVec = at::vec::Vectorized<TapIndex<scalar_t>>;
+  static_assert(Vec::size() == IndexVec::size(), "one index lane per value lane");
+
+  IndexVec index[4];
+  Vec inside[4];
+  Vec weight[4];
+  Vec wx, wy;    // weights of the right column / bottom row
+  Vec finite;    // mask: the sampling coordinate is finite
+
+  VectorTaps(const RowTaps<scalar_t>& taps, int64_t u, int64_t width, int64_t height) {
+    using Index = TapIndex<scalar_t>;
+    const IndexVec zero(Index(0)), one(Index(1)), stride(static_cast<Index>(width));
+    const IndexVec last_x(static_cast<Index>(width - 1)), last_y(static_cast<Index>(height - 1));
+    const IndexVec x0 = IndexVec::loadu(&taps.x0[u]), y0 = IndexVec::loadu(&taps.y0[u]);
+    const IndexVec xs[2] = {x0, x0 + one}, ys[2] = {y0, y0 + one};
+    finite = Vec::loadu(&taps.finite[u]) != Vec(scalar_t(0));
+    wx = Vec::loadu(&taps.wx1[u]);
+    wy = Vec::loadu(&taps.wy1[u]);
+    const Vec unit(scalar_t(1));
+    const Vec column_weight[2] = {unit - wx, wx}, row_weight[2] = {unit - wy, wy};
+    for (int r = 0; r < 2; ++r) {
+      const IndexVec row_inside = (ys[r] >= zero) & (ys[r] <= last_y);
+      const IndexVec row_start = at::vec::minimum(at::vec::maximum(ys[r], zero), last_y) * stride;
+      for (int c = 0; c < 2; ++c) {
+        const IndexVec column_inside = (xs[c] >= zero) & (xs[c] <= last_x);
+        index[2 * r + c] = row_start + at::vec::minimum(at::vec::maximum(xs[c], zero), last_x);
+        inside[2 * r + c] = at::vec::cast<scalar_t>(row_inside & column_inside) & finite;
+        weight[2 * r + c] = column_weight[c] * row_weight[r];
+      }
+    }
+  }
+
+  //! Tap k of one channel plane: its value inside the image, 0 outside.
+  Vec sample(const scalar_t* channel, int k) const {
+    return Vec::blendv(Vec(scalar_t(0)), at::vec::gather<sizeof(scalar_t)>(channel, index[k]), inside[k]);
+  }
+};
 
 }  // namespace CPU_CAPABILITY
 }  // namespace asanet::cpu

@@ -5,6 +5,9 @@
 #include <ATen/ATen.h>
 #include <torch/library.h>
 
+#include <cstdint>
+#include <limits>
+
 #include <array>
 #include <string>
 
@@ -42,6 +45,10 @@ WarpShape warp_shape(const at::Tensor& src, const at::Tensor& depth, const at::T
   TORCH_CHECK(depth.scalar_type() == src.scalar_type() && K.scalar_type() == src.scalar_type() &&
                   src_T_tgt.scalar_type() == src.scalar_type(),
               "inverse_warp: all inputs must share the dtype of src");
+  // float32 kernels gather with int32 tap indices (common/bilinear.h).
+  TORCH_CHECK(src.scalar_type() != at::kFloat || height * width <= std::numeric_limits<int32_t>::max(),
+              "inverse_warp: float32 images must have at most 2^31 - 1 pixels (H * W), got ", height, "x", width,
+              "; use float64");
   return {batch, src.size(1), height, width};
 }
 

@@ -1,6 +1,7 @@
 """Fused operators of the view-synthesis objective (SPEC §3).
 
-``inverse_warp``, ``ssim``, ``photometric_error`` and ``auto_select`` are torch custom ops
+``inverse_warp``, ``ssim``, ``photometric_error`` and ``auto_select`` (SPEC §3), and the
+geometric error of paper eq. 5 (``geometric_error``, SPEC §4) are torch custom ops
 (``torch.ops.asanet.*``) with C++/ATen CPU kernels and hand-written backward passes; they work
 under ``torch.compile(fullgraph=True)``. On devices without a native kernel (CUDA) they run the
 pure-PyTorch definitions in :mod:`asanet.ops.reference`.
@@ -11,6 +12,7 @@ from .._native import load_ops_library
 load_ops_library()
 
 from . import reference  # noqa: E402
+from .geometric import geometric_error  # noqa: E402
 from .photometric import photometric_error  # noqa: E402
 from .selection import auto_select  # noqa: E402
 from .ssim import ssim  # noqa: E402
@@ -21,6 +23,7 @@ __all__ = [
     "AutoSelection",
     "WarpResult",
     "auto_select",
+    "geometric_error",
     "inverse_warp",
     "photometric_error",
     "reference",

@@ -110,6 +110,11 @@ def photometric_error(pred: torch.Tensor, target: torch.Tensor, alpha: float = 0
     return alpha * ssim_term + (1 - alpha) * l1_term
 
 
+def geometric_error(z: torch.Tensor, interpolated_depth: torch.Tensor) -> torch.Tensor:
+    """SC-SfMLearner's depth inconsistency ``|z - D'| / (z + D')`` (paper eq. 5), ``(B, 1, H, W)``."""
+    return (z - interpolated_depth).abs() / (z + interpolated_depth)
+
+
 def auto_select(
     pe_rigid: torch.Tensor,
     pe_identity: Optional[torch.Tensor] = None,

@@ -5,10 +5,9 @@
 //
 // Each image row is processed in steps over structure-of-arrays row buffers: the projection of
 // the whole row (a branch-free loop the compiler vectorises), the taps of the row (at::vec), then
-// the sampling, where blocks of pixels whose four taps all lie inside the image gather the taps
-// of every lane at once and the others take a per-pixel path with per-tap tests. The backward
-// adds the scatter into grad_src (scalar: lanes may hit the same source pixel) and a vectorised
-// chain rule to depth and pose. Built once per CPU capability (see inverse_warp_kernels.h);
+// the sampling, which gathers the four taps of a vector of pixels at once, with masks for the
+// taps outside the image (common/bilinear.h). The backward adds the scatter into grad_src
+// (scalar: lanes may hit the same source pixel) and a vectorised chain rule to depth and pose. Built once per CPU capability (see inverse_warp_kernels.h);
 // everything lives in the namespace named by CPU_CAPABILITY.
 //
 // Deterministic by construction: the forward writes every output element from one thread; the
@@ -22,7 +21,9 @@
 #include <ATen/cpu/vec/vec.h>
 
 #include <algorithm>
+#include <cstring>
 #include <limits>
+#include <optional>
 #include <type_traits>
 #include <vector>
 
@@ -119,87 +120,23 @@ void project_row(bool per_pixel_pose, const Camera<scalar_t>& camera, const RowR
   }
 }
 
-// The four taps of one sample, with their flat indices and weights.
-template <typename scalar_t>
-struct TapSet {
-  bool finite;
-  scalar_t wx1, wy1;
-  int64_t i00, i01, i10, i11;
-  bool t00, t01, t10, t11;  // which taps are inside the image
-  scalar_t w00, w01, w10, w11;
-  bool all_inside() const { return finite && t00 && t11; }
-
-  TapSet(const RowTaps<scalar_t>& row, int64_t u, int64_t width, int64_t height)
-      : finite(row.finite[u] != 0), wx1(row.wx1[u]), wy1(row.wy1[u]) {
-    const int64_t x0 = row.x0[u], y0 = row.y0[u];
-    const bool in_x0 = inside(x0, width), in_x1 = inside(x0 + 1, width);
-    const bool in_y0 = inside(y0, height), in_y1 = inside(y0 + 1, height);
-    t00 = in_y0 && in_x0;
-    t01 = in_y0 && in_x1;
-    t10 = in_y1 && in_x0;
-    t11 = in_y1 && in_x1;
-    i00 = y0 * width + x0;
-    i01 = i00 + 1;
-    i10 = i00 + width;
-    i11 = i10 + 1;
-    w00 = (1 - wx1) * (1 - wy1);
-    w01 = wx1 * (1 - wy1);
-    w10 = (1 - wx1) * wy1;
-    w11 = wx1 * wy1;
-  }
-};
-
-// Samples one row of target pixels from all channels of one source image. Blocks of
-// Vectorized::size() pixels whose taps all lie inside the image (most of them) gather the four
-// taps of every lane at once; the others take the per-pixel path with its per-tap tests.
+// Samples one row of target pixels from all channels of one source image, a vector of pixels
+// at a time (common/bilinear.h: taps outside the image read 0, non-finite samples give NaN).
 template <typename scalar_t>
 void sample_row(const scalar_t* image, const Shape& s, const RowTaps<scalar_t>& taps, scalar_t* out) {
   using Vec = at::vec::Vectorized<scalar_t>;
-  using IndexVec = at::vec::Vectorized<TapIndex<scalar_t>>;
-  constexpr int64_t kLanes = Vec::size();
   const int64_t plane = s.plane();
-  const scalar_t nan = std::numeric_limits<scalar_t>::quiet_NaN();
-  // int32 gather indices must reach the last tap of a plane.
-  const bool indices_fit = plane + s.width + 1 < static_cast<int64_t>(std::numeric_limits<TapIndex<scalar_t>>::max());
-
-  const auto sample_pixel = [&](int64_t u) {
-    const TapSet<scalar_t> t(taps, u, s.width, s.height);
+  const Vec nan(std::numeric_limits<scalar_t>::quiet_NaN());
+  for (int64_t u = 0; u < s.width; u += Vec::size()) {
+    const int64_t count = std::min<int64_t>(Vec::size(), s.width - u);
+    const VectorTaps<scalar_t> t(taps, u, s.width, s.height);
     for (int64_t c = 0; c < s.channels; ++c) {
       const scalar_t* channel = image + c * plane;
-      scalar_t value = t.finite ? scalar_t(0) : nan;
-      if (t.t00) value += t.w00 * channel[t.i00];
-      if (t.t01) value += t.w01 * channel[t.i01];
-      if (t.t10) value += t.w10 * channel[t.i10];
-      if (t.t11) value += t.w11 * channel[t.i11];
-      out[c * plane + u] = value;
-    }
-  };
-
-  int64_t u = 0;
-  for (; indices_fit && u + kLanes <= s.width; u += kLanes) {
-    bool all_inside = true;
-    for (int64_t i = u; i < u + kLanes; ++i) {
-      all_inside &= (taps.finite[i] != 0) & (taps.x0[i] >= 0) & (taps.x0[i] < s.width - 1) & (taps.y0[i] >= 0) &
-                    (taps.y0[i] < s.height - 1);
-    }
-    if (!all_inside) {
-      for (int64_t i = u; i < u + kLanes; ++i) sample_pixel(i);
-      continue;
-    }
-    const IndexVec top_left = IndexVec::loadu(&taps.y0[u]) * IndexVec(static_cast<TapIndex<scalar_t>>(s.width)) +
-                              IndexVec::loadu(&taps.x0[u]);
-    const Vec wx = Vec::loadu(&taps.wx1[u]), wy = Vec::loadu(&taps.wy1[u]), one(scalar_t(1));
-    const Vec w00 = (one - wx) * (one - wy), w01 = wx * (one - wy), w10 = (one - wx) * wy, w11 = wx * wy;
-    for (int64_t c = 0; c < s.channels; ++c) {
-      const scalar_t* channel = image + c * plane;
-      const Vec value = w00 * at::vec::gather<sizeof(scalar_t)>(channel, top_left) +
-                        w01 * at::vec::gather<sizeof(scalar_t)>(channel + 1, top_left) +
-                        w10 * at::vec::gather<sizeof(scalar_t)>(channel + s.width, top_left) +
-                        w11 * at::vec::gather<sizeof(scalar_t)>(channel + s.width + 1, top_left);
-      value.store(out + c * plane + u);
+      const Vec value = t.weight[0] * t.sample(channel, 0) + t.weight[1] * t.sample(channel, 1) +
+                        t.weight[2] * t.sample(channel, 2) + t.weight[3] * t.sample(channel, 3);
+      Vec::blendv(nan, value, t.finite).store(out + c * plane + u, static_cast<int>(count));
     }
   }
-  for (; u < s.width; ++u) sample_pixel(u);
 }
 
 template <typename scalar_t>
@@ -241,107 +178,143 @@ void forward_kernel(const at::Tensor& src, const at::Tensor& depth, const at::Te
   });
 }
 
-// Backward of sample_row for one row: scatters grad_warped into grad_src (when asked for) and
-// writes d(loss)/d(u', v') from the bilinear sample into grad_u / grad_v. Interior blocks gather
-// their taps as vectors; the scatter stays scalar (lanes may hit the same source pixel), in a
-// fixed order, so the result does not depend on the thread count.
+// The gradient of one source image while the backward scatters into it: groups of four
+// channels, pixel-major ((H + 5) x (W + 5) x 4 per group), zero-padded by 2 pixels before and 3
+// after each row and column. One tap then takes one 4-wide read-modify-write instead of four
+// scalar ones spread over four planes, and a tap outside the image lands in the padding (every
+// saturated tap, in [-2, size + 2], has a cell), which store_planar drops.
 template <typename scalar_t>
-void sample_row_backward(const scalar_t* image, const scalar_t* grad_row, scalar_t* grad_image_out, const Shape& s,
-                         const RowTaps<scalar_t>& taps, bool need_geometry, scalar_t* grad_u, scalar_t* grad_v) {
-  using Vec = at::vec::Vectorized<scalar_t>;
-  using Index = TapIndex<scalar_t>;
-  using IndexVec = at::vec::Vectorized<Index>;
-  constexpr int64_t kLanes = Vec::size();
-  const int64_t plane = s.plane(), width = s.width;
-  const scalar_t nan = std::numeric_limits<scalar_t>::quiet_NaN();
-  const bool indices_fit = plane + width + 1 < static_cast<int64_t>(std::numeric_limits<Index>::max());
+class PixelMajorGradient {
+ public:
+  static constexpr int64_t kGroup = 4, kPadBefore = 2, kPadAfter = 3;
 
-  const auto pixel = [&](int64_t u) {
-    const TapSet<scalar_t> t(taps, u, s.width, s.height);
-    scalar_t gu = 0, gv = 0;
-    const auto channel_loop = [&](auto all_inside) {
-      constexpr bool kAllInside = decltype(all_inside)::value;
-      for (int64_t c = 0; c < s.channels; ++c) {
-        const scalar_t grad = grad_row[c * plane + u];
-        if (grad_image_out) {
-          scalar_t* out = grad_image_out + c * plane;
-          if (kAllInside || t.t00) out[t.i00] += grad * t.w00;
-          if (kAllInside || t.t01) out[t.i01] += grad * t.w01;
-          if (kAllInside || t.t10) out[t.i10] += grad * t.w10;
-          if (kAllInside || t.t11) out[t.i11] += grad * t.w11;
+  PixelMajorGradient(int64_t channels, int64_t height, int64_t width)
+      : channels_(channels), height_(height), width_(width), padded_width_(width + kPadBefore + kPadAfter),
+        group_size_((height + kPadBefore + kPadAfter) * padded_width_ * kGroup),
+        cells_((channels + kGroup - 1) / kGroup * group_size_) {}
+
+  void clear() { std::fill(cells_.begin(), cells_.end(), scalar_t(0)); }
+
+  //! First value of the cell of pixel (x, y) (may lie in the padding) in a channel group.
+  scalar_t* cell(int64_t group, int64_t x, int64_t y) {
+    return cells_.data() + group * group_size_ + ((y + kPadBefore) * padded_width_ + x + kPadBefore) * kGroup;
+  }
+  int64_t row_step() const { return padded_width_ * kGroup; }
+
+  //! Writes the image's cells into its planar (C, H, W) gradient.
+  void store_planar(scalar_t* out) {
+    const int64_t plane = height_ * width_;
+    for (int64_t group = 0; group * kGroup < channels_; ++group) {
+      const int64_t in_group = std::min(kGroup, channels_ - group * kGroup);
+      for (int64_t y = 0; y < height_; ++y) {
+        const scalar_t* row = cell(group, 0, y);
+        scalar_t* out_row = out + group * kGroup * plane + y * width_;
+        int64_t x = 0;
+        for (; x + 8 <= width_; x += 8) {
+          // Rows of 8 values starting at each of 8 pixels (overlapping, ld = 4): the first
+          // four rows of the transpose are the four channels of pixels x .. x + 7 (the last
+          // row reads pixel x + 8, at worst a padding cell).
+          scalar_t block[8][8];
+          at::vec::transpose_mxn<scalar_t, 8, 8>(row + x * kGroup, kGroup, &block[0][0], 8);
+          for (int64_t j = 0; j < in_group; ++j) std::copy(block[j], block[j] + 8, out_row + j * plane + x);
+        }
+        for (; x < width_; ++x) {
+          for (int64_t j = 0; j < in_group; ++j) out_row[j * plane + x] = row[x * kGroup + j];
+        }
+      }
+    }
+  }
+
+ private:
+  int64_t channels_, height_, width_, padded_width_, group_size_;
+  std::vector<scalar_t> cells_;
+};
+
+// cell[0..3] += values[0..3] as one 4-wide vector operation (GCC/Clang vector extension: the
+// compiler's auto-vectoriser did not always see it through the lane loops).
+template <typename scalar_t>
+inline void add_cell(scalar_t* cell, const scalar_t* values) {
+  using Cell = scalar_t __attribute__((vector_size(4 * sizeof(scalar_t))));
+  Cell sum, addend;
+  std::memcpy(&sum, cell, sizeof(Cell));
+  std::memcpy(&addend, values, sizeof(Cell));
+  sum += addend;
+  std::memcpy(cell, &sum, sizeof(Cell));
+}
+
+// Scatters one channel group of a vector of pixels: top[tap * 4 + j][lane] holds the
+// contribution of channel j to the left (tap 0) and right (tap 1) top taps, bottom the same for
+// the bottom taps. Transposed to one row of 8 values per lane: the left and right cells.
+template <typename scalar_t, int64_t kLanes>
+void scatter_group(PixelMajorGradient<scalar_t>& gradient, int64_t group, const RowTaps<scalar_t>& taps, int64_t u,
+                   int count, const scalar_t (&top)[8][kLanes], const scalar_t (&bottom)[8][kLanes]) {
+  scalar_t top_lanes[kLanes][8], bottom_lanes[kLanes][8];
+  at::vec::transpose_mxn<scalar_t, 8, kLanes>(&top[0][0], kLanes, &top_lanes[0][0], 8);
+  at::vec::transpose_mxn<scalar_t, 8, kLanes>(&bottom[0][0], kLanes, &bottom_lanes[0][0], 8);
+  const int64_t down = gradient.row_step();
+  scalar_t* cells[kLanes];
+  for (int lane = 0; lane < count; ++lane) cells[lane] = gradient.cell(group, taps.x0[u + lane], taps.y0[u + lane]);
+  // Left taps of every lane first, then right taps: neighbouring pixels share taps, and
+  // back-to-back updates of one cell would wait on each other's stores.
+  for (int lane = 0; lane < count; ++lane) {
+    add_cell(cells[lane], top_lanes[lane]);
+    add_cell(cells[lane] + down, bottom_lanes[lane]);
+  }
+  for (int lane = 0; lane < count; ++lane) {
+    add_cell(cells[lane] + 4, top_lanes[lane] + 4);
+    add_cell(cells[lane] + down + 4, bottom_lanes[lane] + 4);
+  }
+}
+
+// Backward of sample_row for one row: scatters grad_warped into the image's gradient (when
+// asked for) and writes d(loss)/d(u', v') from the bilinear sample into grad_u / grad_v. The
+// taps of a vector of pixels are gathered at once; the scatter goes lane by lane (lanes may hit
+// the same source pixel), in a fixed order, so the result does not depend on the thread count.
+template <typename scalar_t>
+void sample_row_backward(const scalar_t* image, const scalar_t* grad_row, PixelMajorGradient<scalar_t>* grad_image,
+                         const Shape& s, const RowTaps<scalar_t>& taps, bool need_geometry, scalar_t* grad_u,
+                         scalar_t* grad_v) {
+  using Vec = at::vec::Vectorized<scalar_t>;
+  constexpr int64_t kLanes = Vec::size();
+  constexpr int64_t kGroup = PixelMajorGradient<scalar_t>::kGroup;
+  const int64_t plane = s.plane(), width = s.width;
+  const Vec zero(scalar_t(0)), one(scalar_t(1)), nan(std::numeric_limits<scalar_t>::quiet_NaN());
+
+  for (int64_t u = 0; u < width; u += kLanes) {
+    const int count = static_cast<int>(std::min<int64_t>(kLanes, width - u));
+    const VectorTaps<scalar_t> t(taps, u, width, s.height);
+    Vec gu(zero), gv(zero);
+    for (int64_t group = 0; group * kGroup < s.channels; ++group) {
+      const int64_t in_group = std::min(kGroup, s.channels - group * kGroup);
+      scalar_t top[8][kLanes], bottom[8][kLanes];
+      if (grad_image && in_group < kGroup) {
+        std::fill(&top[0][0], &top[0][0] + 8 * kLanes, scalar_t(0));
+        std::fill(&bottom[0][0], &bottom[0][0] + 8 * kLanes, scalar_t(0));
+      }
+      for (int64_t j = 0; j < in_group; ++j) {
+        const int64_t c = group * kGroup + j;
+        const Vec grad = Vec::loadu(grad_row + c * plane + u, count);
+        if (grad_image) {
+          // Non-finite samples scatter nothing; outside taps go to the padding.
+          const Vec kept = Vec::blendv(zero, grad, t.finite);
+          (kept * t.weight[0]).store(top[j]);
+          (kept * t.weight[1]).store(top[kGroup + j]);
+          (kept * t.weight[2]).store(bottom[j]);
+          (kept * t.weight[3]).store(bottom[kGroup + j]);
         }
         if (need_geometry) {
           const scalar_t* channel = image + c * plane;
-          const scalar_t v00 = (kAllInside || t.t00) ? channel[t.i00] : scalar_t(0);
-          const scalar_t v01 = (kAllInside || t.t01) ? channel[t.i01] : scalar_t(0);
-          const scalar_t v10 = (kAllInside || t.t10) ? channel[t.i10] : scalar_t(0);
-          const scalar_t v11 = (kAllInside || t.t11) ? channel[t.i11] : scalar_t(0);
-          gu += grad * ((v01 - v00) * (1 - t.wy1) + (v11 - v10) * t.wy1);
-          gv += grad * ((v10 - v00) * (1 - t.wx1) + (v11 - v01) * t.wx1);
+          const Vec v00 = t.sample(channel, 0), v01 = t.sample(channel, 1);
+          const Vec v10 = t.sample(channel, 2), v11 = t.sample(channel, 3);
+          gu = gu + grad * ((v01 - v00) * (one - t.wy) + (v11 - v10) * t.wy);
+          gv = gv + grad * ((v10 - v00) * (one - t.wx) + (v11 - v01) * t.wx);
         }
       }
-    };
-    if (t.all_inside()) {
-      channel_loop(std::true_type{});
-    } else if (t.finite) {
-      channel_loop(std::false_type{});
+      if (grad_image) scatter_group<scalar_t, kLanes>(*grad_image, group, taps, u, count, top, bottom);
     }
-    grad_u[u] = t.finite ? gu * taps.dx[u] : nan;
-    grad_v[u] = t.finite ? gv * taps.dy[u] : nan;
-  };
-
-  int64_t u = 0;
-  for (; indices_fit && u + kLanes <= width; u += kLanes) {
-    bool all_inside = true;
-    for (int64_t i = u; i < u + kLanes; ++i) {
-      all_inside &= (taps.finite[i] != 0) & (taps.x0[i] >= 0) & (taps.x0[i] < width - 1) & (taps.y0[i] >= 0) &
-                    (taps.y0[i] < s.height - 1);
-    }
-    if (!all_inside) {
-      for (int64_t i = u; i < u + kLanes; ++i) pixel(i);
-      continue;
-    }
-    const IndexVec top_left =
-        IndexVec::loadu(&taps.y0[u]) * IndexVec(static_cast<Index>(width)) + IndexVec::loadu(&taps.x0[u]);
-    Index index[kLanes];
-    top_left.store(index);
-    const Vec wx = Vec::loadu(&taps.wx1[u]), wy = Vec::loadu(&taps.wy1[u]), one(scalar_t(1));
-    const Vec w00 = (one - wx) * (one - wy), w01 = wx * (one - wy), w10 = (one - wx) * wy, w11 = wx * wy;
-    Vec gu(scalar_t(0)), gv(scalar_t(0));
-    for (int64_t c = 0; c < s.channels; ++c) {
-      const Vec grad = Vec::loadu(grad_row + c * plane + u);
-      if (grad_image_out) {
-        scalar_t g00[kLanes], g01[kLanes], g10[kLanes], g11[kLanes];
-        (grad * w00).store(g00);
-        (grad * w01).store(g01);
-        (grad * w10).store(g10);
-        (grad * w11).store(g11);
-        // Left taps of every lane first, then right taps: neighbouring pixels share taps, and
-        // back-to-back updates of one address would wait on each other's stores.
-        scalar_t* out = grad_image_out + c * plane;
-        for (int64_t lane = 0; lane < kLanes; ++lane) {
-          out[index[lane]] += g00[lane];
-          out[index[lane] + width] += g10[lane];
-        }
-        for (int64_t lane = 0; lane < kLanes; ++lane) {
-          out[index[lane] + 1] += g01[lane];
-          out[index[lane] + width + 1] += g11[lane];
-        }
-      }
-      if (need_geometry) {
-        const scalar_t* channel = image + c * plane;
-        const Vec v00 = at::vec::gather<sizeof(scalar_t)>(channel, top_left);
-        const Vec v01 = at::vec::gather<sizeof(scalar_t)>(channel + 1, top_left);
-        const Vec v10 = at::vec::gather<sizeof(scalar_t)>(channel + width, top_left);
-        const Vec v11 = at::vec::gather<sizeof(scalar_t)>(channel + width + 1, top_left);
-        gu = gu + grad * ((v01 - v00) * (one - wy) + (v11 - v10) * wy);
-        gv = gv + grad * ((v10 - v00) * (one - wx) + (v11 - v01) * wx);
-      }
-    }
-    (gu * Vec::loadu(&taps.dx[u])).store(grad_u + u);
-    (gv * Vec::loadu(&taps.dy[u])).store(grad_v + u);
+    Vec::blendv(nan, gu * Vec::loadu(&taps.dx[u]), t.finite).store(grad_u + u, count);
+    Vec::blendv(nan, gv * Vec::loadu(&taps.dy[u]), t.finite).store(grad_v + u, count);
   }
-  for (; u < width; ++u) pixel(u);
 }
 
 // The chain rule of the backward pass for whole vectors of a row with a global pose: from
@@ -441,12 +414,14 @@ void backward_kernel(const at::Tensor& grad_warped, const at::Tensor& grad_coord
     scalar_t* grad_u = z_unclamped + s.width;
     scalar_t* grad_v = grad_u + s.width;
     RowTaps<scalar_t> row_taps(s.width);
+    std::optional<PixelMajorGradient<scalar_t>> grad_cells;
+    if (need_src) grad_cells.emplace(s.channels, s.height, s.width);
     for (int64_t b = batch_begin; b < batch_end; ++b) {
       const Camera<scalar_t>& cam = cameras[b];
       const scalar_t* image = src_ptr + b * s.channels * plane;
       const scalar_t* grad_image = has_grad_warped ? gw_ptr + b * s.channels * plane : nullptr;
       scalar_t* grad_image_out = need_src ? grad_src_ptr + b * s.channels * plane : nullptr;
-      if (need_src) std::fill(grad_image_out, grad_image_out + s.channels * plane, scalar_t(0));
+      if (need_src) grad_cells->clear();
       for (int64_t v = 0; v < s.height; ++v) {
         const int64_t first = v * s.width;
         const RowRays<scalar_t> rays(cam, v);
@@ -461,7 +436,8 @@ void backward_kernel(const at::Tensor& grad_warped, const at::Tensor& grad_coord
           std::fill(grad_v, grad_v + s.width, scalar_t(0));
         }
         if (has_grad_warped) {
-          sample_row_backward(image, grad_image + first, grad_image_out, s, row_taps, need_geometry, grad_u, grad_v);
+          sample_row_backward(image, grad_image + first, need_src ? &*grad_cells : nullptr, s, row_taps,
+                              need_geometry, grad_u, grad_v);
         }
         if (!need_geometry) continue;
 
@@ -525,6 +501,7 @@ void backward_kernel(const at::Tensor& grad_warped, const at::Tensor& grad_coord
         }
         for (; u < s.width; ++u) pixel(u);
       }
+      if (need_src) grad_cells->store_planar(grad_image_out);
     }
   });
 

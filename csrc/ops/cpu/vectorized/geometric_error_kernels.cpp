@@ -1,0 +1,113 @@
+// geometric_error on the CPU (SPEC §4, paper eq. 5, SC-SfMLearner's depth consistency):
+//   error = |z - D'| / (z + D'),
+// with z the target depth seen from the source camera and D' the source depth sampled at the
+// warped coordinates. Backward, with d = z - D', s = z + D' and g the incoming gradient:
+//   d error / d z  = (g / s) (sgn d - |d| / s),   d error / d D' = (g / s) (-sgn d - |d| / s)
+// (sgn 0 = 0, as torch's abs backward). One pass over the pixels in each direction instead of
+// the four forward and ten backward elementwise passes of the stock-torch expression.
+//
+// Plain loops over contiguous runs of pixels, branch-free, which the compiler vectorises (the
+// AVX2 copy of this unit gets 256-bit lanes). Every output element is written by one thread.
+// Built once per CPU capability (see geometric_error_kernels.h).
+#include "geometric_error_kernels.h"
+
+#include <ATen/Dispatch.h>
+#include <ATen/Parallel.h>
+
+#include <algorithm>
+#include <cmath>
+
+namespace asanet::cpu {
+namespace CPU_CAPABILITY {
+namespace {
+
+constexpr int64_t kGrain = 16384;  // pixels per parallel task
+
+// Calls body(b, first, count) for runs of pixels of one image plane, in parallel.
+template <typename Body>
+void for_each_run(int64_t batch, int64_t plane, const Body& body) {
+  at::parallel_for(0, batch * plane, kGrain, [&](int64_t begin, int64_t end) {
+    for (int64_t index = begin; index < end;) {
+      const int64_t b = index / plane, first = index % plane;
+      const int64_t count = std::min(end - index, plane - first);
+      body(b, first, count);
+      index += count;
+    }
+  });
+}
+
+template <typename scalar_t>
+void forward_kernel(const at::Tensor& z, const at::Tensor& interpolated_depth, const at::Tensor& error) {
+  const int64_t batch = z.size(0), plane = z.size(2) * z.size(3);
+  const int64_t z_stride = z.stride(0), depth_stride = interpolated_depth.stride(0);
+  const scalar_t* z_ptr = z.const_data_ptr<scalar_t>();
+  const scalar_t* depth_ptr = interpolated_depth.const_data_ptr<scalar_t>();
+  scalar_t* error_ptr = error.mutable_data_ptr<scalar_t>();
+  for_each_run(batch, plane, [&](int64_t b, int64_t first, int64_t count) {
+    const scalar_t* __restrict zs = z_ptr + b * z_stride + first;
+    const scalar_t* __restrict depths = depth_ptr + b * depth_stride + first;
+    scalar_t* __restrict out = error_ptr + b * plane + first;
+    for (int64_t i = 0; i < count; ++i) out[i] = std::abs(zs[i] - depths[i]) / (zs[i] + depths[i]);
+  });
+}
+
+template <typename scalar_t, bool kGradZ, bool kGradDepth>
+void backward_run(const scalar_t* __restrict grad, const scalar_t* __restrict zs, const scalar_t* __restrict depths,
+                  int64_t count, scalar_t* __restrict grad_z, scalar_t* __restrict grad_depth) {
+  for (int64_t i = 0; i < count; ++i) {
+    const scalar_t difference = zs[i] - depths[i];
+    const scalar_t inverse_sum = scalar_t(1) / (zs[i] + depths[i]);
+    const scalar_t sign = static_cast<scalar_t>(difference > 0) - static_cast<scalar_t>(difference < 0);
+    const scalar_t scaled = grad[i] * inverse_sum;
+    const scalar_t ratio = std::abs(difference) * inverse_sum;
+    if (kGradZ) grad_z[i] = scaled * (sign - ratio);
+    if (kGradDepth) grad_depth[i] = scaled * (-sign - ratio);
+  }
+}
+
+template <typename scalar_t>
+void backward_kernel(const at::Tensor& grad, const at::Tensor& z, const at::Tensor& interpolated_depth,
+                     const at::Tensor& grad_z, const at::Tensor& grad_interpolated_depth) {
+  const int64_t batch = z.size(0), plane = z.size(2) * z.size(3);
+  const int64_t z_stride = z.stride(0), depth_stride = interpolated_depth.stride(0);
+  const scalar_t* grad_ptr = grad.const_data_ptr<scalar_t>();
+  const scalar_t* z_ptr = z.const_data_ptr<scalar_t>();
+  const scalar_t* depth_ptr = interpolated_depth.const_data_ptr<scalar_t>();
+  scalar_t* grad_z_ptr = grad_z.defined() ? grad_z.mutable_data_ptr<scalar_t>() : nullptr;
+  scalar_t* grad_depth_ptr = grad_interpolated_depth.defined() ? grad_interpolated_depth.mutable_data_ptr<scalar_t>() : nullptr;
+  for_each_run(batch, plane, [&](int64_t b, int64_t first, int64_t count) {
+    const int64_t out = b * plane + first;
+    const scalar_t* g = grad_ptr + out;
+    const scalar_t* zs = z_ptr + b * z_stride + first;
+    const scalar_t* depths = depth_ptr + b * depth_stride + first;
+    scalar_t* gz = grad_z_ptr ? grad_z_ptr + out : nullptr;
+    scalar_t* gd = grad_depth_ptr ? grad_depth_ptr + out : nullptr;
+    if (gz && gd) {
+      backward_run<scalar_t, true, true>(g, zs, depths, count, gz, gd);
+    } else if (gz) {
+      backward_run<scalar_t, true, false>(g, zs, depths, count, gz, gd);
+    } else if (gd) {
+      backward_run<scalar_t, false, true>(g, zs, depths, count, gz, gd);
+    }
+  });
+}
+
+void geometric_error_forward(const at::Tensor& z, const at::Tensor& interpolated_depth, const at::Tensor& error) {
+  AT_DISPATCH_FLOATING_TYPES(z.scalar_type(), "asanet::geometric_error", [&] {
+    forward_kernel<scalar_t>(z, interpolated_depth, error);
+  });
+}
+
+void geometric_error_backward(const at::Tensor& grad, const at::Tensor& z, const at::Tensor& interpolated_depth,
+                              const at::Tensor& grad_z, const at::Tensor& grad_interpolated_depth) {
+  AT_DISPATCH_FLOATING_TYPES(z.scalar_type(), "asanet::geometric_error_backward", [&] {
+    backward_kernel<scalar_t>(grad, z, interpolated_depth, grad_z, grad_interpolated_depth);
+  });
+}
+
+}  // namespace
+
+GeometricErrorKernels geometric_error_kernels() { return {&geometric_error_forward, &geometric_error_backward}; }
+
+}  // namespace CPU_CAPABILITY
+}  // namespace asanet::cpu

@@ -1,0 +1,63 @@
+"""``asanet.ops.geometric_error``: the depth inconsistency of paper eq. 5 in one pass (SPEC §4)."""
+
+from __future__ import annotations
+
+import torch
+
+from . import reference
+from ._validation import check_float_tensor, check_same_device_and_dtype, check_shape, uses_native_kernel
+from .ssim import empty_gradients
+
+
+def geometric_error(z: torch.Tensor, interpolated_depth: torch.Tensor) -> torch.Tensor:
+    """SC-SfMLearner's geometric consistency error ``|z - D'| / (z + D')`` (paper eq. 5).
+
+    ``z`` is the target depth seen from the source camera (``inverse_warp(...).z``) and ``D'``
+    the source depth sampled at the warped coordinates: warping ``[image, source depth]`` as one
+    4-channel tensor gives it as ``warped[:, 3:4]``, which is read in place (no copy).
+    The error lies in ``[0, 1]`` for positive depths.
+
+    Args:
+        z: ``(B, 1, H, W)`` depth of the warped target points in the source camera (metres).
+        interpolated_depth: ``(B, 1, H, W)`` source depth sampled at ``(u', v')``.
+
+    Returns:
+        ``(B, 1, H, W)`` error per pixel, differentiable in both inputs.
+
+    Example:
+        >>> z = torch.full((1, 1, 2, 3), 3.0); sampled = torch.full((1, 1, 2, 3), 1.0)
+        >>> geometric_error(z, sampled)[0, 0, 0, 0].item()
+        0.5
+    """
+    check_float_tensor("z", z, (4,))
+    check_shape("z", z, (None, 1, None, None), "((B, 1, H, W))")
+    check_float_tensor("interpolated_depth", interpolated_depth, (4,))
+    check_shape("interpolated_depth", interpolated_depth, tuple(z.shape), "(the shape of z)")
+    check_same_device_and_dtype([("z", z), ("interpolated_depth", interpolated_depth)])
+    if not uses_native_kernel(z):
+        return reference.geometric_error(z, interpolated_depth)
+    return torch.ops.asanet.geometric_error(z, interpolated_depth)
+
+
+@torch.library.register_fake("asanet::geometric_error")
+def _geometric_error_fake(z, interpolated_depth):
+    return z.new_empty(z.shape)
+
+
+@torch.library.register_fake("asanet::geometric_error_backward")
+def _geometric_error_backward_fake(grad, z, interpolated_depth, output_mask):
+    return empty_gradients((z, interpolated_depth), output_mask)
+
+
+def _setup_context(ctx, inputs, output):
+    ctx.save_for_backward(*inputs)
+
+
+def _backward(ctx, grad):
+    z, interpolated_depth = ctx.saved_tensors
+    output_mask = [ctx.needs_input_grad[0], ctx.needs_input_grad[1]]
+    grad_z, grad_depth = torch.ops.asanet.geometric_error_backward(grad, z, interpolated_depth, output_mask)
+    return grad_z if output_mask[0] else None, grad_depth if output_mask[1] else None
+
+
+torch.library.register_autograd("asanet::geometric_error", _backward, setup_context=_setup_context)
