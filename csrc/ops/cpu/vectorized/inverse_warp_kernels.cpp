@@ -232,9 +232,13 @@ class PixelMajorGradient {
 
 // cell[0..3] += values[0..3] as one 4-wide vector operation (GCC/Clang vector extension: the
 // compiler's auto-vectoriser did not always see it through the lane loops).
+typedef float FloatCell __attribute__((vector_size(4 * sizeof(float))));
+typedef double DoubleCell __attribute__((vector_size(4 * sizeof(double))));
+
 template <typename scalar_t>
 inline void add_cell(scalar_t* cell, const scalar_t* values) {
-  using Cell = scalar_t __attribute__((vector_size(4 * sizeof(scalar_t))));
+  using Cell = std::conditional_t<std::is_same_v<scalar_t, float>, FloatCell, DoubleCell>;
+  static_assert(sizeof(Cell) == 4 * sizeof(scalar_t), "a cell holds four values");
   Cell sum, addend;
   std::memcpy(&sum, cell, sizeof(Cell));
   std::memcpy(&addend, values, sizeof(Cell));
