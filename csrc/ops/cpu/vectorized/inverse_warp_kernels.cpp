@@ -178,17 +178,20 @@ void forward_kernel(const at::Tensor& src, const at::Tensor& depth, const at::Te
   });
 }
 
-// The gradient of one source image while the backward scatters into it: groups of four
-// channels, pixel-major ((H + 5) x (W + 5) x 4 per group), zero-padded by 2 pixels before and 3
-// after each row and column. One tap then takes one 4-wide read-modify-write instead of four
-// scalar ones spread over four planes, and a tap outside the image lands in the padding (every
-// saturated tap, in [-2, size + 2], has a cell), which store_planar drops.
+// One source image (or its gradient) in groups of four channels, pixel-major ((H + 5) x (W + 5)
+// x 4 per group), zero-padded by 2 pixels before and 3 after each row and column. The two
+// horizontal taps of a row are then 8 adjacent values, and a tap outside the image reads or
+// writes the padding: every saturated tap (in [-2, size + 2]) has a cell, the padding of an
+// image stays 0 (outside taps read 0 without a test), and gradient scattered into it is dropped.
+// The backward scatters one 4-wide read-modify-write per tap instead of four scalar ones spread
+// over four planes; with AVX2, float taps are read as rows of 8 values and transposed in
+// registers instead of gathered lane by lane (load_cell_taps).
 template <typename scalar_t>
-class PixelMajorGradient {
+class PixelMajorCells {
  public:
   static constexpr int64_t kGroup = 4, kPadBefore = 2, kPadAfter = 3;
 
-  PixelMajorGradient(int64_t channels, int64_t height, int64_t width)
+  PixelMajorCells(int64_t channels, int64_t height, int64_t width)
       : channels_(channels), height_(height), width_(width), padded_width_(width + kPadBefore + kPadAfter),
         group_size_((height + kPadBefore + kPadAfter) * padded_width_ * kGroup),
         cells_((channels + kGroup - 1) / kGroup * group_size_) {}
@@ -199,9 +202,35 @@ class PixelMajorGradient {
   scalar_t* cell(int64_t group, int64_t x, int64_t y) {
     return cells_.data() + group * group_size_ + ((y + kPadBefore) * padded_width_ + x + kPadBefore) * kGroup;
   }
+  const scalar_t* cell(int64_t group, int64_t x, int64_t y) const {
+    return const_cast<PixelMajorCells*>(this)->cell(group, x, y);
+  }
   int64_t row_step() const { return padded_width_ * kGroup; }
 
-  //! Writes the image's cells into its planar (C, H, W) gradient.
+  //! Fills the cells inside the image from a planar (C, H, W) image (the padding stays 0).
+  void load_planar(const scalar_t* image) {
+    const int64_t plane = height_ * width_;
+    for (int64_t group = 0; group * kGroup < channels_; ++group) {
+      const int64_t in_group = std::min(kGroup, channels_ - group * kGroup);
+      for (int64_t y = 0; y < height_; ++y) {
+        scalar_t* row = cell(group, 0, y);
+        const scalar_t* in_row = image + group * kGroup * plane + y * width_;
+        int64_t x = 0;
+        for (; x + 8 <= width_; x += 8) {
+          scalar_t block[8][8] = {};  // rows: channels (missing ones 0), columns: pixels
+          for (int64_t j = 0; j < in_group; ++j) std::copy(in_row + j * plane + x, in_row + j * plane + x + 8, block[j]);
+          scalar_t pixels[8][8];
+          at::vec::transpose_mxn<scalar_t, 8, 8>(&block[0][0], 8, &pixels[0][0], 8);
+          for (int64_t i = 0; i < 8; ++i) std::copy(pixels[i], pixels[i] + kGroup, row + (x + i) * kGroup);
+        }
+        for (; x < width_; ++x) {
+          for (int64_t j = 0; j < kGroup; ++j) row[x * kGroup + j] = j < in_group ? in_row[j * plane + x] : scalar_t(0);
+        }
+      }
+    }
+  }
+
+  //! Writes the cells inside the image into a planar (C, H, W) tensor (the gradient).
   void store_planar(scalar_t* out) {
     const int64_t plane = height_ * width_;
     for (int64_t group = 0; group * kGroup < channels_; ++group) {
@@ -250,7 +279,7 @@ inline void add_cell(scalar_t* cell, const scalar_t* values) {
 // contribution of channel j to the left (tap 0) and right (tap 1) top taps, bottom the same for
 // the bottom taps. Transposed to one row of 8 values per lane: the left and right cells.
 template <typename scalar_t, int64_t kLanes>
-void scatter_group(PixelMajorGradient<scalar_t>& gradient, int64_t group, const RowTaps<scalar_t>& taps, int64_t u,
+void scatter_group(PixelMajorCells<scalar_t>& gradient, int64_t group, const RowTaps<scalar_t>& taps, int64_t u,
                    int count, const scalar_t (&top)[8][kLanes], const scalar_t (&bottom)[8][kLanes]) {
   scalar_t top_lanes[kLanes][8], bottom_lanes[kLanes][8];
   at::vec::transpose_mxn<scalar_t, 8, kLanes>(&top[0][0], kLanes, &top_lanes[0][0], 8);
@@ -270,17 +299,51 @@ void scatter_group(PixelMajorGradient<scalar_t>& gradient, int64_t group, const 
   }
 }
 
+#if defined(CPU_CAPABILITY_AVX2)
+constexpr bool kCellTapsAvailable = true;
+#else
+constexpr bool kCellTapsAvailable = false;
+#endif
+
+//! Whether sampling reads taps from PixelMajorCells (float with AVX2) rather than gathering them.
+template <typename scalar_t>
+constexpr bool uses_cell_taps() {
+  return kCellTapsAvailable && std::is_same_v<scalar_t, float>;
+}
+
+#if defined(CPU_CAPABILITY_AVX2)
+// The 4 taps x 4 channels of one channel group for the 8 pixels at u: values[tap][channel]
+// (taps 00, 01, 10, 11). Per pixel, its top and bottom tap pairs are 8 adjacent values of the
+// cells; an 8 x 8 transpose in registers turns them into one vector per tap and channel.
+inline void load_cell_taps(const PixelMajorCells<float>& image, int64_t group, const RowTaps<float>& taps, int64_t u,
+                           at::vec::Vectorized<float> (&values)[4][4]) {
+  using Vec = at::vec::Vectorized<float>;
+  const float* first[8];
+  for (int lane = 0; lane < 8; ++lane) first[lane] = image.cell(group, taps.x0[u + lane], taps.y0[u + lane]);
+  const int64_t down = image.row_step();
+  at::vec::VectorizedN<float, 8> rows;
+  for (int bottom = 0; bottom < 2; ++bottom) {
+    for (int lane = 0; lane < 8; ++lane) rows[lane] = Vec::loadu(first[lane] + bottom * down);
+    at::vec::transpose_block(rows);
+    for (int j = 0; j < 4; ++j) {
+      values[2 * bottom][j] = rows[j];
+      values[2 * bottom + 1][j] = rows[4 + j];
+    }
+  }
+}
+#endif
+
 // Backward of sample_row for one row: scatters grad_warped into the image's gradient (when
 // asked for) and writes d(loss)/d(u', v') from the bilinear sample into grad_u / grad_v. The
 // taps of a vector of pixels are gathered at once; the scatter goes lane by lane (lanes may hit
 // the same source pixel), in a fixed order, so the result does not depend on the thread count.
 template <typename scalar_t>
-void sample_row_backward(const scalar_t* image, const scalar_t* grad_row, PixelMajorGradient<scalar_t>* grad_image,
-                         const Shape& s, const RowTaps<scalar_t>& taps, bool need_geometry, scalar_t* grad_u,
-                         scalar_t* grad_v) {
+void sample_row_backward(const scalar_t* image, const PixelMajorCells<scalar_t>* image_cells, const scalar_t* grad_row,
+                         PixelMajorCells<scalar_t>* grad_image, const Shape& s, const RowTaps<scalar_t>& taps,
+                         bool need_geometry, scalar_t* grad_u, scalar_t* grad_v) {
   using Vec = at::vec::Vectorized<scalar_t>;
   constexpr int64_t kLanes = Vec::size();
-  constexpr int64_t kGroup = PixelMajorGradient<scalar_t>::kGroup;
+  constexpr int64_t kGroup = PixelMajorCells<scalar_t>::kGroup;
   const int64_t plane = s.plane(), width = s.width;
   const Vec zero(scalar_t(0)), one(scalar_t(1)), nan(std::numeric_limits<scalar_t>::quiet_NaN());
 
@@ -291,6 +354,12 @@ void sample_row_backward(const scalar_t* image, const scalar_t* grad_row, PixelM
     for (int64_t group = 0; group * kGroup < s.channels; ++group) {
       const int64_t in_group = std::min(kGroup, s.channels - group * kGroup);
       scalar_t top[8][kLanes], bottom[8][kLanes];
+      Vec cell_values[4][4];
+#if defined(CPU_CAPABILITY_AVX2)
+      if constexpr (uses_cell_taps<scalar_t>()) {
+        if (need_geometry && image_cells) load_cell_taps(*image_cells, group, taps, u, cell_values);
+      }
+#endif
       if (grad_image && in_group < kGroup) {
         std::fill(&top[0][0], &top[0][0] + 8 * kLanes, scalar_t(0));
         std::fill(&bottom[0][0], &bottom[0][0] + 8 * kLanes, scalar_t(0));
@@ -308,8 +377,11 @@ void sample_row_backward(const scalar_t* image, const scalar_t* grad_row, PixelM
         }
         if (need_geometry) {
           const scalar_t* channel = image + c * plane;
-          const Vec v00 = t.sample(channel, 0), v01 = t.sample(channel, 1);
-          const Vec v10 = t.sample(channel, 2), v11 = t.sample(channel, 3);
+          const bool cells = uses_cell_taps<scalar_t>() && image_cells != nullptr;
+          const Vec v00 = cells ? cell_values[0][j] : t.sample(channel, 0);
+          const Vec v01 = cells ? cell_values[1][j] : t.sample(channel, 1);
+          const Vec v10 = cells ? cell_values[2][j] : t.sample(channel, 2);
+          const Vec v11 = cells ? cell_values[3][j] : t.sample(channel, 3);
           gu = gu + grad * ((v01 - v00) * (one - t.wy) + (v11 - v10) * t.wy);
           gv = gv + grad * ((v10 - v00) * (one - t.wx) + (v11 - v01) * t.wx);
         }
@@ -418,14 +490,17 @@ void backward_kernel(const at::Tensor& grad_warped, const at::Tensor& grad_coord
     scalar_t* grad_u = z_unclamped + s.width;
     scalar_t* grad_v = grad_u + s.width;
     RowTaps<scalar_t> row_taps(s.width);
-    std::optional<PixelMajorGradient<scalar_t>> grad_cells;
+    std::optional<PixelMajorCells<scalar_t>> grad_cells, image_cells;
     if (need_src) grad_cells.emplace(s.channels, s.height, s.width);
+    const bool read_cells = uses_cell_taps<scalar_t>() && need_geometry && has_grad_warped;
+    if (read_cells) image_cells.emplace(s.channels, s.height, s.width);
     for (int64_t b = batch_begin; b < batch_end; ++b) {
       const Camera<scalar_t>& cam = cameras[b];
       const scalar_t* image = src_ptr + b * s.channels * plane;
       const scalar_t* grad_image = has_grad_warped ? gw_ptr + b * s.channels * plane : nullptr;
       scalar_t* grad_image_out = need_src ? grad_src_ptr + b * s.channels * plane : nullptr;
       if (need_src) grad_cells->clear();
+      if (read_cells) image_cells->load_planar(image);
       for (int64_t v = 0; v < s.height; ++v) {
         const int64_t first = v * s.width;
         const RowRays<scalar_t> rays(cam, v);
@@ -440,8 +515,8 @@ void backward_kernel(const at::Tensor& grad_warped, const at::Tensor& grad_coord
           std::fill(grad_v, grad_v + s.width, scalar_t(0));
         }
         if (has_grad_warped) {
-          sample_row_backward(image, grad_image + first, need_src ? &*grad_cells : nullptr, s, row_taps,
-                              need_geometry, grad_u, grad_v);
+          sample_row_backward(image, read_cells ? &*image_cells : nullptr, grad_image + first,
+                              need_src ? &*grad_cells : nullptr, s, row_taps, need_geometry, grad_u, grad_v);
         }
         if (!need_geometry) continue;
 
