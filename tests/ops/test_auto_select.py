@@ -193,35 +193,39 @@ def test_bad_input_is_rejected(change, error, pattern):
 def test_opcheck_backward():
     inputs = error_inputs(torch.float64, (1, 1, 1, 1, 1), shape=(2, 2, 3, 4))
     result = torch.ops.asanet.auto_select(*inputs, 1.2)
-    _, _, auto_mask, dynamic_mask, pe_index, ge_index = result
+    pe_route, ge_route = result[6], result[7]
     grad_pe, grad_ge = torch.randn_like(result[0]), torch.randn_like(result[1])
     for output_mask in ([True, True, True, True], [True, False, False, True]):
         torch.library.opcheck(
-            torch.ops.asanet.auto_select_backward.default,
-            (grad_pe, grad_ge, auto_mask, dynamic_mask, pe_index, ge_index, True, output_mask),
+            torch.ops.asanet.auto_select_backward.default, (grad_pe, grad_ge, pe_route, ge_route, 2, output_mask)
         )
-    # The gradient of a mean (constant per image, expanded) and no dynamic candidate.
+    # The gradient of a mean: constant per image, expanded.
     mean_gradient = torch.tensor([0.5, -2.0], dtype=torch.float64).view(2, 1, 1, 1).expand_as(grad_pe)
-    no_dynamic = torch.zeros_like(dynamic_mask)
     torch.library.opcheck(
         torch.ops.asanet.auto_select_backward.default,
-        (mean_gradient, grad_ge, auto_mask, no_dynamic, pe_index, ge_index, False, [True, False, True, False]),
+        (mean_gradient, grad_ge, pe_route, ge_route, 2, [True, False, True, False]),
     )
 
 
 def test_gradient_of_a_mean_is_routed_like_a_full_gradient():
     inputs = error_inputs(torch.float32, (1, 1, 1, 1, 1), shape=(2, 2, 5, 7))
     result = torch.ops.asanet.auto_select(*inputs, 1.2)
-    _, _, auto_mask, dynamic_mask, pe_index, ge_index = result
-    per_image = torch.tensor([0.25, -3.0]).view(2, 1, 1, 1)
-    for has_dynamic in (True, False):
-        mask = dynamic_mask if has_dynamic else torch.zeros_like(dynamic_mask)
-        expanded = torch.ops.asanet.auto_select_backward(
-            per_image.expand_as(auto_mask), per_image.expand_as(auto_mask), auto_mask, mask, pe_index, ge_index,
-            has_dynamic, [True, True, True, True])
-        full = torch.ops.asanet.auto_select_backward(
-            per_image.expand_as(auto_mask).contiguous(), per_image.expand_as(auto_mask).contiguous(), auto_mask,
-            mask, pe_index, ge_index, True, [True, True, True, True])
-        for actual, expected in zip(expanded, full):
-            assert torch.equal(actual, expected)
-        assert bool((full[1] != 0).any()) == has_dynamic
+    pe_route, ge_route = result[6], result[7]
+    per_image = torch.tensor([0.25, -3.0]).view(2, 1, 1, 1).expand_as(pe_route)
+    expanded = torch.ops.asanet.auto_select_backward(per_image, per_image, pe_route, ge_route, 2, [True] * 4)
+    full = torch.ops.asanet.auto_select_backward(
+        per_image.contiguous(), per_image.contiguous(), pe_route, ge_route, 2, [True] * 4
+    )
+    for actual, expected in zip(expanded, full):
+        assert torch.equal(actual, expected)
+    assert all(bool((gradient != 0).any()) for gradient in full)
+
+
+def test_routes_encode_source_auto_mask_and_dynamic_choice():
+    """pe_route = +-(2 (s + 1) + auto_mask), negative where the selected entry is the dynamic one."""
+    inputs = error_inputs(torch.float64, (1, 1, 1, 1, 1), shape=(2, 3, 5, 7))
+    pe, ge, auto_mask, dynamic_mask, pe_index, ge_index, pe_route, ge_route = torch.ops.asanet.auto_select(*inputs, 1.2)
+    for index, route in ((pe_index, pe_route), (ge_index, ge_route)):
+        selected_dynamic = dynamic_mask.gather(1, index)
+        expected = (2 * (index + 1) + auto_mask) * (1 - 2 * selected_dynamic)
+        assert torch.equal(route, expected.to(route.dtype))

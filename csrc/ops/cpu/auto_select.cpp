@@ -31,7 +31,10 @@ const cpu::AutoSelectKernels& auto_select_kernels_for_this_cpu() {
   return kernels;
 }
 
-std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor> auto_select_cpu(
+// The routes hold 2 (S + 1) exactly in the error dtype (float32: integers up to 2^24).
+constexpr int64_t kMaxSources = 1 << 22;
+
+std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor> auto_select_cpu(
     const at::Tensor& pe_rigid_in, const c10::optional<at::Tensor>& pe_identity_in,
     const c10::optional<at::Tensor>& pe_dynamic_in, const c10::optional<at::Tensor>& ge_rigid_in,
     const c10::optional<at::Tensor>& ge_dynamic_in, double eta) {
@@ -44,6 +47,8 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tenso
   }
   TORCH_CHECK(!optional_ptr(ge_dynamic_in) || (optional_ptr(ge_rigid_in) && optional_ptr(pe_dynamic_in)),
               "auto_select: ge_dynamic needs ge_rigid and pe_dynamic");
+  TORCH_CHECK(pe_rigid_in.size(1) <= kMaxSources, "auto_select: at most ", kMaxSources, " sources, got ",
+              pe_rigid_in.size(1));
   const at::Tensor pe_rigid = pe_rigid_in.contiguous();
   const at::Tensor pe_identity = contiguous_or_undefined(pe_identity_in);
   const at::Tensor pe_dynamic = contiguous_or_undefined(pe_dynamic_in);
@@ -60,15 +65,17 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tenso
   at::Tensor pe_index = at::empty(single_shape, options.dtype(at::kLong));
   at::Tensor ge = has_ge ? at::empty(single_shape, options) : at::empty({0}, options);
   at::Tensor ge_index = at::empty(has_ge ? single_shape : std::vector<int64_t>{0}, options.dtype(at::kLong));
+  at::Tensor pe_route = at::empty(single_shape, options);
+  at::Tensor ge_route = has_ge ? at::empty(single_shape, options) : at::empty({0}, options);
 
   auto_select_kernels_for_this_cpu().forward(pe_rigid, pe_identity, pe_dynamic, ge_rigid, ge_dynamic, eta, pe,
-                                             ge, auto_mask, dynamic_mask, pe_index, ge_index);
-  return {pe, ge, auto_mask, dynamic_mask, pe_index, ge_index};
+                                             ge, auto_mask, dynamic_mask, pe_index, ge_index, pe_route, ge_route);
+  return {pe, ge, auto_mask, dynamic_mask, pe_index, ge_index, pe_route, ge_route};
 }
 
 // grad_pe/grad_ge (B,1,H,W) go to the selected (rigid or dynamic) entry of the argmin source,
-// scaled by the auto-mask; every other entry gets exactly 0 (selects, as torch.where and the
-// min backward do: a NaN gradient stays where it belongs).
+// scaled by the auto-mask (both read from the routes the forward saved); every other entry gets
+// exactly 0.
 //
 // A gradient that is constant over each image (strides 0 over H and W: the expanded gradient of
 // a mean or a sum, the usual case) is passed to the kernel as its B values instead of being
@@ -81,35 +88,34 @@ at::Tensor contiguous_gradient(const at::Tensor& grad) {
 }
 
 std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> auto_select_backward_cpu(
-    const at::Tensor& grad_pe_in, const at::Tensor& grad_ge_in, const at::Tensor& auto_mask_in,
-    const at::Tensor& dynamic_mask_in, const at::Tensor& pe_index_in, const at::Tensor& ge_index_in,
-    bool has_dynamic, std::array<bool, 4> output_mask) {
-  TORCH_CHECK(dynamic_mask_in.dim() == 4 && grad_pe_in.numel() * dynamic_mask_in.size(1) == dynamic_mask_in.numel() &&
-                  auto_mask_in.sizes() == grad_pe_in.sizes() && pe_index_in.sizes() == grad_pe_in.sizes(),
-              "auto_select_backward: grad_pe, auto_mask and pe_index must be (B, 1, H, W) for a (B, S, H, W) dynamic_mask");
-  TORCH_CHECK(grad_ge_in.numel() == 0 || (grad_ge_in.sizes() == grad_pe_in.sizes() && ge_index_in.sizes() == grad_pe_in.sizes()),
-              "auto_select_backward: grad_ge and ge_index must be empty or (B, 1, H, W)");
-  const at::Tensor grad_pe = contiguous_gradient(grad_pe_in), auto_mask = auto_mask_in.contiguous();
-  // Without a dynamic candidate the mask is all zeros: only its shape is used.
-  const at::Tensor dynamic_mask = has_dynamic ? dynamic_mask_in.contiguous() : dynamic_mask_in;
-  const at::Tensor pe_index = pe_index_in.contiguous();
+    const at::Tensor& grad_pe_in, const at::Tensor& grad_ge_in, const at::Tensor& pe_route_in,
+    const at::Tensor& ge_route_in, int64_t sources, std::array<bool, 4> output_mask) {
+  TORCH_CHECK(pe_route_in.dim() == 4 && pe_route_in.size(1) == 1 && grad_pe_in.sizes() == pe_route_in.sizes(),
+              "auto_select_backward: grad_pe and pe_route must be (B, 1, H, W), got ", grad_pe_in.sizes(), " and ",
+              pe_route_in.sizes());
+  TORCH_CHECK(sources >= 1 && sources <= kMaxSources, "auto_select_backward: sources must be in [1, ", kMaxSources,
+              "], got ", sources);
   const bool has_ge = grad_ge_in.numel() > 0;
+  TORCH_CHECK(!has_ge || (grad_ge_in.sizes() == pe_route_in.sizes() && ge_route_in.sizes() == pe_route_in.sizes()),
+              "auto_select_backward: grad_ge and ge_route must be empty or (B, 1, H, W)");
+  TORCH_CHECK(grad_pe_in.scalar_type() == pe_route_in.scalar_type() &&
+                  (!has_ge || (grad_ge_in.scalar_type() == pe_route_in.scalar_type() &&
+                               ge_route_in.scalar_type() == pe_route_in.scalar_type())),
+              "auto_select_backward: gradients and routes must share one floating dtype");
+  const at::Tensor grad_pe = contiguous_gradient(grad_pe_in), pe_route = pe_route_in.contiguous();
   const at::Tensor grad_ge = has_ge ? contiguous_gradient(grad_ge_in) : at::Tensor();
-  const at::Tensor ge_index = has_ge ? ge_index_in.contiguous() : at::Tensor();
+  const at::Tensor ge_route = has_ge ? ge_route_in.contiguous() : at::Tensor();
 
   // Without ge inputs there is no ge gradient to route: asked-for ge gradients are zeros.
-  std::array<at::Tensor, 4> grads;
-  std::array<bool, 4> computed;
+  const std::vector<int64_t> shape = {pe_route.size(0), sources, pe_route.size(2), pe_route.size(3)};
+  const auto options = pe_route.options();
+  std::array<at::Tensor, 4> grads, computed_grads;
   for (int i = 0; i < 4; ++i) {
-    computed[i] = output_mask[i] && (i < 2 || has_ge);
-    grads[i] = computed[i] ? at::empty(dynamic_mask.sizes(), dynamic_mask.options())
-               : output_mask[i] ? at::zeros(dynamic_mask.sizes(), dynamic_mask.options())
-                                : at::empty({0}, dynamic_mask.options());
+    const bool computed = output_mask[i] && (i < 2 || has_ge);
+    grads[i] = computed ? at::empty(shape, options) : output_mask[i] ? at::zeros(shape, options) : at::empty({0}, options);
+    computed_grads[i] = computed ? grads[i] : at::Tensor();
   }
-  std::array<at::Tensor, 4> computed_grads;
-  for (int i = 0; i < 4; ++i) computed_grads[i] = computed[i] ? grads[i] : at::Tensor();
-  auto_select_kernels_for_this_cpu().backward(grad_pe, grad_ge, auto_mask, dynamic_mask, pe_index, ge_index,
-                                              has_dynamic, computed_grads);
+  auto_select_kernels_for_this_cpu().backward(grad_pe, grad_ge, pe_route, ge_route, sources, computed_grads);
   return {grads[0], grads[1], grads[2], grads[3]};
 }
 

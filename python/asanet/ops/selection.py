@@ -8,8 +8,12 @@ from typing import Optional
 import torch
 
 from . import reference
-from ._validation import check_float_tensor, check_same_device_and_dtype, check_shape, uses_native_kernel
+from ._validation import check_float_tensor, check_same_device_and_dtype, check_shape, describe, uses_native_kernel
 from .types import AutoSelection
+
+
+#: Sources the native kernel accepts: its routes hold 2 (S + 1) exactly in float32.
+MAX_SOURCES = 1 << 22
 
 
 def auto_select(
@@ -61,12 +65,14 @@ def auto_select(
         raise ValueError("ge_dynamic needs ge_rigid and pe_dynamic: the dynamic test compares rigid and dynamic errors")
     if ge_dynamic is None and ge_rigid is not None and pe_dynamic is not None:
         raise ValueError("ge_dynamic must be given when pe_dynamic and ge_rigid are: ge_sel would be undefined")
+    if pe_rigid.shape[1] > MAX_SOURCES:
+        raise ValueError(f"pe_rigid must have at most {MAX_SOURCES} sources (dimension 1), got {describe(pe_rigid)}")
     if isinstance(eta, bool) or not isinstance(eta, (int, float)) or not math.isfinite(eta) or eta <= 0:
         raise ValueError(f"eta must be a positive finite number, got {eta!r}")
     if not uses_native_kernel(pe_rigid):
         return reference.auto_select(pe_rigid, pe_identity, pe_dynamic, ge_rigid, ge_dynamic, float(eta))
     identity = pe_identity.detach() if pe_identity is not None else None
-    pe, ge, auto_mask, dynamic_mask, pe_index, ge_index = torch.ops.asanet.auto_select(
+    pe, ge, auto_mask, dynamic_mask, pe_index, ge_index, _, _ = torch.ops.asanet.auto_select(
         pe_rigid, identity, pe_dynamic, ge_rigid, ge_dynamic, float(eta)
     )
     if ge_rigid is None:
@@ -80,9 +86,9 @@ def _auto_select_fake(pe_rigid, pe_identity, pe_dynamic, ge_rigid, ge_dynamic, e
     single = pe_rigid.new_empty((batch, 1, height, width))
     index = pe_rigid.new_empty((batch, 1, height, width), dtype=torch.int64)
     if ge_rigid is None:
-        ge, ge_index = pe_rigid.new_empty((0,)), pe_rigid.new_empty((0,), dtype=torch.int64)
+        ge, ge_index, ge_route = pe_rigid.new_empty((0,)), pe_rigid.new_empty((0,), dtype=torch.int64), pe_rigid.new_empty((0,))
     else:
-        ge, ge_index = torch.empty_like(single), torch.empty_like(index)
+        ge, ge_index, ge_route = torch.empty_like(single), torch.empty_like(index), torch.empty_like(single)
     return (
         single,
         ge,
@@ -90,39 +96,39 @@ def _auto_select_fake(pe_rigid, pe_identity, pe_dynamic, ge_rigid, ge_dynamic, e
         torch.empty_like(pe_rigid, memory_format=torch.contiguous_format),
         index,
         ge_index,
+        torch.empty_like(single),
+        ge_route,
     )
 
 
 @torch.library.register_fake("asanet::auto_select_backward")
-def _auto_select_backward_fake(grad_pe, grad_ge, auto_mask, dynamic_mask, pe_index, ge_index, has_dynamic, output_mask):
-    def gradient(needed: bool) -> torch.Tensor:
-        return dynamic_mask.new_empty(dynamic_mask.shape) if needed else dynamic_mask.new_empty((0,))
-
-    return tuple(gradient(needed) for needed in output_mask)
+def _auto_select_backward_fake(grad_pe, grad_ge, pe_route, ge_route, sources, output_mask):
+    batch, _, height, width = pe_route.shape
+    shape = (batch, sources, height, width)
+    return tuple(pe_route.new_empty(shape) if needed else pe_route.new_empty((0,)) for needed in output_mask)
 
 
 def _setup_context(ctx, inputs, output):
-    pe_rigid, _, pe_dynamic, ge_rigid, ge_dynamic, _ = inputs
-    _, _, auto_mask, dynamic_mask, pe_index, ge_index = output
-    ctx.save_for_backward(auto_mask, dynamic_mask, pe_index, ge_index)
-    ctx.mark_non_differentiable(auto_mask, dynamic_mask, pe_index, ge_index)
+    pe_rigid, _, _, ge_rigid, _, _ = inputs
+    _, _, auto_mask, dynamic_mask, pe_index, ge_index, pe_route, ge_route = output
+    # What the backward needs per pixel (source, auto-mask, rigid or dynamic) is in the routes.
+    ctx.save_for_backward(pe_route, ge_route)
+    ctx.mark_non_differentiable(auto_mask, dynamic_mask, pe_index, ge_index, pe_route, ge_route)
     ctx.has_ge = ge_rigid is not None
-    ctx.has_dynamic = pe_dynamic is not None  # without it the dynamic mask is all zeros
-    # The masks and indices carry no gradient: skip their zero-filled gradients.
+    ctx.sources = pe_rigid.shape[1]
+    # The masks, indices and routes carry no gradient: skip their zero-filled gradients.
     ctx.set_materialize_grads(False)
 
 
-def _backward(ctx, grad_pe, grad_ge, _auto, _dynamic, _pe_index, _ge_index):
-    auto_mask, dynamic_mask, pe_index, ge_index = ctx.saved_tensors
+def _backward(ctx, grad_pe, grad_ge, *_non_differentiable):
+    pe_route, ge_route = ctx.saved_tensors
     needs = ctx.needs_input_grad
     output_mask = [needs[0], needs[2], needs[3], needs[4]]
     if grad_pe is None:  # a zero per image (the kernel reads an expanded gradient without copying it)
-        grad_pe = auto_mask.new_zeros(()).expand_as(auto_mask)
+        grad_pe = pe_route.new_zeros(()).expand_as(pe_route)
     if not ctx.has_ge or grad_ge is None:
-        grad_ge = auto_mask.new_empty((0,))
-    grads = torch.ops.asanet.auto_select_backward(
-        grad_pe, grad_ge, auto_mask, dynamic_mask, pe_index, ge_index, ctx.has_dynamic, output_mask
-    )
+        grad_ge = pe_route.new_empty((0,))
+    grads = torch.ops.asanet.auto_select_backward(grad_pe, grad_ge, pe_route, ge_route, ctx.sources, output_mask)
     grad_pe_rigid, grad_pe_dynamic, grad_ge_rigid, grad_ge_dynamic = (
         grad if needed else None for grad, needed in zip(grads, output_mask)
     )

@@ -20,6 +20,7 @@
 
 #include <algorithm>
 #include <array>
+#include <cmath>
 #include <cstdint>
 #include <cstring>
 #include <type_traits>
@@ -55,6 +56,7 @@ inline scalar_t pick(bool take_first, scalar_t first, scalar_t second) {
 // The operations of the loop bodies on one pixel (Value = scalar_t, Mask = bool) ...
 template <typename scalar_t>
 struct ScalarLanes {
+  using Scalar = scalar_t;
   using Value = scalar_t;
   using Mask = bool;
   static constexpr int64_t kSize = 1;
@@ -66,13 +68,16 @@ struct ScalarLanes {
   static Mask is_number(Value a) { return a == a; }
   static Value select(Mask take_first, Value first, Value second) { return pick(take_first, first, second); }
   static Value indicator(Mask mask) { return static_cast<scalar_t>(mask); }  // 1 or 0
+  static Mask equal(Value a, Value b) { return a == b; }
+  static Value absolute(Value a) { return std::abs(a); }
+  static Value floor(Value a) { return std::floor(a); }
   static void store_index(Value index, int64_t* at) { *at = static_cast<int64_t>(index); }
-  static Mask index_equals(const int64_t* at, int64_t source) { return *at == source; }
 };
 
 // ... and on a vector of pixels (Mask = all bits set where true).
 template <typename scalar_t>
 struct VectorLanes {
+  using Scalar = scalar_t;
   using Value = at::vec::Vectorized<scalar_t>;
   using Mask = Value;
   static constexpr int64_t kSize = Value::size();
@@ -82,11 +87,14 @@ struct VectorLanes {
   static Mask less(const Value& a, const Value& b) { return a < b; }
   static Mask is_nan(const Value& a) { return a != a; }
   static Mask is_number(const Value& a) { return a == a; }
+  static Mask equal(const Value& a, const Value& b) { return a == b; }
+  static Value absolute(const Value& a) { return a.abs(); }
+  static Value floor(const Value& a) { return a.floor(); }
   static Value select(const Mask& take_first, const Value& first, const Value& second) {
     return Value::blendv(second, first, take_first);
   }
   static Value indicator(const Mask& mask) { return mask & Value(scalar_t(1)); }
-  // Source index lanes (exact small integers) <-> the int64 index maps, converted as vectors.
+  // Source index lanes (exact small integers) -> the int64 index maps, converted as vectors.
   static void store_index(const Value& index, int64_t* at) {
     if constexpr (sizeof(scalar_t) == sizeof(int64_t)) {
       at::vec::convert_to_int_of_same_size(index).store(at);
@@ -95,17 +103,6 @@ struct VectorLanes {
           at::vec::VectorizedN<int32_t, 1>(at::vec::convert_to_int_of_same_size(index)));
       wide[0].store(at);
       wide[1].store(at + kSize / 2);
-    }
-  }
-  static Mask index_equals(const int64_t* at, int64_t source) {
-    if constexpr (sizeof(scalar_t) == sizeof(int64_t)) {
-      using Integers = at::vec::Vectorized<int64_t>;
-      return at::vec::cast<scalar_t>(Integers::loadu(at) == Integers(source));
-    } else {
-      using Integers = at::vec::Vectorized<int32_t>;
-      const auto narrow = at::vec::VecConvert<int32_t, 1, int64_t, 2>::apply(
-          at::vec::VectorizedN<int64_t, 2>::loadu(at));
-      return at::vec::cast<scalar_t>(narrow[0] == Integers(static_cast<int32_t>(source)));
     }
   }
 };
@@ -143,10 +140,39 @@ struct ErrorPointers {
   const void* ge_dynamic;
 };
 
+template <typename scalar_t>
+struct SelectionOutputs {
+  scalar_t* pe;
+  scalar_t* ge;  // nullptr without ge inputs, like ge_index and ge_route
+  scalar_t* auto_mask;
+  scalar_t* dynamic_mask;
+  int64_t* pe_index;
+  int64_t* ge_index;
+  scalar_t* pe_route;
+  scalar_t* ge_route;
+};
+
+// The routes saved for the backward, one value per pixel: +-(2 (s + 1) + keep) with s the
+// selected source, keep the auto-mask (0 or 1), negative where the selected entry is the
+// dynamic one. Exact small integers in scalar_t; the backward reads one route instead of the
+// auto-mask, an int64 index map and the (B, S, H, W) dynamic mask.
+template <typename L>
+inline typename L::Value encode_route(const typename L::Value& source, const typename L::Value& keep,
+                                      const typename L::Value& dynamic) {
+  using Value = typename L::Value;
+  using S = typename L::Scalar;
+  const Value zero = L::broadcast(S(0));
+  const Value magnitude = L::broadcast(S(2)) * (source + L::broadcast(S(1))) + keep;
+  return L::select(L::less(zero, dynamic), zero - magnitude, magnitude);
+}
+
 template <typename scalar_t, bool kIdentity, bool kDynamic, bool kGe, bool kGeDynamic>
 void auto_select_forward_kernel(const ErrorPointers& in, int64_t batch, int64_t sources, int64_t plane,
-                                scalar_t margin, scalar_t* pe_out, scalar_t* ge_out, scalar_t* auto_out,
-                                scalar_t* dynamic_out, int64_t* pe_index_out, int64_t* ge_index_out) {
+                                scalar_t margin, const SelectionOutputs<scalar_t>& outputs) {
+  scalar_t* pe_out = outputs.pe;
+  scalar_t* ge_out = outputs.ge;
+  scalar_t* auto_out = outputs.auto_mask;
+  scalar_t* dynamic_out = outputs.dynamic_mask;
   const auto* pe_r = static_cast<const scalar_t*>(in.pe_rigid);
   const auto* pe_id = static_cast<const scalar_t*>(in.pe_identity);
   const auto* pe_d = static_cast<const scalar_t*>(in.pe_dynamic);
@@ -158,6 +184,7 @@ void auto_select_forward_kernel(const ErrorPointers& in, int64_t batch, int64_t 
     using Value = typename L::Value;
     const Value zero = L::broadcast(scalar_t(0)), eta = L::broadcast(margin);
     Value pe_min = zero, ge_min = zero, identity_min = zero, pe_arg = zero, ge_arg = zero;
+    Value pe_dynamic = zero, ge_dynamic = zero;  // whether the selected entries are dynamic (0 or 1)
     for (int64_t s = 0; s < sources; ++s) {
       const int64_t at = (b * sources + s) * plane + pixel;
       const Value source = L::broadcast(static_cast<scalar_t>(s));
@@ -166,24 +193,29 @@ void auto_select_forward_kernel(const ErrorPointers& in, int64_t batch, int64_t 
       const Value pe_rigid = L::load(pe_r + at);
       if (kDynamic) dynamic = L::less(eta * L::load(pe_d + at), pe_rigid);
       if (kGeDynamic) dynamic = dynamic & L::less(eta * L::load(ge_d + at), L::load(ge_r + at));
-      L::store(kDynamic ? L::indicator(dynamic) : zero, dynamic_out + at);
+      const Value is_dynamic = kDynamic ? L::indicator(dynamic) : zero;
+      L::store(is_dynamic, dynamic_out + at);
       const Value pe_selected = kDynamic ? L::select(dynamic, L::load(pe_d + at), pe_rigid) : pe_rigid;
       if (s == 0) {
         pe_min = pe_selected;
+        pe_dynamic = is_dynamic;
       } else {
         const auto take = replaces_minimum<L>(pe_selected, pe_min);
         pe_min = L::select(take, pe_selected, pe_min);
         pe_arg = L::select(take, source, pe_arg);
+        pe_dynamic = L::select(take, is_dynamic, pe_dynamic);
       }
       if (kGe) {
         const Value ge_rigid = L::load(ge_r + at);
         const Value ge_selected = kGeDynamic ? L::select(dynamic, L::load(ge_d + at), ge_rigid) : ge_rigid;
         if (s == 0) {
           ge_min = ge_selected;
+          ge_dynamic = is_dynamic;
         } else {
           const auto take = replaces_minimum<L>(ge_selected, ge_min);
           ge_min = L::select(take, ge_selected, ge_min);
           ge_arg = L::select(take, source, ge_arg);
+          ge_dynamic = L::select(take, is_dynamic, ge_dynamic);
         }
       }
       if (kIdentity) {
@@ -197,10 +229,12 @@ void auto_select_forward_kernel(const ErrorPointers& in, int64_t batch, int64_t 
     const int64_t out = b * plane + pixel;
     L::store(keep, auto_out + out);
     L::store(keep * pe_min, pe_out + out);
-    L::store_index(pe_arg, pe_index_out + out);
+    L::store_index(pe_arg, outputs.pe_index + out);
+    L::store(encode_route<L>(pe_arg, keep, pe_dynamic), outputs.pe_route + out);
     if (kGe) {
       L::store(keep * ge_min, ge_out + out);
-      L::store_index(ge_arg, ge_index_out + out);
+      L::store_index(ge_arg, outputs.ge_index + out);
+      L::store(encode_route<L>(ge_arg, keep, ge_dynamic), outputs.ge_route + out);
     }
   });
 }
@@ -208,7 +242,8 @@ void auto_select_forward_kernel(const ErrorPointers& in, int64_t batch, int64_t 
 void auto_select_forward(const at::Tensor& pe_rigid, const at::Tensor& pe_identity, const at::Tensor& pe_dynamic,
                          const at::Tensor& ge_rigid, const at::Tensor& ge_dynamic, double eta, const at::Tensor& pe,
                          const at::Tensor& ge, const at::Tensor& auto_mask, const at::Tensor& dynamic_mask,
-                         const at::Tensor& pe_index, const at::Tensor& ge_index) {
+                         const at::Tensor& pe_index, const at::Tensor& ge_index, const at::Tensor& pe_route,
+                         const at::Tensor& ge_route) {
   const int64_t batch = pe_rigid.size(0), sources = pe_rigid.size(1);
   const int64_t plane = pe_rigid.size(2) * pe_rigid.size(3);
   const bool has_identity = pe_identity.defined(), has_dynamic = pe_dynamic.defined();
@@ -217,14 +252,20 @@ void auto_select_forward(const at::Tensor& pe_rigid, const at::Tensor& pe_identi
     const ErrorPointers in{pe_rigid.data_ptr(), has_identity ? pe_identity.data_ptr() : nullptr,
                            has_dynamic ? pe_dynamic.data_ptr() : nullptr, has_ge ? ge_rigid.data_ptr() : nullptr,
                            has_ge_dynamic ? ge_dynamic.data_ptr() : nullptr};
-    scalar_t* ge_out = has_ge ? ge.mutable_data_ptr<scalar_t>() : nullptr;
-    int64_t* ge_index_out = has_ge ? ge_index.mutable_data_ptr<int64_t>() : nullptr;
+    const SelectionOutputs<scalar_t> outputs{
+        pe.mutable_data_ptr<scalar_t>(),
+        has_ge ? ge.mutable_data_ptr<scalar_t>() : nullptr,
+        auto_mask.mutable_data_ptr<scalar_t>(),
+        dynamic_mask.mutable_data_ptr<scalar_t>(),
+        pe_index.mutable_data_ptr<int64_t>(),
+        has_ge ? ge_index.mutable_data_ptr<int64_t>() : nullptr,
+        pe_route.mutable_data_ptr<scalar_t>(),
+        has_ge ? ge_route.mutable_data_ptr<scalar_t>() : nullptr,
+    };
     const auto run = [&](auto identity, auto dynamic, auto with_ge, auto ge_dynamic_flag) {
       auto_select_forward_kernel<scalar_t, decltype(identity)::value, decltype(dynamic)::value,
                                  decltype(with_ge)::value, decltype(ge_dynamic_flag)::value>(
-          in, batch, sources, plane, static_cast<scalar_t>(eta), pe.mutable_data_ptr<scalar_t>(), ge_out,
-          auto_mask.mutable_data_ptr<scalar_t>(), dynamic_mask.mutable_data_ptr<scalar_t>(), pe_index.mutable_data_ptr<int64_t>(),
-          ge_index_out);
+          in, batch, sources, plane, static_cast<scalar_t>(eta), outputs);
     };
     using Yes = std::true_type;
     using No = std::false_type;
@@ -244,48 +285,53 @@ void auto_select_forward(const at::Tensor& pe_rigid, const at::Tensor& pe_identi
   });
 }
 
-void auto_select_backward(const at::Tensor& grad_pe, const at::Tensor& grad_ge, const at::Tensor& auto_mask,
-                          const at::Tensor& dynamic_mask, const at::Tensor& pe_index, const at::Tensor& ge_index,
-                          bool has_dynamic, const std::array<at::Tensor, 4>& grads) {
-  const int64_t batch = dynamic_mask.size(0), sources = dynamic_mask.size(1);
-  const int64_t plane = dynamic_mask.size(2) * dynamic_mask.size(3);
+void auto_select_backward(const at::Tensor& grad_pe, const at::Tensor& grad_ge, const at::Tensor& pe_route,
+                          const at::Tensor& ge_route, int64_t sources, const std::array<at::Tensor, 4>& grads) {
+  const int64_t batch = pe_route.size(0), plane = pe_route.size(2) * pe_route.size(3);
   const bool has_ge = grad_ge.defined();
   // A (B) gradient holds one value per batch element (numel B; for H = W = 1 both layouts agree).
   const bool pe_per_batch = grad_pe.numel() == batch, ge_per_batch = has_ge && grad_ge.numel() == batch;
-  std::array<bool, 4> computed;
-  for (int i = 0; i < 4; ++i) computed[i] = grads[i].defined();
-  AT_DISPATCH_FLOATING_TYPES(dynamic_mask.scalar_type(), "asanet::auto_select_backward", [&] {
+  AT_DISPATCH_FLOATING_TYPES(pe_route.scalar_type(), "asanet::auto_select_backward", [&] {
     const scalar_t* g_pe = grad_pe.const_data_ptr<scalar_t>();
-    const scalar_t* g_ge = has_ge ? grad_ge.data_ptr<scalar_t>() : nullptr;
-    const scalar_t* keep = auto_mask.data_ptr<scalar_t>();
-    const scalar_t* dynamic = dynamic_mask.data_ptr<scalar_t>();
-    const int64_t* pe_arg = pe_index.data_ptr<int64_t>();
-    const int64_t* ge_arg = has_ge ? ge_index.data_ptr<int64_t>() : nullptr;
+    const scalar_t* g_ge = has_ge ? grad_ge.const_data_ptr<scalar_t>() : nullptr;
+    const scalar_t* pe_routes = pe_route.const_data_ptr<scalar_t>();
+    const scalar_t* ge_routes = has_ge ? ge_route.const_data_ptr<scalar_t>() : nullptr;
     std::array<scalar_t*, 4> out{};
-    for (int i = 0; i < 4; ++i) out[i] = computed[i] ? grads[i].mutable_data_ptr<scalar_t>() : nullptr;
+    for (int i = 0; i < 4; ++i) out[i] = grads[i].defined() ? grads[i].mutable_data_ptr<scalar_t>() : nullptr;
 
-    // One pass routes both (B,1,H,W) gradients into the rigid / dynamic entries of their argmin
-    // source (the masks are read once). The output pointers are the same for every pixel, so
-    // their tests are perfectly predicted.
+    // One pass routes both (B,1,H,W) gradients, scaled by the auto-mask, into the rigid or
+    // dynamic entry of their selected source; every other entry gets exactly 0 (selects, as
+    // torch.where and the min backward do: a NaN gradient stays where it belongs). The output
+    // pointers are the same for every pixel, so their tests are perfectly predicted.
     for_each_pixel<scalar_t>(batch, plane, [&](auto lanes, int64_t b, int64_t pixel) {
       using L = decltype(lanes);
       using Value = typename L::Value;
-      const Value zero = L::broadcast(scalar_t(0));
+      const Value zero = L::broadcast(scalar_t(0)), half = L::broadcast(scalar_t(0.5));
       const int64_t single = b * plane + pixel;
-      const Value kept = L::load(keep + single);
-      const Value pe_kept = (pe_per_batch ? L::broadcast(g_pe[b]) : L::load(g_pe + single)) * kept;
-      const Value ge_kept = !has_ge ? zero : (ge_per_batch ? L::broadcast(g_ge[b]) : L::load(g_ge + single)) * kept;
+      // Decodes +-(2 (s + 1) + keep): s + 1, keep and whether the entry is dynamic.
+      const auto decode = [&](const scalar_t* routes, const scalar_t* grad, bool per_batch, Value& source_plus_one,
+                              Value& kept, typename L::Mask& dynamic) {
+        const Value route = L::load(routes + single);
+        const Value halved = L::absolute(route) * half;
+        source_plus_one = L::floor(halved);
+        const Value keep = (halved - source_plus_one) * L::broadcast(scalar_t(2));
+        kept = (per_batch ? L::broadcast(grad[b]) : L::load(grad + single)) * keep;
+        dynamic = L::less(route, zero);
+      };
+      Value pe_source, pe_kept, ge_source = zero, ge_kept = zero;
+      typename L::Mask pe_dynamic{}, ge_dynamic{};
+      decode(pe_routes, g_pe, pe_per_batch, pe_source, pe_kept, pe_dynamic);
+      if (has_ge) decode(ge_routes, g_ge, ge_per_batch, ge_source, ge_kept, ge_dynamic);
       for (int64_t s = 0; s < sources; ++s) {
         const int64_t at = (b * sources + s) * plane + pixel;
-        // The mask is 0 or 1 (all 0 without a dynamic candidate).
-        const auto is_dynamic = has_dynamic ? L::less(zero, L::load(dynamic + at)) : L::less(zero, zero);
-        const Value pe_selected = L::select(L::index_equals(pe_arg + single, s), pe_kept, zero);
-        if (out[0]) L::store(L::select(is_dynamic, zero, pe_selected), out[0] + at);
-        if (out[1]) L::store(L::select(is_dynamic, pe_selected, zero), out[1] + at);
+        const Value source = L::broadcast(static_cast<scalar_t>(s + 1));
+        const Value pe_selected = L::select(L::equal(pe_source, source), pe_kept, zero);
+        if (out[0]) L::store(L::select(pe_dynamic, zero, pe_selected), out[0] + at);
+        if (out[1]) L::store(L::select(pe_dynamic, pe_selected, zero), out[1] + at);
         if (has_ge) {
-          const Value ge_selected = L::select(L::index_equals(ge_arg + single, s), ge_kept, zero);
-          if (out[2]) L::store(L::select(is_dynamic, zero, ge_selected), out[2] + at);
-          if (out[3]) L::store(L::select(is_dynamic, ge_selected, zero), out[3] + at);
+          const Value ge_selected = L::select(L::equal(ge_source, source), ge_kept, zero);
+          if (out[2]) L::store(L::select(ge_dynamic, zero, ge_selected), out[2] + at);
+          if (out[3]) L::store(L::select(ge_dynamic, ge_selected, zero), out[3] + at);
         }
       }
     });

@@ -5,10 +5,10 @@
 // All tensors are contiguous CPU tensors; error inputs (B, S, H, W) of one floating dtype, with
 // undefined tensors for the inputs not given (ge_dynamic implies ge_rigid and pe_dynamic).
 // forward  -> pe, auto_mask (B, 1, H, W), dynamic_mask (B, S, H, W), pe_index (B, 1, H, W) int64,
-//             and ge, ge_index (B, 1, H, W) when ge_rigid is given.
+//             pe_route (B, 1, H, W) and, when ge_rigid is given, ge, ge_index, ge_route likewise
+//             (routes: what the backward needs, see auto_select_kernels.cpp).
 // backward <- grad_pe (B, 1, H, W) or (B) (one value per batch element, e.g. the gradient of a
-//             mean), grad_ge likewise (undefined without ge), the saved masks and indices,
-//             has_dynamic (false: dynamic_mask is all zeros and is not read);
+//             mean), grad_ge likewise (undefined without ge), the routes, the number of sources;
 //          -> grads {pe_rigid, pe_dynamic, ge_rigid, ge_dynamic} (B, S, H, W), each only if defined.
 #pragma once
 
@@ -22,10 +22,10 @@ struct AutoSelectKernels {
   void (*forward)(const at::Tensor& pe_rigid, const at::Tensor& pe_identity, const at::Tensor& pe_dynamic,
                   const at::Tensor& ge_rigid, const at::Tensor& ge_dynamic, double eta, const at::Tensor& pe,
                   const at::Tensor& ge, const at::Tensor& auto_mask, const at::Tensor& dynamic_mask,
-                  const at::Tensor& pe_index, const at::Tensor& ge_index);
-  void (*backward)(const at::Tensor& grad_pe, const at::Tensor& grad_ge, const at::Tensor& auto_mask,
-                   const at::Tensor& dynamic_mask, const at::Tensor& pe_index, const at::Tensor& ge_index,
-                   bool has_dynamic, const std::array<at::Tensor, 4>& grads);
+                  const at::Tensor& pe_index, const at::Tensor& ge_index, const at::Tensor& pe_route,
+                  const at::Tensor& ge_route);
+  void (*backward)(const at::Tensor& grad_pe, const at::Tensor& grad_ge, const at::Tensor& pe_route,
+                   const at::Tensor& ge_route, int64_t sources, const std::array<at::Tensor, 4>& grads);
 };
 
 namespace DEFAULT {
