@@ -120,64 +120,6 @@ void project_row(bool per_pixel_pose, const Camera<scalar_t>& camera, const RowR
   }
 }
 
-// Samples one row of target pixels from all channels of one source image, a vector of pixels
-// at a time (common/bilinear.h: taps outside the image read 0, non-finite samples give NaN).
-template <typename scalar_t>
-void sample_row(const scalar_t* image, const Shape& s, const RowTaps<scalar_t>& taps, scalar_t* out) {
-  using Vec = at::vec::Vectorized<scalar_t>;
-  const int64_t plane = s.plane();
-  const Vec nan(std::numeric_limits<scalar_t>::quiet_NaN());
-  for (int64_t u = 0; u < s.width; u += Vec::size()) {
-    const int64_t count = std::min<int64_t>(Vec::size(), s.width - u);
-    const VectorTaps<scalar_t> t(taps, u, s.width, s.height);
-    for (int64_t c = 0; c < s.channels; ++c) {
-      const scalar_t* channel = image + c * plane;
-      const Vec value = t.weight[0] * t.sample(channel, 0) + t.weight[1] * t.sample(channel, 1) +
-                        t.weight[2] * t.sample(channel, 2) + t.weight[3] * t.sample(channel, 3);
-      Vec::blendv(nan, value, t.finite).store(out + c * plane + u, static_cast<int>(count));
-    }
-  }
-}
-
-template <typename scalar_t>
-void forward_kernel(const at::Tensor& src, const at::Tensor& depth, const at::Tensor& camera,
-                    const at::Tensor& src_T_tgt, bool border, const at::Tensor& warped, const at::Tensor& coords,
-                    const at::Tensor& z_out, const at::Tensor& valid) {
-  const Shape s = shape_of(src, src_T_tgt);
-  const auto cameras = load_cameras<scalar_t>(camera);
-  const scalar_t* src_ptr = src.const_data_ptr<scalar_t>();
-  const scalar_t* depth_ptr = depth.const_data_ptr<scalar_t>();
-  const scalar_t* pose_ptr = src_T_tgt.const_data_ptr<scalar_t>();
-  scalar_t* warped_ptr = warped.mutable_data_ptr<scalar_t>();
-  scalar_t* coords_ptr = coords.mutable_data_ptr<scalar_t>();
-  scalar_t* z_ptr = z_out.mutable_data_ptr<scalar_t>();
-  scalar_t* valid_ptr = valid.mutable_data_ptr<scalar_t>();
-  const int64_t plane = s.plane();
-  const scalar_t max_u = static_cast<scalar_t>(s.width - 1), max_v = static_cast<scalar_t>(s.height - 1);
-  const scalar_t min_depth = static_cast<scalar_t>(kMinDepth);
-
-  at::parallel_for(0, s.batch * s.height, 1, [&](int64_t row_begin, int64_t row_end) {
-    std::vector<scalar_t> z_unclamped(s.width);
-    RowTaps<scalar_t> row_taps(s.width);
-    for (int64_t row = row_begin; row < row_end; ++row) {
-      const int64_t b = row / s.height, v = row % s.height, first = v * s.width;
-      const scalar_t* pose = s.per_pixel_pose ? pose_ptr + (b * plane + first) * 12 : pose_ptr + b * 12;
-      scalar_t* u_src = coords_ptr + (b * 2) * plane + first;
-      scalar_t* v_src = coords_ptr + (b * 2 + 1) * plane + first;
-      scalar_t* z_row = z_ptr + b * plane + first;
-      scalar_t* valid_row = valid_ptr + b * plane + first;
-      project_row(s.per_pixel_pose, cameras[b], RowRays<scalar_t>(cameras[b], v), pose, depth_ptr + b * plane + first,
-                  s.width, u_src, v_src, z_row, z_unclamped.data());
-      for (int64_t u = 0; u < s.width; ++u) {
-        valid_row[u] = static_cast<scalar_t>((z_unclamped[u] > min_depth) & (u_src[u] >= 0) & (u_src[u] <= max_u) &
-                                             (v_src[u] >= 0) & (v_src[u] <= max_v));
-      }
-      compute_row_taps(u_src, v_src, s.width, s.width, s.height, border, row_taps);
-      sample_row(src_ptr + b * s.channels * plane, s, row_taps, warped_ptr + b * s.channels * plane + first);
-    }
-  });
-}
-
 // One source image (or its gradient) in groups of four channels, pixel-major ((H + 5) x (W + 5)
 // x 4 per group), zero-padded by 2 pixels before and 3 after each row and column. The two
 // horizontal taps of a row are then 8 adjacent values, and a tap outside the image reads or
@@ -332,6 +274,99 @@ inline void load_cell_taps(const PixelMajorCells<float>& image, int64_t group, c
   }
 }
 #endif
+
+// Samples one row of target pixels from all channels of one source image, a vector of pixels
+// at a time (common/bilinear.h: taps outside the image read 0, non-finite samples give NaN),
+// reading the taps from the pixel-major copy of the image when there is one (float with AVX2),
+// else gathering them: both read the same values, so the results are bitwise the same.
+template <typename scalar_t>
+void sample_row(const scalar_t* image, const PixelMajorCells<scalar_t>* image_cells, const Shape& s,
+                const RowTaps<scalar_t>& taps, scalar_t* out) {
+  using Vec = at::vec::Vectorized<scalar_t>;
+  constexpr int64_t kGroup = PixelMajorCells<scalar_t>::kGroup;
+  const int64_t plane = s.plane();
+  const Vec nan(std::numeric_limits<scalar_t>::quiet_NaN());
+  for (int64_t u = 0; u < s.width; u += Vec::size()) {
+    const int count = static_cast<int>(std::min<int64_t>(Vec::size(), s.width - u));
+    const VectorTaps<scalar_t> t(taps, u, s.width, s.height);
+    for (int64_t group = 0; group * kGroup < s.channels; ++group) {
+      Vec cell_values[4][4];
+#if defined(CPU_CAPABILITY_AVX2)
+      if constexpr (uses_cell_taps<scalar_t>()) {
+        if (image_cells) load_cell_taps(*image_cells, group, taps, u, cell_values);
+      }
+#endif
+      const bool cells = uses_cell_taps<scalar_t>() && image_cells != nullptr;
+      for (int64_t j = 0; j < std::min(kGroup, s.channels - group * kGroup); ++j) {
+        const int64_t c = group * kGroup + j;
+        const scalar_t* channel = image + c * plane;
+        const Vec v00 = cells ? cell_values[0][j] : t.sample(channel, 0);
+        const Vec v01 = cells ? cell_values[1][j] : t.sample(channel, 1);
+        const Vec v10 = cells ? cell_values[2][j] : t.sample(channel, 2);
+        const Vec v11 = cells ? cell_values[3][j] : t.sample(channel, 3);
+        const Vec value = t.weight[0] * v00 + t.weight[1] * v01 + t.weight[2] * v10 + t.weight[3] * v11;
+        Vec::blendv(nan, value, t.finite).store(out + c * plane + u, count);
+      }
+    }
+  }
+}
+
+template <typename scalar_t>
+void forward_kernel(const at::Tensor& src, const at::Tensor& depth, const at::Tensor& camera,
+                    const at::Tensor& src_T_tgt, bool border, const at::Tensor& warped, const at::Tensor& coords,
+                    const at::Tensor& z_out, const at::Tensor& valid) {
+  const Shape s = shape_of(src, src_T_tgt);
+  const auto cameras = load_cameras<scalar_t>(camera);
+  const scalar_t* src_ptr = src.const_data_ptr<scalar_t>();
+  const scalar_t* depth_ptr = depth.const_data_ptr<scalar_t>();
+  const scalar_t* pose_ptr = src_T_tgt.const_data_ptr<scalar_t>();
+  scalar_t* warped_ptr = warped.mutable_data_ptr<scalar_t>();
+  scalar_t* coords_ptr = coords.mutable_data_ptr<scalar_t>();
+  scalar_t* z_ptr = z_out.mutable_data_ptr<scalar_t>();
+  scalar_t* valid_ptr = valid.mutable_data_ptr<scalar_t>();
+  const int64_t plane = s.plane();
+  const scalar_t max_u = static_cast<scalar_t>(s.width - 1), max_v = static_cast<scalar_t>(s.height - 1);
+  const scalar_t min_depth = static_cast<scalar_t>(kMinDepth);
+
+  // Projects, then samples, row v of batch element b.
+  const auto warp_row = [&](int64_t b, int64_t v, const PixelMajorCells<scalar_t>* image_cells,
+                            RowTaps<scalar_t>& row_taps, std::vector<scalar_t>& z_unclamped) {
+      const int64_t first = v * s.width;
+      const scalar_t* pose = s.per_pixel_pose ? pose_ptr + (b * plane + first) * 12 : pose_ptr + b * 12;
+      scalar_t* u_src = coords_ptr + (b * 2) * plane + first;
+      scalar_t* v_src = coords_ptr + (b * 2 + 1) * plane + first;
+      scalar_t* z_row = z_ptr + b * plane + first;
+      scalar_t* valid_row = valid_ptr + b * plane + first;
+      project_row(s.per_pixel_pose, cameras[b], RowRays<scalar_t>(cameras[b], v), pose, depth_ptr + b * plane + first,
+                  s.width, u_src, v_src, z_row, z_unclamped.data());
+      for (int64_t u = 0; u < s.width; ++u) {
+        valid_row[u] = static_cast<scalar_t>((z_unclamped[u] > min_depth) & (u_src[u] >= 0) & (u_src[u] <= max_u) &
+                                             (v_src[u] >= 0) & (v_src[u] <= max_v));
+      }
+      compute_row_taps(u_src, v_src, s.width, s.width, s.height, border, row_taps);
+      sample_row(src_ptr + b * s.channels * plane, image_cells, s, row_taps,
+                 warped_ptr + b * s.channels * plane + first);
+  };
+  // With a pixel-major copy of each image (float, AVX2), one task per batch element when there
+  // are enough of them to keep every thread busy; else one per row, gathering the taps.
+  if (uses_cell_taps<scalar_t>() && s.batch >= at::get_num_threads()) {
+    at::parallel_for(0, s.batch, 1, [&](int64_t batch_begin, int64_t batch_end) {
+      std::vector<scalar_t> z_unclamped(s.width);
+      RowTaps<scalar_t> row_taps(s.width);
+      PixelMajorCells<scalar_t> image_cells(s.channels, s.height, s.width);
+      for (int64_t b = batch_begin; b < batch_end; ++b) {
+        image_cells.load_planar(src_ptr + b * s.channels * plane);
+        for (int64_t v = 0; v < s.height; ++v) warp_row(b, v, &image_cells, row_taps, z_unclamped);
+      }
+    });
+    return;
+  }
+  at::parallel_for(0, s.batch * s.height, 1, [&](int64_t row_begin, int64_t row_end) {
+    std::vector<scalar_t> z_unclamped(s.width);
+    RowTaps<scalar_t> row_taps(s.width);
+    for (int64_t row = row_begin; row < row_end; ++row) warp_row(row / s.height, row % s.height, nullptr, row_taps, z_unclamped);
+  });
+}
 
 // Backward of sample_row for one row: scatters grad_warped into the image's gradient (when
 // asked for) and writes d(loss)/d(u', v') from the bilinear sample into grad_u / grad_v. The
