@@ -180,6 +180,21 @@ def test_bitwise_deterministic_across_runs_and_thread_counts(make_pose, make_int
     assert_all_bitwise_equal(results_for_thread_counts(run))
 
 
+@pytest.mark.parametrize("channels", [3, 4, 6])
+def test_per_image_and_per_row_forward_agree_bitwise(make_pose, make_intrinsics, channels):
+    """One batch element on 2 threads is split by rows (taps gathered); on 1 thread it is one
+    task with a pixel-major copy of the image (float with AVX2). Same values, bit for bit."""
+    inputs = warp_inputs(make_pose, make_intrinsics, torch.float32, "global", channels=channels, height=20, width=37)
+    src, depth, pose = (tensor[1:].clone() for tensor in (inputs[0], inputs[1], inputs[3]))  # partly behind the camera
+    K = inputs[2]
+    src[0, 0, 3, 4] = math.nan  # a NaN in the image reaches only the samples whose taps read it
+    for padding_mode in ("border", "zeros"):
+        results = results_for_thread_counts(lambda: ops.inverse_warp(src, depth, K, pose, padding_mode), counts=(1, 2))
+        assert_all_bitwise_equal(results)
+        expected = reference.inverse_warp(src, depth, K, pose[:, :3], padding_mode)
+        assert torch.equal(results[0][0].isnan(), expected.warped.isnan())
+
+
 def test_non_finite_depth_propagates_as_nan(make_pose, make_intrinsics):
     src, depth, K, pose = warp_inputs(make_pose, make_intrinsics, torch.float32)
     depth[0, 0, 2, 3] = math.nan
