@@ -7,7 +7,8 @@ along the batch (B*S = 8 warps, pair b*S + s), as a training step does. "photome
 step's view-synthesis objective at one scale: warp of [image, source depth] (C = 4) with a
 global pose, photometric error of the warped and of the unwarped (identity) sources, the
 geometric error |z - D'| / (z + D') (paper eq. 5), auto-select, then the backward pass.
-Timings run on a steady-state heap (measure.use_steady_state_heap), peak memory afterwards.
+Timings run on a steady-state heap (measure.use_steady_state_heap), peak memory afterwards
+(median over three calls of the resident-memory high-water mark).
 Each line prints the median time of the native op and of the reference, measured in alternation
 in the same run, their ratio, and the peak memory each made resident.
 """
@@ -25,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from measure import (  # noqa: E402
     enable_memory_measurement,
     interleaved_median_seconds,
-    peak_memory_bytes,
+    median_peak_memory_bytes,
     use_steady_state_heap,
     write_json_atomically,
 )
@@ -168,7 +169,7 @@ def main() -> int:
             results.append(row)
     enable_memory_measurement()  # after every timing: it changes allocation costs
     for row, label, run in runs:
-        row[label]["peak_bytes"] = peak_memory_bytes(run)
+        row[label]["peak_bytes"] = median_peak_memory_bytes(run)
 
     print(f"B={BATCH} S={SOURCES} {WIDTH}x{HEIGHT} float32, {args.threads} threads, median of {args.repeats}")
     header = (f"{'computation':<18} {'pass':<16} {'native ms':>10} {'reference ms':>13} {'speed-up':>9} "

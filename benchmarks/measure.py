@@ -77,6 +77,13 @@ def peak_memory_bytes(function: Callable[[], object]) -> Optional[int]:
     return max(0, peak - before) * 1024
 
 
+def median_peak_memory_bytes(function: Callable[[], object], repeats: int = 3) -> Optional[int]:
+    """Median of :func:`peak_memory_bytes` over ``repeats`` calls: one call's high-water mark
+    varies with where the allocator happens to place the blocks."""
+    peaks = [peak_memory_bytes(function) for _ in range(repeats)]
+    return None if None in peaks else int(statistics.median(peaks))
+
+
 def interleaved_median_seconds(functions: dict, repeats: int, warmup: int = 1) -> dict:
     """Times several functions in alternation (A, B, A, B, ...), so that a change in the machine's
     load hits all of them alike; returns name -> min/median/max in seconds."""
