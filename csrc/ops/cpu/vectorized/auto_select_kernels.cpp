@@ -166,6 +166,27 @@ inline typename L::Value encode_route(const typename L::Value& source, const typ
   return L::select(L::less(zero, dynamic), zero - magnitude, magnitude);
 }
 
+// The running minimum over sources of one selected error: its value, source and whether the
+// selected entry is the dynamic one (0 or 1).
+template <typename L>
+struct RunningMinimum {
+  using Value = typename L::Value;
+  Value value, source, dynamic;
+
+  void update(int64_t s, const Value& candidate, const Value& candidate_dynamic) {
+    if (s == 0) {
+      value = candidate;
+      source = L::broadcast(typename L::Scalar(0));
+      dynamic = candidate_dynamic;
+      return;
+    }
+    const auto take = replaces_minimum<L>(candidate, value);
+    value = L::select(take, candidate, value);
+    source = L::select(take, L::broadcast(static_cast<typename L::Scalar>(s)), source);
+    dynamic = L::select(take, candidate_dynamic, dynamic);
+  }
+};
+
 template <typename scalar_t, bool kIdentity, bool kDynamic, bool kGe, bool kGeDynamic>
 void auto_select_forward_kernel(const ErrorPointers& in, int64_t batch, int64_t sources, int64_t plane,
                                 scalar_t margin, const SelectionOutputs<scalar_t>& outputs) {
@@ -183,11 +204,10 @@ void auto_select_forward_kernel(const ErrorPointers& in, int64_t batch, int64_t 
     using L = decltype(lanes);
     using Value = typename L::Value;
     const Value zero = L::broadcast(scalar_t(0)), eta = L::broadcast(margin);
-    Value pe_min = zero, ge_min = zero, identity_min = zero, pe_arg = zero, ge_arg = zero;
-    Value pe_dynamic = zero, ge_dynamic = zero;  // whether the selected entries are dynamic (0 or 1)
+    RunningMinimum<L> pe_min{zero, zero, zero}, ge_min{zero, zero, zero};
+    Value identity_min = zero;
     for (int64_t s = 0; s < sources; ++s) {
       const int64_t at = (b * sources + s) * plane + pixel;
-      const Value source = L::broadcast(static_cast<scalar_t>(s));
       // eq. 10-11: dynamic where the rigid errors exceed eta times the dynamic ones.
       typename L::Mask dynamic{};
       const Value pe_rigid = L::load(pe_r + at);
@@ -195,28 +215,10 @@ void auto_select_forward_kernel(const ErrorPointers& in, int64_t batch, int64_t 
       if (kGeDynamic) dynamic = dynamic & L::less(eta * L::load(ge_d + at), L::load(ge_r + at));
       const Value is_dynamic = kDynamic ? L::indicator(dynamic) : zero;
       L::store(is_dynamic, dynamic_out + at);
-      const Value pe_selected = kDynamic ? L::select(dynamic, L::load(pe_d + at), pe_rigid) : pe_rigid;
-      if (s == 0) {
-        pe_min = pe_selected;
-        pe_dynamic = is_dynamic;
-      } else {
-        const auto take = replaces_minimum<L>(pe_selected, pe_min);
-        pe_min = L::select(take, pe_selected, pe_min);
-        pe_arg = L::select(take, source, pe_arg);
-        pe_dynamic = L::select(take, is_dynamic, pe_dynamic);
-      }
+      pe_min.update(s, kDynamic ? L::select(dynamic, L::load(pe_d + at), pe_rigid) : pe_rigid, is_dynamic);
       if (kGe) {
         const Value ge_rigid = L::load(ge_r + at);
-        const Value ge_selected = kGeDynamic ? L::select(dynamic, L::load(ge_d + at), ge_rigid) : ge_rigid;
-        if (s == 0) {
-          ge_min = ge_selected;
-          ge_dynamic = is_dynamic;
-        } else {
-          const auto take = replaces_minimum<L>(ge_selected, ge_min);
-          ge_min = L::select(take, ge_selected, ge_min);
-          ge_arg = L::select(take, source, ge_arg);
-          ge_dynamic = L::select(take, is_dynamic, ge_dynamic);
-        }
+        ge_min.update(s, kGeDynamic ? L::select(dynamic, L::load(ge_d + at), ge_rigid) : ge_rigid, is_dynamic);
       }
       if (kIdentity) {
         const Value identity = L::load(pe_id + at);
@@ -225,16 +227,16 @@ void auto_select_forward_kernel(const ErrorPointers& in, int64_t batch, int64_t 
     }
     // Monodepth2's auto-mask (strict): keep pixels the warp explains better than no motion.
     // keep * minimum (not a select): a NaN minimum stays NaN, as in the reference.
-    const Value keep = kIdentity ? L::indicator(L::less(pe_min, identity_min)) : L::broadcast(scalar_t(1));
+    const Value keep = kIdentity ? L::indicator(L::less(pe_min.value, identity_min)) : L::broadcast(scalar_t(1));
     const int64_t out = b * plane + pixel;
     L::store(keep, auto_out + out);
-    L::store(keep * pe_min, pe_out + out);
-    L::store_index(pe_arg, outputs.pe_index + out);
-    L::store(encode_route<L>(pe_arg, keep, pe_dynamic), outputs.pe_route + out);
+    L::store(keep * pe_min.value, pe_out + out);
+    L::store_index(pe_min.source, outputs.pe_index + out);
+    L::store(encode_route<L>(pe_min.source, keep, pe_min.dynamic), outputs.pe_route + out);
     if (kGe) {
-      L::store(keep * ge_min, ge_out + out);
-      L::store_index(ge_arg, outputs.ge_index + out);
-      L::store(encode_route<L>(ge_arg, keep, ge_dynamic), outputs.ge_route + out);
+      L::store(keep * ge_min.value, ge_out + out);
+      L::store_index(ge_min.source, outputs.ge_index + out);
+      L::store(encode_route<L>(ge_min.source, keep, ge_min.dynamic), outputs.ge_route + out);
     }
   });
 }
