@@ -189,7 +189,7 @@ def test_per_image_and_per_row_forward_agree_bitwise(make_pose, make_intrinsics,
     K = inputs[2]
     src[0, 0, 3, 4] = math.nan  # a NaN in the image reaches only the samples whose taps read it
     for padding_mode in ("border", "zeros"):
-        results = results_for_thread_counts(lambda: ops.inverse_warp(src, depth, K, pose, padding_mode), counts=(1, 2))
+        results = results_for_thread_counts(lambda mode=padding_mode: ops.inverse_warp(src, depth, K, pose, mode), counts=(1, 2))
         assert_all_bitwise_equal(results)
         expected = reference.inverse_warp(src, depth, K, pose[:, :3], padding_mode)
         assert torch.equal(results[0][0].isnan(), expected.warped.isnan())
