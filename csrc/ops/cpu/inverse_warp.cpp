@@ -5,10 +5,9 @@
 #include <ATen/ATen.h>
 #include <torch/library.h>
 
+#include <array>
 #include <cstdint>
 #include <limits>
-
-#include <array>
 #include <string>
 
 #include "common/cpu_dispatch.h"

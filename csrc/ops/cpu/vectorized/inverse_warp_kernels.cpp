@@ -5,10 +5,13 @@
 //
 // Each image row is processed in steps over structure-of-arrays row buffers: the projection of
 // the whole row (a branch-free loop the compiler vectorises), the taps of the row (at::vec), then
-// the sampling, which gathers the four taps of a vector of pixels at once, with masks for the
-// taps outside the image (common/bilinear.h). The backward adds the scatter into grad_src
-// (scalar: lanes may hit the same source pixel) and a vectorised chain rule to depth and pose. Built once per CPU capability (see inverse_warp_kernels.h);
-// everything lives in the namespace named by CPU_CAPABILITY.
+// the sampling of a vector of pixels at a time, with masks for the taps outside the image
+// (common/bilinear.h). The taps are gathered from the planar image or, for float with AVX2, read
+// from a pixel-major copy of it (PixelMajorCells: rows of 8 values, transposed in registers).
+// The backward scatters into a pixel-major copy of the image's gradient (one 4-wide update per
+// tap, lane by lane: lanes may hit the same source pixel), converted to planar at the end, and
+// applies a vectorised chain rule to depth and pose. Built once per CPU capability (see
+// inverse_warp_kernels.h); everything lives in the namespace named by CPU_CAPABILITY.
 //
 // Deterministic by construction: the forward writes every output element from one thread; the
 // backward runs one task per batch element (the scatter into grad_src may reach any row of its
