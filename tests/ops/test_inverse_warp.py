@@ -256,6 +256,16 @@ def test_bad_input_is_rejected(change, error, pattern):
         ops.inverse_warp(**arguments)
 
 
+def test_too_many_float32_pixels_are_rejected():
+    """46341 x 46341 > 2^31 - 1 pixels: int32 tap indices would overflow (expanded: no memory)."""
+    huge = torch.zeros(1, 1, 1, 1).expand(1, 1, 46341, 46341)
+    K = torch.tensor([[5.0, 0, 3.0], [0, 5.0, 2.0], [0, 0, 1]])
+    with pytest.raises(ValueError, match="src must have at most 2147483647 pixels"):
+        ops.inverse_warp(huge, huge, K, torch.eye(4).expand(1, 4, 4))
+    with pytest.raises(RuntimeError, match="float32 images must have at most"):  # the op itself checks too
+        torch.ops.asanet.inverse_warp(huge, huge, K.expand(1, 3, 3), torch.eye(4)[:3].expand(1, 3, 4), "border")
+
+
 def test_mixed_devices_are_rejected():
     arguments = good_inputs()
     arguments["depth"] = arguments["depth"].to("meta")

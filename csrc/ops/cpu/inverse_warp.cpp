@@ -70,9 +70,10 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> inverse_warp_cpu(
     const at::Tensor& src_in, const at::Tensor& depth_in, const at::Tensor& K_in,
     const at::Tensor& src_T_tgt_in, c10::string_view padding_mode) {
   const bool border = is_border(padding_mode);
+  // Shapes first: a bad (e.g. expanded, huge) input must not be copied out before it is refused.
+  const WarpShape shape = warp_shape(src_in, depth_in, K_in, src_T_tgt_in);
   const at::Tensor src = src_in.contiguous(), depth = depth_in.contiguous();
   const at::Tensor K = K_in.contiguous(), src_T_tgt = src_T_tgt_in.contiguous();
-  const WarpShape shape = warp_shape(src, depth, K, src_T_tgt);
   at::Tensor warped = at::empty_like(src);
   at::Tensor coords = at::empty({shape.batch, 2, shape.height, shape.width}, src.options());
   at::Tensor z = at::empty({shape.batch, 1, shape.height, shape.width}, src.options());
@@ -87,11 +88,11 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor> inverse_warp_backward_cpu(
     const at::Tensor& src_in, const at::Tensor& depth_in, const at::Tensor& K_in,
     const at::Tensor& src_T_tgt_in, c10::string_view padding_mode, std::array<bool, 3> output_mask) {
   const bool border = is_border(padding_mode);
+  const WarpShape shape = warp_shape(src_in, depth_in, K_in, src_T_tgt_in);
   const at::Tensor src = src_in.contiguous(), depth = depth_in.contiguous();
   const at::Tensor K = K_in.contiguous(), src_T_tgt = src_T_tgt_in.contiguous();
   const at::Tensor grad_warped = grad_warped_in.contiguous(), grad_coords = grad_coords_in.contiguous();
   const at::Tensor grad_z = grad_z_in.contiguous();
-  const WarpShape shape = warp_shape(src, depth, K, src_T_tgt);
   // An empty gradient stands for zeros (an output that the loss does not use).
   TORCH_CHECK((grad_warped.numel() == 0 || grad_warped.sizes() == src.sizes()) &&
                   (grad_coords.numel() == 0 ||

@@ -16,6 +16,8 @@ from ._validation import (
 from .types import WarpResult
 
 PADDING_MODES = ("border", "zeros")
+#: float32 kernels gather taps with int32 indices into an image plane.
+MAX_FLOAT32_PIXELS = 2**31 - 1
 
 
 def inverse_warp(
@@ -56,6 +58,11 @@ def inverse_warp(
     check_float_tensor("src", src, (4,))
     batch, _, height, width = src.shape
     check_min_image_size("src", src)
+    if src.dtype == torch.float32 and height * width > MAX_FLOAT32_PIXELS:
+        raise ValueError(
+            f"src must have at most {MAX_FLOAT32_PIXELS} pixels (H * W) in float32 (the kernels index taps "
+            f"with int32), got {height}x{width}; use float64"
+        )
     check_float_tensor("depth", depth, (4,))
     check_shape("depth", depth, (batch, 1, height, width), "(B, 1, H, W) like src")
     check_float_tensor("K", K, (2, 3))
