@@ -65,6 +65,23 @@ def test_gradients_match_reference(make_pose, make_intrinsics, dtype, padding_mo
         assert_close(native, expected, dtype, relative_to=expected, rtol=TOLERANCE[dtype])
 
 
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("channels", [1, 3, 5, 9])
+def test_any_channel_count_matches_reference(make_pose, make_intrinsics, dtype, channels):
+    """Channel groups of four in the kernels: partial groups (1, 3), one full and one partial (5),
+    three groups (9); 12 x 21 pixels leave a vector tail; both paddings."""
+    src, depth, K, pose = warp_inputs(make_pose, make_intrinsics, dtype, channels=channels, height=12, width=21)
+    weights = torch.randn(src.shape, dtype=dtype, generator=torch.Generator().manual_seed(2))
+    for padding_mode in ("border", "zeros"):
+        def run(function, mode=padding_mode):
+            inputs = [tensor.clone().requires_grad_() for tensor in (src, depth, pose)]
+            warped, _, z, _ = function(inputs[0], inputs[1], K, inputs[2][..., :3, :], mode)
+            return [warped.detach(), *torch.autograd.grad((warped * weights).sum() + z.sum(), inputs)]
+
+        for native, expected in zip(run(ops.inverse_warp), run(reference.inverse_warp)):
+            assert_close(native, expected, dtype, relative_to=expected, rtol=TOLERANCE[dtype])
+
+
 @pytest.mark.parametrize("padding_mode", ["border", "zeros"])
 @pytest.mark.parametrize("pose_kind", ["global", "per_pixel"])
 def test_gradcheck(make_pose, make_intrinsics, padding_mode, pose_kind):
