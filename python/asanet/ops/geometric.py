@@ -6,7 +6,7 @@ import torch
 
 from . import reference
 from ._validation import check_float_tensor, check_same_device_and_dtype, check_shape, uses_native_kernel
-from .ssim import empty_gradients
+from ._autograd import empty_gradients, register_pair_autograd
 
 
 def geometric_error(z: torch.Tensor, interpolated_depth: torch.Tensor) -> torch.Tensor:
@@ -49,15 +49,4 @@ def _geometric_error_backward_fake(grad, z, interpolated_depth, output_mask):
     return empty_gradients((z, interpolated_depth), output_mask)
 
 
-def _setup_context(ctx, inputs, output):
-    ctx.save_for_backward(*inputs)
-
-
-def _backward(ctx, grad):
-    z, interpolated_depth = ctx.saved_tensors
-    output_mask = [ctx.needs_input_grad[0], ctx.needs_input_grad[1]]
-    grad_z, grad_depth = torch.ops.asanet.geometric_error_backward(grad, z, interpolated_depth, output_mask)
-    return grad_z if output_mask[0] else None, grad_depth if output_mask[1] else None
-
-
-torch.library.register_autograd("asanet::geometric_error", _backward, setup_context=_setup_context)
+register_pair_autograd("asanet::geometric_error", torch.ops.asanet.geometric_error_backward)

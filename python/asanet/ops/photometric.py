@@ -8,7 +8,8 @@ import torch
 
 from . import reference
 from ._validation import uses_native_kernel
-from .ssim import check_image_pair, empty_gradients
+from ._autograd import empty_gradients, register_pair_autograd
+from .ssim import check_image_pair
 
 
 def photometric_error(pred: torch.Tensor, target: torch.Tensor, alpha: float = 0.85) -> torch.Tensor:
@@ -48,17 +49,4 @@ def _photometric_error_backward_fake(grad, pred, target, alpha, output_mask):
     return empty_gradients((pred, target), output_mask)
 
 
-def _setup_context(ctx, inputs, output):
-    pred, target, alpha = inputs
-    ctx.save_for_backward(pred, target)
-    ctx.alpha = alpha
-
-
-def _backward(ctx, grad):
-    pred, target = ctx.saved_tensors
-    output_mask = [ctx.needs_input_grad[0], ctx.needs_input_grad[1]]
-    grad_pred, grad_target = torch.ops.asanet.photometric_error_backward(grad, pred, target, ctx.alpha, output_mask)
-    return grad_pred if output_mask[0] else None, grad_target if output_mask[1] else None, None
-
-
-torch.library.register_autograd("asanet::photometric_error", _backward, setup_context=_setup_context)
+register_pair_autograd("asanet::photometric_error", torch.ops.asanet.photometric_error_backward)

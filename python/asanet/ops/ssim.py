@@ -5,6 +5,7 @@ from __future__ import annotations
 import torch
 
 from . import reference
+from ._autograd import empty_gradients, register_pair_autograd
 from ._validation import check_float_tensor, check_min_image_size, check_same_device_and_dtype, check_shape, uses_native_kernel
 
 
@@ -46,28 +47,9 @@ def _ssim_fake(x, y):
     return torch.empty_like(x, memory_format=torch.contiguous_format)
 
 
-def empty_gradients(inputs, output_mask):
-    """Fake gradients of a backward op: full-size where asked for by output_mask, else empty."""
-    return tuple(
-        torch.empty_like(tensor, memory_format=torch.contiguous_format) if needed else tensor.new_empty((0,))
-        for tensor, needed in zip(inputs, output_mask)
-    )
-
-
 @torch.library.register_fake("asanet::ssim_backward")
 def _ssim_backward_fake(grad, x, y, output_mask):
     return empty_gradients((x, y), output_mask)
 
 
-def _setup_context(ctx, inputs, output):
-    ctx.save_for_backward(*inputs)
-
-
-def _backward(ctx, grad):
-    x, y = ctx.saved_tensors
-    output_mask = [ctx.needs_input_grad[0], ctx.needs_input_grad[1]]
-    grad_x, grad_y = torch.ops.asanet.ssim_backward(grad, x, y, output_mask)
-    return grad_x if output_mask[0] else None, grad_y if output_mask[1] else None
-
-
-torch.library.register_autograd("asanet::ssim", _backward, setup_context=_setup_context)
+register_pair_autograd("asanet::ssim", torch.ops.asanet.ssim_backward)
