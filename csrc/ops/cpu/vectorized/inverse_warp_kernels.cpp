@@ -278,10 +278,32 @@ inline void load_cell_taps(const PixelMajorCells<float>& image, int64_t group, c
 }
 #endif
 
+// The four taps of channel group `group` for the vector of pixels at u: values[tap][j] for the
+// group's channels j (taps 00, 01, 10, 11; 0 outside the image). From the pixel-major copy of
+// the image when there is one (float with AVX2), else gathered from the planar image: both read
+// the same values, so every result is bitwise the same either way.
+template <typename scalar_t>
+void load_group_taps(const scalar_t* image, const PixelMajorCells<scalar_t>* image_cells, const Shape& s,
+                     const RowTaps<scalar_t>& taps, const VectorTaps<scalar_t>& t, int64_t u, int64_t group,
+                     at::vec::Vectorized<scalar_t> (&values)[4][4]) {
+  constexpr int64_t kGroup = PixelMajorCells<scalar_t>::kGroup;
+#if defined(CPU_CAPABILITY_AVX2)
+  if constexpr (uses_cell_taps<scalar_t>()) {
+    if (image_cells) {
+      load_cell_taps(*image_cells, group, taps, u, values);
+      return;
+    }
+  }
+#endif
+  for (int64_t j = 0; j < std::min(kGroup, s.channels - group * kGroup); ++j) {
+    const scalar_t* channel = image + (group * kGroup + j) * s.plane();
+    for (int k = 0; k < 4; ++k) values[k][j] = t.sample(channel, k);
+  }
+}
+
 // Samples one row of target pixels from all channels of one source image, a vector of pixels
-// at a time (common/bilinear.h: taps outside the image read 0, non-finite samples give NaN),
-// reading the taps from the pixel-major copy of the image when there is one (float with AVX2),
-// else gathering them: both read the same values, so the results are bitwise the same.
+// at a time (common/bilinear.h: taps outside the image read 0, non-finite samples give NaN; the
+// taps come from load_group_taps).
 template <typename scalar_t>
 void sample_row(const scalar_t* image, const PixelMajorCells<scalar_t>* image_cells, const Shape& s,
                 const RowTaps<scalar_t>& taps, scalar_t* out) {
@@ -293,22 +315,11 @@ void sample_row(const scalar_t* image, const PixelMajorCells<scalar_t>* image_ce
     const int count = static_cast<int>(std::min<int64_t>(Vec::size(), s.width - u));
     const VectorTaps<scalar_t> t(taps, u, s.width, s.height);
     for (int64_t group = 0; group * kGroup < s.channels; ++group) {
-      Vec cell_values[4][4];
-#if defined(CPU_CAPABILITY_AVX2)
-      if constexpr (uses_cell_taps<scalar_t>()) {
-        if (image_cells) load_cell_taps(*image_cells, group, taps, u, cell_values);
-      }
-#endif
-      const bool cells = uses_cell_taps<scalar_t>() && image_cells != nullptr;
+      Vec v[4][4];  // [tap][channel of the group]
+      load_group_taps(image, image_cells, s, taps, t, u, group, v);
       for (int64_t j = 0; j < std::min(kGroup, s.channels - group * kGroup); ++j) {
-        const int64_t c = group * kGroup + j;
-        const scalar_t* channel = image + c * plane;
-        const Vec v00 = cells ? cell_values[0][j] : t.sample(channel, 0);
-        const Vec v01 = cells ? cell_values[1][j] : t.sample(channel, 1);
-        const Vec v10 = cells ? cell_values[2][j] : t.sample(channel, 2);
-        const Vec v11 = cells ? cell_values[3][j] : t.sample(channel, 3);
-        const Vec value = t.weight[0] * v00 + t.weight[1] * v01 + t.weight[2] * v10 + t.weight[3] * v11;
-        Vec::blendv(nan, value, t.finite).store(out + c * plane + u, count);
+        const Vec value = t.weight[0] * v[0][j] + t.weight[1] * v[1][j] + t.weight[2] * v[2][j] + t.weight[3] * v[3][j];
+        Vec::blendv(nan, value, t.finite).store(out + (group * kGroup + j) * plane + u, count);
       }
     }
   }
@@ -392,12 +403,8 @@ void sample_row_backward(const scalar_t* image, const PixelMajorCells<scalar_t>*
     for (int64_t group = 0; group * kGroup < s.channels; ++group) {
       const int64_t in_group = std::min(kGroup, s.channels - group * kGroup);
       scalar_t top[8][kLanes], bottom[8][kLanes];
-      Vec cell_values[4][4];
-#if defined(CPU_CAPABILITY_AVX2)
-      if constexpr (uses_cell_taps<scalar_t>()) {
-        if (need_geometry && image_cells) load_cell_taps(*image_cells, group, taps, u, cell_values);
-      }
-#endif
+      Vec v[4][4];  // [tap][channel of the group], for the geometry
+      if (need_geometry) load_group_taps(image, image_cells, s, taps, t, u, group, v);
       if (grad_image && in_group < kGroup) {
         std::fill(&top[0][0], &top[0][0] + 8 * kLanes, scalar_t(0));
         std::fill(&bottom[0][0], &bottom[0][0] + 8 * kLanes, scalar_t(0));
@@ -414,14 +421,8 @@ void sample_row_backward(const scalar_t* image, const PixelMajorCells<scalar_t>*
           (kept * t.weight[3]).store(bottom[kGroup + j]);
         }
         if (need_geometry) {
-          const scalar_t* channel = image + c * plane;
-          const bool cells = uses_cell_taps<scalar_t>() && image_cells != nullptr;
-          const Vec v00 = cells ? cell_values[0][j] : t.sample(channel, 0);
-          const Vec v01 = cells ? cell_values[1][j] : t.sample(channel, 1);
-          const Vec v10 = cells ? cell_values[2][j] : t.sample(channel, 2);
-          const Vec v11 = cells ? cell_values[3][j] : t.sample(channel, 3);
-          gu = gu + grad * ((v01 - v00) * (one - t.wy) + (v11 - v10) * t.wy);
-          gv = gv + grad * ((v10 - v00) * (one - t.wx) + (v11 - v01) * t.wx);
+          gu = gu + grad * ((v[1][j] - v[0][j]) * (one - t.wy) + (v[3][j] - v[2][j]) * t.wy);
+          gv = gv + grad * ((v[2][j] - v[0][j]) * (one - t.wx) + (v[3][j] - v[1][j]) * t.wx);
         }
       }
       if (grad_image) scatter_group<scalar_t, kLanes>(*grad_image, group, taps, u, count, top, bottom);
