@@ -58,11 +58,6 @@ def inverse_warp(
     check_float_tensor("src", src, (4,))
     batch, _, height, width = src.shape
     check_min_image_size("src", src)
-    if src.dtype == torch.float32 and height * width > MAX_FLOAT32_PIXELS:
-        raise ValueError(
-            f"src must have at most {MAX_FLOAT32_PIXELS} pixels (H * W) in float32 (the kernels index taps "
-            f"with int32), got {height}x{width}; use float64"
-        )
     check_float_tensor("depth", depth, (4,))
     check_shape("depth", depth, (batch, 1, height, width), "(B, 1, H, W) like src")
     check_float_tensor("K", K, (2, 3))
@@ -85,6 +80,11 @@ def inverse_warp(
     pose = src_T_tgt[..., :3, :]
     if not uses_native_kernel(src):
         return reference.inverse_warp(src, depth, K, pose, padding_mode)
+    if src.dtype == torch.float32 and height * width > MAX_FLOAT32_PIXELS:
+        raise ValueError(
+            f"src must have at most {MAX_FLOAT32_PIXELS} pixels (H * W) in float32 (the CPU kernels index "
+            f"taps with int32), got {height}x{width}; use float64"
+        )
     return WarpResult(*torch.ops.asanet.inverse_warp(src, depth, K.detach(), pose, padding_mode))
 
 
