@@ -29,16 +29,17 @@ TORCH_LIBRARY(asanet, m) {
   m.def("geometric_error_backward(Tensor grad, Tensor z, Tensor interpolated_depth, bool[2] output_mask) "
         "-> (Tensor grad_z, Tensor grad_interpolated_depth)");
 
-  // SPEC §3.4. All error inputs (B,S,H,W). Without ge inputs, ge, ge_index and ge_route come
-  // back empty (numel 0). pe_route / ge_route (B,1,H,W) encode what the backward needs per pixel
-  // (selected source, auto-mask, rigid or dynamic entry); the Python wrapper does not return them.
+  // SPEC §3.4. All error inputs (B,S,H,W). Without ge inputs, ge and ge_index come back empty
+  // (numel 0), and so does dynamic_mask without pe_dynamic (it would be all zeros). route
+  // (B,1,H,W) int32 encodes what the backward needs per pixel (selected sources, auto-mask,
+  // rigid or dynamic entries); the Python wrapper does not return it.
   m.def("auto_select(Tensor pe_rigid, Tensor? pe_identity, Tensor? pe_dynamic, Tensor? ge_rigid, "
         "Tensor? ge_dynamic, float eta) "
         "-> (Tensor pe, Tensor ge, Tensor auto_mask, Tensor dynamic_mask, Tensor pe_index, Tensor ge_index, "
-        "Tensor pe_route, Tensor ge_route)");
+        "Tensor route)");
   // Routes grad_pe / grad_ge (B,1,H,W) into the selected entry of the (B,S,H,W) inputs; grad_ge
-  // and ge_route empty without ge inputs.
-  m.def("auto_select_backward(Tensor grad_pe, Tensor grad_ge, Tensor pe_route, Tensor ge_route, int sources, "
+  // empty without ge inputs.
+  m.def("auto_select_backward(Tensor grad_pe, Tensor grad_ge, Tensor route, int sources, "
         "bool[4] output_mask) "
         "-> (Tensor grad_pe_rigid, Tensor grad_pe_dynamic, Tensor grad_ge_rigid, Tensor grad_ge_dynamic)");
 }

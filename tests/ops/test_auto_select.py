@@ -7,6 +7,7 @@ import torch
 
 from asanet import ops
 from asanet.ops import reference
+from asanet.ops.selection import MAX_SOURCES
 from op_testing import assert_all_bitwise_equal, results_for_thread_counts
 
 NAMES = ("pe_rigid", "pe_identity", "pe_dynamic", "ge_rigid", "ge_dynamic")
@@ -193,39 +194,77 @@ def test_bad_input_is_rejected(change, error, pattern):
 def test_opcheck_backward():
     inputs = error_inputs(torch.float64, (1, 1, 1, 1, 1), shape=(2, 2, 3, 4))
     result = torch.ops.asanet.auto_select(*inputs, 1.2)
-    pe_route, ge_route = result[6], result[7]
+    route = result[6]
     grad_pe, grad_ge = torch.randn_like(result[0]), torch.randn_like(result[1])
     for output_mask in ([True, True, True, True], [True, False, False, True]):
         torch.library.opcheck(
-            torch.ops.asanet.auto_select_backward.default, (grad_pe, grad_ge, pe_route, ge_route, 2, output_mask)
+            torch.ops.asanet.auto_select_backward.default, (grad_pe, grad_ge, route, 2, output_mask)
         )
     # The gradient of a mean: constant per image, expanded.
     mean_gradient = torch.tensor([0.5, -2.0], dtype=torch.float64).view(2, 1, 1, 1).expand_as(grad_pe)
     torch.library.opcheck(
         torch.ops.asanet.auto_select_backward.default,
-        (mean_gradient, grad_ge, pe_route, ge_route, 2, [True, False, True, False]),
+        (mean_gradient, grad_ge, route, 2, [True, False, True, False]),
     )
 
 
 def test_gradient_of_a_mean_is_routed_like_a_full_gradient():
     inputs = error_inputs(torch.float32, (1, 1, 1, 1, 1), shape=(2, 2, 5, 7))
     result = torch.ops.asanet.auto_select(*inputs, 1.2)
-    pe_route, ge_route = result[6], result[7]
-    per_image = torch.tensor([0.25, -3.0]).view(2, 1, 1, 1).expand_as(pe_route)
-    expanded = torch.ops.asanet.auto_select_backward(per_image, per_image, pe_route, ge_route, 2, [True] * 4)
-    full = torch.ops.asanet.auto_select_backward(
-        per_image.contiguous(), per_image.contiguous(), pe_route, ge_route, 2, [True] * 4
-    )
+    route = result[6]
+    per_image = torch.tensor([0.25, -3.0]).view(2, 1, 1, 1).expand(route.shape)
+    expanded = torch.ops.asanet.auto_select_backward(per_image, per_image, route, 2, [True] * 4)
+    full = torch.ops.asanet.auto_select_backward(per_image.contiguous(), per_image.contiguous(), route, 2, [True] * 4)
     for actual, expected in zip(expanded, full):
         assert torch.equal(actual, expected)
     assert all(bool((gradient != 0).any()) for gradient in full)
 
 
-def test_routes_encode_source_auto_mask_and_dynamic_choice():
-    """pe_route = +-(2 (s + 1) + auto_mask), negative where the selected entry is the dynamic one."""
+def test_route_encodes_auto_mask_sources_and_dynamic_choices():
+    """route = keep + 2 (2 s_pe + d_pe) + 2^16 (2 s_ge + d_ge), d = 1 where the selected entry is dynamic."""
     inputs = error_inputs(torch.float64, (1, 1, 1, 1, 1), shape=(2, 3, 5, 7))
-    pe, ge, auto_mask, dynamic_mask, pe_index, ge_index, pe_route, ge_route = torch.ops.asanet.auto_select(*inputs, 1.2)
-    for index, route in ((pe_index, pe_route), (ge_index, ge_route)):
-        selected_dynamic = dynamic_mask.gather(1, index)
-        expected = (2 * (index + 1) + auto_mask) * (1 - 2 * selected_dynamic)
-        assert torch.equal(route, expected.to(route.dtype))
+    pe, ge, auto_mask, dynamic_mask, pe_index, ge_index, route = torch.ops.asanet.auto_select(*inputs, 1.2)
+    assert route.dtype == torch.int32 and route.shape == pe.shape
+    pe_key, ge_key = (2 * index + dynamic_mask.gather(1, index).long() for index in (pe_index, ge_index))
+    expected = auto_mask.long() + 2 * pe_key + (ge_key << 16)
+    assert torch.equal(route.long(), expected)
+    assert bool(auto_mask.bool().any()) and not bool(auto_mask.bool().all())
+    assert bool(dynamic_mask.bool().any()) and not bool(dynamic_mask.bool().all())
+
+
+def test_without_dynamic_input_the_dynamic_mask_is_a_broadcast_zero():
+    pe_rigid, pe_identity = torch.rand(2, 3, 4, 5), torch.rand(2, 3, 4, 5)
+    selection = ops.auto_select(pe_rigid, pe_identity)
+    assert selection.dynamic_mask.shape == (2, 3, 4, 5) and selection.dynamic_mask.dtype == torch.float32
+    assert selection.dynamic_mask.stride() == (0, 0, 0, 0) and not bool(selection.dynamic_mask.any())
+    assert torch.equal(selection.dynamic_mask, reference.auto_select(pe_rigid, pe_identity).dynamic_mask)
+
+
+def test_the_source_limit_of_the_native_kernel_is_checked():
+    too_many = torch.rand(1, MAX_SOURCES + 1, 1, 1)
+    with pytest.raises(ValueError, match=f"pe_rigid must have at most {MAX_SOURCES} sources"):
+        ops.auto_select(too_many)
+
+
+def test_the_last_of_the_most_sources_gets_its_gradients():
+    """At S = MAX_SOURCES the selected source fills its bits of the route: gradients still land right."""
+    shape = (1, MAX_SOURCES, 1, 2)
+    rigid = torch.ones(shape, dtype=torch.float64)
+    rigid[:, -1] = 0.5  # the last source wins both minima at both pixels
+    dynamic = torch.full(shape, 2.0, dtype=torch.float64)
+    dynamic[:, -1, :, 1] = 0.1  # pixel 1: the dynamic entries of the last source are chosen
+    inputs = [rigid, torch.full(shape, 3.0, dtype=torch.float64), dynamic, rigid.clone(), dynamic.clone()]
+
+    def run(function):
+        leaves = [tensor.clone().requires_grad_(i != 1) for i, tensor in enumerate(inputs)]
+        selection = function(*leaves)
+        weights = torch.tensor([2.0, -3.0], dtype=torch.float64).view(1, 1, 1, 2)
+        gradients = torch.autograd.grad(((selection.pe + 5 * selection.ge) * weights).sum(),
+                                        [leaf for leaf in leaves if leaf.requires_grad])
+        return selection, gradients
+
+    (native, native_gradients), (expected, expected_gradients) = run(ops.auto_select), run(reference.auto_select)
+    assert native.pe_index.flatten().tolist() == [MAX_SOURCES - 1] * 2
+    assert native.ge_index.flatten().tolist() == [MAX_SOURCES - 1] * 2
+    for actual, wanted in zip(native_gradients, expected_gradients):
+        assert torch.equal(actual, wanted) and bool((actual != 0).any())

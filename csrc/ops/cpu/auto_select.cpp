@@ -31,10 +31,9 @@ const cpu::AutoSelectKernels& auto_select_kernels_for_this_cpu() {
   return kernels;
 }
 
-// The routes hold 2 (S + 1) exactly in the error dtype (float32: integers up to 2^24).
-constexpr int64_t kMaxSources = 1 << 22;
+constexpr int64_t kMaxSources = cpu::kMaxAutoSelectSources;
 
-std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor> auto_select_cpu(
+std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor> auto_select_cpu(
     const at::Tensor& pe_rigid_in, const c10::optional<at::Tensor>& pe_identity_in,
     const c10::optional<at::Tensor>& pe_dynamic_in, const c10::optional<at::Tensor>& ge_rigid_in,
     const c10::optional<at::Tensor>& ge_dynamic_in, double eta) {
@@ -55,26 +54,27 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tenso
   const at::Tensor ge_rigid = contiguous_or_undefined(ge_rigid_in);
   const at::Tensor ge_dynamic = contiguous_or_undefined(ge_dynamic_in);
   const int64_t batch = pe_rigid.size(0);
-  const bool has_ge = ge_rigid.defined();
+  const bool has_ge = ge_rigid.defined(), has_dynamic = pe_dynamic.defined();
   const auto options = pe_rigid.options();
   const std::vector<int64_t> single_shape = {batch, 1, pe_rigid.size(2), pe_rigid.size(3)};
 
   at::Tensor pe = at::empty(single_shape, options);
   at::Tensor auto_mask = at::empty(single_shape, options);
-  at::Tensor dynamic_mask = at::empty_like(pe_rigid);
+  // Without pe_dynamic the mask is all zeros: nothing is written, the wrapper returns a
+  // broadcast zero.
+  at::Tensor dynamic_mask = has_dynamic ? at::empty(pe_rigid.sizes(), options) : at::empty({0}, options);
   at::Tensor pe_index = at::empty(single_shape, options.dtype(at::kLong));
   at::Tensor ge = has_ge ? at::empty(single_shape, options) : at::empty({0}, options);
   at::Tensor ge_index = at::empty(has_ge ? single_shape : std::vector<int64_t>{0}, options.dtype(at::kLong));
-  at::Tensor pe_route = at::empty(single_shape, options);
-  at::Tensor ge_route = has_ge ? at::empty(single_shape, options) : at::empty({0}, options);
+  at::Tensor route = at::empty(single_shape, options.dtype(at::kInt));
 
   auto_select_kernels_for_this_cpu().forward(pe_rigid, pe_identity, pe_dynamic, ge_rigid, ge_dynamic, eta, pe,
-                                             ge, auto_mask, dynamic_mask, pe_index, ge_index, pe_route, ge_route);
-  return {pe, ge, auto_mask, dynamic_mask, pe_index, ge_index, pe_route, ge_route};
+                                             ge, auto_mask, dynamic_mask, pe_index, ge_index, route);
+  return {pe, ge, auto_mask, dynamic_mask, pe_index, ge_index, route};
 }
 
 // grad_pe/grad_ge (B,1,H,W) go to the selected (rigid or dynamic) entry of the argmin source,
-// scaled by the auto-mask (both read from the routes the forward saved); every other entry gets
+// scaled by the auto-mask (both read from the route the forward saved); every other entry gets
 // exactly 0.
 //
 // A gradient that is constant over each image (strides 0 over H and W: the expanded gradient of
@@ -88,34 +88,34 @@ at::Tensor contiguous_gradient(const at::Tensor& grad) {
 }
 
 std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> auto_select_backward_cpu(
-    const at::Tensor& grad_pe_in, const at::Tensor& grad_ge_in, const at::Tensor& pe_route_in,
-    const at::Tensor& ge_route_in, int64_t sources, std::array<bool, 4> output_mask) {
-  TORCH_CHECK(pe_route_in.dim() == 4 && pe_route_in.size(1) == 1 && grad_pe_in.sizes() == pe_route_in.sizes(),
-              "auto_select_backward: grad_pe and pe_route must be (B, 1, H, W), got ", grad_pe_in.sizes(), " and ",
-              pe_route_in.sizes());
+    const at::Tensor& grad_pe_in, const at::Tensor& grad_ge_in, const at::Tensor& route_in, int64_t sources,
+    std::array<bool, 4> output_mask) {
+  TORCH_CHECK(route_in.dim() == 4 && route_in.size(1) == 1 && grad_pe_in.sizes() == route_in.sizes(),
+              "auto_select_backward: grad_pe and route must be (B, 1, H, W), got ", grad_pe_in.sizes(), " and ",
+              route_in.sizes());
+  TORCH_CHECK(route_in.scalar_type() == at::kInt, "auto_select_backward: route must be int32, got ",
+              route_in.scalar_type());
   TORCH_CHECK(sources >= 1 && sources <= kMaxSources, "auto_select_backward: sources must be in [1, ", kMaxSources,
               "], got ", sources);
   const bool has_ge = grad_ge_in.numel() > 0;
-  TORCH_CHECK(!has_ge || (grad_ge_in.sizes() == pe_route_in.sizes() && ge_route_in.sizes() == pe_route_in.sizes()),
-              "auto_select_backward: grad_ge and ge_route must be empty or (B, 1, H, W)");
-  TORCH_CHECK(grad_pe_in.scalar_type() == pe_route_in.scalar_type() &&
-                  (!has_ge || (grad_ge_in.scalar_type() == pe_route_in.scalar_type() &&
-                               ge_route_in.scalar_type() == pe_route_in.scalar_type())),
-              "auto_select_backward: gradients and routes must share one floating dtype");
-  const at::Tensor grad_pe = contiguous_gradient(grad_pe_in), pe_route = pe_route_in.contiguous();
+  TORCH_CHECK(!has_ge || grad_ge_in.sizes() == route_in.sizes(),
+              "auto_select_backward: grad_ge must be empty or (B, 1, H, W)");
+  TORCH_CHECK(at::isFloatingType(grad_pe_in.scalar_type()) &&
+                  (!has_ge || grad_ge_in.scalar_type() == grad_pe_in.scalar_type()),
+              "auto_select_backward: the gradients must share one floating dtype");
+  const at::Tensor grad_pe = contiguous_gradient(grad_pe_in), route = route_in.contiguous();
   const at::Tensor grad_ge = has_ge ? contiguous_gradient(grad_ge_in) : at::Tensor();
-  const at::Tensor ge_route = has_ge ? ge_route_in.contiguous() : at::Tensor();
 
   // Without ge inputs there is no ge gradient to route: asked-for ge gradients are zeros.
-  const std::vector<int64_t> shape = {pe_route.size(0), sources, pe_route.size(2), pe_route.size(3)};
-  const auto options = pe_route.options();
+  const std::vector<int64_t> shape = {route.size(0), sources, route.size(2), route.size(3)};
+  const auto options = grad_pe.options();
   std::array<at::Tensor, 4> grads, computed_grads;
   for (int i = 0; i < 4; ++i) {
     const bool computed = output_mask[i] && (i < 2 || has_ge);
     grads[i] = computed ? at::empty(shape, options) : output_mask[i] ? at::zeros(shape, options) : at::empty({0}, options);
     computed_grads[i] = computed ? grads[i] : at::Tensor();
   }
-  auto_select_kernels_for_this_cpu().backward(grad_pe, grad_ge, pe_route, ge_route, sources, computed_grads);
+  auto_select_kernels_for_this_cpu().backward(grad_pe, grad_ge, route, sources, computed_grads);
   return {grads[0], grads[1], grads[2], grads[3]};
 }
 

@@ -12,8 +12,9 @@ from ._validation import check_float_tensor, check_same_device_and_dtype, check_
 from .types import AutoSelection
 
 
-#: Sources the native kernel accepts: its routes hold 2 (S + 1) exactly in float32.
-MAX_SOURCES = 1 << 22
+#: Sources the native kernel accepts: the int32 route it saves per pixel holds each selected
+#: source in 14 bits.
+MAX_SOURCES = 1 << 14
 
 
 def auto_select(
@@ -37,7 +38,8 @@ def auto_select(
         pe_identity: ``(B, S, H, W)`` error of the unwarped sources; None disables the
             auto-mask (``auto_mask = 1``). Carries no gradient.
         pe_dynamic: ``(B, S, H, W)`` photometric error of the motion-field warp; None means no
-            dynamic candidate (``dynamic_mask = 0``).
+            dynamic candidate: ``dynamic_mask`` is then a broadcast zero (stride 0, nothing
+            written; ``.clone()`` it to write into it).
         ge_rigid: ``(B, S, H, W)`` geometric error of the rigid warp, or None.
         ge_dynamic: ``(B, S, H, W)`` geometric error of the motion-field warp; required when
             both ``pe_dynamic`` and ``ge_rigid`` are given, allowed only then.
@@ -72,11 +74,13 @@ def auto_select(
     if pe_rigid.shape[1] > MAX_SOURCES:
         raise ValueError(f"pe_rigid must have at most {MAX_SOURCES} sources (dimension 1), got {describe(pe_rigid)}")
     identity = pe_identity.detach() if pe_identity is not None else None
-    pe, ge, auto_mask, dynamic_mask, pe_index, ge_index, _, _ = torch.ops.asanet.auto_select(
+    pe, ge, auto_mask, dynamic_mask, pe_index, ge_index, _ = torch.ops.asanet.auto_select(
         pe_rigid, identity, pe_dynamic, ge_rigid, ge_dynamic, float(eta)
     )
     if ge_rigid is None:
         ge = ge_index = None
+    if pe_dynamic is None:
+        dynamic_mask = pe.new_zeros(()).expand(pe_rigid.shape)
     return AutoSelection(pe, ge, auto_mask, dynamic_mask, pe_index, ge_index)
 
 
@@ -86,34 +90,31 @@ def _auto_select_fake(pe_rigid, pe_identity, pe_dynamic, ge_rigid, ge_dynamic, e
     single = pe_rigid.new_empty((batch, 1, height, width))
     index = pe_rigid.new_empty((batch, 1, height, width), dtype=torch.int64)
     if ge_rigid is None:
-        ge, ge_index, ge_route = pe_rigid.new_empty((0,)), pe_rigid.new_empty((0,), dtype=torch.int64), pe_rigid.new_empty((0,))
+        ge, ge_index = pe_rigid.new_empty((0,)), pe_rigid.new_empty((0,), dtype=torch.int64)
     else:
-        ge, ge_index, ge_route = torch.empty_like(single), torch.empty_like(index), torch.empty_like(single)
-    return (
-        single,
-        ge,
-        torch.empty_like(single),
-        torch.empty_like(pe_rigid, memory_format=torch.contiguous_format),
-        index,
-        ge_index,
-        torch.empty_like(single),
-        ge_route,
-    )
+        ge, ge_index = torch.empty_like(single), torch.empty_like(index)
+    if pe_dynamic is None:
+        dynamic_mask = pe_rigid.new_empty((0,))
+    else:
+        dynamic_mask = torch.empty_like(pe_rigid, memory_format=torch.contiguous_format)
+    route = pe_rigid.new_empty((batch, 1, height, width), dtype=torch.int32)
+    return single, ge, torch.empty_like(single), dynamic_mask, index, ge_index, route
 
 
 @torch.library.register_fake("asanet::auto_select_backward")
-def _auto_select_backward_fake(grad_pe, grad_ge, pe_route, ge_route, sources, output_mask):
-    batch, _, height, width = pe_route.shape
+def _auto_select_backward_fake(grad_pe, grad_ge, route, sources, output_mask):
+    batch, _, height, width = route.shape
     shape = (batch, sources, height, width)
-    return tuple(pe_route.new_empty(shape) if needed else pe_route.new_empty((0,)) for needed in output_mask)
+    return tuple(grad_pe.new_empty(shape) if needed else grad_pe.new_empty((0,)) for needed in output_mask)
 
 
 def _setup_context(ctx, inputs, output):
     pe_rigid, _, _, ge_rigid, _, _ = inputs
-    _, _, auto_mask, dynamic_mask, pe_index, ge_index, pe_route, ge_route = output
-    # What the backward needs per pixel (source, auto-mask, rigid or dynamic) is in the routes.
-    ctx.save_for_backward(pe_route, ge_route)
-    ctx.mark_non_differentiable(auto_mask, dynamic_mask, pe_index, ge_index, pe_route, ge_route)
+    pe, _, auto_mask, dynamic_mask, pe_index, ge_index, route = output
+    # What the backward needs per pixel (sources, auto-mask, rigid or dynamic) is in the route.
+    ctx.save_for_backward(route)
+    ctx.mark_non_differentiable(auto_mask, dynamic_mask, pe_index, ge_index, route)
+    ctx.dtype = pe.dtype
     ctx.has_ge = ge_rigid is not None
     ctx.sources = pe_rigid.shape[1]
     # The masks, indices and routes carry no gradient: skip their zero-filled gradients.
@@ -121,14 +122,14 @@ def _setup_context(ctx, inputs, output):
 
 
 def _backward(ctx, grad_pe, grad_ge, *_non_differentiable):
-    pe_route, ge_route = ctx.saved_tensors
+    (route,) = ctx.saved_tensors
     needs = ctx.needs_input_grad
     output_mask = [needs[0], needs[2], needs[3], needs[4]]
     if grad_pe is None:  # a zero per image (the kernel reads an expanded gradient without copying it)
-        grad_pe = pe_route.new_zeros(()).expand_as(pe_route)
+        grad_pe = route.new_zeros((), dtype=ctx.dtype).expand_as(route)
     if not ctx.has_ge or grad_ge is None:
-        grad_ge = pe_route.new_empty((0,))
-    grads = torch.ops.asanet.auto_select_backward(grad_pe, grad_ge, pe_route, ge_route, ctx.sources, output_mask)
+        grad_ge = grad_pe.new_empty((0,))
+    grads = torch.ops.asanet.auto_select_backward(grad_pe, grad_ge, route, ctx.sources, output_mask)
     grad_pe_rigid, grad_pe_dynamic, grad_ge_rigid, grad_ge_dynamic = (
         grad if needed else None for grad, needed in zip(grads, output_mask)
     )

@@ -20,7 +20,6 @@
 
 #include <algorithm>
 #include <array>
-#include <cmath>
 #include <cstdint>
 #include <cstring>
 #include <type_traits>
@@ -53,6 +52,17 @@ inline scalar_t pick(bool take_first, scalar_t first, scalar_t second) {
   return result;
 }
 
+// The route saved for the backward, one int32 per pixel (what the backward needs instead of the
+// auto-mask, the int64 index maps and the (B, S, H, W) dynamic mask):
+//   bit 0         keep: the auto-mask, 0 or 1
+//   bits 1 - 15   2 s + d of the pe minimum: its source s and d = 1 where it is the dynamic entry
+//   bits 16 - 30  2 s + d of the ge minimum (0 without ge inputs)
+// so s < 2^14 (kMaxAutoSelectSources). The forward builds it from exact small integers in scalar_t
+// lanes: low = keep + 2 (2 s + d) (bits 0 - 15) and high = 2 s + d (bits 16 - 30).
+constexpr int32_t kRouteHighShift = 16;
+constexpr int32_t kRouteHighUnit = 1 << kRouteHighShift;
+constexpr int32_t kRouteLowKeyBits = kRouteHighUnit - 2;  // bits 1 - 15: 2 (2 s + d) of the pe minimum
+
 // The operations of the loop bodies on one pixel (Value = scalar_t, Mask = bool) ...
 template <typename scalar_t>
 struct ScalarLanes {
@@ -69,9 +79,15 @@ struct ScalarLanes {
   static Value select(Mask take_first, Value first, Value second) { return pick(take_first, first, second); }
   static Value indicator(Mask mask) { return static_cast<scalar_t>(mask); }  // 1 or 0
   static Mask equal(Value a, Value b) { return a == b; }
-  static Value absolute(Value a) { return std::abs(a); }
-  static Value floor(Value a) { return std::floor(a); }
   static void store_index(Value index, int64_t* at) { *at = static_cast<int64_t>(index); }
+  static void store_route(Value low, Value high, int32_t* at) {
+    *at = static_cast<int32_t>(low) + static_cast<int32_t>(high) * kRouteHighUnit;
+  }
+  static void load_route(const int32_t* at, Value& keep, Value& pe_key, Value& ge_key) {
+    keep = static_cast<scalar_t>(*at & 1);
+    pe_key = static_cast<scalar_t>(*at & kRouteLowKeyBits);
+    ge_key = static_cast<scalar_t>(*at >> kRouteHighShift);
+  }
 };
 
 // ... and on a vector of pixels (Mask = all bits set where true).
@@ -88,8 +104,6 @@ struct VectorLanes {
   static Mask is_nan(const Value& a) { return a != a; }
   static Mask is_number(const Value& a) { return a == a; }
   static Mask equal(const Value& a, const Value& b) { return a == b; }
-  static Value absolute(const Value& a) { return a.abs(); }
-  static Value floor(const Value& a) { return a.floor(); }
   static Value select(const Mask& take_first, const Value& first, const Value& second) {
     return Value::blendv(second, first, take_first);
   }
@@ -103,6 +117,35 @@ struct VectorLanes {
           at::vec::VectorizedN<int32_t, 1>(at::vec::convert_to_int_of_same_size(index)));
       wide[0].store(at);
       wide[1].store(at + kSize / 2);
+    }
+  }
+  // float lanes convert to int32 lanes of the same width; double lanes go through the scalars.
+  static void store_route(const Value& low, const Value& high, int32_t* at) {
+    if constexpr (std::is_same_v<scalar_t, float>) {
+      using Int = at::vec::Vectorized<int32_t>;
+      const Int route = at::vec::convert_to_int_of_same_size(low) +
+                        at::vec::convert_to_int_of_same_size(high * Value(scalar_t(kRouteHighUnit)));
+      route.store(at);
+    } else {
+      scalar_t lows[kSize], highs[kSize];
+      low.store(lows);
+      high.store(highs);
+      for (int64_t i = 0; i < kSize; ++i) ScalarLanes<scalar_t>::store_route(lows[i], highs[i], at + i);
+    }
+  }
+  static void load_route(const int32_t* at, Value& keep, Value& pe_key, Value& ge_key) {
+    if constexpr (std::is_same_v<scalar_t, float>) {
+      using Int = at::vec::Vectorized<int32_t>;
+      const Int route = Int::loadu(at);
+      keep = at::vec::convert_to_fp_of_same_size<scalar_t>(route & Int(1));
+      pe_key = at::vec::convert_to_fp_of_same_size<scalar_t>(route & Int(kRouteLowKeyBits));
+      ge_key = at::vec::convert_to_fp_of_same_size<scalar_t>(route >> Int(kRouteHighShift));
+    } else {
+      scalar_t keeps[kSize], pe_keys[kSize], ge_keys[kSize];
+      for (int64_t i = 0; i < kSize; ++i) ScalarLanes<scalar_t>::load_route(at + i, keeps[i], pe_keys[i], ge_keys[i]);
+      keep = Value::loadu(keeps);
+      pe_key = Value::loadu(pe_keys);
+      ge_key = Value::loadu(ge_keys);
     }
   }
 };
@@ -143,28 +186,13 @@ struct ErrorPointers {
 template <typename scalar_t>
 struct SelectionOutputs {
   scalar_t* pe;
-  scalar_t* ge;  // nullptr without ge inputs, like ge_index and ge_route
+  scalar_t* ge;  // nullptr without ge inputs, like ge_index
   scalar_t* auto_mask;
-  scalar_t* dynamic_mask;
+  scalar_t* dynamic_mask;  // nullptr without pe_dynamic (the mask is all zeros)
   int64_t* pe_index;
   int64_t* ge_index;
-  scalar_t* pe_route;
-  scalar_t* ge_route;
+  int32_t* route;
 };
-
-// The routes saved for the backward, one value per pixel: +-(2 (s + 1) + keep) with s the
-// selected source, keep the auto-mask (0 or 1), negative where the selected entry is the
-// dynamic one. Exact small integers in scalar_t; the backward reads one route instead of the
-// auto-mask, an int64 index map and the (B, S, H, W) dynamic mask.
-template <typename L>
-inline typename L::Value encode_route(const typename L::Value& source, const typename L::Value& keep,
-                                      const typename L::Value& dynamic) {
-  using Value = typename L::Value;
-  using S = typename L::Scalar;
-  const Value zero = L::broadcast(S(0));
-  const Value magnitude = L::broadcast(S(2)) * (source + L::broadcast(S(1))) + keep;
-  return L::select(L::less(zero, dynamic), zero - magnitude, magnitude);
-}
 
 // The running minimum over sources of one selected error: its value, source and whether the
 // selected entry is the dynamic one (0 or 1).
@@ -214,7 +242,7 @@ void auto_select_forward_kernel(const ErrorPointers& in, int64_t batch, int64_t 
       if (kDynamic) dynamic = L::less(eta * L::load(pe_d + at), pe_rigid);
       if (kGeDynamic) dynamic = dynamic & L::less(eta * L::load(ge_d + at), L::load(ge_r + at));
       const Value is_dynamic = kDynamic ? L::indicator(dynamic) : zero;
-      L::store(is_dynamic, dynamic_out + at);
+      if (kDynamic) L::store(is_dynamic, dynamic_out + at);
       pe_min.update(s, kDynamic ? L::select(dynamic, L::load(pe_d + at), pe_rigid) : pe_rigid, is_dynamic);
       if (kGe) {
         const Value ge_rigid = L::load(ge_r + at);
@@ -232,20 +260,22 @@ void auto_select_forward_kernel(const ErrorPointers& in, int64_t batch, int64_t 
     L::store(keep, auto_out + out);
     L::store(keep * pe_min.value, pe_out + out);
     L::store_index(pe_min.source, outputs.pe_index + out);
-    L::store(encode_route<L>(pe_min.source, keep, pe_min.dynamic), outputs.pe_route + out);
+    const Value two = L::broadcast(scalar_t(2));
+    const Value pe_key = two * pe_min.source + pe_min.dynamic;
+    Value ge_key = zero;
     if (kGe) {
       L::store(keep * ge_min.value, ge_out + out);
       L::store_index(ge_min.source, outputs.ge_index + out);
-      L::store(encode_route<L>(ge_min.source, keep, ge_min.dynamic), outputs.ge_route + out);
+      ge_key = two * ge_min.source + ge_min.dynamic;
     }
+    L::store_route(keep + two * pe_key, ge_key, outputs.route + out);
   });
 }
 
 void auto_select_forward(const at::Tensor& pe_rigid, const at::Tensor& pe_identity, const at::Tensor& pe_dynamic,
                          const at::Tensor& ge_rigid, const at::Tensor& ge_dynamic, double eta, const at::Tensor& pe,
                          const at::Tensor& ge, const at::Tensor& auto_mask, const at::Tensor& dynamic_mask,
-                         const at::Tensor& pe_index, const at::Tensor& ge_index, const at::Tensor& pe_route,
-                         const at::Tensor& ge_route) {
+                         const at::Tensor& pe_index, const at::Tensor& ge_index, const at::Tensor& route) {
   const int64_t batch = pe_rigid.size(0), sources = pe_rigid.size(1);
   const int64_t plane = pe_rigid.size(2) * pe_rigid.size(3);
   const bool has_identity = pe_identity.defined(), has_dynamic = pe_dynamic.defined();
@@ -258,11 +288,10 @@ void auto_select_forward(const at::Tensor& pe_rigid, const at::Tensor& pe_identi
         pe.mutable_data_ptr<scalar_t>(),
         has_ge ? ge.mutable_data_ptr<scalar_t>() : nullptr,
         auto_mask.mutable_data_ptr<scalar_t>(),
-        dynamic_mask.mutable_data_ptr<scalar_t>(),
+        has_dynamic ? dynamic_mask.mutable_data_ptr<scalar_t>() : nullptr,
         pe_index.mutable_data_ptr<int64_t>(),
         has_ge ? ge_index.mutable_data_ptr<int64_t>() : nullptr,
-        pe_route.mutable_data_ptr<scalar_t>(),
-        has_ge ? ge_route.mutable_data_ptr<scalar_t>() : nullptr,
+        route.mutable_data_ptr<int32_t>(),
     };
     const auto run = [&](auto identity, auto dynamic, auto with_ge, auto ge_dynamic_flag) {
       auto_select_forward_kernel<scalar_t, decltype(identity)::value, decltype(dynamic)::value,
@@ -287,54 +316,41 @@ void auto_select_forward(const at::Tensor& pe_rigid, const at::Tensor& pe_identi
   });
 }
 
-void auto_select_backward(const at::Tensor& grad_pe, const at::Tensor& grad_ge, const at::Tensor& pe_route,
-                          const at::Tensor& ge_route, int64_t sources, const std::array<at::Tensor, 4>& grads) {
-  const int64_t batch = pe_route.size(0), plane = pe_route.size(2) * pe_route.size(3);
+void auto_select_backward(const at::Tensor& grad_pe, const at::Tensor& grad_ge, const at::Tensor& route,
+                          int64_t sources, const std::array<at::Tensor, 4>& grads) {
+  const int64_t batch = route.size(0), plane = route.size(2) * route.size(3);
   const bool has_ge = grad_ge.defined();
   // A (B) gradient holds one value per batch element (numel B; for H = W = 1 both layouts agree).
   const bool pe_per_batch = grad_pe.numel() == batch, ge_per_batch = has_ge && grad_ge.numel() == batch;
-  AT_DISPATCH_FLOATING_TYPES(pe_route.scalar_type(), "asanet::auto_select_backward", [&] {
+  AT_DISPATCH_FLOATING_TYPES(grad_pe.scalar_type(), "asanet::auto_select_backward", [&] {
     const scalar_t* g_pe = grad_pe.const_data_ptr<scalar_t>();
     const scalar_t* g_ge = has_ge ? grad_ge.const_data_ptr<scalar_t>() : nullptr;
-    const scalar_t* pe_routes = pe_route.const_data_ptr<scalar_t>();
-    const scalar_t* ge_routes = has_ge ? ge_route.const_data_ptr<scalar_t>() : nullptr;
+    const int32_t* routes = route.const_data_ptr<int32_t>();
     std::array<scalar_t*, 4> out{};
     for (int i = 0; i < 4; ++i) out[i] = grads[i].defined() ? grads[i].mutable_data_ptr<scalar_t>() : nullptr;
 
-    // One pass routes both (B,1,H,W) gradients, scaled by the auto-mask, into the rigid or
-    // dynamic entry of their selected source; every other entry gets exactly 0 (selects, as
-    // torch.where and the min backward do: a NaN gradient stays where it belongs). The output
-    // pointers are the same for every pixel, so their tests are perfectly predicted.
+    // One pass routes both (B,1,H,W) gradients, times the auto-mask (keep * gradient, not a
+    // select: a NaN gradient stays NaN where the auto-mask is 0, as in the reference), into the
+    // rigid or dynamic entry of their selected source; every other entry gets exactly 0 (a
+    // select, as torch.where and the min backward). The output pointers are the same for every
+    // pixel, so their tests are perfectly predicted.
     for_each_pixel<scalar_t>(batch, plane, [&](auto lanes, int64_t b, int64_t pixel) {
       using L = decltype(lanes);
       using Value = typename L::Value;
-      const Value zero = L::broadcast(scalar_t(0)), half = L::broadcast(scalar_t(0.5));
+      const Value zero = L::broadcast(scalar_t(0));
       const int64_t single = b * plane + pixel;
-      // Decodes +-(2 (s + 1) + keep): s + 1, keep and whether the entry is dynamic.
-      const auto decode = [&](const scalar_t* routes, const scalar_t* grad, bool per_batch, Value& source_plus_one,
-                              Value& kept, typename L::Mask& dynamic) {
-        const Value route = L::load(routes + single);
-        const Value halved = L::absolute(route) * half;
-        source_plus_one = L::floor(halved);
-        const Value keep = (halved - source_plus_one) * L::broadcast(scalar_t(2));
-        kept = (per_batch ? L::broadcast(grad[b]) : L::load(grad + single)) * keep;
-        dynamic = L::less(route, zero);
-      };
-      Value pe_source, pe_kept, ge_source = zero, ge_kept = zero;
-      typename L::Mask pe_dynamic{}, ge_dynamic{};
-      decode(pe_routes, g_pe, pe_per_batch, pe_source, pe_kept, pe_dynamic);
-      if (has_ge) decode(ge_routes, g_ge, ge_per_batch, ge_source, ge_kept, ge_dynamic);
+      Value keep, pe_key, ge_key;  // pe_key = 2 (2 s + d), ge_key = 2 s + d
+      L::load_route(routes + single, keep, pe_key, ge_key);
+      const Value pe_kept = (pe_per_batch ? L::broadcast(g_pe[b]) : L::load(g_pe + single)) * keep;
+      const Value ge_kept = has_ge ? (ge_per_batch ? L::broadcast(g_ge[b]) : L::load(g_ge + single)) * keep : zero;
       for (int64_t s = 0; s < sources; ++s) {
         const int64_t at = (b * sources + s) * plane + pixel;
-        const Value source = L::broadcast(static_cast<scalar_t>(s + 1));
-        const Value pe_selected = L::select(L::equal(pe_source, source), pe_kept, zero);
-        if (out[0]) L::store(L::select(pe_dynamic, zero, pe_selected), out[0] + at);
-        if (out[1]) L::store(L::select(pe_dynamic, pe_selected, zero), out[1] + at);
-        if (has_ge) {
-          const Value ge_selected = L::select(L::equal(ge_source, source), ge_kept, zero);
-          if (out[2]) L::store(L::select(ge_dynamic, zero, ge_selected), out[2] + at);
-          if (out[3]) L::store(L::select(ge_dynamic, ge_selected, zero), out[3] + at);
-        }
+        const Value rigid_key = L::broadcast(static_cast<scalar_t>(2 * s));  // 2 s + 0
+        const Value dynamic_key = L::broadcast(static_cast<scalar_t>(2 * s + 1));
+        if (out[0]) L::store(L::select(L::equal(pe_key, rigid_key + rigid_key), pe_kept, zero), out[0] + at);
+        if (out[1]) L::store(L::select(L::equal(pe_key, dynamic_key + dynamic_key), pe_kept, zero), out[1] + at);
+        if (out[2]) L::store(L::select(L::equal(ge_key, rigid_key), ge_kept, zero), out[2] + at);
+        if (out[3]) L::store(L::select(L::equal(ge_key, dynamic_key), ge_kept, zero), out[3] + at);
       }
     });
   });
