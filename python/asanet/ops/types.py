@@ -32,7 +32,8 @@ class AutoSelection(NamedTuple):
         pe: ``(B, 1, H, W)`` ``auto_mask * min_s pe_sel[s]``.
         ge: ``(B, 1, H, W)`` ``auto_mask * min_s ge_sel[s]``, or None without ge inputs.
         auto_mask: ``(B, 1, H, W)`` 1 where the selected error beats the identity error.
-        dynamic_mask: ``(B, S, H, W)`` 1 where the motion field explains the pixel better.
+        dynamic_mask: ``(B, S, H, W)`` 1 where the motion field explains the pixel better; without
+            ``pe_dynamic`` the native path returns a broadcast zero (stride 0).
         pe_index: ``(B, 1, H, W)`` int64 source index of the photometric minimum.
         ge_index: ``(B, 1, H, W)`` int64 source index of the geometric minimum, or None.
     """
