@@ -152,7 +152,8 @@ class PixelMajorCells {
   }
   int64_t row_step() const { return padded_width_ * kGroup; }
 
-  //! Fills the cells inside the image from a planar (C, H, W) image (the padding stays 0).
+  //! Fills the cells inside the image from a planar (C, H, W) image (the padding stays 0): in
+  //! registers for float with AVX2 (the only build that reads taps from cells), else one by one.
   void load_planar(const scalar_t* image) {
     const int64_t plane = height_ * width_;
     for (int64_t group = 0; group * kGroup < channels_; ++group) {
@@ -161,13 +162,11 @@ class PixelMajorCells {
         scalar_t* row = cell(group, 0, y);
         const scalar_t* in_row = image + group * kGroup * plane + y * width_;
         int64_t x = 0;
-        for (; x + 8 <= width_; x += 8) {
-          scalar_t block[8][8] = {};  // rows: channels (missing ones 0), columns: pixels
-          for (int64_t j = 0; j < in_group; ++j) std::copy(in_row + j * plane + x, in_row + j * plane + x + 8, block[j]);
-          scalar_t pixels[8][8];
-          at::vec::transpose_mxn<scalar_t, 8, 8>(&block[0][0], 8, &pixels[0][0], 8);
-          for (int64_t i = 0; i < 8; ++i) std::copy(pixels[i], pixels[i] + kGroup, row + (x + i) * kGroup);
+#if defined(CPU_CAPABILITY_AVX2)
+        if constexpr (std::is_same_v<scalar_t, float>) {
+          for (; x + 8 <= width_; x += 8) interleave_eight_pixels(in_row + x, plane, in_group, row + x * kGroup);
         }
+#endif
         for (; x < width_; ++x) {
           for (int64_t j = 0; j < kGroup; ++j) row[x * kGroup + j] = j < in_group ? in_row[j * plane + x] : scalar_t(0);
         }
@@ -200,6 +199,30 @@ class PixelMajorCells {
   }
 
  private:
+#if defined(CPU_CAPABILITY_AVX2)
+  //! The cells of 8 pixels from `channels` (1 to 4) planes `plane` values apart, missing
+  //! channels 0: a 4 x 8 -> 8 x 4 transpose in registers, written as four rows of 8 values.
+  static void interleave_eight_pixels(const float* in, int64_t plane, int64_t channels, float* out) {
+    const __m256 zero = _mm256_setzero_ps();
+    const __m256 c0 = _mm256_loadu_ps(in);
+    const __m256 c1 = channels > 1 ? _mm256_loadu_ps(in + plane) : zero;
+    const __m256 c2 = channels > 2 ? _mm256_loadu_ps(in + 2 * plane) : zero;
+    const __m256 c3 = channels > 3 ? _mm256_loadu_ps(in + 3 * plane) : zero;
+    // Pixel pairs (p, p + 4) per 128-bit lane: t0 = p0 p1 | p4 p5 of channels 0, 1 ...
+    const __m256 t0 = _mm256_unpacklo_ps(c0, c1), t1 = _mm256_unpackhi_ps(c0, c1);
+    const __m256 t2 = _mm256_unpacklo_ps(c2, c3), t3 = _mm256_unpackhi_ps(c2, c3);
+    // ... then whole cells: u0 = cell p0 | cell p4, u1 = p1 | p5, u2 = p2 | p6, u3 = p3 | p7.
+    const __m256 u0 = _mm256_shuffle_ps(t0, t2, _MM_SHUFFLE(1, 0, 1, 0));
+    const __m256 u1 = _mm256_shuffle_ps(t0, t2, _MM_SHUFFLE(3, 2, 3, 2));
+    const __m256 u2 = _mm256_shuffle_ps(t1, t3, _MM_SHUFFLE(1, 0, 1, 0));
+    const __m256 u3 = _mm256_shuffle_ps(t1, t3, _MM_SHUFFLE(3, 2, 3, 2));
+    _mm256_storeu_ps(out, _mm256_permute2f128_ps(u0, u1, 0x20));       // p0 p1
+    _mm256_storeu_ps(out + 8, _mm256_permute2f128_ps(u2, u3, 0x20));   // p2 p3
+    _mm256_storeu_ps(out + 16, _mm256_permute2f128_ps(u0, u1, 0x31));  // p4 p5
+    _mm256_storeu_ps(out + 24, _mm256_permute2f128_ps(u2, u3, 0x31));  // p6 p7
+  }
+#endif
+
   int64_t channels_, height_, width_, padded_width_, group_size_;
   std::vector<scalar_t> cells_;
 };
