@@ -157,3 +157,17 @@ def test_direct_op_call_rejects_bad_input(x, y):
     """The registered op itself refuses what the kernel cannot handle (no crash, no bad read)."""
     with pytest.raises(RuntimeError, match="asanet::ssim"):
         torch.ops.asanet.ssim(x, y)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_gradient_of_one_input_only(dtype):
+    # The backward skips the coefficients only the other gradient uses: the one asked for is unchanged.
+    x, y = image_pair((2, 3, 9, 21), dtype, seed=3)
+    grad_output = torch.randn(2, 3, 9, 21, dtype=dtype, generator=torch.Generator().manual_seed(4))
+    _, both_x, both_y = gradients(ops.ssim, x, y, grad_output)
+    leaf = x.clone().requires_grad_()
+    (grad_x,) = torch.autograd.grad(ops.ssim(leaf, y), leaf, grad_output)
+    assert torch.equal(grad_x, both_x)
+    leaf = y.clone().requires_grad_()
+    (grad_y,) = torch.autograd.grad(ops.ssim(x, leaf), leaf, grad_output)
+    assert torch.equal(grad_y, both_y)

@@ -77,6 +77,10 @@ class SsimPlaneBackward {
   template <typename WeightOf, typename Finish>
   void run(const S* x, const S* y, int64_t height, int64_t row_begin, int64_t row_end,
            WeightOf&& weight_of, Finish&& finish, S* grad_x, S* grad_y) {
+    // d_mean_x only reaches grad_x and d_mean_y only grad_y: a gradient not asked for skips its
+    // coefficient row, its adjoint and its share of the gather.
+    needed_[0] = grad_x != nullptr;
+    needed_[1] = grad_y != nullptr;
     int64_t next_window_row = std::max<int64_t>(row_begin - 1, 0);
     for (int64_t row = row_begin; row < row_end; ++row) {
       for (; next_window_row <= std::min(row + 1, height - 1); ++next_window_row) {
@@ -104,13 +108,13 @@ class SsimPlaneBackward {
       const SsimTerms<T> terms = ssim_terms(sum_x, sum_y, sum_xx, sum_yy, sum_xy);
       const T weight = weight_of(row, j, ssim_value(terms));
       const SsimCoefficients<T> c = ssim_coefficients(terms, weight);
-      store(d_mean_x + j, c.d_mean_x);
-      store(d_mean_y + j, c.d_mean_y);
+      if (needed_[0]) store(d_mean_x + j, c.d_mean_x);
+      if (needed_[1]) store(d_mean_y + j, c.d_mean_y);
       store(d_square + j, c.d_square);
       store(d_cross + j, c.d_cross);
     });
     for (int m = 0; m < 4; ++m) {
-      adjoint_row(coefficients(m), width_, ring(row, m));
+      if (needed_[m]) adjoint_row(coefficients(m), width_, ring(row, m));
     }
   }
 
@@ -126,7 +130,9 @@ class SsimPlaneBackward {
     for_each_column<S>(0, width_, [&](int64_t j, auto lane) {
       using T = typename decltype(lane)::type;
       const T x_value = load<T>(x + offset + j), y_value = load<T>(y + offset + j);
-      const T d_mean_x = rows[0].template sum<T>(j), d_mean_y = rows[1].template sum<T>(j);
+      const T zero(S(0));
+      const T d_mean_x = needed_[0] ? rows[0].template sum<T>(j) : zero;
+      const T d_mean_y = needed_[1] ? rows[1].template sum<T>(j) : zero;
       const T d_square = rows[2].template sum<T>(j), d_cross = rows[3].template sum<T>(j);
       T gx = d_mean_x + (x_value + x_value) * d_square + y_value * d_cross;
       T gy = d_mean_y + (y_value + y_value) * d_square + x_value * d_cross;
@@ -139,6 +145,7 @@ class SsimPlaneBackward {
   int64_t width_;
   ColumnSumRows<S> column_sums_;
   std::vector<S> storage_;  // 4 coefficient rows, then the ring: 3 rows x 4 coefficients
+  bool needed_[4] = {true, true, true, true};  // which coefficient rows the asked-for gradients use
 };
 
 // ---------------------------------------------------------------------------------------------
