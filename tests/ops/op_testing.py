@@ -49,6 +49,17 @@ def gradients(function, first, second, grad_output):
     return output.detach(), grad_first, grad_second
 
 
+def assert_one_input_gradients_unchanged(function, first, second, grad_output):
+    """The gradient of one input alone is bitwise the one computed together with the other's."""
+    _, both_first, both_second = gradients(function, first, second, grad_output)
+    leaf = first.detach().clone().requires_grad_()
+    (only_first,) = torch.autograd.grad(function(leaf, second), leaf, grad_output)
+    assert torch.equal(only_first, both_first)
+    leaf = second.detach().clone().requires_grad_()
+    (only_second,) = torch.autograd.grad(function(first, leaf), leaf, grad_output)
+    assert torch.equal(only_second, both_second)
+
+
 def results_for_thread_counts(compute: Callable[[], Sequence[torch.Tensor]], counts=(1, 2, 2, 1)) -> list:
     """Runs ``compute`` once per thread count (restoring the count afterwards)."""
     threads = torch.get_num_threads()

@@ -6,7 +6,14 @@ import torch
 from asanet import ops
 from asanet.ops import reference
 from op_testing import IMAGE_SHAPES as SHAPES
-from op_testing import assert_all_bitwise_equal, assert_close, gradients, image_pair, results_for_thread_counts
+from op_testing import (
+    assert_all_bitwise_equal,
+    assert_close,
+    assert_one_input_gradients_unchanged,
+    gradients,
+    image_pair,
+    results_for_thread_counts,
+)
 
 
 def compare_with_reference(pred, target, alpha):
@@ -152,13 +159,7 @@ def test_gradient_of_one_input_only():
     # The backward op skips the gradient nobody asked for; the other one is unchanged.
     pred, target = image_pair((2, 3, 9, 13), torch.float64, seed=7)
     grad_output = torch.randn(2, 1, 9, 13, dtype=torch.float64, generator=torch.Generator().manual_seed(8))
-    _, both_pred, both_target = gradients(ops.photometric_error, pred, target, grad_output)
-    leaf = pred.clone().requires_grad_()
-    (grad_pred,) = torch.autograd.grad(ops.photometric_error(leaf, target), leaf, grad_output)
-    assert torch.equal(grad_pred, both_pred)
-    leaf = target.clone().requires_grad_()
-    (grad_target,) = torch.autograd.grad(ops.photometric_error(pred, leaf), leaf, grad_output)
-    assert torch.equal(grad_target, both_target)
+    assert_one_input_gradients_unchanged(ops.photometric_error, pred, target, grad_output)
 
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])

@@ -11,7 +11,14 @@ import torch
 from asanet import ops
 from asanet.ops import reference
 from op_testing import IMAGE_SHAPES as SHAPES
-from op_testing import assert_all_bitwise_equal, assert_close, gradients, image_pair, results_for_thread_counts
+from op_testing import (
+    assert_all_bitwise_equal,
+    assert_close,
+    assert_one_input_gradients_unchanged,
+    gradients,
+    image_pair,
+    results_for_thread_counts,
+)
 
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
@@ -164,10 +171,4 @@ def test_gradient_of_one_input_only(dtype):
     # The backward skips the coefficients only the other gradient uses: the one asked for is unchanged.
     x, y = image_pair((2, 3, 9, 21), dtype, seed=3)
     grad_output = torch.randn(2, 3, 9, 21, dtype=dtype, generator=torch.Generator().manual_seed(4))
-    _, both_x, both_y = gradients(ops.ssim, x, y, grad_output)
-    leaf = x.clone().requires_grad_()
-    (grad_x,) = torch.autograd.grad(ops.ssim(leaf, y), leaf, grad_output)
-    assert torch.equal(grad_x, both_x)
-    leaf = y.clone().requires_grad_()
-    (grad_y,) = torch.autograd.grad(ops.ssim(x, leaf), leaf, grad_output)
-    assert torch.equal(grad_y, both_y)
+    assert_one_input_gradients_unchanged(ops.ssim, x, y, grad_output)
