@@ -44,8 +44,10 @@ target_compile_definitions(_C PRIVATE ASANET_TORCH_VERSION="${ASANET_TORCH_VERSI
 target_compile_options(_C PRIVATE -O3 -Wall -Wno-unused-parameter)
 
 # AVX2 translation units: built for the AVX2 capability beside the generic build of the same
-# source and chosen at run time (see csrc/ops/common/cpu_dispatch.h).
+# source and chosen at run time (see csrc/ops/common/cpu_dispatch.h); a few also for AVX-512.
 file(GLOB ASANET_OPS_AVX2_SOURCES CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/csrc/ops/cpu/vectorized/*.cpp")
+# Kernels also built for the AVX-512 capability (chosen when ATen's own capability is AVX512).
+set(ASANET_OPS_AVX512_KERNELS auto_select_kernels)
 if(ASANET_OPS_AVX2_SOURCES AND CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
   foreach(_src ${ASANET_OPS_AVX2_SOURCES})
     get_filename_component(_name "${_src}" NAME_WE)
@@ -60,8 +62,19 @@ if(ASANET_OPS_AVX2_SOURCES AND CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
       COMPILE_DEFINITIONS "CPU_CAPABILITY=AVX2;CPU_CAPABILITY_AVX2;ASANET_HAVE_AVX2_UNIT")
     set_source_files_properties("${_default}" PROPERTIES
       COMPILE_DEFINITIONS "CPU_CAPABILITY=DEFAULT")
+    # auto_select is bound by memory writes: with AVX-512 every vector store fills a whole
+    # 64-byte cache line, which the CPU can then claim without reading it first.
+    if(_name IN_LIST ASANET_OPS_AVX512_KERNELS)
+      set(_avx512 "${CMAKE_CURRENT_BINARY_DIR}/avx2/${_name}.AVX512.cpp")
+      file(WRITE "${_avx512}" "#include \"${_src}\"\n")
+      target_sources(_C PRIVATE "${_avx512}")
+      set_source_files_properties("${_avx512}" PROPERTIES
+        # (ATen's AVX-512 float-to-int conversion trips a false -Wmaybe-uninitialized in GCC 12.)
+        COMPILE_OPTIONS "-mavx512f;-mavx512bw;-mavx512vl;-mavx512dq;-mfma;-mf16c;-Wno-maybe-uninitialized;-Wno-uninitialized"
+        COMPILE_DEFINITIONS "CPU_CAPABILITY=AVX512;CPU_CAPABILITY_AVX512")
+    endif()
   endforeach()
-  target_compile_definitions(_C PRIVATE ASANET_HAVE_AVX2_UNIT)
+  target_compile_definitions(_C PRIVATE ASANET_HAVE_AVX2_UNIT ASANET_HAVE_AVX512_UNIT)
 elseif(ASANET_OPS_AVX2_SOURCES)
   foreach(_src ${ASANET_OPS_AVX2_SOURCES})
     get_filename_component(_name "${_src}" NAME_WE)

@@ -1,6 +1,6 @@
 // asanet::auto_select and asanet::auto_select_backward on the CPU (SPEC §3.4): input checks for
-// direct torch.ops calls, output allocation, and the choice of the generic or AVX2 build of the
-// kernels (cpu/vectorized/auto_select_kernels.cpp, where the method is described).
+// direct torch.ops calls, output allocation, and the choice of the generic, AVX2 or AVX-512 build
+// of the kernels (cpu/vectorized/auto_select_kernels.cpp, where the method is described).
 #include <ATen/ATen.h>
 #include <torch/library.h>
 
@@ -24,6 +24,9 @@ at::Tensor contiguous_or_undefined(const c10::optional<at::Tensor>& tensor) {
 
 const cpu::AutoSelectKernels& auto_select_kernels_for_this_cpu() {
   static const cpu::AutoSelectKernels kernels =
+#ifdef ASANET_HAVE_AVX512_UNIT
+      cpu::cpu_runs_avx512_kernels() ? cpu::AVX512::auto_select_kernels() :
+#endif
 #ifdef ASANET_HAVE_AVX2_UNIT
       cpu::cpu_runs_avx2_kernels() ? cpu::AVX2::auto_select_kernels() :
 #endif

@@ -1,6 +1,6 @@
 // Entry points of the auto_select CPU kernels (SPEC §3.4), built once per CPU capability like
-// ssim_kernels.h; csrc/ops/cpu/auto_select.cpp checks the inputs, allocates the outputs and
-// picks the copy for this CPU (common/cpu_dispatch.h).
+// ssim_kernels.h, and for AVX-512 too; csrc/ops/cpu/auto_select.cpp checks the inputs, allocates
+// the outputs and picks the copy for this CPU (common/cpu_dispatch.h).
 //
 // All tensors are contiguous CPU tensors; error inputs (B, S, H, W) of one floating dtype, with
 // undefined tensors for the inputs not given (ge_dynamic implies ge_rigid and pe_dynamic).
@@ -38,6 +38,11 @@ AutoSelectKernels auto_select_kernels();
 namespace AVX2 {
 AutoSelectKernels auto_select_kernels();
 }  // namespace AVX2
+#endif
+#ifdef ASANET_HAVE_AVX512_UNIT
+namespace AVX512 {
+AutoSelectKernels auto_select_kernels();
+}  // namespace AVX512
 #endif
 
 }  // namespace asanet::cpu
