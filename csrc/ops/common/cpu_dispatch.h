@@ -1,9 +1,10 @@
-// Run-time choice between the generic and the AVX2 builds of the kernels in csrc/ops/cpu/vectorized/.
+// Run-time choice between the generic, AVX2 and AVX-512 builds of the kernels in
+// csrc/ops/cpu/vectorized/.
 //
 // CMakeLists.txt compiles every vectorized/*.cpp twice: with CPU_CAPABILITY=DEFAULT, and on x86-64
 // with CPU_CAPABILITY=AVX2 and -mavx2 -mfma (some also a third time, with CPU_CAPABILITY=AVX512).
-// Each copy lives in its own namespace (asanet::cpu::DEFAULT / AVX2 / AVX512). Include this header only from translation units
-// built without AVX2 flags.
+// Each copy lives in its own namespace (asanet::cpu::DEFAULT / AVX2 / AVX512). Include this
+// header only from translation units built without AVX2 flags.
 #pragma once
 
 #include <ATen/Context.h>

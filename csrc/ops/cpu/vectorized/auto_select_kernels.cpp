@@ -61,7 +61,7 @@ inline scalar_t pick(bool take_first, scalar_t first, scalar_t second) {
 // lanes: low = keep + 2 (2 s + d) (bits 0 - 15) and high = 2 s + d (bits 16 - 30).
 constexpr int32_t kRouteHighShift = 16;
 constexpr int32_t kRouteHighUnit = 1 << kRouteHighShift;
-constexpr int32_t kRouteLowKeyBits = kRouteHighUnit - 2;  // bits 1 - 15: 2 (2 s + d) of the pe minimum
+constexpr int32_t kRouteKeyMask = (1 << 15) - 1;  // 15 bits of one key, 2 s + d
 
 // The operations of the loop bodies on one pixel (Value = scalar_t, Mask = bool) ...
 template <typename scalar_t>
@@ -85,7 +85,7 @@ struct ScalarLanes {
   }
   static void load_route(const int32_t* at, Value& keep, Value& pe_key, Value& ge_key) {
     keep = static_cast<scalar_t>(*at & 1);
-    pe_key = static_cast<scalar_t>(*at & kRouteLowKeyBits);
+    pe_key = static_cast<scalar_t>((*at >> 1) & kRouteKeyMask);
     ge_key = static_cast<scalar_t>(*at >> kRouteHighShift);
   }
 };
@@ -138,7 +138,7 @@ struct VectorLanes {
       using Int = at::vec::Vectorized<int32_t>;
       const Int route = Int::loadu(at);
       keep = at::vec::convert_to_fp_of_same_size<scalar_t>(route & Int(1));
-      pe_key = at::vec::convert_to_fp_of_same_size<scalar_t>(route & Int(kRouteLowKeyBits));
+      pe_key = at::vec::convert_to_fp_of_same_size<scalar_t>((route >> Int(1)) & Int(kRouteKeyMask));
       ge_key = at::vec::convert_to_fp_of_same_size<scalar_t>(route >> Int(kRouteHighShift));
     } else {
       scalar_t keeps[kSize], pe_keys[kSize], ge_keys[kSize];
@@ -339,7 +339,7 @@ void auto_select_backward(const at::Tensor& grad_pe, const at::Tensor& grad_ge, 
       using Value = typename L::Value;
       const Value zero = L::broadcast(scalar_t(0));
       const int64_t single = b * plane + pixel;
-      Value keep, pe_key, ge_key;  // pe_key = 2 (2 s + d), ge_key = 2 s + d
+      Value keep, pe_key, ge_key;  // keys 2 s + d
       L::load_route(routes + single, keep, pe_key, ge_key);
       const Value pe_kept = (pe_per_batch ? L::broadcast(g_pe[b]) : L::load(g_pe + single)) * keep;
       const Value ge_kept = has_ge ? (ge_per_batch ? L::broadcast(g_ge[b]) : L::load(g_ge + single)) * keep : zero;
@@ -347,8 +347,8 @@ void auto_select_backward(const at::Tensor& grad_pe, const at::Tensor& grad_ge, 
         const int64_t at = (b * sources + s) * plane + pixel;
         const Value rigid_key = L::broadcast(static_cast<scalar_t>(2 * s));  // 2 s + 0
         const Value dynamic_key = L::broadcast(static_cast<scalar_t>(2 * s + 1));
-        if (out[0]) L::store(L::select(L::equal(pe_key, rigid_key + rigid_key), pe_kept, zero), out[0] + at);
-        if (out[1]) L::store(L::select(L::equal(pe_key, dynamic_key + dynamic_key), pe_kept, zero), out[1] + at);
+        if (out[0]) L::store(L::select(L::equal(pe_key, rigid_key), pe_kept, zero), out[0] + at);
+        if (out[1]) L::store(L::select(L::equal(pe_key, dynamic_key), pe_kept, zero), out[1] + at);
         if (out[2]) L::store(L::select(L::equal(ge_key, rigid_key), ge_kept, zero), out[2] + at);
         if (out[3]) L::store(L::select(L::equal(ge_key, dynamic_key), ge_kept, zero), out[3] + at);
       }
