@@ -1,9 +1,11 @@
 """Atomic file writes: write a temporary file in the target folder, then ``os.replace`` it.
 
 A reader never sees a half-written file, and an interrupted run leaves either the old file or
-the new one (plus, at worst, a hidden ``.<name>.<random>.tmp`` file beside it). The parent
-folder must exist. Files get the permissions of an ordinary ``open(path, "w")`` (``0o666``
-less the umask), not the owner-only ``0o600`` of :func:`tempfile.mkstemp`.
+the new one (plus, at worst, a hidden ``.<name>.<random>.tmp`` file beside it, which
+:func:`remove_stale_temporaries` deletes). :func:`open_atomic` streams large files (checkpoints)
+and fsyncs them. The parent folder must exist. Files get the permissions of an ordinary
+``open(path, "w")`` (``0o666`` less the umask), not the owner-only ``0o600`` of
+:func:`tempfile.mkstemp`.
 
 Only the standard library is imported, so every part of the package (and the benchmarks) can
 use these helpers without pulling in torch or OpenCV.
@@ -15,9 +17,10 @@ import contextlib
 import json
 import math
 import os
+import re
 import secrets
 from pathlib import Path
-from typing import Any, Union
+from typing import Any, BinaryIO, Iterator, Union
 
 PathLike = Union[str, os.PathLike]
 
@@ -53,6 +56,93 @@ def write_bytes_atomic(path: PathLike, data: bytes) -> None:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(temporary)
         raise
+
+
+@contextlib.contextmanager
+def open_atomic(path: PathLike, mode: str = "wb") -> Iterator[BinaryIO]:
+    """Opens a hidden temporary beside ``path`` for streaming writes; replaces ``path`` at the end.
+
+    On normal exit of the ``with`` block the file is flushed, ``os.fsync``-ed and
+    ``os.replace``-d over ``path``, then the folder is fsync-ed (best effort, so the rename
+    itself survives a power cut). On any exception raised in the block or while finishing
+    (e.g. ``OSError(errno.ENOSPC)`` from a full disk) the temporary is deleted and the
+    exception re-raised: an existing ``path`` is left untouched. A process killed mid-write
+    leaves ``path`` untouched plus the temporary (see :func:`remove_stale_temporaries`).
+
+    Do not close the yielded file inside the block.
+
+    Args:
+        path: the file to write; its folder must exist.
+        mode: ``"wb"``, the only mode (binary, whole-file replacement).
+
+    Yields:
+        A buffered binary file object open for writing.
+
+    Example:
+        >>> with open_atomic(folder / "weights.pt") as handle:  # doctest: +SKIP
+        ...     torch.save(state, handle)
+    """
+    if mode != "wb":
+        raise ValueError(f"open_atomic({str(path)!r}): mode must be 'wb', got {mode!r}")
+    path = Path(path)
+    descriptor, temporary = _create_temporary_beside(path)
+    try:
+        try:
+            handle = os.fdopen(descriptor, "wb")
+        except BaseException:
+            os.close(descriptor)
+            raise
+        with handle:
+            yield handle
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(temporary, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(temporary)
+        raise
+    _fsync_folder(path.parent)
+
+
+def _fsync_folder(folder: Path) -> None:
+    """Flushes ``folder``'s entries (a rename) to disk where the platform allows; never raises."""
+    try:
+        descriptor = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError:
+        return
+    try:
+        os.fsync(descriptor)
+    except OSError:
+        pass
+    finally:
+        os.close(descriptor)
+
+
+def remove_stale_temporaries(path: PathLike) -> list[Path]:
+    """Deletes the hidden temporaries that interrupted atomic writes of ``path`` left behind.
+
+    Only names of the form ``.<name>.<8 hex digits>.tmp`` beside ``path`` are touched. Call it
+    only while no other process is writing ``path`` (it would delete that writer's temporary).
+
+    Args:
+        path: the target file (it need not exist); a missing folder means nothing to delete.
+
+    Returns:
+        The temporaries deleted.
+    """
+    path = Path(path)
+    pattern = re.compile(rf"\.{re.escape(path.name)}\.[0-9a-f]{{8}}\.tmp")
+    removed = []
+    try:
+        candidates = list(path.parent.iterdir())
+    except FileNotFoundError:
+        return removed
+    for candidate in candidates:
+        if pattern.fullmatch(candidate.name):
+            with contextlib.suppress(FileNotFoundError):
+                candidate.unlink()
+                removed.append(candidate)
+    return removed
 
 
 def write_text_atomic(path: PathLike, text: str) -> None:

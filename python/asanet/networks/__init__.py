@@ -8,7 +8,7 @@ from .asa import ASABlock, ASANetEncoder, SpatialAttention
 from .decoder import MultiScaleDecoder
 from .depth import DepthNet, disp_to_depth
 from .inference import compile_for_inference, fuse_for_inference
-from .motion import EgoMotionDecoder, EgoMotionPath, MotionFieldDecoder, MotionNet
+from .motion import EgoMotionDecoder, EgoMotionPath, MotionFieldDecoder, MotionNet, PoseNet
 from .pose import axis_angle_to_rotation_matrix, motion_field_src_T_tgt, pose_vector_to_matrix
 from .resnet import BasicBlock, Bottleneck, ResNetEncoder, read_torchvision_resnet
 
@@ -23,6 +23,7 @@ __all__ = [
     "MotionFieldDecoder",
     "MotionNet",
     "MultiScaleDecoder",
+    "PoseNet",
     "ResNetEncoder",
     "SpatialAttention",
     "axis_angle_to_rotation_matrix",

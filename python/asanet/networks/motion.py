@@ -16,6 +16,7 @@ from ._validation import DECODER_MIN_SIZE, check_image_pair
 from .asa import ASANetEncoder
 from .decoder import MultiScaleDecoder
 from .pose import pose_vector_to_matrix
+from .resnet import ResNetEncoder
 
 #: Output scale of both decoders (Monodepth2's pose decoder multiplies by 0.01).
 POSE_OUTPUT_SCALE = 0.01
@@ -112,6 +113,40 @@ class MotionNet(nn.Module):
         """Per-block attention ``(B, 2, h, w)`` (channel 0 ``M_S``, 1 ``M_D``), for visualisation."""
         check_image_pair(target, source)
         return self.encoder(torch.cat([target, source], dim=1), return_attention=True)[2]
+
+    def load_pretrained(self, path: Union[str, os.PathLike]) -> None:
+        """Loads ImageNet weights from a local torchvision ResNet checkpoint into the encoder."""
+        self.encoder.load_pretrained(path)
+
+
+class PoseNet(nn.Module):
+    """Monodepth2's separate PoseNet: a plain ResNet encoder over the stacked pair + pose decoder.
+
+    The baseline that ASANet is compared with (``pose_network="resnet"`` in the trainer): the
+    same :class:`EgoMotionDecoder` on a :class:`~asanet.networks.ResNetEncoder` with 2 input
+    images, no attention, no motion field.
+
+    Args:
+        num_layers: encoder depth, 18 or 50.
+
+    Shapes:
+        forward / ego_motion: ``target, source (B, 3, H, W)`` in ``[0, 1]``, ``H, W`` multiples
+        of 32 -> ``(src_T_tgt (B, 4, 4), pose_vector (B, 6))``.
+    """
+
+    def __init__(self, num_layers: int = 18) -> None:
+        super().__init__()
+        self.encoder = ResNetEncoder(num_layers, num_input_images=2)
+        self.ego_motion_decoder = EgoMotionDecoder(self.encoder.num_channels[-1])
+
+    def forward(self, target: torch.Tensor, source: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        check_image_pair(target, source)
+        pose_vector = self.ego_motion_decoder(self.encoder(torch.cat([target, source], dim=1))[-1])
+        return pose_vector_to_matrix(pose_vector), pose_vector
+
+    def ego_motion(self, target: torch.Tensor, source: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The visual-odometry path (the whole network)."""
+        return self(target, source)
 
     def load_pretrained(self, path: Union[str, os.PathLike]) -> None:
         """Loads ImageNet weights from a local torchvision ResNet checkpoint into the encoder."""

@@ -1,0 +1,391 @@
+"""The self-supervised objective of ASANet (paper §3.2-3.4; docs/method.md, losses).
+
+View synthesis (paper eq. 1): each source frame ``I_s`` is warped into the target view with the
+target depth and either the ego-motion ``T`` (rigid) or the motion field ``T^F`` (per pixel),
+and compared with the target ``I_t``. Every term is built on :mod:`asanet.ops` (one formula,
+one home):
+
+- photometric error ``pe`` (eq. 2, :func:`asanet.ops.photometric_error`), per-pixel minimum over
+  sources and auto-mask (eq. 3-4, :func:`asanet.ops.auto_select`);
+- geometric error ``ge`` (eq. 5-6, :func:`asanet.ops.geometric_error`) between the target depth
+  seen from the source camera and the source depth sampled at the warped pixels; warping
+  ``[I_s, D_s]`` as one 4-channel tensor gives both samples in one pass;
+- first-order edge-aware disparity smoothness ``L_ds`` (eq. 7, :func:`disparity_smoothness`);
+- second-order motion-field smoothness ``L_fs`` (eq. 8, :func:`motion_field_smoothness`) on
+  the flow of the motion-field warp (eq. 9);
+- the auto-selecting rule between ego-motion and motion field (eq. 10-13).
+
+The phases (eq. 14-16): phase 1 ``L_pe + λ_G L_ge + λ_D L_ds`` with the rigid warp only;
+phase 2 ``L_pe(T^F) + λ_G L_ge(T^F) + λ_F L_fs`` with the motion-field warp only; phase 3
+``L_pe^M + λ_G L_ge^M + λ_F L_fs + λ_D L_ds`` with auto-selecting. Each of the ``num_scales``
+decoder outputs is upsampled to the input resolution before warping (Monodepth2) and the
+per-scale losses are averaged; the disparity smoothness of scale ``s`` is computed at that
+scale's own resolution on the image area-resized to it, weighted ``1 / 2^s``.
+
+Equation numbers are those of the paper, counted in order from the view synthesis (eq. 1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional, Sequence
+
+import torch
+import torch.nn.functional as F
+
+from . import ops
+from .networks.depth import MAX_DEPTH, MIN_DEPTH, disp_to_depth
+from .networks.pose import motion_field_src_T_tgt
+
+#: Phases of the schedule (paper §3.4): 1 rigid, 2 motion field only, 3 auto-selecting.
+PHASES = (1, 2, 3)
+
+#: Names of the loss terms reported by :class:`Objective` (each averaged over the scales).
+TERM_NAMES = ("photometric", "geometric", "disparity_smoothness", "motion_smoothness")
+
+
+@dataclass(frozen=True)
+class ObjectiveConfig:
+    """Weights and switches of the objective (paper §4.2 values by default).
+
+    Attributes:
+        geometric_weight: ``λ_G`` of the geometric consistency term; 0 disables it (and the
+            source depths are then not needed).
+        motion_smoothness_weight: ``λ_F`` of the motion-field smoothness.
+        disparity_smoothness_weight: ``λ_D`` of the disparity smoothness.
+        eta: margin of the auto-selecting test (eq. 10), > 0; 1.2 prefers the ego-motion.
+        num_scales: decoder scales that enter the loss (1-4), finest first.
+        ssim_weight: ``α`` of the photometric error (eq. 2).
+        auto_mask: use Monodepth2's auto-mask (pixels the unwarped source explains better are
+            dropped). :meth:`Objective.__call__` can switch it off per step (warm-up).
+        padding_mode: ``"border"`` (Monodepth2) or ``"zeros"`` sampling outside the source.
+        min_depth, max_depth: range of the disparity-to-depth map, metres.
+    """
+
+    geometric_weight: float = 0.1
+    motion_smoothness_weight: float = 1e-3
+    disparity_smoothness_weight: float = 1e-3
+    eta: float = 1.2
+    num_scales: int = 4
+    ssim_weight: float = 0.85
+    auto_mask: bool = True
+    padding_mode: str = "border"
+    min_depth: float = MIN_DEPTH
+    max_depth: float = MAX_DEPTH
+
+    def __post_init__(self) -> None:
+        for name in ("geometric_weight", "motion_smoothness_weight", "disparity_smoothness_weight"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
+                raise ValueError(f"{name} must be a number >= 0, got {value!r}")
+        if isinstance(self.eta, bool) or not isinstance(self.eta, (int, float)) or not self.eta > 0:
+            raise ValueError(f"eta must be a positive number, got {self.eta!r}")
+        if isinstance(self.num_scales, bool) or not isinstance(self.num_scales, int) or not 1 <= self.num_scales <= 4:
+            raise ValueError(f"num_scales must be an int in 1..4, got {self.num_scales!r}")
+        if not isinstance(self.ssim_weight, (int, float)) or not 0.0 <= self.ssim_weight <= 1.0:
+            raise ValueError(f"ssim_weight must be in [0, 1], got {self.ssim_weight!r}")
+        if self.padding_mode not in ("border", "zeros"):
+            raise ValueError(f"padding_mode must be 'border' or 'zeros', got {self.padding_mode!r}")
+        if not 0.0 < self.min_depth < self.max_depth:
+            raise ValueError(f"need 0 < min_depth < max_depth, got {self.min_depth}, {self.max_depth}")
+
+
+@dataclass
+class ObjectiveResult:
+    """What one evaluation of the objective returns.
+
+    Attributes:
+        loss: scalar total loss of the phase (differentiable).
+        terms: each term of :data:`TERM_NAMES` averaged over scales (detached scalars; a term the
+            phase does not use is absent).
+        auto_mask: ``(B, 1, H, W)`` ``M_auto`` of the finest scale (eq. 3).
+        dynamic_mask: ``(B, S, H, W)`` ``M_dynamic`` of the finest scale (zeros outside phase 3).
+        warped: ``(B, S, 3, H, W)`` the selected warp of each source at the finest scale (rigid in
+            phase 1, motion field in phase 2, per-pixel choice in phase 3), detached.
+        pe_rigid: ``(B, 1, H, W)`` ``min_s pe`` of the rigid warp at the finest scale (None in
+            phase 2), detached: with ``pe_selected`` it shows what auto-selecting changes.
+        pe_selected: ``(B, 1, H, W)`` ``min_s`` of the error the phase optimises, detached.
+    """
+
+    loss: torch.Tensor
+    terms: dict[str, torch.Tensor] = field(default_factory=dict)
+    auto_mask: Optional[torch.Tensor] = None
+    dynamic_mask: Optional[torch.Tensor] = None
+    warped: Optional[torch.Tensor] = None
+    pe_rigid: Optional[torch.Tensor] = None
+    pe_selected: Optional[torch.Tensor] = None
+
+
+def _check_map(name: str, tensor: object, channels: Optional[int] = None) -> torch.Tensor:
+    if not isinstance(tensor, torch.Tensor) or not tensor.is_floating_point() or tensor.dim() != 4:
+        got = f"{type(tensor).__name__}" if not isinstance(tensor, torch.Tensor) else f"{tuple(tensor.shape)} {tensor.dtype}"
+        raise ValueError(f"{name} must be a floating-point (B, C, H, W) tensor, got {got}")
+    if channels is not None and tensor.shape[1] != channels:
+        raise ValueError(f"{name} must have {channels} channel(s), got shape {tuple(tensor.shape)}")
+    return tensor
+
+
+def disparity_smoothness(disparity: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
+    """Edge-aware first-order smoothness of the mean-normalised disparity (paper eq. 7).
+
+    ``d* = d / mean(d)`` per image; ``L_ds = mean|∂x d*| e^{-mean_c |∂x I|} + mean|∂y d*| e^{-mean_c |∂y I|}``
+    with forward differences (Monodepth2's ``get_smooth_loss`` on the normalised disparity).
+
+    Args:
+        disparity: ``(B, 1, h, w)`` disparity (DepthNet's sigmoid output) at one scale.
+        image: ``(B, 3, h, w)`` the image at the same resolution, in ``[0, 1]``.
+
+    Returns:
+        Scalar loss.
+    """
+    _check_map("disparity", disparity, 1)
+    _check_map("image", image)
+    if image.shape[0] != disparity.shape[0] or image.shape[-2:] != disparity.shape[-2:]:
+        raise ValueError(f"image must match disparity in batch and size, got {tuple(image.shape)} and {tuple(disparity.shape)}")
+    normalised = disparity / (disparity.mean(dim=(2, 3), keepdim=True) + 1e-7)
+    gradient_x = (normalised[..., :, :-1] - normalised[..., :, 1:]).abs()
+    gradient_y = (normalised[..., :-1, :] - normalised[..., 1:, :]).abs()
+    image_gradient_x = (image[..., :, :-1] - image[..., :, 1:]).abs().mean(1, keepdim=True)
+    image_gradient_y = (image[..., :-1, :] - image[..., 1:, :]).abs().mean(1, keepdim=True)
+    return (gradient_x * torch.exp(-image_gradient_x)).mean() + (gradient_y * torch.exp(-image_gradient_y)).mean()
+
+
+def _second_difference(tensor: torch.Tensor, dim: int) -> torch.Tensor:
+    """``t[i+1] - 2 t[i] + t[i-1]`` along ``dim`` (length shrinks by 2)."""
+    length = tensor.shape[dim]
+    return tensor.narrow(dim, 2, length - 2) - 2 * tensor.narrow(dim, 1, length - 2) + tensor.narrow(dim, 0, length - 2)
+
+
+def motion_field_smoothness(flow: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+    """Second-order smoothness of the motion-field flow, weighted by the depth (paper eq. 8).
+
+    ``L_fs = mean|∂²x F| e^{-|∂²x D|} + mean|∂²y F| e^{-|∂²y D|}`` with central second
+    differences; the mean runs over both flow channels and all interior pixels.
+
+    Args:
+        flow: ``(B, 2, H, W)`` warping flow ``F = coords - (u, v)`` of the motion field (eq. 9),
+            pixels.
+        depth: ``(B, 1, H, W)`` target depth ``D`` (metres) at the same resolution, at least 3x3.
+
+    Returns:
+        Scalar loss.
+    """
+    _check_map("flow", flow, 2)
+    _check_map("depth", depth, 1)
+    if depth.shape[0] != flow.shape[0] or depth.shape[-2:] != flow.shape[-2:]:
+        raise ValueError(f"depth must match flow in batch and size, got {tuple(depth.shape)} and {tuple(flow.shape)}")
+    if min(flow.shape[-2:]) < 3:
+        raise ValueError(f"flow must be at least 3x3 for second differences, got {tuple(flow.shape)}")
+    flow_x, flow_y = _second_difference(flow, 3), _second_difference(flow, 2)
+    depth_x, depth_y = _second_difference(depth, 3), _second_difference(depth, 2)
+    return (flow_x.abs() * torch.exp(-depth_x.abs())).mean() + (flow_y.abs() * torch.exp(-depth_y.abs())).mean()
+
+
+def pixel_flow(coords: torch.Tensor) -> torch.Tensor:
+    """Optical flow ``coords - (u, v)`` of a warp (``(B, 2, H, W)``, pixels, integer centres)."""
+    _, _, height, width = coords.shape
+    v, u = torch.meshgrid(
+        torch.arange(height, dtype=coords.dtype, device=coords.device),
+        torch.arange(width, dtype=coords.dtype, device=coords.device),
+        indexing="ij",
+    )
+    return coords - torch.stack([u, v])
+
+
+def _upsample(tensor: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """Bilinear upsampling to ``size`` (Monodepth2's ``align_corners=False``); identity at that size."""
+    if tuple(tensor.shape[-2:]) == size:
+        return tensor
+    return F.interpolate(tensor, size=size, mode="bilinear", align_corners=False)
+
+
+def _downsample(image: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """Area resize of an image to a decoder scale (an average over each 2^s x 2^s cell)."""
+    if tuple(image.shape[-2:]) == size:
+        return image
+    return F.interpolate(image, size=size, mode="area")
+
+
+class Objective:
+    """The phase-dependent loss of ASANet over ``S`` sources and several scales (paper eq. 14-16).
+
+    Args:
+        config: an :class:`ObjectiveConfig`.
+
+    Call with:
+        phase: 1, 2 or 3.
+        target: ``(B, 3, H, W)`` un-augmented target image ``I_t`` in ``[0, 1]``.
+        sources: ``S`` un-augmented source images ``(B, 3, H, W)``.
+        K: ``(B, 3, 3)`` or ``(3, 3)`` intrinsics of the input resolution, pixels.
+        target_disparities: DepthNet's disparities of ``I_t``, one ``(B, 1, H/2^s, W/2^s)`` per
+            scale (finest first; at least ``num_scales``).
+        source_disparities: per source, its disparities per scale (needed when
+            ``geometric_weight > 0``); None otherwise.
+        src_T_tgt: per source, the ego-motion ``(B, 4, 4)`` (target camera to source camera).
+        motion_residuals: per source, the motion-field residuals ``ΔT`` per scale
+            ``(B, 6, h, w)`` (phases 2 and 3); None in phase 1.
+        auto_mask: overrides ``config.auto_mask`` for this call (e.g. off during a warm-up).
+
+    Returns:
+        An :class:`ObjectiveResult`. No batch size is fixed anywhere: a partial batch works.
+
+    In phase 3 the photometric and geometric gradients reach the motion field only through the
+    pixels where ``M_dynamic`` chose it (:func:`asanet.ops.auto_select` routes them), and the
+    motion-field smoothness reaches only the motion field (paper eq. 16 lists ``Θ_ASA, Θ_F``): its
+    flow comes from a warp of the detached depth.
+    """
+
+    def __init__(self, config: Optional[ObjectiveConfig] = None) -> None:
+        self.config = config if config is not None else ObjectiveConfig()
+        if not isinstance(self.config, ObjectiveConfig):
+            raise TypeError(f"config must be an ObjectiveConfig, got {type(self.config).__name__}")
+
+    @property
+    def uses_geometric(self) -> bool:
+        return self.config.geometric_weight > 0
+
+    def _check_inputs(self, phase, target, sources, src_T_tgt, target_disparities, source_disparities,
+                      motion_residuals) -> None:
+        if phase not in PHASES:
+            raise ValueError(f"phase must be 1, 2 or 3, got {phase!r}")
+        _check_map("target", target, 3)
+        if not isinstance(sources, (list, tuple)) or not sources:
+            raise ValueError(f"sources must be a non-empty list of (B, 3, H, W) images, got {type(sources).__name__}")
+        for index, source in enumerate(sources):
+            _check_map(f"sources[{index}]", source, 3)
+            if source.shape != target.shape:
+                raise ValueError(f"sources[{index}] must have the target's shape {tuple(target.shape)}, got {tuple(source.shape)}")
+        count = len(sources)
+        if not isinstance(src_T_tgt, (list, tuple)) or len(src_T_tgt) != count:
+            raise ValueError(f"src_T_tgt must hold one (B, 4, 4) pose per source ({count}), got {type(src_T_tgt).__name__}")
+        scales = self.config.num_scales
+        if len(target_disparities) < scales:
+            raise ValueError(f"target_disparities must hold at least {scales} scales, got {len(target_disparities)}")
+        if self.uses_geometric:
+            if source_disparities is None or len(source_disparities) != count:
+                raise ValueError(f"source_disparities must hold the disparities of each of the {count} sources "
+                                 "when geometric_weight > 0")
+            for index, per_scale in enumerate(source_disparities):
+                if len(per_scale) < scales:
+                    raise ValueError(f"source_disparities[{index}] must hold at least {scales} scales, got {len(per_scale)}")
+        if phase in (2, 3):
+            if motion_residuals is None or len(motion_residuals) != count:
+                raise ValueError(f"phase {phase} needs motion_residuals for each of the {count} sources")
+            for index, per_scale in enumerate(motion_residuals):
+                if len(per_scale) < scales:
+                    raise ValueError(f"motion_residuals[{index}] must hold at least {scales} scales, got {len(per_scale)}")
+
+    def __call__(
+        self,
+        phase: int,
+        target: torch.Tensor,
+        sources: Sequence[torch.Tensor],
+        K: torch.Tensor,
+        target_disparities: Sequence[torch.Tensor],
+        source_disparities: Optional[Sequence[Sequence[torch.Tensor]]],
+        src_T_tgt: Sequence[torch.Tensor],
+        motion_residuals: Optional[Sequence[Sequence[torch.Tensor]]] = None,
+        auto_mask: Optional[bool] = None,
+    ) -> ObjectiveResult:
+        self._check_inputs(phase, target, sources, src_T_tgt, target_disparities, source_disparities,
+                           motion_residuals)
+        config = self.config
+        use_auto_mask = config.auto_mask if auto_mask is None else bool(auto_mask)
+        size = (target.shape[-2], target.shape[-1])
+        rigid, dynamic = phase in (1, 3), phase in (2, 3)
+        # Identity error pe(I_t, I_s) of the auto-mask (eq. 3): data only, no gradient.
+        pe_identity = None
+        if use_auto_mask:
+            with torch.no_grad():
+                pe_identity = torch.cat([ops.photometric_error(source, target, config.ssim_weight) for source in sources], 1)
+        totals = {name: target.new_zeros(()) for name in TERM_NAMES}
+        result = ObjectiveResult(loss=target.new_zeros(()))
+        for scale in range(config.num_scales):
+            depth = disp_to_depth(_upsample(target_disparities[scale], size), config.min_depth, config.max_depth)
+            warps = {"rigid": [], "dynamic": []}
+            errors = {key: [] for key in ("pe_rigid", "ge_rigid", "pe_dynamic", "ge_dynamic")}
+            smoothness = []
+            for index, source in enumerate(sources):
+                if self.uses_geometric:
+                    source_depth = disp_to_depth(_upsample(source_disparities[index][scale], size),
+                                                 config.min_depth, config.max_depth)
+                    sampled = torch.cat([source, source_depth], 1)
+                else:
+                    sampled = source
+                kinds = []
+                if rigid:
+                    kinds.append(("rigid", src_T_tgt[index]))
+                if dynamic:
+                    per_pixel = motion_field_src_T_tgt(motion_residuals[index][scale], src_T_tgt[index], size)
+                    kinds.append(("dynamic", per_pixel))
+                    # L_fs trains Θ_ASA and Θ_F only (eq. 16): its flow comes from the residual on a
+                    # detached ego-motion and depth.
+                    flow_pose = motion_field_src_T_tgt(motion_residuals[index][scale], src_T_tgt[index].detach(), size)
+                    flow_warp = ops.inverse_warp(depth.detach(), depth.detach(), K, flow_pose, config.padding_mode)
+                    smoothness.append(motion_field_smoothness(pixel_flow(flow_warp.coords), depth.detach()))
+                for kind, pose in kinds:
+                    warp = ops.inverse_warp(sampled, depth, K, pose, config.padding_mode)
+                    image = warp.warped[:, :3]
+                    warps[kind].append(image)
+                    errors[f"pe_{kind}"].append(ops.photometric_error(image, target, config.ssim_weight))
+                    if self.uses_geometric:
+                        errors[f"ge_{kind}"].append(ops.geometric_error(warp.z, warp.warped[:, 3:4]))
+            stacked = {key: torch.cat(value, 1) if value else None for key, value in errors.items()}
+            if phase == 1:
+                selection = ops.auto_select(stacked["pe_rigid"], pe_identity, ge_rigid=stacked["ge_rigid"])
+            elif phase == 2:  # the motion field alone plays the part of the rigid warp (eq. 15)
+                selection = ops.auto_select(stacked["pe_dynamic"], pe_identity, ge_rigid=stacked["ge_dynamic"])
+            else:
+                selection = ops.auto_select(stacked["pe_rigid"], pe_identity, stacked["pe_dynamic"],
+                                            stacked["ge_rigid"], stacked["ge_dynamic"], config.eta)
+            totals["photometric"] = totals["photometric"] + selection.pe.mean()
+            if self.uses_geometric:
+                totals["geometric"] = totals["geometric"] + selection.ge.mean()
+            if rigid and config.disparity_smoothness_weight > 0:
+                disparity = target_disparities[scale]
+                image = _downsample(target, (disparity.shape[-2], disparity.shape[-1]))
+                totals["disparity_smoothness"] = totals["disparity_smoothness"] + disparity_smoothness(disparity, image) / 2**scale
+            if dynamic:
+                totals["motion_smoothness"] = totals["motion_smoothness"] + torch.stack(smoothness).mean()
+            if scale == 0:
+                result.auto_mask = selection.auto_mask.detach()
+                result.dynamic_mask = selection.dynamic_mask.detach()
+                result.warped = self._selected_warps(phase, warps, selection.dynamic_mask)
+                if rigid:
+                    result.pe_rigid = stacked["pe_rigid"].detach().amin(1, keepdim=True)
+                result.pe_selected = self._selected_minimum(phase, stacked, selection.dynamic_mask)
+        weights = {"photometric": 1.0}
+        if self.uses_geometric:
+            weights["geometric"] = config.geometric_weight
+        if rigid:
+            weights["disparity_smoothness"] = config.disparity_smoothness_weight
+        if dynamic:
+            weights["motion_smoothness"] = config.motion_smoothness_weight
+        loss = target.new_zeros(())
+        for name, weight in weights.items():
+            term = totals[name] / config.num_scales
+            result.terms[name] = term.detach()
+            loss = loss + weight * term
+        result.loss = loss
+        return result
+
+    @staticmethod
+    def _selected_warps(phase: int, warps: dict, dynamic_mask: torch.Tensor) -> torch.Tensor:
+        """``(B, S, 3, H, W)`` warp of each source the phase uses (phase 3: per-pixel choice)."""
+        if phase == 1:
+            return torch.stack(warps["rigid"], 1).detach()
+        if phase == 2:
+            return torch.stack(warps["dynamic"], 1).detach()
+        rigid, moving = torch.stack(warps["rigid"], 1).detach(), torch.stack(warps["dynamic"], 1).detach()
+        return torch.where(dynamic_mask.unsqueeze(2) > 0, moving, rigid)
+
+    @staticmethod
+    def _selected_minimum(phase: int, stacked: dict, dynamic_mask: torch.Tensor) -> torch.Tensor:
+        """``min_s`` of the photometric error each phase optimises (before the auto-mask)."""
+        if phase == 1:
+            chosen = stacked["pe_rigid"]
+        elif phase == 2:
+            chosen = stacked["pe_dynamic"]
+        else:
+            chosen = torch.where(dynamic_mask > 0, stacked["pe_dynamic"], stacked["pe_rigid"])
+        return chosen.detach().amin(1, keepdim=True)

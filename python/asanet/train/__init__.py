@@ -1,0 +1,1 @@
+"""Training: configuration, the three phases, checkpoints and the loop (docs/method.md, training)."""

@@ -1,0 +1,343 @@
+"""Training configuration: one dataclass per concern, read from YAML/JSON, overridable.
+
+:class:`TrainConfig` gathers :class:`DataConfig`, :class:`ModelConfig`,
+:class:`~asanet.losses.ObjectiveConfig`, :class:`OptimConfig`, :class:`ScheduleConfig` and
+:class:`LoggingConfig`. :func:`load_config` reads a file (``.yaml``/``.yml``/``.json``) or a
+preset name (:data:`PRESETS`: ``"paper"``, the paper's KITTI set-up, and ``"small"``, the
+CPU configuration that learns on synthetic data in minutes); :func:`apply_overrides` applies
+``section.field=value`` strings (values parsed as YAML); :func:`config_to_dict` gives the
+resolved configuration that each run saves.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Optional, Union
+
+from ..losses import PHASES, ObjectiveConfig
+
+
+@dataclass
+class DataConfig:
+    """Where the snippets come from.
+
+    Attributes:
+        root: folder in the KITTI odometry layout (``sequences/NN/image_2``, ``calib.txt``,
+            ``poses/NN.txt``; what ``asanet synth`` writes).
+        train_sequences: sequences to train on; empty = every sequence not held out.
+        val_sequences: held-out sequences for validation; empty = the last sequence (when there
+            are at least two), none otherwise.
+        size: network input ``[width, height]``, multiples of 32.
+        stride: frames between ``I_t`` and its neighbours.
+        augment: Monodepth2's colour jitter and flip (docs/method.md, training).
+        workers: DataLoader worker processes (0 = load in the training process).
+        val_max_snippets: validate on at most this many evenly spaced held-out snippets (0 = all).
+    """
+
+    root: str = ""
+    train_sequences: list = field(default_factory=list)
+    val_sequences: list = field(default_factory=list)
+    size: list = field(default_factory=lambda: [640, 192])
+    stride: int = 1
+    augment: bool = True
+    workers: int = 0
+    val_max_snippets: int = 0
+
+
+@dataclass
+class ModelConfig:
+    """The networks.
+
+    Attributes:
+        num_layers: ResNet depth of every encoder, 18 or 50.
+        pose_network: ``"asanet"`` (MotionNet: ASANet encoder, ego-motion and motion-field
+            decoders) or ``"resnet"`` (Monodepth2's plain PoseNet: the baseline, phase 1 only).
+        pretrained: a local torchvision ResNet checkpoint for the encoders' ImageNet weights, or
+            empty for random initialisation. Nothing is downloaded.
+        pair_order: how a pair enters MotionNet. ``"temporal"`` stacks the earlier frame first,
+            ``(I_{t-1}, I_t)`` and ``(I_t, I_{t+1})``, and inverts the first prediction, so both
+            pairs are forward motions (Monodepth2); ``"target_first"`` stacks ``(I_t, I_s)``.
+            The motion field is defined on the target's pixels either way.
+        channels_last: run the networks in channels-last memory format (faster on CPUs).
+    """
+
+    num_layers: int = 18
+    pose_network: str = "asanet"
+    pretrained: str = ""
+    pair_order: str = "temporal"
+    channels_last: bool = True
+
+
+@dataclass
+class OptimConfig:
+    """Adam and its learning-rate schedule.
+
+    Attributes:
+        learning_rate: initial learning rate.
+        betas: Adam's ``(β1, β2)``.
+        batch_size: snippets per step over all processes (each of ``N`` processes takes
+            ``batch_size / N``); a last partial batch is used, not dropped.
+        lr_decay_epochs: the last this many epochs of the run train at
+            ``learning_rate * lr_decay_factor`` (paper: the last 5 epochs of phase 3).
+        lr_decay_factor: the factor of that drop.
+        grad_clip_norm: clip the global gradient norm to this value (0 = off).
+    """
+
+    learning_rate: float = 1e-4
+    betas: list = field(default_factory=lambda: [0.9, 0.999])
+    batch_size: int = 4
+    lr_decay_epochs: int = 5
+    lr_decay_factor: float = 0.1
+    grad_clip_norm: float = 0.0
+
+
+@dataclass
+class ScheduleConfig:
+    """The phases and how long each runs.
+
+    Attributes:
+        phases: the phases to run, in order, a subsequence of ``[1, 2, 3]``.
+        epochs_per_phase: epochs of each listed phase (one number per phase).
+        max_steps_per_epoch: cut each epoch after this many steps (0 = a whole pass).
+        auto_mask_warmup_steps: the first this many steps of the run train without the auto-mask:
+            untrained networks warp almost by the identity, which the auto-mask would discard.
+        max_minutes: wall-time budget of the whole run (0 = none), split over the epochs in
+            proportion; the run ends with a validation and a checkpoint.
+    """
+
+    phases: list = field(default_factory=lambda: [1, 2, 3])
+    epochs_per_phase: list = field(default_factory=lambda: [10, 10, 10])
+    max_steps_per_epoch: int = 0
+    auto_mask_warmup_steps: int = 0
+    max_minutes: float = 0.0
+
+
+@dataclass
+class LoggingConfig:
+    """Logs, checkpoints, validation.
+
+    Attributes:
+        out: run folder (configuration, ``log.jsonl``, ``metrics.json``, ``checkpoints/``).
+        log_every: write a log line every this many steps.
+        checkpoint_every: write a checkpoint every this many steps (0 = at epoch ends only).
+        validate: validate before the first step and at each epoch end.
+        progress: show a progress bar (rank 0).
+    """
+
+    out: str = "runs/train"
+    log_every: int = 10
+    checkpoint_every: int = 200
+    validate: bool = True
+    progress: bool = True
+
+
+@dataclass
+class TrainConfig:
+    """The whole configuration of a training run (see the section classes)."""
+
+    data: DataConfig = field(default_factory=DataConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
+    logging: LoggingConfig = field(default_factory=LoggingConfig)
+    seed: int = 0
+    device: str = "cpu"
+
+    def __post_init__(self) -> None:
+        validate_config(self)
+
+
+#: Sections that decide what a run computes: a checkpoint is resumed only under the same values.
+#: (Logging, the device, the worker count and the time budget may change on resume.)
+IDENTITY_SECTIONS = ("model", "objective", "optim", "schedule_identity", "data_identity", "seed")
+
+_SECTIONS = {
+    "data": DataConfig,
+    "model": ModelConfig,
+    "objective": ObjectiveConfig,
+    "optim": OptimConfig,
+    "schedule": ScheduleConfig,
+    "logging": LoggingConfig,
+}
+
+
+def _small_preset() -> dict:
+    """The CPU configuration of the learning benchmark and the demo (160x64 synthetic data)."""
+    return {
+        "data": {"size": [160, 64], "val_max_snippets": 48, "workers": 0},
+        "optim": {"learning_rate": 2e-4, "lr_decay_epochs": 1},
+        "schedule": {"phases": [1, 2, 3], "epochs_per_phase": [5, 1, 3], "auto_mask_warmup_steps": 100000},
+        "logging": {"log_every": 10, "checkpoint_every": 100},
+    }
+
+
+#: Named configurations: ``paper`` is the paper's KITTI set-up (the dataclass defaults).
+PRESETS = {"paper": dict, "small": _small_preset}
+
+
+def validate_config(config: TrainConfig) -> None:
+    """Raises ``ValueError`` naming the first field that is out of range."""
+    data, model, optim, schedule, logging = config.data, config.model, config.optim, config.schedule, config.logging
+    if len(data.size) != 2 or any(isinstance(v, bool) or not isinstance(v, int) or v < 32 or v % 32 for v in data.size):
+        raise ValueError(f"data.size must be [width, height], multiples of 32 (at least 64 for MotionNet), got {data.size!r}")
+    _check_int("data.stride", data.stride, 1)
+    _check_int("data.workers", data.workers, 0)
+    _check_int("data.val_max_snippets", data.val_max_snippets, 0)
+    for name in ("train_sequences", "val_sequences"):
+        value = getattr(data, name)
+        if not isinstance(value, list):
+            raise ValueError(f"data.{name} must be a list of sequence names, got {value!r}")
+        setattr(data, name, [f"{item:02d}" if isinstance(item, int) else str(item) for item in value])
+    if model.num_layers not in (18, 50):
+        raise ValueError(f"model.num_layers must be 18 or 50, got {model.num_layers!r}")
+    if model.pose_network not in ("asanet", "resnet"):
+        raise ValueError(f"model.pose_network must be 'asanet' or 'resnet', got {model.pose_network!r}")
+    if model.pair_order not in ("temporal", "target_first"):
+        raise ValueError(f"model.pair_order must be 'temporal' or 'target_first', got {model.pair_order!r}")
+    if not isinstance(optim.learning_rate, (int, float)) or not optim.learning_rate > 0:
+        raise ValueError(f"optim.learning_rate must be a positive number, got {optim.learning_rate!r}")
+    if len(optim.betas) != 2 or not all(isinstance(b, (int, float)) and 0 <= b < 1 for b in optim.betas):
+        raise ValueError(f"optim.betas must be two numbers in [0, 1), got {optim.betas!r}")
+    _check_int("optim.batch_size", optim.batch_size, 1)
+    _check_int("optim.lr_decay_epochs", optim.lr_decay_epochs, 0)
+    if not isinstance(optim.lr_decay_factor, (int, float)) or not 0 < optim.lr_decay_factor <= 1:
+        raise ValueError(f"optim.lr_decay_factor must be in (0, 1], got {optim.lr_decay_factor!r}")
+    if not isinstance(optim.grad_clip_norm, (int, float)) or optim.grad_clip_norm < 0:
+        raise ValueError(f"optim.grad_clip_norm must be >= 0, got {optim.grad_clip_norm!r}")
+    phases = schedule.phases
+    if not phases or any(p not in PHASES for p in phases) or list(phases) != sorted(set(phases)):
+        raise ValueError(f"schedule.phases must be an increasing subsequence of [1, 2, 3], got {phases!r}")
+    if model.pose_network == "resnet" and list(phases) != [1]:
+        raise ValueError(f"model.pose_network 'resnet' (the baseline) has no motion field: schedule.phases must be [1], got {phases!r}")
+    if len(schedule.epochs_per_phase) != len(phases):
+        raise ValueError(f"schedule.epochs_per_phase must give one epoch count per phase {phases}, got {schedule.epochs_per_phase!r}")
+    for epochs in schedule.epochs_per_phase:
+        _check_int("schedule.epochs_per_phase", epochs, 1)
+    _check_int("schedule.max_steps_per_epoch", schedule.max_steps_per_epoch, 0)
+    _check_int("schedule.auto_mask_warmup_steps", schedule.auto_mask_warmup_steps, 0)
+    if not isinstance(schedule.max_minutes, (int, float)) or schedule.max_minutes < 0:
+        raise ValueError(f"schedule.max_minutes must be >= 0, got {schedule.max_minutes!r}")
+    _check_int("logging.log_every", logging.log_every, 1)
+    _check_int("logging.checkpoint_every", logging.checkpoint_every, 0)
+    _check_int("seed", config.seed, 0)
+    if not isinstance(config.device, str) or not (config.device == "cpu" or config.device.startswith("cuda")):
+        raise ValueError(f"device must be 'cpu' or 'cuda[:N]', got {config.device!r}")
+
+
+def _check_int(name: str, value: Any, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
+
+
+def config_to_dict(config: TrainConfig) -> dict:
+    """The configuration as plain JSON-compatible data (lists, numbers, strings)."""
+    return json.loads(json.dumps(dataclasses.asdict(config)))
+
+
+def identity_of(config_dict: dict) -> dict:
+    """The part of a configuration that a resumed run must share with its checkpoint."""
+    data, schedule = config_dict["data"], config_dict["schedule"]
+    return {
+        "model": config_dict["model"],
+        "objective": config_dict["objective"],
+        "optim": config_dict["optim"],
+        "seed": config_dict["seed"],
+        "data": {key: data[key] for key in ("train_sequences", "val_sequences", "size", "stride", "augment")},
+        "schedule": {key: schedule[key] for key in ("phases", "epochs_per_phase", "max_steps_per_epoch",
+                                                    "auto_mask_warmup_steps")},
+    }
+
+
+def config_from_dict(values: dict) -> TrainConfig:
+    """Builds a :class:`TrainConfig` from nested dicts; unknown keys raise ``ValueError`` naming them."""
+    if not isinstance(values, dict):
+        raise ValueError(f"a configuration must be a mapping of sections, got {type(values).__name__}")
+    sections: dict[str, Any] = {}
+    for key, value in values.items():
+        if key in _SECTIONS:
+            cls = _SECTIONS[key]
+            if not isinstance(value, dict):
+                raise ValueError(f"configuration section {key!r} must be a mapping, got {value!r}")
+            known = {f.name for f in dataclasses.fields(cls)}
+            unknown = sorted(set(value) - known)
+            if unknown:
+                raise ValueError(f"unknown field(s) {', '.join(f'{key}.{name}' for name in unknown)}; "
+                                 f"{key} has {', '.join(sorted(known))}")
+            try:
+                sections[key] = cls(**value)
+            except TypeError as error:  # a wrongly typed value reaching a dataclass check
+                raise ValueError(f"configuration section {key!r}: {error}") from error
+        elif key in ("seed", "device"):
+            sections[key] = value
+        else:
+            raise ValueError(f"unknown configuration section {key!r}; sections are "
+                             f"{', '.join(list(_SECTIONS) + ['seed', 'device'])}")
+    return TrainConfig(**sections)
+
+
+def _merge(base: dict, update: dict) -> dict:
+    merged = dict(base)
+    for key, value in update.items():
+        merged[key] = _merge(merged[key], value) if isinstance(value, dict) and isinstance(merged.get(key), dict) else value
+    return merged
+
+
+def load_config(source: Optional[Union[str, Path]] = None, overrides: Optional[dict] = None) -> TrainConfig:
+    """Reads a configuration: a preset name, a ``.yaml``/``.yml``/``.json`` file, or None (paper).
+
+    Values not given keep the defaults of the dataclasses (a file may hold only what it
+    changes). ``overrides`` (nested dicts) are applied last.
+    """
+    values: dict = {}
+    if source is not None and str(source) in PRESETS:
+        values = PRESETS[str(source)]()
+    elif source is not None:
+        path = Path(source)
+        if not path.is_file():
+            raise FileNotFoundError(f"configuration file not found: {path} (or a preset: {', '.join(PRESETS)})")
+        text = path.read_text(encoding="utf-8")
+        try:
+            if path.suffix.lower() == ".json":
+                values = json.loads(text)
+            else:
+                import yaml
+
+                values = yaml.safe_load(text) or {}
+        except Exception as error:  # yaml.YAMLError / json.JSONDecodeError
+            raise ValueError(f"{path}: not a readable configuration: {error}") from error
+        if isinstance(values, dict) and "config" in values and isinstance(values["config"], dict):
+            values = values["config"]
+    if overrides:
+        values = _merge(values, overrides)
+    return config_from_dict(values)
+
+
+def parse_override(text: str) -> dict:
+    """``"optim.learning_rate=3e-4"`` -> ``{"optim": {"learning_rate": 0.0003}}`` (value read as YAML)."""
+    key, separator, raw = text.partition("=")
+    if not separator or not key.strip():
+        raise ValueError(f"an override must look like section.field=value, got {text!r}")
+    import yaml
+
+    try:
+        value = yaml.safe_load(raw)
+    except yaml.YAMLError as error:
+        raise ValueError(f"override {text!r}: value is not readable: {error}") from error
+    result: dict = {}
+    cursor = result
+    parts = key.strip().split(".")
+    for part in parts[:-1]:
+        cursor = cursor.setdefault(part, {})
+    cursor[parts[-1]] = value
+    return result
+
+
+def apply_overrides(base: dict, overrides: list[dict]) -> dict:
+    """Merges each override dict into ``base`` in order."""
+    for override in overrides:
+        base = _merge(base, override)
+    return base

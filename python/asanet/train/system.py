@@ -1,0 +1,162 @@
+"""The networks of a training step as one module: DepthNet and MotionNet (or the plain PoseNet).
+
+:class:`DepthMotionSystem` runs DepthNet on the target and both sources as one batch of
+``3B`` (the geometric term needs the source depths), and MotionNet on both pairs as one batch of
+``2B``; it returns what :class:`asanet.losses.Objective` takes. Which parts run, and which run
+without gradient, follows the phase (docs/method.md, training):
+
+========= ======================================== =========================================
+phase     trains                                   runs without gradient / skips
+========= ======================================== =========================================
+1         DepthNet, ASANet encoder, ego-motion dec. motion-field decoder skipped
+2         motion-field decoder                     DepthNet, encoder, ego-motion decoder
+3         everything                               —
+========= ======================================== =========================================
+
+This is the module that :class:`torch.nn.parallel.DistributedDataParallel` wraps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import torch
+from torch import nn
+
+from ..networks import DepthNet, MotionNet, PoseNet, pose_vector_to_matrix
+
+#: The trainable parts, by name, and the modules each phase trains.
+PHASE_MODULES = {
+    1: ("depth_net", "motion_encoder", "ego_motion_decoder"),
+    2: ("motion_field_decoder",),
+    3: ("depth_net", "motion_encoder", "ego_motion_decoder", "motion_field_decoder"),
+}
+
+
+@dataclass
+class NetworkOutputs:
+    """Per-frame network outputs of one batch, laid out as the objective takes them.
+
+    Attributes:
+        target_disparities: 4 ``(B, 1, H/2^s, W/2^s)`` disparities of ``I_t``.
+        source_disparities: per source (prev, next), 4 disparities; None without geometric term.
+        src_T_tgt: per source, ``(B, 4, 4)`` ego-motion target camera -> source camera.
+        pose_vectors: per pair, the ``(B, 6)`` vector MotionNet predicted (before the inversion of
+            the first pair in temporal order).
+        motion_residuals: per source, 4 motion-field residuals ``(B, 6, h, w)``; None in phase 1.
+    """
+
+    target_disparities: list
+    source_disparities: Optional[list]
+    src_T_tgt: list
+    pose_vectors: list
+    motion_residuals: Optional[list]
+
+
+def invert_transform(a_T_b: torch.Tensor) -> torch.Tensor:
+    """``b_T_a = [R^T | -R^T t]`` of ``(B, 4, 4)`` rigid transforms (differentiable)."""
+    rotation_t = a_T_b[:, :3, :3].transpose(1, 2)
+    translation = -(rotation_t @ a_T_b[:, :3, 3:])
+    return torch.cat([torch.cat([rotation_t, translation], 2), a_T_b[:, 3:]], 1)
+
+
+class DepthMotionSystem(nn.Module):
+    """DepthNet + MotionNet (``pose_network="asanet"``) or + PoseNet (``"resnet"``).
+
+    Args:
+        num_layers: ResNet depth of both encoders.
+        pose_network: ``"asanet"`` or ``"resnet"``.
+        pair_order: ``"temporal"`` or ``"target_first"`` (see :class:`~asanet.train.config.ModelConfig`).
+        channels_last: feed the networks channels-last images (and keep their weights so).
+
+    Shapes:
+        forward: ``target, previous, following (B, 3, H, W)`` (the augmented frames the
+        networks see), ``phase``, ``with_source_depth`` -> :class:`NetworkOutputs`.
+    """
+
+    def __init__(self, num_layers: int = 18, pose_network: str = "asanet", pair_order: str = "temporal",
+                 channels_last: bool = True) -> None:
+        super().__init__()
+        if pose_network not in ("asanet", "resnet"):
+            raise ValueError(f"pose_network must be 'asanet' or 'resnet', got {pose_network!r}")
+        if pair_order not in ("temporal", "target_first"):
+            raise ValueError(f"pair_order must be 'temporal' or 'target_first', got {pair_order!r}")
+        self.pose_network = pose_network
+        self.pair_order = pair_order
+        self.channels_last = bool(channels_last)
+        self.depth_net = DepthNet(num_layers)
+        self.motion_net = MotionNet(num_layers) if pose_network == "asanet" else PoseNet(num_layers)
+        if self.channels_last:
+            self.to(memory_format=torch.channels_last)
+
+    def parts(self) -> dict[str, nn.Module]:
+        """The trainable parts by the names of :data:`PHASE_MODULES`."""
+        parts = {
+            "depth_net": self.depth_net,
+            "motion_encoder": self.motion_net.encoder,
+            "ego_motion_decoder": self.motion_net.ego_motion_decoder,
+        }
+        if isinstance(self.motion_net, MotionNet):
+            parts["motion_field_decoder"] = self.motion_net.motion_field_decoder
+        return parts
+
+    def configure_phase(self, phase: int) -> None:
+        """Trains the phase's parts; freezes the others (``requires_grad=False`` and ``eval()``,
+        so that their BatchNorm statistics stay fixed)."""
+        if phase not in PHASE_MODULES:
+            raise ValueError(f"phase must be 1, 2 or 3, got {phase!r}")
+        if phase != 1 and self.pose_network != "asanet":
+            raise ValueError(f"phase {phase} needs the motion field: pose_network must be 'asanet'")
+        trained = PHASE_MODULES[phase]
+        self.phase = phase
+        for name, part in self.parts().items():
+            part.train(name in trained)
+            part.requires_grad_(name in trained)
+
+    def _format(self, images: torch.Tensor) -> torch.Tensor:
+        return images.contiguous(memory_format=torch.channels_last) if self.channels_last else images
+
+    def forward(self, target: torch.Tensor, previous: torch.Tensor, following: torch.Tensor,
+                phase: int, with_source_depth: bool = True) -> NetworkOutputs:
+        batch = target.shape[0]
+        depth_trains = phase in (1, 3)
+        with torch.set_grad_enabled(depth_trains and torch.is_grad_enabled()):
+            frames = torch.cat([target, previous, following]) if with_source_depth else target
+            disparities = self.depth_net(self._format(frames))
+        target_disparities = [d[:batch] for d in disparities]
+        source_disparities = None
+        if with_source_depth:
+            source_disparities = [[d[batch:2 * batch] for d in disparities], [d[2 * batch:] for d in disparities]]
+
+        if self.pair_order == "temporal":  # both pairs are forward motions: (earlier, later)
+            first, second = torch.cat([previous, target]), torch.cat([target, following])
+        else:
+            first, second = torch.cat([target, target]), torch.cat([previous, following])
+        pair = self._format(torch.cat([first, second], dim=1))
+        motion_net = self.motion_net
+        static_trains = phase in (1, 3)
+        with torch.set_grad_enabled(static_trains and torch.is_grad_enabled()):
+            if isinstance(motion_net, MotionNet):
+                static_features, dynamic_features = motion_net.encoder(pair)
+            else:
+                static_features, dynamic_features = motion_net.encoder(pair), None
+            pose_vector = motion_net.ego_motion_decoder(static_features[-1])
+        matrices = pose_vector_to_matrix(pose_vector)
+        previous_T_target = matrices[:batch]
+        if self.pair_order == "temporal":  # the first pair predicted t_T_{t-1}; the warp takes {t-1}_T_t
+            previous_T_target = invert_transform(previous_T_target)
+        residuals = None
+        if phase in (2, 3):
+            raw = motion_net.motion_field_decoder(dynamic_features)
+            residuals = [[r[:batch] for r in raw], [r[batch:] for r in raw]]
+        return NetworkOutputs(
+            target_disparities=target_disparities,
+            source_disparities=source_disparities,
+            src_T_tgt=[previous_T_target, matrices[batch:]],
+            pose_vectors=[pose_vector[:batch], pose_vector[batch:]],
+            motion_residuals=residuals,
+        )
+
+
+__all__ = ["DepthMotionSystem", "NetworkOutputs", "PHASE_MODULES", "invert_transform"]

@@ -1,0 +1,345 @@
+"""The training loop: phases, epochs, steps, validation, checkpoints, logs (docs/method.md, training).
+
+One Adam optimiser over every parameter lives through the whole run, so **its state is kept
+across phases**: a part frozen in phase 2 has no gradient there (``zero_grad(set_to_none=True)``),
+Adam skips it, and phase 3 continues from its phase-1 moments. The learning rate is
+``optim.learning_rate`` and drops by ``optim.lr_decay_factor`` for the last
+``optim.lr_decay_epochs`` epochs of the run (the paper: after 15 of each component's 20 epochs);
+the scheduler steps after the optimiser, at epoch ends.
+
+Run folder (``logging.out``): ``config.yaml`` (the resolved configuration), ``log.jsonl`` (one
+JSON object per logged step and per validation), ``metrics.json`` (every validation, the first
+one on the untrained networks), ``checkpoints/last.pt``. With ``schedule.max_minutes`` the budget
+is split over the epochs in proportion (epoch ``k`` of ``E`` ends at the latest
+``(k + 1) / E`` of the way through); the run ends with a validation and a checkpoint.
+
+Several processes: launched by ``torchrun``, each takes ``batch_size / world_size`` snippets of
+a :class:`~asanet.train.data.ResumableSampler` share, gradients are averaged by
+:class:`~torch.nn.parallel.DistributedDataParallel` (``gloo`` on CPU, ``nccl`` on GPU);
+rank 0 alone writes files. BatchNorm statistics are per process (as with plain DDP).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Optional
+
+import torch
+import torch.distributed as dist
+from torch.utils.data import DataLoader
+
+from .._atomic import write_json_atomic, write_text_atomic
+from ..losses import Objective
+from .checkpoint import (
+    RESUME_KEYS,
+    capture_rng_state,
+    check_same_config,
+    checkpoint_path,
+    load_checkpoint,
+    restore_rng_state,
+    save_checkpoint,
+)
+from .config import TrainConfig, config_to_dict, identity_of
+from .data import ResumableSampler, build_datasets
+from .system import DepthMotionSystem
+from .validation import headline, validate, validation_indices
+
+
+class TrainingDiverged(RuntimeError):
+    """A loss term or a gradient became NaN or infinite; the message names the step and term."""
+
+
+class RunFolderError(ValueError):
+    """The run folder cannot be used as asked (it holds another run, or is not writable)."""
+
+
+def _distributed_context(device: str) -> tuple[int, int]:
+    """``(rank, world_size)``, initialising the process group under ``torchrun``."""
+    world_size = int(os.environ.get("WORLD_SIZE", "1"))
+    if world_size <= 1:
+        return 0, 1
+    if not dist.is_initialized():
+        dist.init_process_group("nccl" if device.startswith("cuda") else "gloo")
+    return dist.get_rank(), dist.get_world_size()
+
+
+class Trainer:
+    """Trains DepthNet and MotionNet (or the PoseNet baseline) per a :class:`TrainConfig`.
+
+    Args:
+        config: the configuration (``config.data.root`` must be set).
+        resume: a checkpoint to continue from (its configuration must match, see
+            :func:`~asanet.train.config.identity_of`), or None for a new run.
+        overwrite: allow a new run in a folder that already holds one.
+    """
+
+    def __init__(self, config: TrainConfig, resume: Optional[os.PathLike] = None, overwrite: bool = False) -> None:
+        if not isinstance(config, TrainConfig):
+            raise TypeError(f"config must be a TrainConfig, got {type(config).__name__}")
+        if not config.data.root:
+            raise ValueError("data.root is not set: pass --data DIR (a folder in the KITTI odometry layout)")
+        self.config = config
+        self.config_dict = config_to_dict(config)
+        self.rank, self.world_size = _distributed_context(config.device)
+        if config.optim.batch_size % self.world_size:
+            raise ValueError(f"optim.batch_size {config.optim.batch_size} must be a multiple of the "
+                             f"{self.world_size} processes")
+        self.device = torch.device(config.device)
+        if self.device.type == "cuda" and not torch.cuda.is_available():
+            raise ValueError("device 'cuda' was asked for but torch sees no CUDA device")
+        if self.device.type == "cuda" and self.world_size > 1:
+            self.device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+            torch.cuda.set_device(self.device)
+        self.out = Path(config.logging.out)
+        self.resume_path = Path(resume) if resume is not None else None
+        self._prepare_folder(overwrite)
+
+        torch.manual_seed(config.seed)
+        self.train_set, self.val_set = build_datasets(config.data, config.seed)
+        self.val_indices = validation_indices(self.val_set, config.data.val_max_snippets) if self.val_set else []
+        self.objective = Objective(config.objective)
+        model = config.model
+        self.system = DepthMotionSystem(model.num_layers, model.pose_network, model.pair_order, model.channels_last)
+        if model.pretrained:
+            self.system.depth_net.load_pretrained(model.pretrained)
+            self.system.motion_net.load_pretrained(model.pretrained)
+        self.system.to(self.device)
+        optim = config.optim
+        self.optimizer = torch.optim.Adam(self.system.parameters(), lr=optim.learning_rate, betas=tuple(optim.betas))
+        schedule = config.schedule
+        self.plan = list(zip(schedule.phases, schedule.epochs_per_phase))
+        self.total_epochs = sum(schedule.epochs_per_phase)
+        decay_start = self.total_epochs - optim.lr_decay_epochs
+        factor = optim.lr_decay_factor
+        self.scheduler = torch.optim.lr_scheduler.LambdaLR(
+            self.optimizer, lambda epoch: factor if epoch >= decay_start else 1.0)
+        self.per_process_batch = optim.batch_size // self.world_size
+        self.sampler = ResumableSampler(len(self.train_set), config.seed, self.rank, self.world_size)
+        self.step = 0  # optimiser steps done
+        self.epoch = 0  # global epoch index over all phases
+        self.epoch_step = 0  # steps done in the current epoch
+        self.validations: list[dict] = []
+        self.elapsed_before = 0.0
+        if self.resume_path is not None:
+            self._load(self.resume_path)
+
+    # --- files -----------------------------------------------------------------------------
+    def _prepare_folder(self, overwrite: bool) -> None:
+        if self.rank != 0:
+            return
+        existing = checkpoint_path(self.out)
+        if self.resume_path is None and existing.exists() and not overwrite:
+            raise RunFolderError(f"{self.out} already holds a run ({existing}); pass --resume {existing} to "
+                                 "continue it, another --out, or --overwrite to start again there")
+        try:
+            self.out.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            raise RunFolderError(f"cannot create the run folder {self.out}: {error}") from error
+        import yaml
+
+        write_text_atomic(self.out / "config.yaml", yaml.safe_dump(self.config_dict, sort_keys=False))
+        if self.resume_path is None:
+            write_text_atomic(self.out / "log.jsonl", "")
+
+    def _log(self, record: dict) -> None:
+        if self.rank != 0:
+            return
+        from .._atomic import json_safe
+
+        with open(self.out / "log.jsonl", "a", encoding="utf-8") as handle:
+            handle.write(json.dumps(json_safe(record), allow_nan=False) + "\n")
+
+    def _write_metrics(self) -> None:
+        if self.rank == 0:
+            write_json_atomic(self.out / "metrics.json", {"validations": self.validations})
+
+    # --- checkpoints -----------------------------------------------------------------------
+    def _state(self) -> dict:
+        return {
+            "config": self.config_dict,
+            "identity": identity_of(self.config_dict),
+            "models": {"system": self.system.state_dict()},
+            "optimizer": self.optimizer.state_dict(),
+            "scheduler": self.scheduler.state_dict(),
+            "phase": self._phase_of(self.epoch),
+            "epoch": self.epoch,
+            "step": self.step,
+            "sampler": {"epoch": self.epoch, "epoch_step": self.epoch_step},
+            "rng": capture_rng_state(),
+            "metrics": {"validations": self.validations},
+            "elapsed_s": self.elapsed_before + (time.perf_counter() - self.started),
+        }
+
+    def save(self) -> Path:
+        """Writes ``checkpoints/last.pt`` atomically (rank 0) and returns its path."""
+        path = checkpoint_path(self.out)
+        if self.rank == 0:
+            save_checkpoint(path, self._state())
+        return path
+
+    def _load(self, path: Path) -> None:
+        state = load_checkpoint(path, map_location=self.device, required_keys=RESUME_KEYS)
+        saved_identity = state.get("identity") or identity_of(state["config"])
+        now = identity_of(self.config_dict)
+        check_same_config(saved_identity, now, path)
+        self.system.load_state_dict(state["models"]["system"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.scheduler.load_state_dict(state["scheduler"])
+        self.step, self.epoch = int(state["step"]), int(state["epoch"])
+        self.epoch_step = int(state["sampler"]["epoch_step"])
+        self.validations = list(state.get("metrics", {}).get("validations", []))
+        self.elapsed_before = float(state.get("elapsed_s", 0.0))
+        restore_rng_state(state["rng"])
+
+    # --- the schedule ----------------------------------------------------------------------
+    def _phase_of(self, epoch: int) -> int:
+        done = 0
+        for phase, epochs in self.plan:
+            done += epochs
+            if epoch < done:
+                return phase
+        return self.plan[-1][0]
+
+    def _steps_in_epoch(self) -> int:
+        steps = math.ceil(len(self.sampler.share()) / self.per_process_batch)
+        limit = self.config.schedule.max_steps_per_epoch
+        return min(steps, limit) if limit else steps
+
+    def _validate(self, label: str) -> Optional[dict]:
+        if not (self.config.logging.validate and self.val_set is not None):
+            return None
+        started = time.perf_counter()
+        summary = validate(self.system, self.config.objective, self.val_set, self.val_indices, self.device)
+        summary.update({"label": label, "phase": self._phase_of(min(self.epoch, self.total_epochs - 1)),
+                        "epoch": self.epoch, "step": self.step,
+                        "elapsed_s": self.elapsed_before + (time.perf_counter() - self.started),
+                        "validation_s": time.perf_counter() - started})
+        self.validations.append(summary)
+        self._log({"event": "validation", **{k: v for k, v in summary.items() if k != "depth"}})
+        self._write_metrics()
+        return summary
+
+    def _model_for(self, phase: int):
+        self.system.configure_phase(phase)
+        if self.world_size > 1:
+            from torch.nn.parallel import DistributedDataParallel
+
+            device_ids = [self.device.index] if self.device.type == "cuda" else None
+            return DistributedDataParallel(self.system, device_ids=device_ids)
+        return self.system
+
+    # --- one step --------------------------------------------------------------------------
+    def train_step(self, model, batch: dict, phase: int) -> dict:
+        """One optimiser step on a batch; returns the logged values. Raises :class:`TrainingDiverged`."""
+        batch = {key: value.to(self.device, non_blocking=True) for key, value in batch.items()}
+        use_auto_mask = self.config.objective.auto_mask and self.step >= self.config.schedule.auto_mask_warmup_steps
+        outputs = model(batch["image_aug"], batch["image_prev_aug"], batch["image_next_aug"], phase,
+                        with_source_depth=self.objective.uses_geometric)
+        result = self.objective(phase, batch["image"], [batch["image_prev"], batch["image_next"]], batch["K"],
+                                outputs.target_disparities, outputs.source_disparities, outputs.src_T_tgt,
+                                outputs.motion_residuals, auto_mask=use_auto_mask)
+        where = f"step {self.step + 1} (phase {phase}, epoch {self.epoch + 1})"
+        if not torch.isfinite(result.loss):
+            bad = [name for name, value in result.terms.items() if not torch.isfinite(value)] or ["total"]
+            raise TrainingDiverged(f"{where}: loss term {', '.join(bad)} is {float(result.loss)}")
+        self.optimizer.zero_grad(set_to_none=True)
+        result.loss.backward()
+        parameters = [p for p in self.system.parameters() if p.grad is not None]
+        clip = self.config.optim.grad_clip_norm
+        norm = torch.nn.utils.clip_grad_norm_(parameters, clip if clip > 0 else float("inf"))
+        if not torch.isfinite(norm):
+            bad = next((name for name, p in self.system.named_parameters()
+                        if p.grad is not None and not torch.isfinite(p.grad).all()), "?")
+            raise TrainingDiverged(f"{where}: the gradient of {bad} is not finite")
+        self.optimizer.step()
+        values = {name: float(value) for name, value in result.terms.items()}
+        values.update(loss=float(result.loss.detach()), grad_norm=float(norm), auto_mask=use_auto_mask,
+                      masked_fraction=float(1.0 - result.auto_mask.mean()),
+                      dynamic_fraction=float(result.dynamic_mask.float().mean()))
+        return values
+
+    # --- the run ---------------------------------------------------------------------------
+    def run(self) -> dict:
+        """Trains until the plan (or the time budget) ends; returns the last validation."""
+        self.started = time.perf_counter()
+        budget = self.config.schedule.max_minutes * 60.0
+        first_epoch = self.epoch
+        if not self.validations:
+            self._validate("untrained")
+        last_summary = self.validations[-1] if self.validations else None
+        progress_enabled = self.config.logging.progress and self.rank == 0
+        while self.epoch < self.total_epochs:
+            phase = self._phase_of(self.epoch)
+            model = self._model_for(phase)
+            deadline = None
+            if budget > 0:
+                share = (self.epoch + 1 - first_epoch) / (self.total_epochs - first_epoch)
+                deadline = self.started + budget * share
+            self.sampler.set_epoch(self.epoch, start=self.epoch_step * self.per_process_batch)
+            loader = DataLoader(self.train_set, batch_size=self.per_process_batch, sampler=self.sampler,
+                                num_workers=self.config.data.workers, drop_last=False,
+                                persistent_workers=False)
+            steps = self._steps_in_epoch()
+            bar = None
+            if progress_enabled:
+                from tqdm import tqdm
+
+                bar = tqdm(total=steps, initial=self.epoch_step, desc=f"phase {phase} epoch {self.epoch + 1}/{self.total_epochs}",
+                           file=sys.stderr, mininterval=1.0, dynamic_ncols=True, leave=True)
+            window_start, window_steps = time.perf_counter(), 0
+            data_started = time.perf_counter()
+            stopped_by_budget = False
+            for batch in loader:
+                if self.epoch_step >= steps:
+                    break
+                data_time = time.perf_counter() - data_started
+                step_started = time.perf_counter()
+                values = self.train_step(model, batch, phase)
+                step_time = time.perf_counter() - step_started
+                self.step += 1
+                self.epoch_step += 1
+                window_steps += 1
+                rate = window_steps / max(time.perf_counter() - window_start, 1e-9)
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix_str(f"loss {values['loss']:.4f}, {rate:.2f} steps/s", refresh=False)
+                if self.step % self.config.logging.log_every == 0:
+                    self._log({"event": "step", "step": self.step, "phase": phase, "epoch": self.epoch + 1,
+                               "lr": self.optimizer.param_groups[0]["lr"], **values, "data_s": data_time,
+                               "step_s": step_time, "steps_per_s": rate,
+                               "elapsed_s": self.elapsed_before + (time.perf_counter() - self.started)})
+                every = self.config.logging.checkpoint_every
+                if every and self.step % every == 0 and self.epoch_step < steps:
+                    self.save()
+                if deadline is not None and time.perf_counter() >= deadline:
+                    stopped_by_budget = True
+                    break
+                data_started = time.perf_counter()
+            if bar is not None:
+                bar.close()
+            self.scheduler.step()
+            self.epoch += 1
+            self.epoch_step = 0
+            summary = self._validate(f"epoch {self.epoch}" + (" (time budget)" if stopped_by_budget else ""))
+            if summary is not None:
+                last_summary = summary
+                if self.rank == 0:
+                    print(f"[train] phase {phase} epoch {self.epoch}/{self.total_epochs}: {headline(summary)}",
+                          file=sys.stderr, flush=True)
+            self.save()
+        self._write_metrics()
+        return last_summary or {}
+
+
+def train(config: TrainConfig, resume: Optional[os.PathLike] = None, overwrite: bool = False) -> dict:
+    """Runs :class:`Trainer` and returns the last validation (cleans up the process group)."""
+    try:
+        return Trainer(config, resume=resume, overwrite=overwrite).run()
+    finally:
+        if dist.is_initialized():
+            dist.destroy_process_group()
