@@ -12,7 +12,7 @@ import sys
 from typing import Optional, Sequence
 
 #: Modules that add subcommands, in the order they appear in ``asanet --help``.
-COMMAND_MODULES: list[str] = ["asanet.geometry.commands", "asanet.data.commands"]
+COMMAND_MODULES: list[str] = ["asanet.geometry.commands", "asanet.data.commands", "asanet.train.commands"]
 
 
 def build_parser() -> argparse.ArgumentParser:

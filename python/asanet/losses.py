@@ -136,18 +136,22 @@ def disparity_smoothness(disparity: torch.Tensor, image: torch.Tensor) -> torch.
         image: ``(B, 3, h, w)`` the image at the same resolution, in ``[0, 1]``.
 
     Returns:
-        Scalar loss.
+        Scalar loss (a direction in which the map is one pixel long contributes 0).
     """
     _check_map("disparity", disparity, 1)
     _check_map("image", image)
     if image.shape[0] != disparity.shape[0] or image.shape[-2:] != disparity.shape[-2:]:
         raise ValueError(f"image must match disparity in batch and size, got {tuple(image.shape)} and {tuple(disparity.shape)}")
     normalised = disparity / (disparity.mean(dim=(2, 3), keepdim=True) + 1e-7)
-    gradient_x = (normalised[..., :, :-1] - normalised[..., :, 1:]).abs()
-    gradient_y = (normalised[..., :-1, :] - normalised[..., 1:, :]).abs()
-    image_gradient_x = (image[..., :, :-1] - image[..., :, 1:]).abs().mean(1, keepdim=True)
-    image_gradient_y = (image[..., :-1, :] - image[..., 1:, :]).abs().mean(1, keepdim=True)
-    return (gradient_x * torch.exp(-image_gradient_x)).mean() + (gradient_y * torch.exp(-image_gradient_y)).mean()
+    loss = disparity.new_zeros(())
+    for dim in (3, 2):  # x, then y; a direction of length 1 has no differences and adds nothing
+        length = disparity.shape[dim]
+        if length < 2:
+            continue
+        gradient = (normalised.narrow(dim, 0, length - 1) - normalised.narrow(dim, 1, length - 1)).abs()
+        edges = (image.narrow(dim, 0, length - 1) - image.narrow(dim, 1, length - 1)).abs().mean(1, keepdim=True)
+        loss = loss + (gradient * torch.exp(-edges)).mean()
+    return loss
 
 
 def _second_difference(tensor: torch.Tensor, dim: int) -> torch.Tensor:
