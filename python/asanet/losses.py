@@ -105,6 +105,7 @@ class ObjectiveResult:
         pe_rigid: ``(B, 1, H, W)`` ``min_s pe`` of the rigid warp at the finest scale (None in
             phase 2), detached: with ``pe_selected`` it shows what auto-selecting changes.
         pe_selected: ``(B, 1, H, W)`` ``min_s`` of the error the phase optimises, detached.
+        used_auto_mask: whether the auto-mask was applied (else ``auto_mask`` is all ones).
     """
 
     loss: torch.Tensor
@@ -114,6 +115,7 @@ class ObjectiveResult:
     warped: Optional[torch.Tensor] = None
     pe_rigid: Optional[torch.Tensor] = None
     pe_selected: Optional[torch.Tensor] = None
+    used_auto_mask: bool = True
 
 
 def _check_map(name: str, tensor: object, channels: Optional[int] = None) -> torch.Tensor:
@@ -303,7 +305,7 @@ class Objective:
             with torch.no_grad():
                 pe_identity = torch.cat([ops.photometric_error(source, target, config.ssim_weight) for source in sources], 1)
         totals = {name: target.new_zeros(()) for name in TERM_NAMES}
-        result = ObjectiveResult(loss=target.new_zeros(()))
+        result = ObjectiveResult(loss=target.new_zeros(()), used_auto_mask=use_auto_mask)
         for scale in range(config.num_scales):
             depth = disp_to_depth(_upsample(target_disparities[scale], size), config.min_depth, config.max_depth)
             warps = {"rigid": [], "dynamic": []}

@@ -168,10 +168,10 @@ _SECTIONS = {
 def _small_preset() -> dict:
     """The CPU configuration of the learning benchmark and the demo (160x64 synthetic data)."""
     return {
-        "data": {"size": [160, 64], "val_max_snippets": 48, "workers": 0},
+        "data": {"size": [160, 64], "val_max_snippets": 24, "workers": 0},
         "optim": {"learning_rate": 2e-4, "lr_decay_epochs": 1},
         "schedule": {"phases": [1, 2, 3], "epochs_per_phase": [5, 1, 3], "auto_mask_warmup_steps": 100000},
-        "logging": {"log_every": 10, "checkpoint_every": 100},
+        "logging": {"log_every": 10, "checkpoint_every": 0},
     }
 
 

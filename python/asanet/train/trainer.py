@@ -25,6 +25,7 @@ import json
 import math
 import os
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Optional
@@ -48,6 +49,17 @@ from .config import TrainConfig, config_to_dict, identity_of
 from .data import ResumableSampler, build_datasets
 from .system import DepthMotionSystem
 from .validation import headline, validate, validation_indices
+
+
+def _copy_tensors(value):
+    """A copy of nested dicts/lists whose tensors are cloned (a snapshot that training cannot change)."""
+    if isinstance(value, torch.Tensor):
+        return value.detach().clone()
+    if isinstance(value, dict):
+        return {key: _copy_tensors(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(_copy_tensors(item) for item in value)
+    return value
 
 
 class TrainingDiverged(RuntimeError):
@@ -175,12 +187,41 @@ class Trainer:
             "elapsed_s": self.elapsed_before + (time.perf_counter() - self.started),
         }
 
-    def save(self) -> Path:
-        """Writes ``checkpoints/last.pt`` atomically (rank 0) and returns its path."""
+    def save(self, wait: bool = False) -> Path:
+        """Writes ``checkpoints/last.pt`` atomically (rank 0) and returns its path.
+
+        The state is copied at once and written by a background thread, so training goes on
+        while the file is serialised and flushed to disk (seconds for a few hundred MB); the next
+        save, and the end of the run, wait for it and raise any error it met. ``wait`` waits now.
+        """
         path = checkpoint_path(self.out)
-        if self.rank == 0:
-            save_checkpoint(path, self._state())
+        if self.rank != 0:
+            return path
+        self.wait_for_checkpoint()
+        snapshot = _copy_tensors(self._state())
+
+        def write() -> None:
+            try:
+                save_checkpoint(path, snapshot)
+            except BaseException as error:  # re-raised in the training thread
+                self._writer_error = error
+
+        self._writer = threading.Thread(target=write, name="asanet-checkpoint", daemon=False)
+        self._writer.start()
+        if wait:
+            self.wait_for_checkpoint()
         return path
+
+    def wait_for_checkpoint(self) -> None:
+        """Waits for a checkpoint being written; raises the error it met, if any."""
+        writer = getattr(self, "_writer", None)
+        if writer is not None:
+            writer.join()
+            self._writer = None
+        error = getattr(self, "_writer_error", None)
+        if error is not None:
+            self._writer_error = None
+            raise error
 
     def _load(self, path: Path) -> None:
         state = load_checkpoint(path, map_location=self.device, required_keys=RESUME_KEYS)
@@ -224,7 +265,8 @@ class Trainer:
         self._write_metrics()
         return summary
 
-    def _model_for(self, phase: int):
+    def model_for(self, phase: int):
+        """Configures the system for ``phase``; returns it, wrapped in DDP when there are several processes."""
         self.system.configure_phase(phase)
         if self.world_size > 1:
             from torch.nn.parallel import DistributedDataParallel
@@ -234,8 +276,13 @@ class Trainer:
         return self.system
 
     # --- one step --------------------------------------------------------------------------
-    def train_step(self, model, batch: dict, phase: int) -> dict:
-        """One optimiser step on a batch; returns the logged values. Raises :class:`TrainingDiverged`."""
+    def compute_gradients(self, model, batch: dict, phase: int):
+        """Forward and backward of one batch (gradients averaged over processes by DDP).
+
+        Returns the :class:`~asanet.losses.ObjectiveResult` and the global gradient norm after
+        clipping; raises :class:`TrainingDiverged` naming the step and the term or parameter when
+        the loss or a gradient is not finite.
+        """
         batch = {key: value.to(self.device, non_blocking=True) for key, value in batch.items()}
         use_auto_mask = self.config.objective.auto_mask and self.step >= self.config.schedule.auto_mask_warmup_steps
         outputs = model(batch["image_aug"], batch["image_prev_aug"], batch["image_next_aug"], phase,
@@ -246,7 +293,7 @@ class Trainer:
         where = f"step {self.step + 1} (phase {phase}, epoch {self.epoch + 1})"
         if not torch.isfinite(result.loss):
             bad = [name for name, value in result.terms.items() if not torch.isfinite(value)] or ["total"]
-            raise TrainingDiverged(f"{where}: loss term {', '.join(bad)} is {float(result.loss)}")
+            raise TrainingDiverged(f"{where}: loss term {', '.join(bad)} is {float(result.loss.detach())}")
         self.optimizer.zero_grad(set_to_none=True)
         result.loss.backward()
         parameters = [p for p in self.system.parameters() if p.grad is not None]
@@ -256,9 +303,14 @@ class Trainer:
             bad = next((name for name, p in self.system.named_parameters()
                         if p.grad is not None and not torch.isfinite(p.grad).all()), "?")
             raise TrainingDiverged(f"{where}: the gradient of {bad} is not finite")
+        return result, norm
+
+    def train_step(self, model, batch: dict, phase: int) -> dict:
+        """One optimiser step on a batch; returns the logged values. Raises :class:`TrainingDiverged`."""
+        result, norm = self.compute_gradients(model, batch, phase)
         self.optimizer.step()
         values = {name: float(value) for name, value in result.terms.items()}
-        values.update(loss=float(result.loss.detach()), grad_norm=float(norm), auto_mask=use_auto_mask,
+        values.update(loss=float(result.loss.detach()), grad_norm=float(norm), auto_mask=result.used_auto_mask,
                       masked_fraction=float(1.0 - result.auto_mask.mean()),
                       dynamic_fraction=float(result.dynamic_mask.float().mean()))
         return values
@@ -275,7 +327,7 @@ class Trainer:
         progress_enabled = self.config.logging.progress and self.rank == 0
         while self.epoch < self.total_epochs:
             phase = self._phase_of(self.epoch)
-            model = self._model_for(phase)
+            model = self.model_for(phase)
             deadline = None
             if budget > 0:
                 share = (self.epoch + 1 - first_epoch) / (self.total_epochs - first_epoch)
@@ -332,14 +384,23 @@ class Trainer:
                     print(f"[train] phase {phase} epoch {self.epoch}/{self.total_epochs}: {headline(summary)}",
                           file=sys.stderr, flush=True)
             self.save()
+        self.wait_for_checkpoint()
         self._write_metrics()
         return last_summary or {}
 
 
 def train(config: TrainConfig, resume: Optional[os.PathLike] = None, overwrite: bool = False) -> dict:
-    """Runs :class:`Trainer` and returns the last validation (cleans up the process group)."""
+    """Runs :class:`Trainer` and returns the last validation.
+
+    A checkpoint still being written when the run stops (also by an error, e.g.
+    :class:`TrainingDiverged`) is finished first, so the last good one is always complete.
+    """
+    trainer = None
     try:
-        return Trainer(config, resume=resume, overwrite=overwrite).run()
+        trainer = Trainer(config, resume=resume, overwrite=overwrite)
+        return trainer.run()
     finally:
+        if trainer is not None:
+            trainer.wait_for_checkpoint()
         if dist.is_initialized():
             dist.destroy_process_group()

@@ -43,7 +43,8 @@ def validate(
     """Metrics of the current networks on ``dataset[indices]`` (no augmentation).
 
     Returns:
-        A flat dict: ``loss`` (phase-3 objective, or phase 1 for the baseline, at the finest scale),
+        A flat dict: ``loss`` (phase-3 objective, or phase 1 for the baseline, at the finest scale
+        and without the geometric term),
         ``abs_rel_all``/``_static``/``_moving`` (median-scaled AbsRel), ``depth`` (every
         :class:`~asanet.eval.DepthMetricAccumulator` result by region), ``cosine_prev``,
         ``cosine_next`` (mean translation cosine of each pair; NaN without true poses),
@@ -60,7 +61,8 @@ def validate(
 
 def _validate(system, objective_config, dataset, indices, device, batch_size) -> dict:
     phase = 3 if system.pose_network == "asanet" else 1
-    objective = Objective(replace(objective_config, num_scales=1))
+    # The validation loss leaves out the geometric term: it would need DepthNet on both sources.
+    objective = Objective(replace(objective_config, num_scales=1, geometric_weight=0.0))
     regions = ("all", "static", "moving")
     depth_metrics = {region: DepthMetricAccumulator() for region in regions}
     masks = MaskMetricAccumulator()
@@ -71,7 +73,7 @@ def _validate(system, objective_config, dataset, indices, device, batch_size) ->
     for batch in loader:
         batch = _to(batch, device)
         target, previous, following = batch["image"], batch["image_prev"], batch["image_next"]
-        outputs = system(target, previous, following, phase, with_source_depth=objective.uses_geometric)
+        outputs = system(target, previous, following, phase, with_source_depth=False)
         result = objective(phase, target, [previous, following], batch["K"], outputs.target_disparities,
                            outputs.source_disparities, outputs.src_T_tgt, outputs.motion_residuals)
         losses.append(float(result.loss) * target.shape[0])
