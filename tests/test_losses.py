@@ -258,3 +258,22 @@ def test_objective_refuses_bad_inputs_naming_them(change, message):
     change(args)
     with pytest.raises((ValueError, TypeError), match=message):
         Objective()(*args)
+
+
+@pytest.mark.parametrize("phase", [1, 3])
+def test_objective_on_the_reference_operators_matches_the_fused_ones(phase):
+    inputs = make_inputs(scales=2, seed=9, requires_grad=True)
+    config = ObjectiveConfig(num_scales=2)
+    leaves = [*inputs[3], *inputs[5], *inputs[6][0]]
+    native = Objective(config)(phase, *inputs[:6], inputs[6] if phase > 1 else None)
+    reference = Objective(config, operators=ops.reference)(phase, *inputs[:6], inputs[6] if phase > 1 else None)
+    torch.testing.assert_close(native.loss, reference.loss, rtol=1e-10, atol=1e-12)
+    for got, expected in zip(torch.autograd.grad(native.loss, leaves, allow_unused=True),
+                             torch.autograd.grad(reference.loss, leaves, allow_unused=True)):
+        if expected is not None:
+            torch.testing.assert_close(got, expected, rtol=1e-8, atol=1e-10)
+
+
+def test_objective_refuses_operators_without_the_four_ops():
+    with pytest.raises(TypeError, match="operators must provide inverse_warp"):
+        Objective(operators=object())

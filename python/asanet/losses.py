@@ -217,6 +217,10 @@ class Objective:
 
     Args:
         config: an :class:`ObjectiveConfig`.
+        operators: the module whose ``inverse_warp``, ``photometric_error``, ``geometric_error``
+            and ``auto_select`` compute the terms: :mod:`asanet.ops` (default, the fused kernels)
+            or :mod:`asanet.ops.reference` (the pure-PyTorch definitions, e.g. to check or to
+            time against).
 
     Call with:
         phase: 1, 2 or 3.
@@ -241,8 +245,12 @@ class Objective:
     flow comes from a warp of the detached depth.
     """
 
-    def __init__(self, config: Optional[ObjectiveConfig] = None) -> None:
+    def __init__(self, config: Optional[ObjectiveConfig] = None, operators=None) -> None:
         self.config = config if config is not None else ObjectiveConfig()
+        self.ops = operators if operators is not None else ops
+        for name in ("inverse_warp", "photometric_error", "geometric_error", "auto_select"):
+            if not callable(getattr(self.ops, name, None)):
+                raise TypeError(f"operators must provide {name} (like asanet.ops), got {self.ops!r}")
         if not isinstance(self.config, ObjectiveConfig):
             raise TypeError(f"config must be an ObjectiveConfig, got {type(self.config).__name__}")
 
@@ -295,7 +303,7 @@ class Objective:
     ) -> ObjectiveResult:
         self._check_inputs(phase, target, sources, src_T_tgt, target_disparities, source_disparities,
                            motion_residuals)
-        config = self.config
+        config, operators = self.config, self.ops
         use_auto_mask = config.auto_mask if auto_mask is None else bool(auto_mask)
         size = (target.shape[-2], target.shape[-1])
         rigid, dynamic = phase in (1, 3), phase in (2, 3)
@@ -303,7 +311,7 @@ class Objective:
         pe_identity = None
         if use_auto_mask:
             with torch.no_grad():
-                pe_identity = torch.cat([ops.photometric_error(source, target, config.ssim_weight) for source in sources], 1)
+                pe_identity = torch.cat([operators.photometric_error(source, target, config.ssim_weight) for source in sources], 1)
         totals = {name: target.new_zeros(()) for name in TERM_NAMES}
         result = ObjectiveResult(loss=target.new_zeros(()), used_auto_mask=use_auto_mask)
         for scale in range(config.num_scales):
@@ -327,22 +335,22 @@ class Objective:
                     # L_fs trains Θ_ASA and Θ_F only (eq. 16): its flow comes from the residual on a
                     # detached ego-motion and depth.
                     flow_pose = motion_field_src_T_tgt(motion_residuals[index][scale], src_T_tgt[index].detach(), size)
-                    flow_warp = ops.inverse_warp(depth.detach(), depth.detach(), K, flow_pose, config.padding_mode)
+                    flow_warp = operators.inverse_warp(depth.detach(), depth.detach(), K, flow_pose, config.padding_mode)
                     smoothness.append(motion_field_smoothness(pixel_flow(flow_warp.coords), depth.detach()))
                 for kind, pose in kinds:
-                    warp = ops.inverse_warp(sampled, depth, K, pose, config.padding_mode)
+                    warp = operators.inverse_warp(sampled, depth, K, pose, config.padding_mode)
                     image = warp.warped[:, :3]
                     warps[kind].append(image)
-                    errors[f"pe_{kind}"].append(ops.photometric_error(image, target, config.ssim_weight))
+                    errors[f"pe_{kind}"].append(operators.photometric_error(image, target, config.ssim_weight))
                     if self.uses_geometric:
-                        errors[f"ge_{kind}"].append(ops.geometric_error(warp.z, warp.warped[:, 3:4]))
+                        errors[f"ge_{kind}"].append(operators.geometric_error(warp.z, warp.warped[:, 3:4]))
             stacked = {key: torch.cat(value, 1) if value else None for key, value in errors.items()}
             if phase == 1:
-                selection = ops.auto_select(stacked["pe_rigid"], pe_identity, ge_rigid=stacked["ge_rigid"])
+                selection = operators.auto_select(stacked["pe_rigid"], pe_identity, ge_rigid=stacked["ge_rigid"])
             elif phase == 2:  # the motion field alone plays the part of the rigid warp (eq. 15)
-                selection = ops.auto_select(stacked["pe_dynamic"], pe_identity, ge_rigid=stacked["ge_dynamic"])
+                selection = operators.auto_select(stacked["pe_dynamic"], pe_identity, ge_rigid=stacked["ge_dynamic"])
             else:
-                selection = ops.auto_select(stacked["pe_rigid"], pe_identity, stacked["pe_dynamic"],
+                selection = operators.auto_select(stacked["pe_rigid"], pe_identity, stacked["pe_dynamic"],
                                             stacked["ge_rigid"], stacked["ge_dynamic"], config.eta)
             totals["photometric"] = totals["photometric"] + selection.pe.mean()
             if self.uses_geometric:
