@@ -1,4 +1,4 @@
-"""Fused operators vs their pure-PyTorch references (SPEC §3), forward and forward + backward.
+"""Fused operators vs their pure-PyTorch references (docs/operators.md), forward and forward + backward.
 
     PYTHONPATH=python python benchmarks/bench_ops.py [--repeats 7] [--json results.json] [--only NAME]
 

@@ -1,4 +1,4 @@
-"""Latency of ASANet's visual-odometry path against a plain Monodepth2 PoseNet (SPEC §7).
+"""Latency of ASANet's visual-odometry path against a plain Monodepth2 PoseNet (docs/evaluation.md, latency).
 
 The VO path is MotionNet's ASANet encoder and ego-motion decoder on one 640x192 pair (batch 1),
 under ``torch.inference_mode`` with 2 threads. The reference is a plain ResNet-18 PoseNet written

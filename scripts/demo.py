@@ -53,7 +53,7 @@ def generate(data_dir: Path, frames: int, size: tuple[int, int]) -> None:
 
 
 def ground_truth_view_synthesis(dataset: KittiOdometryDataset) -> dict:
-    """Photometric errors of the true rigid warp on static and on moving pixels (SPEC §3-4)."""
+    """Photometric errors of the true rigid warp on static and on moving pixels (docs/operators.md)."""
     print(f"[2/4] view synthesis with the true depth and ego-motion over {len(dataset)} snippets")
     sums = {"static_rigid": [], "moving_rigid": [], "static_identity": [], "moving_identity": [], "auto_mask_moving": [],
             "auto_mask_static": []}

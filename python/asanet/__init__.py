@@ -7,7 +7,9 @@ Subpackages:
     networks   ResNet encoders, DepthNet, the ASA block, ASANet encoder, MotionNet
     data       synthetic dynamic scenes, KITTI raw / odometry and video loaders
 
-Conventions (pixels, poses, depth) are those of SPEC.md §2; see each module's docstrings.
+Conventions (pixels, intrinsics, depth, poses, trajectories) are those of docs/conventions.md; the
+operators are described in docs/operators.md, the method in docs/method.md and the evaluation
+in docs/evaluation.md.
 """
 
 __version__ = "0.1.0"

@@ -1,4 +1,4 @@
-"""KITTI raw: split files, calibration, Velodyne ground truth (SPEC §7) and the export command."""
+"""KITTI raw: split files, calibration, Velodyne ground truth (docs/evaluation.md, depth) and the export command."""
 
 import numpy as np
 import pytest

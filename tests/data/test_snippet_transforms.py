@@ -1,4 +1,4 @@
-"""Intrinsics scaling / flipping and the SPEC §6 snippet augmentation."""
+"""Intrinsics scaling / flipping and the snippet augmentation (docs/method.md, training)."""
 
 import numpy as np
 import pytest

@@ -72,7 +72,7 @@ def sky_as_far(depth):
 
 
 def test_warp_with_true_depth_and_pose_explains_static_pixels_only(synthetic_root):
-    """SPEC §3.1 warp of I_{t+1} into I_t with the generator's depth and relative pose."""
+    """The warp (docs/operators.md, inverse_warp) of I_{t+1} into I_t with the generator's depth and relative pose."""
     dataset = KittiOdometryDataset(synthetic_root, size=None)
     next_depths = KittiOdometryDataset(synthetic_root, size=None)
     static_warp, static_identity, moving_warp, consistency = [], [], [], []

@@ -1,4 +1,5 @@
-"""Independent float64 numpy implementations of the geometry core, written from SPEC §2 and §7.
+"""Independent float64 numpy implementations of the geometry core, written from docs/conventions.md and
+docs/evaluation.md.
 
 The tests compare asanet.geometry against these; benchmarks/bench_geometry.py times them against
 the native module (this is the one copy of the numpy implementation). They are vectorised so that
@@ -84,7 +85,7 @@ def scale_only(source: np.ndarray, target: np.ndarray) -> float:
 
 
 def align(gt: np.ndarray, est: np.ndarray, mode: str) -> tuple[np.ndarray, np.ndarray, tuple]:
-    """SPEC §7: both relative to their first frame, est aligned on positions, applied to poses."""
+    """docs/evaluation.md: both relative to their first frame, est aligned on positions, applied to poses."""
     gt = to_homogeneous(gt)
     est = to_homogeneous(est)
     gt_relative = np.linalg.inv(gt[0]) @ gt
@@ -119,7 +120,7 @@ def motion_errors(gt: np.ndarray, est: np.ndarray, first: np.ndarray, last: np.n
 def odometry_metrics(
     gt: np.ndarray, est: np.ndarray, mode: str = "7dof", lengths: Sequence[float] = KITTI_LENGTHS, step: int = 10
 ) -> dict:
-    """SPEC §7 metrics: t_err %, r_err deg/100 m, ATE m, RPE m and deg, per length."""
+    """docs/evaluation.md metrics: t_err %, r_err deg/100 m, ATE m, RPE m and deg, per length."""
     gt_relative, est_aligned, similarity = align(gt, est, mode)
     count = len(gt_relative)
     steps = np.linalg.norm(np.diff(gt_relative[:, :3, 3], axis=0), axis=1)

@@ -1,4 +1,4 @@
-"""Odometry metrics (SPEC §7) against the numpy implementation, on real and random trajectories."""
+"""Odometry metrics (docs/evaluation.md) against the numpy implementation, on real and random trajectories."""
 
 from __future__ import annotations
 

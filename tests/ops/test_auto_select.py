@@ -1,4 +1,4 @@
-"""asanet.ops.auto_select: kernel vs reference, routing of gradients, determinism, bad input (SPEC §3.4)."""
+"""asanet.ops.auto_select: kernel vs reference, routing of gradients, determinism, bad input (docs/operators.md, auto_select)."""
 
 import math
 

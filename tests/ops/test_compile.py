@@ -8,7 +8,7 @@ from asanet import ops
 
 
 def view_synthesis_objective(src, depth, K, src_T_tgt, target):
-    """One source's view-synthesis loss through every fused operator (SPEC §3-4)."""
+    """One source's view-synthesis loss through every fused operator (docs/operators.md)."""
     warped, _, z, _ = ops.inverse_warp(src, depth, K, src_T_tgt, "zeros")
     image, interpolated_depth = warped[:, :3], warped[:, 3:]
     pe_rigid = ops.photometric_error(image, target)

@@ -1,4 +1,4 @@
-"""asanet.ops.geometric_error: kernel vs reference, gradients, determinism, bad input (SPEC §4, eq. 5)."""
+"""asanet.ops.geometric_error: kernel vs reference, gradients, determinism, bad input (docs/operators.md, geometric_error)."""
 
 import pytest
 import torch

@@ -1,4 +1,4 @@
-"""asanet.ops.inverse_warp: kernel vs reference, gradients, determinism, bad input (SPEC §3.1)."""
+"""asanet.ops.inverse_warp: kernel vs reference, gradients, determinism, bad input (docs/operators.md, inverse_warp)."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""asanet.ops.photometric_error: kernel vs reference, gradients, determinism, bad input (SPEC §3.3)."""
+"""asanet.ops.photometric_error: kernel vs reference, gradients, determinism, bad input (docs/operators.md, photometric_error)."""
 
 import pytest
 import torch

@@ -1,4 +1,4 @@
-"""asanet.ops.ssim: kernel vs reference, gradients, determinism, bad input (SPEC §3.2)."""
+"""asanet.ops.ssim: kernel vs reference, gradients, determinism, bad input (docs/operators.md, ssim)."""
 
 import os
 import subprocess

@@ -1,4 +1,4 @@
-"""Eigen-split ground-truth depth, exported once to an ``.npz`` (SPEC §7).
+"""Eigen-split ground-truth depth, exported once to an ``.npz`` (docs/evaluation.md, depth).
 
 The file holds ``depth_00000``, ``depth_00001``, ... (float32 ``(H, W)`` metres, 0 = no point, at
 each drive's rectified image size, camera 2 as in Monodepth2's ``export_gt_depth``) and

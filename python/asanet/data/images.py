@@ -76,7 +76,7 @@ def resize_nearest(array: np.ndarray, size: Optional[Size]) -> np.ndarray:
 
 def resize_sparse_depth(depth: np.ndarray, size: Optional[Size]) -> np.ndarray:
     """Moves each valid (> 0) pixel of a sparse depth map to the output pixel that contains its
-    centre (SPEC §2 scaling), keeping the nearest depth where several land on one pixel."""
+    centre (docs/conventions.md, intrinsics), keeping the nearest depth where several land on one pixel."""
     if size is None or image_size(depth) == tuple(size):
         return depth
     width, height = size

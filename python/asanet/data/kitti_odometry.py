@@ -1,4 +1,4 @@
-"""KITTI odometry layout (SPEC §8), which the synthetic generator also writes.
+"""KITTI odometry layout (docs/evaluation.md, data), which the synthetic generator also writes.
 
 Layout under ``root``::
 

@@ -1,4 +1,4 @@
-"""KITTI raw in Monodepth2's layout, with split files, and Velodyne ground truth (SPEC §7, §8).
+"""KITTI raw in Monodepth2's layout, with split files, and Velodyne ground truth (docs/evaluation.md, depth and data).
 
 Layout under ``root``::
 
@@ -99,7 +99,7 @@ class KittiRawDataset(SnippetDataset):
         size: output ``(width, height)``; default 640x192.
         stride: frames between ``I_t`` and its neighbours.
         image_extension: ``".png"``, ``".jpg"`` or None to detect per drive.
-        load_depth: add ``depth_gt`` from the Velodyne scan (SPEC §7 projection at the original
+        load_depth: add ``depth_gt`` from the Velodyne scan (docs/evaluation.md projection at the original
             size, then each point moved to the output pixel containing it, nearest kept).
         augmentation, cache_dir: see :class:`~asanet.data.snippets.SnippetDataset`.
 

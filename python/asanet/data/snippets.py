@@ -10,7 +10,7 @@ key                 shape, dtype      meaning
 ``image_next``      (3, H, W) float32 ``I_{t+1}``
 ``*_aug``           (3, H, W) float32 the same frames after colour jitter (for the networks;
                                       equal to the above when no jitter was drawn)
-``K``               (3, 3) float32    intrinsics of the output size (SPEC §2 scaling)
+``K``               (3, 3) float32    intrinsics of the output size (docs/conventions.md)
 ``index``           () int64          ``i``
 ``flipped``         () bool           whether the snippet was flipped
 ``depth_gt``        (1, H, W) float32 target-frame depth in metres, 0 = none (if available)
@@ -83,7 +83,7 @@ def to_tensor_map(array: np.ndarray) -> torch.Tensor:
 
 
 def source_T_target_poses(world_T_camera: np.ndarray) -> dict[str, torch.Tensor]:
-    """``prev_T_tgt`` and ``next_T_tgt``, ``src_T_tgt = inv(w_T_src) w_T_tgt`` (SPEC §2).
+    """``prev_T_tgt`` and ``next_T_tgt``, ``src_T_tgt = inv(w_T_src) w_T_tgt`` (docs/conventions.md, poses).
 
     Args:
         world_T_camera: ``(3, 4, 4)`` camera-to-world poses of ``(t-1, t, t+1)``.

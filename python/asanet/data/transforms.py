@@ -1,9 +1,9 @@
-"""Intrinsics under resizing and flipping, and the snippet augmentation of SPEC §6.
+"""Intrinsics under resizing and flipping, and the snippet augmentation of docs/method.md, training.
 
 Augmentation follows Monodepth2: with probability 0.5 a colour jitter (brightness, contrast,
 saturation factors in [0.8, 1.2], hue shift in [-0.1, 0.1] of a turn, applied in a random order)
 drawn *once per snippet* and applied to every frame; it produces the ``*_aug`` images that feed
-the networks, while the losses keep the un-augmented ones (SPEC §2). With probability 0.5 the
+the networks, while the losses keep the un-augmented ones (docs/conventions.md, images). With probability 0.5 the
 whole snippet is flipped horizontally: every image and ground-truth map, ``K``
 (``cx' = W - 1 - cx``) and the ground-truth relative poses (mirrored: ``F T F`` with
 ``F = diag(-1, 1, 1)``).
@@ -45,7 +45,7 @@ def _check_matrix_shape(name: str, matrix, rows: int, columns: int, batched: boo
 
 
 def scale_intrinsics(K: np.ndarray, from_size: tuple[int, int], to_size: tuple[int, int]) -> np.ndarray:
-    """Intrinsics after resizing an image from ``from_size`` to ``to_size`` (SPEC §2).
+    """Intrinsics after resizing an image from ``from_size`` to ``to_size`` (docs/conventions.md, intrinsics).
 
     Pixel centres sit at integer coordinates, so a resize by ``s = W / W0`` maps ``u`` to
     ``(u + 0.5) s - 0.5``: ``fx' = fx s``, ``skew' = skew s``, ``cx' = (cx + 0.5) s - 0.5``, and
@@ -73,7 +73,7 @@ def scale_intrinsics(K: np.ndarray, from_size: tuple[int, int], to_size: tuple[i
 
 
 def flip_intrinsics(K, width: int):
-    """Intrinsics of the horizontally flipped image: ``cx' = W - 1 - cx`` (SPEC §2).
+    """Intrinsics of the horizontally flipped image: ``cx' = W - 1 - cx`` (docs/conventions.md, intrinsics).
 
     Args:
         K: ``(..., 3, 3)`` intrinsics, numpy array or torch tensor.
@@ -225,7 +225,7 @@ class ColourJitter:
 
 @dataclass(frozen=True)
 class SnippetAugmentation:
-    """SPEC §6 augmentation of a sample dict (see the module docstring).
+    """The augmentation of docs/method.md, training, of a sample dict (see the module docstring).
 
     Args:
         jitter_probability: probability of colour jitter for a snippet.

@@ -1,4 +1,4 @@
-"""Ground-truth depth from KITTI Velodyne scans (SPEC §7, Monodepth2's ``generate_depth_map``)."""
+"""Ground-truth depth from KITTI Velodyne scans (docs/evaluation.md, depth; Monodepth2's ``generate_depth_map``)."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ def read_velodyne_points(path: PathLike) -> np.ndarray:
 
 
 def project_velodyne(points: np.ndarray, velodyne_to_pixels: np.ndarray, image_shape: tuple[int, int]) -> np.ndarray:
-    """Sparse ``(H, W)`` float32 depth map from Velodyne points (SPEC §7).
+    """Sparse ``(H, W)`` float32 depth map from Velodyne points (docs/evaluation.md, depth).
 
     ``image_shape`` is the ``(H, W)`` shape of the result (numpy order, unlike the
     ``(width, height)`` sizes elsewhere in the data package).

@@ -2,7 +2,7 @@
 
 The intrinsics describe the original frames: ``(fx, fy, cx, cy)``, a ``(3, 3)`` K, or the path of
 an intrinsics file (see :func:`asanet.data.calibration.read_intrinsics_file`); they are scaled to
-the output size like everything else (SPEC §2). A video file is decoded once, sequentially, when
+the output size like everything else (docs/conventions.md, intrinsics). A video file is decoded once, sequentially, when
 the dataset is built, and its resized frames are kept in memory (``max_frames`` bounds that); a
 folder of frames (``.png``, ``.jpg``, ``.jpeg``, ``.bmp``, sorted by name) is read lazily.
 """

@@ -4,8 +4,8 @@ A facade over the Eigen module ``asanet._geometry`` (C++17, pybind11, no torch).
 numpy arrays, torch tensors or nested sequences; computation is float64 and not differentiable
 (a tensor that requires grad raises ``TypeError``; :func:`asanet.networks.pose_vector_to_matrix`
 is the differentiable pose exponential). Conventions are those
-of SPEC §2: ``a_T_b`` maps frame-b points to frame a, trajectories are camera-to-world poses
-``w_T_ci``, 6-vector poses are ``(rx, ry, rz, tx, ty, tz)``. Metrics follow SPEC §7.
+of docs/conventions.md: ``a_T_b`` maps frame-b points to frame a, trajectories are camera-to-world poses
+``w_T_ci``, 6-vector poses are ``(rx, ry, rz, tx, ty, tz)``. Metrics follow docs/evaluation.md.
 
 Example:
     >>> from asanet import geometry

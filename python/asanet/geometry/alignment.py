@@ -137,7 +137,7 @@ def trajectory_pair(gt: ArrayLike, est: ArrayLike) -> tuple[np.ndarray, np.ndarr
 
 
 def align_trajectories(gt: ArrayLike, est: ArrayLike, align: str = "7dof") -> AlignedTrajectories:
-    """Re-expresses both trajectories relative to their first frame and aligns the estimate (SPEC §7).
+    """Re-expresses both trajectories relative to their first frame and aligns the estimate (docs/evaluation.md, visual odometry).
 
     ``c0_T_ci = inv(w_T_c0) w_T_ci`` for each; then the similarity from the estimated positions to
     the ground-truth positions (``"7dof"`` Sim(3), ``"6dof"`` SE(3), ``"scale"`` scale only,

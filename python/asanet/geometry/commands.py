@@ -18,7 +18,7 @@ def register(subparsers: Any) -> None:
         "eval-odometry",
         help="KITTI segment errors, ATE and RPE of an estimated trajectory",
         description=(
-            "Evaluates an estimated trajectory against ground truth (SPEC §7): both are expressed "
+            "Evaluates an estimated trajectory against ground truth (docs/evaluation.md): both are expressed "
             "relative to their first frame, the estimate is aligned (Umeyama Sim(3) by default), "
             "then KITTI devkit segment errors (t_err %, r_err deg/100 m), ATE and RPE are printed. "
             "TUM files are associated by nearest timestamp first."

@@ -1,4 +1,4 @@
-"""Visual-odometry metrics of SPEC §7: KITTI segment errors, ATE and RPE."""
+"""Visual-odometry metrics (docs/evaluation.md, visual odometry): KITTI segment errors, ATE and RPE."""
 
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ def odometry_metrics(
     lengths: Sequence[float] = KITTI_SEGMENT_LENGTHS,
     step: int = KITTI_SEGMENT_STEP,
 ) -> dict[str, Any]:
-    """Odometry errors of ``est`` against ``gt`` (SPEC §7, paper Table 2).
+    """Odometry errors of ``est`` against ``gt`` (docs/evaluation.md, visual odometry; paper Table 2).
 
     Both trajectories are re-expressed relative to their first frame and the estimate is aligned
     to the ground truth on positions (``align``: ``"7dof"`` Umeyama Sim(3), ``"6dof"`` SE(3),

@@ -1,4 +1,4 @@
-"""SE(3)/Sim(3) basics, batched (SPEC §2).
+"""SE(3)/Sim(3) basics, batched (docs/conventions.md, poses and trajectories).
 
 Conventions: ``a_T_b`` is the 4x4 (or top 3x4) transform mapping points in frame b to frame a,
 ``X_a = a_T_b X_b``. A 6-vector pose is ``(rx, ry, rz, tx, ty, tz)``: axis-angle rotation
@@ -62,7 +62,7 @@ def so3_log(rotation: ArrayLike) -> Any:
 
 
 def pose_vector_to_matrix(pose_vector: ArrayLike) -> Any:
-    """``(rx, ry, rz, tx, ty, tz)`` -> ``[exp([r]x) | t]`` as 4x4 (SPEC §2).
+    """``(rx, ry, rz, tx, ty, tz)`` -> ``[exp([r]x) | t]`` as 4x4 (docs/conventions.md, poses).
 
     Float64 through the Eigen module, not differentiable: a tensor that requires grad raises
     ``TypeError``. For training, :func:`asanet.networks.pose_vector_to_matrix` computes the same
@@ -150,7 +150,7 @@ def compose_poses(a_T_b: ArrayLike, b_T_c: ArrayLike) -> Any:
 
 
 def relative_poses(w_T_c: ArrayLike) -> Any:
-    """Frame-to-frame motions of a trajectory, as MotionNet predicts them (SPEC §2).
+    """Frame-to-frame motions of a trajectory, as MotionNet predicts them (docs/conventions.md, trajectories).
 
     ``c(i+1)_T_ci = inv(w_T_c(i+1)) w_T_ci`` maps points of frame i into frame i+1 (the
     ``src_T_tgt`` of the pair with target i and source i+1).
@@ -166,7 +166,7 @@ def relative_poses(w_T_c: ArrayLike) -> Any:
 
 
 def chain_relative_poses(next_T_current: ArrayLike, w_T_c0: Optional[ArrayLike] = None) -> Any:
-    """Camera-to-world poses from frame-to-frame predictions (SPEC §2).
+    """Camera-to-world poses from frame-to-frame predictions (docs/conventions.md, trajectories).
 
     ``w_T_c(i+1) = w_T_ci inv(c(i+1)_T_ci)``, starting from ``w_T_c0`` (identity by default).
     The inverse of :func:`relative_poses`.

@@ -1,7 +1,7 @@
-"""Networks of ASANet (SPEC §5): ResNet encoders, DepthNet, the ASA block and encoder, MotionNet.
+"""Networks of ASANet (docs/method.md, networks): ResNet encoders, DepthNet, the ASA block and encoder, MotionNet.
 
 Images are ``(B, 3, H, W)`` floats in ``[0, 1]`` with ``H, W`` multiples of 32; every network
-normalises them inside. Poses follow SPEC §2 (``src_T_tgt``, 6-vectors ``(rx, ry, rz, tx, ty, tz)``).
+normalises them inside. Poses follow docs/conventions.md, poses (``src_T_tgt``, 6-vectors ``(rx, ry, rz, tx, ty, tz)``).
 """
 
 from .asa import ASABlock, ASANetEncoder, SpatialAttention

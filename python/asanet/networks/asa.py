@@ -1,4 +1,4 @@
-"""The ASA block and the ASANet encoder (paper §3.1, Fig. 1b; SPEC §5).
+"""The ASA block and the ASANet encoder (paper §3.1, Fig. 1b; docs/method.md, networks).
 
 Two feature paths, static ``S`` and dynamic ``D``, run through every residual block with the
 same weights. In a block, each path's residual branch output ``U_i`` is split by a spatial soft
@@ -104,7 +104,7 @@ class ASABlock(nn.Module):
 
 
 class ASANetEncoder(ResNetStemEncoder):
-    """ResNet-18/50 encoder whose residual blocks are ASA blocks (paper §3.1, SPEC §5).
+    """ResNet-18/50 encoder whose residual blocks are ASA blocks (paper §3.1; docs/method.md, networks).
 
     The stem (normalisation ``(x - 0.45) / 0.225``, ``conv1``, ``bn1``, ReLU) feeds both paths;
     every residual block of ``layer1..layer4`` is an :class:`ASABlock`. ResNet weights keep

@@ -1,4 +1,4 @@
-"""Monodepth2's U-Net decoder, shared by the DepthNet and the motion-field decoder (SPEC §5).
+"""Monodepth2's U-Net decoder, shared by the DepthNet and the motion-field decoder (docs/method.md, networks).
 
 Five stages from the coarsest features up: ``ConvBlock``, nearest x2 upsampling, concatenation
 with the encoder feature of the same resolution (none at full resolution), ``ConvBlock``. The

@@ -1,4 +1,4 @@
-"""DepthNet: ResNet encoder + Monodepth2 decoder, sigmoid disparity at 4 scales (SPEC §2, §5)."""
+"""DepthNet: ResNet encoder + Monodepth2 decoder, sigmoid disparity at 4 scales (docs/method.md, networks)."""
 
 from __future__ import annotations
 
@@ -12,13 +12,13 @@ from ._validation import DECODER_MIN_SIZE, check_images
 from .decoder import MultiScaleDecoder
 from .resnet import ResNetEncoder
 
-#: Depth range of the disparity-to-depth map (SPEC §2), metres.
+#: Depth range of the disparity-to-depth map (docs/conventions.md, depth), metres.
 MIN_DEPTH = 0.1
 MAX_DEPTH = 100.0
 
 
 def disp_to_depth(disparity: torch.Tensor, min_depth: float = MIN_DEPTH, max_depth: float = MAX_DEPTH) -> torch.Tensor:
-    """Depth from DepthNet's sigmoid output ``σ``: ``1 / (1/max + (1/min - 1/max) σ)`` (SPEC §2).
+    """Depth from DepthNet's sigmoid output ``σ``: ``1 / (1/max + (1/min - 1/max) σ)`` (docs/conventions.md, depth).
 
     Unlike Monodepth2's function of the same name this returns the depth only; the scaled
     disparity is its reciprocal.

@@ -1,4 +1,4 @@
-"""MotionNet: ASANet encoder, ego-motion decoder and motion-field decoder (paper §3.1, SPEC §5).
+"""MotionNet: ASANet encoder, ego-motion decoder and motion-field decoder (paper §3.1; docs/method.md, networks).
 
 The pair is stacked target first, ``[I_t, I_s]`` (6 channels), and every pose maps target-camera
 points into the source camera (``src_T_tgt``). Pose 6-vectors are ``(rx, ry, rz, tx, ty, tz)``.
@@ -50,7 +50,7 @@ class MotionFieldDecoder(nn.Module):
 
     Monodepth2's decoder layout (:class:`MultiScaleDecoder`) with 6 linear output channels scaled
     by 0.01 like the ego-motion. The output convolutions start at zero, so ``ΔT = 0`` and the motion
-    field equals the ego-motion until training moves them (SPEC §5).
+    field equals the ego-motion until training moves them (docs/method.md, networks).
 
     Shapes:
         forward: 5 dynamic features -> list of 4 residuals ``(B, 6, H/2^s, W/2^s)``, finest first.

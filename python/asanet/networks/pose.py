@@ -1,4 +1,4 @@
-"""6-vector poses to rigid transforms, and the per-pixel motion field (SPEC §2, §5).
+"""6-vector poses to rigid transforms, and the per-pixel motion field (docs/method.md, networks).
 
 A pose 6-vector is ``(rx, ry, rz, tx, ty, tz)``: an axis-angle rotation ``r`` (radians, angle
 ``|r|`` about ``r / |r|``), then a translation ``t`` (the units of depth); the transform is
@@ -95,10 +95,10 @@ def motion_field_src_T_tgt(
     src_T_tgt: torch.Tensor,
     image_size: Optional[Sequence[int]] = None,
 ) -> torch.Tensor:
-    """Per-pixel poses of the motion field, ``T^F(p) = exp(ΔT(p)) · T`` (SPEC §5).
+    """Per-pixel poses of the motion field, ``T^F(p) = exp(ΔT(p)) · T`` (docs/method.md, networks).
 
     The residual is upsampled bilinearly to ``image_size`` first when its resolution differs
-    (``align_corners=False``, as Monodepth2 upsamples its outputs and as SPEC §2's resize rule
+    (``align_corners=False``, as Monodepth2 upsamples its outputs and as the resize rule of docs/conventions.md
     for intrinsics assumes), then each pixel's 6-vector is exponentiated and composed on the left
     of the ego-motion: ``R^F = R_Δ R``, ``t^F = R_Δ t + t_Δ``. A zero residual gives the
     ego-motion at every pixel, exactly.

@@ -1,4 +1,4 @@
-"""ResNet-18/50 encoders with torchvision's parameter names (SPEC §5).
+"""ResNet-18/50 encoders with torchvision's parameter names (docs/method.md, networks).
 
 torchvision is not a dependency: the blocks are written here, laid out exactly like
 ``torchvision.models.resnet`` (v1.5: the stride sits on the 3x3 conv of a bottleneck), so a local
@@ -16,7 +16,7 @@ from torch import nn
 
 from ._validation import check_images, check_num_layers
 
-#: ``(mean, std)`` of the input normalisation ``(x - 0.45) / 0.225`` (SPEC §2, Monodepth2).
+#: ``(mean, std)`` of the input normalisation ``(x - 0.45) / 0.225`` (docs/conventions.md, images; Monodepth2).
 IMAGE_MEAN = 0.45
 IMAGE_STD = 0.225
 
@@ -122,7 +122,7 @@ def encoder_channels(num_layers: int) -> tuple[int, int, int, int, int]:
 
 
 def normalise_images(x: torch.Tensor) -> torch.Tensor:
-    """``(x - 0.45) / 0.225`` for images in ``[0, 1]`` (SPEC §2)."""
+    """``(x - 0.45) / 0.225`` for images in ``[0, 1]`` (docs/conventions.md, images)."""
     return (x - IMAGE_MEAN) / IMAGE_STD
 
 
@@ -192,7 +192,7 @@ def load_state_dict_checked(module: nn.Module, state_dict: Mapping[str, torch.Te
 
 
 class ResNetStemEncoder(nn.Module):
-    """What every ResNet encoder here shares: the argument checks and the stem (SPEC §5).
+    """What every ResNet encoder here shares: the argument checks and the stem (docs/method.md, networks).
 
     Builds ``conv1`` (7x7, stride 2, ``3 * num_input_images`` -> 64 channels), ``bn1``, ``relu``
     and ``maxpool`` under torchvision's names, and sets :attr:`num_layers`,
@@ -227,7 +227,7 @@ class ResNetStemEncoder(nn.Module):
 
 
 class ResNetEncoder(ResNetStemEncoder):
-    """ResNet-18/50 feature encoder over ``num_input_images`` stacked RGB images (SPEC §5).
+    """ResNet-18/50 feature encoder over ``num_input_images`` stacked RGB images (docs/method.md, networks).
 
     Parameter names are torchvision's (``conv1``, ``bn1``, ``layer1.0.conv1``, ...), without
     ``fc``. Input images in ``[0, 1]`` are normalised inside, ``(x - 0.45) / 0.225``.

@@ -1,7 +1,7 @@
-"""Fused operators of the view-synthesis objective (SPEC §3).
+"""Fused operators of the view-synthesis objective (docs/operators.md).
 
-``inverse_warp``, ``ssim``, ``photometric_error`` and ``auto_select`` (SPEC §3), and the
-geometric error of paper eq. 5 (``geometric_error``, SPEC §4) are torch custom ops
+``inverse_warp``, ``ssim``, ``photometric_error`` and ``auto_select``, and the
+geometric error of paper eq. 5 (``geometric_error``) are torch custom ops
 (``torch.ops.asanet.*``) with C++/ATen CPU kernels and hand-written backward passes; they work
 under ``torch.compile(fullgraph=True)``. On devices without a native kernel (CUDA) they run the
 pure-PyTorch definitions in :mod:`asanet.ops.reference`.

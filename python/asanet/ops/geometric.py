@@ -1,4 +1,5 @@
-"""``asanet.ops.geometric_error``: the depth inconsistency of paper eq. 5 in one pass (SPEC §4)."""
+"""``asanet.ops.geometric_error``: the depth inconsistency of paper eq. 5 in one pass
+(docs/operators.md, geometric_error)."""
 
 from __future__ import annotations
 

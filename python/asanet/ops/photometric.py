@@ -1,4 +1,4 @@
-"""``asanet.ops.photometric_error``: SSIM + L1 appearance error in one pass (SPEC §3.3)."""
+"""``asanet.ops.photometric_error``: SSIM + L1 appearance error in one pass (docs/operators.md, photometric_error)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from .ssim import check_image_pair
 
 
 def photometric_error(pred: torch.Tensor, target: torch.Tensor, alpha: float = 0.85) -> torch.Tensor:
-    """Photometric error of paper eq. 3 (Monodepth2's ``alpha = 0.85`` SSIM + L1 mix).
+    """Photometric error of paper eq. 2 (Monodepth2's ``alpha = 0.85`` SSIM + L1 mix).
 
     ``pe = alpha * mean_c clamp((1 - SSIM)/2, 0, 1) + (1 - alpha) * mean_c |pred - target|``.
 

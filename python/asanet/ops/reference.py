@@ -1,4 +1,4 @@
-"""Pure-PyTorch references of the fused operators (SPEC §3).
+"""Pure-PyTorch references of the fused operators (docs/operators.md).
 
 These are the readable definitions: what a careful user writes with stock PyTorch ops
 (Monodepth2's formulation: backproject, project, ``grid_sample(align_corners=True)``,
@@ -17,9 +17,9 @@ import torch.nn.functional as F
 
 from .types import AutoSelection, WarpResult
 
-#: Lower clamp of the source-camera depth (SPEC §3.1).
+#: Lower clamp of the source-camera depth (docs/operators.md, inverse_warp).
 MIN_DEPTH = 1e-3
-#: SSIM stabilisers for images in [0, 1] (SPEC §3.2).
+#: SSIM stabilisers for images in [0, 1] (docs/operators.md, ssim).
 SSIM_C1 = 0.01**2
 SSIM_C2 = 0.03**2
 
@@ -90,7 +90,7 @@ def inverse_warp(
 
 
 def ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-    """Per-pixel SSIM map ``(B, C, H, W)``: 3x3 mean window, reflection padding of 1 (SPEC §3.2)."""
+    """Per-pixel SSIM map ``(B, C, H, W)``: 3x3 mean window, reflection padding of 1 (docs/operators.md, ssim)."""
     x = F.pad(x, (1, 1, 1, 1), mode="reflect")
     y = F.pad(y, (1, 1, 1, 1), mode="reflect")
     mu_x = F.avg_pool2d(x, 3, 1)
@@ -123,7 +123,7 @@ def auto_select(
     ge_dynamic: Optional[torch.Tensor] = None,
     eta: float = 1.2,
 ) -> AutoSelection:
-    """Per-pixel choice between ego-motion and motion field, then the auto-mask (SPEC §3.4).
+    """Per-pixel choice between ego-motion and motion field, then the auto-mask (docs/operators.md, auto_select).
 
     All inputs ``(B, S, H, W)``. Paper eq. 10-13: a pixel is dynamic for source ``s`` when the
     rigid errors exceed ``eta`` times the dynamic ones; the minimum over sources then competes

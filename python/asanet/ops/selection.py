@@ -1,4 +1,4 @@
-"""``asanet.ops.auto_select``: per-pixel ego-motion / motion-field choice and auto-mask (SPEC §3.4)."""
+"""``asanet.ops.auto_select``: per-pixel ego-motion / motion-field choice and auto-mask (docs/operators.md, auto_select)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""``asanet.ops.ssim``: the per-pixel SSIM map of SPEC §3.2."""
+"""``asanet.ops.ssim``: the per-pixel SSIM map (docs/operators.md, ssim)."""
 
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ def check_image_pair(first_name: str, first: torch.Tensor, second_name: str, sec
 
 
 def ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-    """Structural similarity per pixel and channel (SPEC §3.2).
+    """Structural similarity per pixel and channel (docs/operators.md, ssim).
 
     3x3 mean window, reflection padding of 1, ``C1 = 0.01^2``, ``C2 = 0.03^2``, biased variances:
     ``SSIM = (2 mu_x mu_y + C1)(2 sigma_xy + C2) / ((mu_x^2 + mu_y^2 + C1)(sigma_x^2 + sigma_y^2 + C2))``.

@@ -8,7 +8,7 @@ import torch
 
 
 class WarpResult(NamedTuple):
-    """Result of :func:`asanet.ops.inverse_warp` (SPEC §3.1).
+    """Result of :func:`asanet.ops.inverse_warp` (docs/operators.md, inverse_warp).
 
     Attributes:
         warped: ``(B, C, H, W)`` source sampled at the projected coordinates.
@@ -26,7 +26,7 @@ class WarpResult(NamedTuple):
 
 
 class AutoSelection(NamedTuple):
-    """Result of :func:`asanet.ops.auto_select` (SPEC §3.4, paper eq. 10-13).
+    """Result of :func:`asanet.ops.auto_select` (docs/operators.md, auto_select; paper eq. 10-13).
 
     Attributes:
         pe: ``(B, 1, H, W)`` ``auto_mask * min_s pe_sel[s]``.

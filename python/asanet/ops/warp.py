@@ -27,7 +27,7 @@ def inverse_warp(
     src_T_tgt: torch.Tensor,
     padding_mode: str = "border",
 ) -> WarpResult:
-    """Synthesises the target view from ``src`` (SPEC §3.1, paper eq. 1-2).
+    """Synthesises the target view from ``src`` (docs/operators.md, inverse_warp; paper eq. 1).
 
     For each target pixel ``p = (u, v, 1)``: ``X = depth(p) K^-1 p``, ``X' = R(p) X + t(p)``,
     ``z = X'_z``, ``(u', v') = (K X')_xy / max(z, 1e-3)``, and ``src`` is sampled bilinearly at

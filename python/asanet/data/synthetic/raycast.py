@@ -1,7 +1,7 @@
 """Closed-form ray intersections with the primitives of the street (vectorised numpy, float64).
 
 Rays are ``origin + t * direction`` with ``direction = scene_R_camera @ K^-1 (u, v, 1)``, whose
-camera-z component is 1, so the ray parameter ``t`` of a hit *is* its depth (SPEC §2). Every
+camera-z component is 1, so the ray parameter ``t`` of a hit *is* its depth (docs/conventions.md, depth). Every
 function returns ``t`` with ``inf`` where the ray misses.
 """
 

@@ -3,7 +3,7 @@
 Two passes per set of rays: *visibility* finds, per pixel, the nearest hit among the ground,
 the two facades, the poles and the cars (objects only inside their projected screen rectangle),
 then *shading* colours each surface class with :class:`~.shading.StreetShader`. Depth and mask
-come from rays through the pixel centres (SPEC §2: the pixel centre is at integer coordinates),
+come from rays through the pixel centres (docs/conventions.md: the pixel centre is at integer coordinates),
 so they are exact for the warp; colour may average ``supersample x supersample`` rays per pixel
 (textures are always filtered to the pixel footprint, and a 0.5-pixel Gaussian point-spread
 softens geometric edges).

@@ -1,6 +1,6 @@
 """The road: a circular arc (or a straight line) and the road-aligned coordinates ``(s, l)``.
 
-Scene coordinates follow the camera axes of SPEC §2 at the start of the road: ``X`` right, ``Y``
+Scene coordinates follow the camera axes of docs/conventions.md at the start of the road: ``X`` right, ``Y``
 down (the ground is ``Y = 0``), ``Z`` forward. A point of the road frame is given by its arc
 length ``s`` along the centreline and its lateral offset ``l`` (positive to the right). With a
 signed curvature ``kappa`` (positive turns right) and heading ``theta = kappa s``::

@@ -50,7 +50,7 @@ class SyntheticConfig:
 
 def synthetic_intrinsics(width: int, height: int) -> np.ndarray:
     """``(3, 3)`` float64 intrinsics of the synthetic camera at ``width x height`` (pixel centres
-    at integers, SPEC §2: ``cx = (W - 1) / 2``)."""
+    at integers, docs/conventions.md: ``cx = (W - 1) / 2``)."""
     fx, fy = NORMALISED_FOCAL[0] * width, NORMALISED_FOCAL[1] * height
     return np.array([[fx, 0.0, 0.5 * width - 0.5], [0.0, fy, 0.5 * height - 0.5], [0.0, 0.0, 1.0]])
 

@@ -85,7 +85,7 @@ class CameraPath:
         return CAMERA_LANE + self._weave(s)
 
     def pose(self, frame: int) -> ObjectPose:
-        """``scene_T_camera`` of ``frame`` (camera axes of SPEC §2)."""
+        """``scene_T_camera`` of ``frame`` (camera axes of docs/conventions.md)."""
         s = float(self.arc_length[frame])
         lateral = float(self.lateral(s))
         x, z = self.road.to_scene(s, lateral)

@@ -11,7 +11,7 @@ Layout under ``out``::
     sequences/NN/calib.txt                P0..P3 (P2 = K [I | 0]: camera 2 *is* the posed camera;
                                           P1/P3 add KITTI's 0.54 m stereo baseline)
     sequences/NN/times.txt                timestamps, 0.1 s apart
-    poses/NN.txt                          w_T_ci per frame, world = first camera (SPEC §2)
+    poses/NN.txt                          w_T_ci per frame, world = first camera (docs/conventions.md)
 
 Every file is written atomically. Frames are pure functions of (config, sequence, frame), so
 the files are identical for the same seed whatever the number of worker processes (on the same
