@@ -76,7 +76,7 @@ def test_augmentation_rejects_bad_parameters():
 
 
 def test_flip_pose_mirrors_x_and_keeps_a_rotation():
-    from asanet.networks import pose_vector_to_matrix
+    from asanet.geometry import pose_vector_to_matrix
 
     a_T_b = pose_vector_to_matrix(torch.tensor([[0.1, -0.2, 0.3, 1.0, 2.0, 3.0]], dtype=torch.float64))
     mirror = torch.diag(torch.tensor([-1.0, 1.0, 1.0, 1.0], dtype=torch.float64))
@@ -98,7 +98,7 @@ def test_brightness_and_saturation_follow_their_formulas():
     "call, error, message",
     [
         (lambda: scale_intrinsics(np.eye(4), (10, 10), (5, 5)), ValueError, r"K must have shape \(3, 3\), got shape \(4, 4\)"),
-        (lambda: scale_intrinsics(np.eye(3), (10, 0), (5, 5)), ValueError, r"from_size must be a positive \(width, height\)"),
+        (lambda: scale_intrinsics(np.eye(3), (10, 0), (5, 5)), ValueError, r"from_size must be a \(width, height\) with both at least 1"),
         (lambda: scale_intrinsics(np.eye(3), (10, 10), 5), TypeError, r"to_size must be a \(width, height\) pair"),
         (lambda: flip_intrinsics(np.eye(3)[:2], 640), ValueError, r"K must have shape \(\.\.\., 3, 3\)"),
         (lambda: flip_intrinsics(np.eye(3), 0), ValueError, "width must be a positive whole number"),

@@ -4,13 +4,14 @@ import pytest
 import torch
 
 import asanet.networks as networks
+from asanet import geometry
 from network_testing import HEIGHT, WIDTH
 
 
 def test_forward_shapes_and_zero_initial_residual(motion_net, image_pair):
     src_T_tgt, pose_vector, residuals = motion_net.eval()(*image_pair)
     assert src_T_tgt.shape == (2, 4, 4) and pose_vector.shape == (2, 6)
-    torch.testing.assert_close(src_T_tgt, networks.pose_vector_to_matrix(pose_vector))
+    torch.testing.assert_close(src_T_tgt, geometry.pose_vector_to_matrix(pose_vector))
     assert torch.equal(src_T_tgt[:, 3], torch.tensor([[0.0, 0.0, 0.0, 1.0]] * 2))
     assert bool(pose_vector.abs().max() > 0)
     assert len(residuals) == 4
@@ -122,10 +123,10 @@ def test_bad_pairs_raise(motion_net, target_shape, source_shape, message):
 @pytest.mark.parametrize(
     "source, error, message",
     [
-        (torch.rand(1, 3, HEIGHT, WIDTH, dtype=torch.float64), TypeError, "target and source must have the same dtype"),
-        (torch.rand(1, 3, HEIGHT, WIDTH, device="meta"), ValueError, "target and source must be on the same device"),
+        (torch.rand(1, 3, HEIGHT, WIDTH, dtype=torch.float64), TypeError, "source has dtype torch.float64 but target has torch.float32"),
+        (torch.rand(1, 3, HEIGHT, WIDTH, device="meta"), ValueError, "source is on meta but target is on cpu"),
         (torch.zeros(1, 3, HEIGHT, WIDTH, dtype=torch.uint8), TypeError, "source must be a floating-point torch.Tensor, got dtype"),
-        (torch.rand(1, 3, HEIGHT, WIDTH).numpy(), TypeError, "source must be a floating-point torch.Tensor, got ndarray"),
+        (torch.rand(1, 3, HEIGHT, WIDTH).numpy(), TypeError, "source must be a torch.Tensor, got ndarray"),
     ],
 )
 def test_pairs_of_wrong_dtype_or_device_raise(motion_net, source, error, message):
@@ -142,7 +143,7 @@ def test_zero_residual_warp_equals_rigid_warp(motion_net, image_pair):
     with torch.no_grad():
         src_T_tgt, _, residuals = motion_net.eval()(target, source)
     # A pose large enough to move pixels, composed with the network's (small) ego-motion.
-    offset = networks.pose_vector_to_matrix(torch.tensor([[0.01, -0.02, 0.005, 0.3, -0.1, 0.2]]))
+    offset = geometry.pose_vector_to_matrix(torch.tensor([[0.01, -0.02, 0.005, 0.3, -0.1, 0.2]]))
     src_T_tgt = offset @ src_T_tgt
     depth = torch.full((2, 1, HEIGHT, WIDTH), 5.0)
     K = torch.tensor([[50.0, 0.0, WIDTH / 2 - 0.5], [0.0, 50.0, HEIGHT / 2 - 0.5], [0.0, 0.0, 1.0]])

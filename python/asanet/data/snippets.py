@@ -34,6 +34,7 @@ import torch
 from torch.utils.data import Dataset
 
 from .._atomic import PathLike
+from .._validation import check_size
 from .images import FrameCache, Size, load_resized
 from .transforms import AUGMENTED_KEYS, IMAGE_KEYS, SnippetAugmentation, scale_intrinsics
 
@@ -53,15 +54,6 @@ class SnippetRecord:
     K: np.ndarray
     world_T_camera: Optional[np.ndarray] = None
     extras: Optional[dict] = None
-
-
-def check_size(size: Optional[Sequence[int]]) -> Optional[Size]:
-    """Validates a ``(width, height)`` output size (None = keep the original size)."""
-    if size is None:
-        return None
-    if len(size) != 2 or any(isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 2 for v in size):
-        raise ValueError(f"size must be (width, height) with integers >= 2, got {size!r}")
-    return int(size[0]), int(size[1])
 
 
 def check_stride(stride: int) -> int:
@@ -117,7 +109,7 @@ class SnippetDataset(Dataset):
         augmentation: Optional[SnippetAugmentation] = None,
         cache_dir: Optional[PathLike] = None,
     ) -> None:
-        self.size = check_size(size)
+        self.size = None if size is None else check_size("size", size, minimum=2)
         if augmentation is not None and not isinstance(augmentation, SnippetAugmentation):
             raise TypeError(f"augmentation must be a SnippetAugmentation or None, got {type(augmentation).__name__}")
         self.augmentation = augmentation

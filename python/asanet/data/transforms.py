@@ -18,30 +18,13 @@ from typing import Optional
 import numpy as np
 import torch
 
+from .._validation import check_shape, check_size, check_tensor, is_torch_tensor
+
 #: Sample keys holding ``(C, H, W)`` maps that flip with the images.
 IMAGE_KEYS = ("image_prev", "image", "image_next")
 AUGMENTED_KEYS = tuple(f"{key}_aug" for key in IMAGE_KEYS)
 MAP_KEYS = IMAGE_KEYS + AUGMENTED_KEYS + ("depth_gt", "dynamic_mask_gt")
 POSE_KEYS = ("prev_T_tgt", "next_T_tgt")
-
-
-def _check_size(name: str, size: object) -> tuple[float, float]:
-    """Checks ``size`` is a ``(width, height)`` pair of positive numbers."""
-    try:
-        width, height = (float(value) for value in size)
-    except (TypeError, ValueError) as error:
-        raise TypeError(f"{name} must be a (width, height) pair of numbers, got {size!r}") from error
-    if not (width > 0 and height > 0):
-        raise ValueError(f"{name} must be a positive (width, height), got {size!r}")
-    return width, height
-
-
-def _check_matrix_shape(name: str, matrix, rows: int, columns: int, batched: bool) -> None:
-    """Checks ``matrix.shape`` is ``(rows, columns)`` (or ``(..., rows, columns)`` if ``batched``)."""
-    shape = tuple(matrix.shape)
-    if shape[-2:] != (rows, columns) or (not batched and len(shape) != 2):
-        expected = f"(..., {rows}, {columns})" if batched else f"({rows}, {columns})"
-        raise ValueError(f"{name} must have shape {expected}, got shape {shape}")
 
 
 def scale_intrinsics(K: np.ndarray, from_size: tuple[int, int], to_size: tuple[int, int]) -> np.ndarray:
@@ -60,9 +43,9 @@ def scale_intrinsics(K: np.ndarray, from_size: tuple[int, int], to_size: tuple[i
         ``(3, 3)`` float64 intrinsics of the resized image (a new array).
     """
     K = np.array(K, dtype=np.float64, copy=True)
-    _check_matrix_shape("K", K, 3, 3, batched=False)
-    from_width, from_height = _check_size("from_size", from_size)
-    to_width, to_height = _check_size("to_size", to_size)
+    check_shape("K", K, (3, 3))
+    from_width, from_height = check_size("from_size", from_size)
+    to_width, to_height = check_size("to_size", to_size)
     scale_x, scale_y = to_width / from_width, to_height / from_height
     K[0, 0] *= scale_x
     K[0, 1] *= scale_x
@@ -83,7 +66,7 @@ def flip_intrinsics(K, width: int):
         A copy of ``K`` of the same type, dtype and shape, with ``cx`` mirrored.
     """
     flipped = K.clone() if isinstance(K, torch.Tensor) else np.array(K, copy=True)
-    _check_matrix_shape("K", flipped, 3, 3, batched=True)
+    check_shape("K", flipped, (..., 3, 3))
     if isinstance(width, bool) or not float(width).is_integer() or width <= 0:
         raise ValueError(f"width must be a positive whole number of pixels, got {width!r}")
     flipped[..., 0, 2] = width - 1 - flipped[..., 0, 2]
@@ -102,9 +85,9 @@ def flip_pose(a_T_b: torch.Tensor) -> torch.Tensor:
     Returns:
         ``(..., 4, 4)`` mirrored transforms, same dtype and device.
     """
-    if not isinstance(a_T_b, torch.Tensor):
+    if not is_torch_tensor(a_T_b):
         raise TypeError(f"a_T_b must be a torch.Tensor, got {type(a_T_b).__name__}")
-    _check_matrix_shape("a_T_b", a_T_b, 4, 4, batched=True)
+    check_shape("a_T_b", a_T_b, (..., 4, 4))
     mirror = torch.ones(4, dtype=a_T_b.dtype, device=a_T_b.device)
     mirror[0] = -1.0
     return a_T_b * mirror[:, None] * mirror[None, :]
@@ -115,11 +98,8 @@ def flip_pose(a_T_b: torch.Tensor) -> torch.Tensor:
 
 def _check_rgb(image: object) -> None:
     """Checks ``image`` is a floating-point ``(..., 3, H, W)`` tensor."""
-    if not isinstance(image, torch.Tensor) or not image.is_floating_point():
-        got = f"dtype {image.dtype}" if isinstance(image, torch.Tensor) else type(image).__name__
-        raise TypeError(f"image must be a floating-point torch.Tensor, got {got}")
-    if image.dim() < 3 or image.shape[-3] != 3:
-        raise ValueError(f"image must have shape (..., 3, H, W) (RGB), got shape {tuple(image.shape)}")
+    check_tensor("image", image)
+    check_shape("image", image, (..., 3, "H", "W"), "(RGB)")
 
 
 def _check_factor(factor: float) -> None:

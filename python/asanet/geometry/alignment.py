@@ -10,7 +10,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._arrays import ArrayLike, check_shape, poses_batch, result_like, to_float64
+from .._validation import check_shape
+from ._arrays import ArrayLike, poses_batch, result_like, to_float64
 from ._native import native
 
 #: Alignment choices of :func:`align_trajectories` and :func:`~asanet.geometry.odometry_metrics`.

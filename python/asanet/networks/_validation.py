@@ -1,44 +1,19 @@
-"""Input checks at the boundary of the networks.
+"""The networks' own input rules, on top of the package's checks in :mod:`asanet._validation`.
 
 The encoders downsample five times by 2, so images must have a height and a width that are
-multiples of 32. The rule is that of :mod:`asanet.ops`: ``TypeError`` for a wrong type or dtype
-(not a tensor, not floating point, dtypes that differ), ``ValueError`` for a wrong shape, size,
-device or value; the message names the argument, what was expected and what was given.
+multiples of 32.
 """
 
 from __future__ import annotations
 
 import torch
 
+from .._validation import check_same_device_and_dtype, check_tensor, describe
+
 #: Total downsampling of the ResNet encoders (stem stride 2, max-pool 2, layers 2-4 stride 2).
 ENCODER_STRIDE = 32
 
 SUPPORTED_NUM_LAYERS = (18, 50)
-
-
-def describe(tensor: torch.Tensor) -> str:
-    return f"shape {tuple(tensor.shape)}, dtype {tensor.dtype}, device {tensor.device}"
-
-
-def check_floating_tensor(name: str, value: object) -> torch.Tensor:
-    """Checks ``value`` is a floating-point tensor (``TypeError`` naming its type or dtype)."""
-    if not isinstance(value, torch.Tensor):
-        raise TypeError(f"{name} must be a floating-point torch.Tensor, got {type(value).__name__}")
-    if not value.is_floating_point():
-        raise TypeError(f"{name} must be a floating-point torch.Tensor, got dtype {value.dtype}")
-    return value
-
-
-def check_same_dtype_and_device(first_name: str, first: torch.Tensor, second_name: str, second: torch.Tensor) -> None:
-    """``TypeError`` if the dtypes differ, ``ValueError`` if the devices differ."""
-    if first.dtype != second.dtype:
-        raise TypeError(
-            f"{first_name} and {second_name} must have the same dtype, got {first.dtype} and {second.dtype}"
-        )
-    if first.device != second.device:
-        raise ValueError(
-            f"{first_name} and {second_name} must be on the same device, got {first.device} and {second.device}"
-        )
 
 
 def check_num_layers(num_layers: object) -> int:
@@ -54,7 +29,7 @@ DECODER_MIN_SIZE = 2 * ENCODER_STRIDE
 
 def check_images(name: str, images: object, channels: int, min_size: int = ENCODER_STRIDE) -> torch.Tensor:
     """Checks ``images`` is a float ``(B, channels, H, W)`` tensor, ``H, W`` multiples of 32, ``>= min_size``."""
-    check_floating_tensor(name, images)
+    check_tensor(name, images)
     if images.dim() != 4:
         raise ValueError(f"{name} must have shape (B, {channels}, H, W), got {describe(images)}")
     batch, got_channels, height, width = images.shape
@@ -86,4 +61,4 @@ def check_image_pair(target: object, source: object, min_size: int = ENCODER_STR
             f"target and source must have the same shape, got target {describe(target)} "
             f"and source {describe(source)}"
         )
-    check_same_dtype_and_device("target", target, "source", source)
+    check_same_device_and_dtype([("target", target), ("source", source)])

@@ -6,8 +6,9 @@ from __future__ import annotations
 import torch
 
 from . import reference
-from ._validation import check_float_tensor, check_same_device_and_dtype, check_shape, uses_native_kernel
+from .._validation import check_same_device_and_dtype, check_shape
 from ._autograd import empty_gradients, register_pair_autograd
+from ._validation import check_float_tensor, uses_native_kernel
 
 
 def geometric_error(z: torch.Tensor, interpolated_depth: torch.Tensor) -> torch.Tensor:

@@ -7,9 +7,8 @@ import math
 import torch
 
 from . import reference
-from ._validation import uses_native_kernel
 from ._autograd import empty_gradients, register_pair_autograd
-from .ssim import check_image_pair
+from ._validation import check_image_pair, uses_native_kernel
 
 
 def photometric_error(pred: torch.Tensor, target: torch.Tensor, alpha: float = 0.85) -> torch.Tensor:

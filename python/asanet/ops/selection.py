@@ -8,7 +8,8 @@ from typing import Optional
 import torch
 
 from . import reference
-from ._validation import check_float_tensor, check_same_device_and_dtype, check_shape, describe, uses_native_kernel
+from .._validation import check_same_device_and_dtype, check_shape, describe
+from ._validation import check_float_tensor, uses_native_kernel
 from .types import AutoSelection
 
 

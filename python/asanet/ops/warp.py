@@ -5,14 +5,8 @@ from __future__ import annotations
 import torch
 
 from . import reference
-from ._validation import (
-    check_float_tensor,
-    check_min_image_size,
-    check_same_device_and_dtype,
-    check_shape,
-    uses_native_kernel,
-    values_checkable,
-)
+from .._validation import check_same_device_and_dtype, check_shape
+from ._validation import check_float_tensor, check_min_image_size, uses_native_kernel, values_checkable
 from .types import WarpResult
 
 PADDING_MODES = ("border", "zeros")

@@ -1,0 +1,151 @@
+"""Input checks at the boundary of the package: the one home of :func:`describe` and of the
+tensor, array, shape and size checks that ``asanet.ops``, ``asanet.networks``,
+``asanet.geometry`` and ``asanet.data`` share (their own modules keep only the rules of their
+domain, built on these).
+
+The rule everywhere: ``TypeError`` for a value of the wrong type or dtype, ``ValueError`` for a
+wrong shape, size, device or value; the message names the argument, what was expected and what
+was given. Only the standard library is imported here, and torch only inside the checks that
+take tensors, so numpy-only callers (the geometry facade, the synthetic generator) never load it.
+"""
+
+from __future__ import annotations
+
+import numbers
+from typing import Any, Iterable, Optional, Sequence, Union
+
+#: A shape pattern: sizes to match exactly, ``None`` (printed ``*``) or a name such as ``"H"``
+#: for any size, and a leading ``...`` for any number of leading dimensions.
+ShapePattern = Sequence[Any]
+
+
+def is_torch_tensor(value: object) -> bool:
+    """Whether ``value`` is a torch tensor, decided without importing torch."""
+    return type(value).__module__.startswith("torch") and hasattr(value, "detach")
+
+
+def describe(value: Any) -> str:
+    """``shape (..), dtype .., device ..`` of a tensor; ``shape (..)`` of a numpy array."""
+    if is_torch_tensor(value):
+        return f"shape {tuple(value.shape)}, dtype {value.dtype}, device {value.device}"
+    return f"shape {tuple(value.shape)}"
+
+
+def format_shape(pattern: ShapePattern) -> str:
+    """A shape pattern as Python prints tuples, ``None`` as ``*``: ``(6,)``, ``(*, 6)``, ``(..., 3, H, W)``."""
+    sizes = ["*" if size is None else "..." if size is Ellipsis else str(size) for size in pattern]
+    return "(" + ", ".join(sizes) + ("," if len(sizes) == 1 else "") + ")"
+
+
+def shape_matches(shape: Sequence[int], pattern: ShapePattern) -> bool:
+    """Whether ``shape`` fits ``pattern`` (see :data:`ShapePattern`)."""
+    if len(pattern) > 0 and pattern[0] is Ellipsis:
+        pattern = pattern[1:]
+        if len(shape) < len(pattern):
+            return False
+        shape = shape[len(shape) - len(pattern):]
+    elif len(shape) != len(pattern):
+        return False
+    return all(not isinstance(want, int) or want == got for want, got in zip(pattern, shape))
+
+
+def check_shape(
+    name: str, value: Any, patterns: Union[ShapePattern, Sequence[ShapePattern]], meaning: str = ""
+) -> int:
+    """Checks ``value.shape`` against one pattern or one of several; returns the index of the match.
+
+    ``meaning`` is a parenthesised hint appended to the message, e.g. ``"(rotation matrices)"``.
+
+    Example:
+        >>> import numpy as np
+        >>> check_shape("K", np.eye(3), [(3, 3), (None, 3, 3)])
+        0
+        >>> check_shape("K", np.eye(4), (3, 3), "(intrinsics)")
+        Traceback (most recent call last):
+        ...
+        ValueError: K must have shape (3, 3) (intrinsics), got shape (4, 4)
+    """
+    single = len(patterns) == 0 or not isinstance(patterns[0], (list, tuple))
+    candidates = [patterns] if single else list(patterns)
+    shape = tuple(value.shape)
+    for index, pattern in enumerate(candidates):
+        if shape_matches(shape, pattern):
+            return index
+    expected = " or ".join(format_shape(pattern) for pattern in candidates)
+    hint = f" {meaning}" if meaning else ""
+    raise ValueError(f"{name} must have shape {expected}{hint}, got {describe(value)}")
+
+
+def check_tensor(
+    name: str,
+    value: object,
+    ndims: Optional[Sequence[int]] = None,
+    *,
+    float32_or_float64: bool = False,
+    non_empty: bool = False,
+) -> Any:
+    """Checks ``value`` is a floating-point torch tensor; returns it.
+
+    Args:
+        name: the argument's name, for the message.
+        value: what was passed.
+        ndims: the ranks allowed, or None for any.
+        float32_or_float64: allow only those two dtypes (the native kernels' types) rather
+            than any floating-point dtype.
+        non_empty: refuse tensors with no elements.
+    """
+    if not is_torch_tensor(value):
+        raise TypeError(f"{name} must be a torch.Tensor, got {type(value).__name__}")
+    if float32_or_float64:
+        import torch
+
+        if value.dtype not in (torch.float32, torch.float64):
+            raise TypeError(f"{name} must be float32 or float64, got {value.dtype}")
+    elif not value.is_floating_point():
+        raise TypeError(f"{name} must be a floating-point torch.Tensor, got dtype {value.dtype}")
+    if ndims is not None and value.dim() not in ndims:
+        ranks = " or ".join(str(n) for n in ndims)
+        raise ValueError(f"{name} must have {ranks} dimensions, got {describe(value)}")
+    if non_empty and value.numel() == 0:
+        raise ValueError(f"{name} must not be empty, got {describe(value)}")
+    return value
+
+
+def check_same_device_and_dtype(named: Iterable[tuple[str, Any]]) -> None:
+    """Checks that all given tensors (None entries are skipped) share the first one's device and dtype."""
+    present = [(name, tensor) for name, tensor in named if tensor is not None]
+    first_name, first = present[0]
+    for name, tensor in present[1:]:
+        if tensor.device != first.device:
+            raise ValueError(
+                f"{name} is on {tensor.device} but {first_name} is on {first.device}; "
+                "all inputs must be on the same device"
+            )
+        if tensor.dtype != first.dtype:
+            raise TypeError(
+                f"{name} has dtype {tensor.dtype} but {first_name} has {first.dtype}; "
+                "all inputs must have the same dtype"
+            )
+
+
+def check_size(name: str, size: object, minimum: int = 1) -> tuple[int, int]:
+    """Checks an image size ``(width, height)`` in pixels: two whole numbers ``>= minimum``.
+
+    Returns:
+        ``(width, height)`` as Python ints.
+
+    Example:
+        >>> check_size("size", (640, 192))
+        (640, 192)
+    """
+    try:
+        width, height = size
+    except (TypeError, ValueError) as error:
+        raise TypeError(f"{name} must be a (width, height) pair of whole numbers, got {size!r}") from error
+    for value in (width, height):
+        whole = isinstance(value, numbers.Integral) or (isinstance(value, float) and value.is_integer())
+        if isinstance(value, bool) or not whole:
+            raise TypeError(f"{name} must be a (width, height) pair of whole numbers, got {size!r}")
+    if width < minimum or height < minimum:
+        raise ValueError(f"{name} must be a (width, height) with both at least {minimum}, got {size!r}")
+    return int(width), int(height)
