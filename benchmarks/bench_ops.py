@@ -31,7 +31,7 @@ from measure import (  # noqa: E402
     write_json_atomically,
 )
 from asanet import ops  # noqa: E402
-from asanet.networks import axis_angle_to_rotation_matrix  # noqa: E402
+from asanet.geometry import so3_exp  # noqa: E402
 from asanet.ops import reference  # noqa: E402
 
 BATCH, SOURCES, HEIGHT, WIDTH = 4, 2, 192, 640
@@ -40,7 +40,7 @@ BATCH, SOURCES, HEIGHT, WIDTH = 4, 2, 192, 640
 def make_inputs(generator: torch.Generator) -> dict:
     pairs = BATCH * SOURCES
     K = torch.tensor([[0.58 * WIDTH, 0, 0.5 * WIDTH - 0.5], [0, 1.92 * HEIGHT, 0.5 * HEIGHT - 0.5], [0, 0, 1]])
-    rotation = axis_angle_to_rotation_matrix(0.01 * torch.randn(pairs, 3, generator=generator))
+    rotation = so3_exp(0.01 * torch.randn(pairs, 3, generator=generator))
     translation = torch.tensor([0.02, 0.01, 1.0]) * torch.randn(pairs, 3, generator=generator)
     return {
         "target": torch.rand(pairs, 3, HEIGHT, WIDTH, generator=generator),

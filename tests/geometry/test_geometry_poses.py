@@ -156,27 +156,17 @@ def test_bad_input_raises_value_error(call, message):
 @pytest.mark.parametrize(
     "call, name",
     [
-        (lambda vector: geometry.pose_vector_to_matrix(vector), "pose_vector"),
-        (lambda vector: geometry.so3_exp(vector[..., :3]), "axis_angle"),
-        (lambda vector: geometry.compose_poses(np.eye(4), geometry.pose_vector_to_matrix(vector.detach())
-                                               .requires_grad_()), "b_T_c"),
+        (lambda pose: geometry.compose_poses(np.eye(4), pose), "b_T_c"),
+        (lambda pose: geometry.matrix_to_pose_vector(pose), "a_T_b"),
+        (lambda pose: geometry.so3_log(pose[:3, :3]), "rotation"),
     ],
 )
-def test_tensor_requiring_grad_raises_type_error(call, name):
+def test_tensor_requiring_grad_raises_type_error_on_the_eigen_path(call, name):
     # The Eigen computation would cut the graph; refusing beats returning a grad-less tensor.
-    vector = torch.tensor([0.1, -0.2, 0.3, 1.0, 2.0, 3.0], requires_grad=True)
-    with pytest.raises(TypeError, match=rf"{name} requires grad.*not differentiable.*asanet\.networks\.pose_vector_to_matrix"):
-        call(vector)
-
-
-def test_detached_tensor_is_accepted_and_networks_version_keeps_grad():
-    from asanet.networks import pose_vector_to_matrix as differentiable_pose_vector_to_matrix
-
-    vector = torch.tensor([0.1, -0.2, 0.3, 1.0, 2.0, 3.0], dtype=torch.float64, requires_grad=True)
-    facade = geometry.pose_vector_to_matrix(vector.detach())
-    differentiable = differentiable_pose_vector_to_matrix(vector)
-    assert differentiable.requires_grad
-    torch.testing.assert_close(facade, differentiable.detach(), atol=1e-12, rtol=0)
+    pose = geometry.pose_vector_to_matrix(torch.tensor([0.1, -0.2, 0.3, 1.0, 2.0, 3.0], requires_grad=True))
+    with pytest.raises(TypeError, match=rf"{name} requires grad.*not differentiable.*pose_vector_to_matrix and invert_pose"):
+        call(pose)
+    call(pose.detach())  # accepted without grad
 
 
 def test_non_numeric_input_raises_type_error():

@@ -1,9 +1,10 @@
 """Geometry core: SE(3)/Sim(3), trajectories, Umeyama alignment and odometry metrics.
 
 A facade over the Eigen module ``asanet._geometry`` (C++17, pybind11, no torch). Inputs may be
-numpy arrays, torch tensors or nested sequences; computation is float64 and not differentiable
-(a tensor that requires grad raises ``TypeError``; :func:`asanet.networks.pose_vector_to_matrix`
-is the differentiable pose exponential). Conventions are those
+numpy arrays, torch tensors or nested sequences; numpy is computed in float64 by Eigen.
+``so3_exp``, ``pose_vector_to_matrix`` and ``invert_pose`` compute torch tensors in torch,
+differentiably (the one home of these maps, for training too); the other functions compute
+tensors with Eigen as well and refuse one that requires grad. Conventions are those
 of docs/conventions.md: ``a_T_b`` maps frame-b points to frame a, trajectories are camera-to-world poses
 ``w_T_ci``, 6-vector poses are ``(rx, ry, rz, tx, ty, tz)``. Metrics follow docs/evaluation.md.
 

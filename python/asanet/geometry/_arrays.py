@@ -1,26 +1,24 @@
-"""Input conversion and shape checks at the boundary of :mod:`asanet.geometry`.
+"""Input conversion for the Eigen path of :mod:`asanet.geometry`.
 
-Every public function accepts numpy arrays, torch tensors (any device, not requiring grad) or
-nested sequences, and computes in float64 with the Eigen module, so nothing here is
-differentiable: a tensor with ``requires_grad=True`` is refused rather than silently detached
-(:func:`asanet.networks.pose_vector_to_matrix` is the differentiable pose exponential). Functions whose main input is a torch
-tensor return torch tensors of the input's dtype and device; otherwise numpy float64 arrays.
-Errors name the argument and what was expected: ``TypeError`` for a value that is not an array
-of numbers or a tensor that requires grad, ``ValueError`` for a wrong shape.
+The Eigen functions accept numpy arrays, torch tensors (any device, not requiring grad) or
+nested sequences, and compute in float64, so they are not differentiable: a tensor with
+``requires_grad=True`` is refused rather than silently detached (the torch paths of
+``so3_exp``, ``pose_vector_to_matrix`` and ``invert_pose`` are differentiable). Functions whose
+main input is a torch tensor return torch tensors of the input's dtype and device; otherwise
+numpy float64 arrays. Errors name the argument and what was expected: ``TypeError`` for a value
+that is not an array of numbers or a tensor that requires grad, ``ValueError`` for a wrong shape
+(:func:`asanet._validation.check_shape`).
 """
 
 from __future__ import annotations
 
-from typing import Any, Callable, Optional, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from .._validation import check_shape, is_torch_tensor
+
 ArrayLike = Any  # numpy array, torch tensor or nested sequence of numbers
-
-
-def is_torch_tensor(value: object) -> bool:
-    # Checked by type name so that numpy-only callers never import torch.
-    return type(value).__module__.startswith("torch") and hasattr(value, "detach")
 
 
 def to_float64(name: str, value: ArrayLike) -> np.ndarray:
@@ -33,9 +31,9 @@ def to_float64(name: str, value: ArrayLike) -> np.ndarray:
     if is_torch_tensor(value):
         if value.requires_grad:
             raise TypeError(
-                f"{name} requires grad, but asanet.geometry computes in float64 numpy/Eigen and is "
-                f"not differentiable; use asanet.networks.pose_vector_to_matrix for a differentiable "
-                f"pose exponential, or pass {name}.detach()"
+                f"{name} requires grad, but this function of asanet.geometry computes in float64 "
+                f"numpy/Eigen and is not differentiable (so3_exp, pose_vector_to_matrix and invert_pose "
+                f"are, on tensors); pass {name}.detach()"
             )
         value = value.detach().cpu().double().numpy()
     try:
@@ -47,24 +45,6 @@ def to_float64(name: str, value: ArrayLike) -> np.ndarray:
     ):
         raise TypeError(f"{name} must be an array of real numbers, got dtype {array.dtype}")
     return np.ascontiguousarray(array, dtype=np.float64)
-
-
-def format_shape(pattern: Sequence[Optional[int]]) -> str:
-    """A shape as Python prints tuples, ``None`` as ``*``: ``(6,)``, ``(*, 6)``, ``(4, 4)``."""
-    sizes = ["*" if size is None else str(size) for size in pattern]
-    return "(" + ", ".join(sizes) + ("," if len(sizes) == 1 else "") + ")"
-
-
-def check_shape(name: str, array: np.ndarray, patterns: Sequence[Sequence[Optional[int]]], meaning: str) -> int:
-    """Checks ``array.shape`` against one of ``patterns`` (None matches any size); returns its index.
-
-    ``meaning`` is a parenthesised hint appended to the message, e.g. ``"(rotation matrices)"``.
-    """
-    for index, pattern in enumerate(patterns):
-        if array.ndim == len(pattern) and all(want is None or want == got for want, got in zip(pattern, array.shape)):
-            return index
-    expected = " or ".join(format_shape(pattern) for pattern in patterns)
-    raise ValueError(f"{name} must have shape {expected} {meaning}, got shape {array.shape}")
 
 
 def batched(name: str, value: ArrayLike, item_shape: Sequence[int], meaning: str) -> tuple[np.ndarray, bool]:

@@ -6,10 +6,12 @@ Conventions: ``a_T_b`` is the 4x4 (or top 3x4) transform mapping points in frame
 A trajectory is a sequence of camera-to-world poses ``w_T_ci``. A Sim(3) transform is
 ``[s R | t]`` with ``s > 0``.
 
-All functions compute in float64 with the Eigen module; a single item (no batch dimension) gives a
-single result. Torch tensors are accepted and give tensors back, but nothing here is
-differentiable: a tensor that requires grad raises ``TypeError`` (the differentiable pose
-exponential for training is :func:`asanet.networks.pose_vector_to_matrix`).
+numpy arrays (and nested sequences) are computed in float64 with the Eigen module; a single item
+(no batch dimension) gives a single result. :func:`so3_exp`, :func:`pose_vector_to_matrix` and
+:func:`invert_pose` compute torch tensors in torch instead (:mod:`asanet.geometry._torch_poses`):
+differentiably, in the tensor's dtype and on its device, with any leading batch dimensions;
+that is what training uses. The other functions accept tensors too, but compute them in float64
+with Eigen and give tensors back, so a tensor that requires grad raises ``TypeError`` there.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from typing import Any, Optional
 
 import numpy as np
 
+from .._validation import is_torch_tensor
 from ._arrays import ArrayLike, batched, poses_batch, result_like
 from ._native import native
 
@@ -32,15 +35,23 @@ def so3_exp(axis_angle: ArrayLike) -> Any:
     Stable near 0 (Taylor series below 1e-3 rad) and for any angle.
 
     Args:
-        axis_angle: ``(3,)`` or ``(N, 3)`` axis times angle, radians.
+        axis_angle: ``(3,)`` or ``(N, 3)`` axis times angle, radians (numpy: float64 through
+            Eigen); or a torch tensor ``(..., 3)``, computed in torch, differentiably.
 
     Returns:
-        ``(3, 3)`` or ``(N, 3, 3)`` rotations.
+        ``(3, 3)`` or ``(N, 3, 3)`` rotations (``(..., 3, 3)`` for a tensor).
 
     Example:
         >>> so3_exp([0.0, 0.0, np.pi / 2]).round(6)[0]
         array([ 0., -1.,  0.])
+        >>> import torch
+        >>> so3_exp(torch.tensor([0.0, 0.0, 0.5], requires_grad=True)).requires_grad
+        True
     """
+    if is_torch_tensor(axis_angle):
+        from ._torch_poses import so3_exp as torch_so3_exp
+
+        return torch_so3_exp(axis_angle)
     array, had_batch = batched("axis_angle", axis_angle, (3,), "(axis-angle vectors)")
     return result_like(axis_angle)(_single_or_batch(native.so3_exp(array), had_batch))
 
@@ -64,16 +75,26 @@ def so3_log(rotation: ArrayLike) -> Any:
 def pose_vector_to_matrix(pose_vector: ArrayLike) -> Any:
     """``(rx, ry, rz, tx, ty, tz)`` -> ``[exp([r]x) | t]`` as 4x4 (docs/conventions.md, poses).
 
-    Float64 through the Eigen module, not differentiable: a tensor that requires grad raises
-    ``TypeError``. For training, :func:`asanet.networks.pose_vector_to_matrix` computes the same
-    transform in torch with autograd.
+    numpy input goes through the Eigen module in float64; a torch tensor is computed in torch,
+    differentiably, in its dtype and on its device (MotionNet's pose vectors, for training).
 
     Args:
-        pose_vector: ``(6,)`` or ``(N, 6)``; rotation in radians, translation in metres.
+        pose_vector: ``(6,)`` or ``(N, 6)``, or a tensor ``(..., 6)``; rotation in radians,
+            translation in metres.
 
     Returns:
-        ``(4, 4)`` or ``(N, 4, 4)`` rigid transforms.
+        ``(4, 4)`` or ``(N, 4, 4)`` rigid transforms (``(..., 4, 4)`` for a tensor), last row
+        ``(0, 0, 0, 1)``.
+
+    Example:
+        >>> import torch
+        >>> pose_vector_to_matrix(torch.tensor([[0.0, 0.0, 0.0, 1.0, 2.0, 3.0]]))[0, :3, 3].tolist()
+        [1.0, 2.0, 3.0]
     """
+    if is_torch_tensor(pose_vector):
+        from ._torch_poses import pose_vector_to_matrix as torch_pose_vector_to_matrix
+
+        return torch_pose_vector_to_matrix(pose_vector)
     array, had_batch = batched("pose_vector", pose_vector, (6,), "(rx, ry, rz, tx, ty, tz)")
     return result_like(pose_vector)(_single_or_batch(native.pose_vectors_to_matrices(array), had_batch))
 
@@ -118,17 +139,24 @@ def rotation_to_quaternion(rotation: ArrayLike) -> Any:
 
 
 def invert_pose(a_T_b: ArrayLike) -> Any:
-    """``b_T_a = inv(a_T_b)`` for SE(3) or Sim(3) transforms: ``[A^-1 | -A^-1 t]``.
+    """``b_T_a = inv(a_T_b)``: ``[A^-1 | -A^-1 t]`` for numpy, ``[R^T | -R^T t]`` for tensors.
 
-    The 3x3 block is inverted exactly (not transposed), as the KITTI devkit does, so rotations
-    printed with few digits invert consistently.
+    numpy input: SE(3) or Sim(3), float64 through Eigen; the 3x3 block is inverted exactly (not
+    transposed), as the KITTI devkit does, so rotations printed with few digits invert
+    consistently. A torch tensor holds rigid transforms and is inverted in torch, differentiably
+    (the rotation block transposed), in its dtype and on its device.
 
     Args:
-        a_T_b: ``(4, 4)``, ``(3, 4)``, ``(N, 4, 4)`` or ``(N, 3, 4)``.
+        a_T_b: ``(4, 4)``, ``(3, 4)``, ``(N, 4, 4)`` or ``(N, 3, 4)``; a tensor ``(..., 4, 4)`` or
+            ``(..., 3, 4)``.
 
     Returns:
-        ``(4, 4)`` or ``(N, 4, 4)``.
+        ``(4, 4)`` or ``(N, 4, 4)`` (``(..., 4, 4)`` for a tensor).
     """
+    if is_torch_tensor(a_T_b):
+        from ._torch_poses import invert_pose as torch_invert_pose
+
+        return torch_invert_pose(a_T_b)
     array, had_batch = poses_batch("a_T_b", a_T_b)
     return result_like(a_T_b)(_single_or_batch(native.invert_poses(array), had_batch))
 

@@ -9,7 +9,7 @@ from .decoder import MultiScaleDecoder
 from .depth import DepthNet, disp_to_depth
 from .inference import compile_for_inference, fuse_for_inference
 from .motion import EgoMotionDecoder, EgoMotionPath, MotionFieldDecoder, MotionNet
-from .pose import axis_angle_to_rotation_matrix, motion_field_src_T_tgt, pose_vector_to_matrix
+from .pose import motion_field_src_T_tgt
 from .resnet import BasicBlock, Bottleneck, ResNetEncoder, read_torchvision_resnet
 
 __all__ = [
@@ -25,11 +25,9 @@ __all__ = [
     "MultiScaleDecoder",
     "ResNetEncoder",
     "SpatialAttention",
-    "axis_angle_to_rotation_matrix",
     "compile_for_inference",
     "disp_to_depth",
     "fuse_for_inference",
     "motion_field_src_T_tgt",
-    "pose_vector_to_matrix",
     "read_torchvision_resnet",
 ]

@@ -12,10 +12,10 @@ from typing import Sequence, Union
 import torch
 from torch import nn
 
+from ..geometry._torch_poses import pose_vector_to_matrix
 from ._validation import DECODER_MIN_SIZE, check_image_pair
 from .asa import ASANetEncoder
 from .decoder import MultiScaleDecoder
-from .pose import pose_vector_to_matrix
 
 #: Output scale of both decoders (Monodepth2's pose decoder multiplies by 0.01).
 POSE_OUTPUT_SCALE = 0.01
