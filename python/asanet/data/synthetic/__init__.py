@@ -12,9 +12,15 @@ Output is the KITTI odometry layout plus ``depth/`` and ``dynamic_mask/`` (see :
 so :class:`asanet.data.KittiOdometryDataset` reads it.
 
 Example:
+    >>> import tempfile
+    >>> from pathlib import Path
     >>> from asanet.data.synthetic import SyntheticConfig, write_synthetic_dataset
-    >>> write_synthetic_dataset("synthetic", SyntheticConfig(sequences=1, frames=10, width=128, height=48))
-    PosixPath('synthetic')
+    >>> out = Path(tempfile.mkdtemp()) / "synthetic"
+    >>> write_synthetic_dataset(out, SyntheticConfig(sequences=1, frames=10, width=128, height=48)) == out
+    True
+    >>> sorted(path.name for path in out.iterdir())
+    ['poses', 'sequences']
+    >>> import shutil; shutil.rmtree(out.parent)
 """
 
 from .renderer import RenderedFrame
