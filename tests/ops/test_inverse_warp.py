@@ -40,7 +40,7 @@ def test_forward_matches_reference(make_pose, make_intrinsics, dtype, padding_mo
     native = ops.inverse_warp(src, depth, K, pose, padding_mode)
     expected = reference.inverse_warp(src, depth, K, pose[..., :3, :], padding_mode)
     assert native.valid.min() == 0 and native.valid.max() == 1, "the inputs must mix valid and invalid pixels"
-    assert bool((native.z == reference.MIN_DEPTH).any()), "some points must lie behind the source camera"
+    assert bool((native.z == reference.MIN_SOURCE_Z).any()), "some points must lie behind the source camera"
     for name in ("warped", "z", "valid"):
         assert_close(getattr(native, name), getattr(expected, name), dtype, rtol=TOLERANCE[dtype])
     assert_close(native.coords, expected.coords, dtype, relative_to=expected.coords, rtol=TOLERANCE[dtype])

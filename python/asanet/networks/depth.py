@@ -12,7 +12,8 @@ from ._validation import DECODER_MIN_SIZE, check_images
 from .decoder import MultiScaleDecoder
 from .resnet import ResNetEncoder
 
-#: Depth range of the disparity-to-depth map (docs/conventions.md, depth), metres.
+#: Depth range of the disparity-to-depth map (docs/conventions.md, depth), metres: DepthNet's
+#: output range, unrelated to the warp's ``asanet.ops.reference.MIN_SOURCE_Z``.
 MIN_DEPTH = 0.1
 MAX_DEPTH = 100.0
 

@@ -17,8 +17,10 @@ import torch.nn.functional as F
 
 from .types import AutoSelection, WarpResult
 
-#: Lower clamp of the source-camera depth (docs/operators.md, inverse_warp).
-MIN_DEPTH = 1e-3
+#: Lower clamp of ``z``, the depth of a warped point in the source camera: points behind (or on)
+#: the source camera get finite coordinates and ``valid = 0`` (docs/operators.md, inverse_warp).
+#: Unrelated to DepthNet's output range, ``asanet.networks.depth.MIN_DEPTH``.
+MIN_SOURCE_Z = 1e-3
 #: SSIM stabilisers for images in [0, 1] (docs/operators.md, ssim).
 SSIM_C1 = 0.01**2
 SSIM_C2 = 0.03**2
@@ -52,7 +54,7 @@ def inverse_warp(
 
     Returns:
         :class:`WarpResult` ``(warped, coords, z, valid)``. Points behind the camera get
-        ``z = 1e-3`` and coordinates divided by that clamped depth (finite, ``valid = 0``).
+        ``z = MIN_SOURCE_Z`` and coordinates divided by that clamped depth (finite, ``valid = 0``).
     """
     batch, _, height, width = src.shape
     K = K.expand(batch, 3, 3) if K.dim() == 2 else K
@@ -65,11 +67,11 @@ def inverse_warp(
         pose = src_T_tgt.reshape(batch, height * width, 3, 4)
         points_src = torch.einsum("bnij,bjn->bin", pose[..., :3], points) + pose[..., 3].transpose(1, 2)
     z_unclamped = points_src[:, 2:3]
-    z = z_unclamped.clamp(min=MIN_DEPTH)
+    z = z_unclamped.clamp(min=MIN_SOURCE_Z)
     coords = (K @ points_src)[:, :2] / z  # (u', v') = (K X')_xy / z
     u_src, v_src = coords[:, 0], coords[:, 1]
     valid = (
-        (z_unclamped[:, 0] > MIN_DEPTH)
+        (z_unclamped[:, 0] > MIN_SOURCE_Z)
         & (u_src >= 0) & (u_src <= width - 1)
         & (v_src >= 0) & (v_src <= height - 1)
     )

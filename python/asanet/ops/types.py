@@ -14,7 +14,8 @@ class WarpResult(NamedTuple):
         warped: ``(B, C, H, W)`` source sampled at the projected coordinates.
         coords: ``(B, 2, H, W)`` projected pixel coordinates ``(u', v')`` in the source image;
             the optical flow is ``coords - (u, v)``.
-        z: ``(B, 1, H, W)`` depth of each target point in the source camera, clamped below at 1e-3.
+        z: ``(B, 1, H, W)`` depth of each target point in the source camera, clamped below at ``MIN_SOURCE_Z = 1e-3``
+            (:mod:`asanet.ops.reference`).
         valid: ``(B, 1, H, W)`` 1 where the unclamped depth is above 1e-3 and ``(u', v')`` lies
             in ``[0, W-1] x [0, H-1]``, else 0 (same dtype as ``src``, no gradient).
     """
