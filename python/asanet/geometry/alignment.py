@@ -12,7 +12,9 @@ import numpy as np
 
 from .._validation import check_shape
 from ._arrays import ArrayLike, poses_batch, result_like, to_float64
-from ._native import native
+from .._native import load_geometry_library
+
+native = load_geometry_library()
 
 #: Alignment choices of :func:`align_trajectories` and :func:`~asanet.geometry.odometry_metrics`.
 ALIGNMENTS = ("none", "scale", "6dof", "7dof")

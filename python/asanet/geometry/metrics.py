@@ -6,8 +6,10 @@ import math
 from typing import Any, Sequence
 
 from ._arrays import ArrayLike
-from ._native import native
+from .._native import load_geometry_library
 from .alignment import check_alignment, trajectory_pair
+
+native = load_geometry_library()
 
 #: Segment lengths of the KITTI odometry devkit, metres.
 KITTI_SEGMENT_LENGTHS = (100, 200, 300, 400, 500, 600, 700, 800)

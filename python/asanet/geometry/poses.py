@@ -22,7 +22,9 @@ import numpy as np
 
 from .._validation import is_torch_tensor
 from ._arrays import ArrayLike, batched, poses_batch, result_like
-from ._native import native
+from .._native import load_geometry_library
+
+native = load_geometry_library()
 
 
 def _single_or_batch(result: np.ndarray, had_batch: bool) -> np.ndarray:

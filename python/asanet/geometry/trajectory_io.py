@@ -17,7 +17,9 @@ import numpy as np
 
 from .._atomic import PathLike, write_text_atomic
 from ._arrays import ArrayLike, poses_batch, to_float64
-from ._native import native
+from .._native import load_geometry_library
+
+native = load_geometry_library()
 
 #: Supported file formats and the numbers on each of their lines.
 TRAJECTORY_FORMATS = {"kitti": 12, "tum": 8}
