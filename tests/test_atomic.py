@@ -76,3 +76,22 @@ def test_module_imports_neither_torch_nor_cv2():
         env={**os.environ, "PYTHONPATH": str(source)},
     )
     assert result.stdout.split() == ["False", "False"]
+
+
+def test_png_and_npz_writers(tmp_path):
+    import cv2
+    import numpy as np
+
+    from asanet._atomic import write_npz_atomic, write_png_atomic
+
+    image = np.arange(24, dtype=np.uint16).reshape(2, 4, 3) * 1000
+    write_png_atomic(tmp_path / "image.png", image)
+    np.testing.assert_array_equal(cv2.imread(str(tmp_path / "image.png"), cv2.IMREAD_UNCHANGED), image)
+    with pytest.raises(TypeError, match="image must be uint8 or uint16 for PNG"):
+        write_png_atomic(tmp_path / "float.png", image.astype(np.float32))
+    for compressed in (True, False):
+        write_npz_atomic(tmp_path / "arrays.npz", compressed=compressed, depth=image[..., 0], size=np.array([4, 2]))
+        with np.load(tmp_path / "arrays.npz") as stored:
+            np.testing.assert_array_equal(stored["depth"], image[..., 0])
+            np.testing.assert_array_equal(stored["size"], [4, 2])
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["arrays.npz", "image.png"]

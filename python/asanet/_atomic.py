@@ -89,3 +89,37 @@ def write_json_atomic(path: PathLike, data: Any, *, indent: int = 2) -> None:
     """
     text = json.dumps(json_safe(data), indent=indent, allow_nan=False)
     write_text_atomic(path, text + "\n")
+
+
+def write_png_atomic(path: PathLike, image: Any) -> None:
+    """Writes a ``uint8``/``uint16`` numpy image (``(H, W)`` or ``(H, W, 3)`` in OpenCV's BGR order) as PNG.
+
+    OpenCV and numpy are imported only when a PNG is written.
+    """
+    import cv2
+    import numpy as np
+
+    if image.dtype not in (np.uint8, np.uint16):
+        raise TypeError(f"image must be uint8 or uint16 for PNG, got {image.dtype} (writing {path})")
+    ok, encoded = cv2.imencode(".png", image)
+    if not ok:
+        raise OSError(f"OpenCV could not encode a PNG image for {path}")
+    write_bytes_atomic(path, encoded.tobytes())
+
+
+def write_npz_atomic(path: PathLike, *, compressed: bool = True, **arrays: Any) -> None:
+    """Writes numpy arrays as an ``.npz`` atomically (``path`` should end in ``.npz``).
+
+    Args:
+        path: the file to write; its folder must exist.
+        compressed: deflate the arrays (``np.savez_compressed``) or store them (``np.savez``,
+            faster to read back).
+        arrays: the arrays, by the names they get in the file.
+    """
+    import io
+
+    import numpy as np
+
+    buffer = io.BytesIO()
+    (np.savez_compressed if compressed else np.savez)(buffer, **arrays)
+    write_bytes_atomic(path, buffer.getvalue())

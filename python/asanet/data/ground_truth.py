@@ -13,7 +13,7 @@ from typing import Callable, Optional, Sequence, Union
 
 import numpy as np
 
-from .atomic import PathLike, write_npz_atomic
+from .._atomic import PathLike, write_npz_atomic
 from .kitti_raw import raw_velodyne_path, read_split
 from .velodyne import velodyne_depth
 

@@ -7,14 +7,13 @@ tensors in [0, 1]. Sizes are ``(width, height)`` tuples, as OpenCV takes them.
 from __future__ import annotations
 
 import hashlib
-import io
 from pathlib import Path
 from typing import Optional
 
 import cv2
 import numpy as np
 
-from .atomic import PathLike, write_bytes_atomic
+from .._atomic import PathLike, write_npz_atomic
 
 Size = tuple[int, int]
 
@@ -123,9 +122,7 @@ class FrameCache:
         image = read_image(path)
         original = image_size(image)
         resized = np.ascontiguousarray(resize_image(image, size))
-        buffer = io.BytesIO()
-        np.savez(buffer, image=resized, size=np.array(original))
-        write_bytes_atomic(entry, buffer.getvalue())
+        write_npz_atomic(entry, compressed=False, image=resized, size=np.array(original))
         return resized, original
 
 

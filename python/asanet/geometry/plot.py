@@ -6,7 +6,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .._atomic import PathLike, write_bytes_atomic
+from .._atomic import PathLike, write_png_atomic
 
 _AXIS_NAMES = ("x", "y", "z")
 _GT_COLOUR = (60, 60, 60)  # BGR
@@ -82,10 +82,7 @@ def draw_top_view(
     cv2.line(image, (size - 30 - bar_pixels, size - 30), (size - 30, size - 30), (0, 0, 0), 2)
     cv2.putText(image, f"{bar_metres:g} m", (size - 30 - bar_pixels, size - 40), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
 
-    ok, encoded = cv2.imencode(".png", image)
-    if not ok:
-        raise OSError(f"OpenCV could not encode the plot for {path}")
-    write_bytes_atomic(path, encoded.tobytes())
+    write_png_atomic(path, image)
 
 
 def _round_length(length: float) -> float:

@@ -28,7 +28,7 @@ from typing import Callable, Optional
 import cv2
 import numpy as np
 
-from ..atomic import PathLike, write_png_atomic, write_text_atomic
+from ..._atomic import PathLike, write_png_atomic, write_text_atomic
 from ..calibration import format_calibration_line
 from .renderer import RenderedFrame
 from .sequence import SyntheticConfig, SyntheticSequence
