@@ -18,30 +18,27 @@ today, end to end, on the built-in synthetic data.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import statistics
 import sys
 import time
 from pathlib import Path
+from typing import Optional, Sequence
 
 import numpy as np
 import torch
 
 from asanet import geometry, ops
 from asanet.cli import main as asanet_command
+from asanet.cli import parse_size
 from asanet.data import KittiOdometryDataset
-from asanet.data.atomic import write_text_atomic
+from asanet._atomic import write_json_atomic
 from asanet.networks import DepthNet, MotionNet
 
 
-def parse_size(text: str) -> tuple[int, int]:
-    try:
-        width, height = (int(part) for part in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"size must look like 320x96, got {text!r}") from None
-    if width % 32 or height % 32 or width < 64 or height < 64:
-        raise argparse.ArgumentTypeError(f"width and height must be multiples of 32 and at least 64, got {text!r}")
-    return width, height
+#: The networks take sides that are multiples of 32, at least 64 (their U-Net decoders).
+network_size = functools.partial(parse_size, multiple=32, minimum=64)
 
 
 def generate(data_dir: Path, frames: int, size: tuple[int, int]) -> None:
@@ -135,12 +132,13 @@ def odometry(data_dir: Path, out: Path) -> dict:
     return json.loads((out / "odometry.json").read_text())
 
 
-def main() -> int:
+def main(argv: Optional[Sequence[str]] = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder (default runs/demo)")
     parser.add_argument("--frames", type=int, default=40, help="frames of the synthetic sequence (default 40)")
-    parser.add_argument("--size", type=parse_size, default=(320, 96), help="WIDTHxHEIGHT (default 320x96)")
-    args = parser.parse_args()
+    parser.add_argument("--size", type=network_size, default=(320, 96),
+                        help="WIDTHxHEIGHT, multiples of 32 and at least 64 (default 320x96)")
+    args = parser.parse_args(argv)
     if args.frames < 3:
         parser.error("--frames must be at least 3 (a snippet is three frames)")
     args.out.mkdir(parents=True, exist_ok=True)
@@ -149,7 +147,8 @@ def main() -> int:
     dataset = KittiOdometryDataset(data_dir, size=args.size)
     report = {"view_synthesis": ground_truth_view_synthesis(dataset), "networks": networks(dataset),
               "odometry": odometry(data_dir, args.out)}
-    write_text_atomic(args.out / "demo.json", json.dumps(report, indent=2, default=float) + "\n")
+    # JSON has no NaN: undefined values (e.g. no moving pixel in the sequence) are written as null.
+    write_json_atomic(args.out / "demo.json", report)
     print(f"done: {args.out / 'demo.json'}, {args.out / 'odometry.json'}, {args.out / 'trajectory.png'}")
     return 0
 

@@ -2,6 +2,7 @@
 
 Each area of the library contributes its subcommands through a module with a
 ``register(subparsers)`` function that adds parsers and sets ``run=<callable(args) -> int>``.
+Argument types shared by the commands (and by ``scripts/demo.py``) live here: :func:`parse_size`.
 """
 
 from __future__ import annotations
@@ -13,6 +14,38 @@ from typing import Optional, Sequence
 
 #: Modules that add subcommands, in the order they appear in ``asanet --help``.
 COMMAND_MODULES: list[str] = ["asanet.geometry.commands", "asanet.data.commands"]
+
+#: What a command raises for a problem with its inputs (bad values, missing or unreadable files):
+#: printed as one line, exit status 1. Anything else (TypeError, AttributeError, ...) is a bug and
+#: keeps its traceback.
+USER_ERRORS = (ValueError, OSError)  # FileNotFoundError and PermissionError are OSErrors
+
+
+def parse_size(text: str, *, multiple: int = 1, minimum: int = 0) -> tuple[int, int]:
+    """``"640x192"`` -> ``(640, 192)``: an image size ``WIDTHxHEIGHT`` given on a command line.
+
+    For ``argparse``'s ``type=`` (with ``functools.partial`` for the keywords).
+
+    Args:
+        text: ``WIDTHxHEIGHT``, two whole numbers (``x`` or ``X`` between them).
+        multiple: both sides must be multiples of this (32 for the networks).
+        minimum: both sides must be at least this.
+
+    Raises:
+        argparse.ArgumentTypeError: ``text`` is not such a size.
+
+    Example:
+        >>> parse_size("640x192")
+        (640, 192)
+    """
+    width, separator, height = text.lower().partition("x")
+    if not separator or not width.isdigit() or not height.isdigit():
+        raise argparse.ArgumentTypeError(f"size must look like WIDTHxHEIGHT (e.g. 640x192), got {text!r}")
+    size = int(width), int(height)
+    if any(side % multiple or side < minimum for side in size):
+        rule = f"multiples of {multiple} and at least {minimum}" if multiple > 1 else f"at least {minimum}"
+        raise argparse.ArgumentTypeError(f"width and height must be {rule}, got {text!r}")
+    return size
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -34,7 +67,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return 2
     try:
         return int(args.run(args) or 0)
-    except (ValueError, TypeError, FileNotFoundError, OSError) as error:
+    except USER_ERRORS as error:
         print(f"asanet {args.command}: error: {error}", file=sys.stderr)
         return 1
 

@@ -8,13 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-
-def parse_size(text: str) -> tuple[int, int]:
-    """``"640x192"`` -> ``(640, 192)``."""
-    width, separator, height = text.lower().partition("x")
-    if not separator or not width.isdigit() or not height.isdigit():
-        raise argparse.ArgumentTypeError(f"size must look like WIDTHxHEIGHT (e.g. 640x192), got {text!r}")
-    return int(width), int(height)
+from ..cli import parse_size
 
 
 class ProgressLine:
