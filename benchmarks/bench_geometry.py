@@ -6,7 +6,12 @@ the same definitions that the tests use (tests/geometry/geometry_numpy_reference
 run, interleaved round by round so that both see the same machine load. Both start from poses in
 memory (file reading is not timed). The results are checked to agree to 1e-9 before timing.
 
-    PYTHONPATH=python .venv/bin/python benchmarks/bench_geometry.py [--json out.json]
+    PYTHONPATH=python .venv/bin/python benchmarks/bench_geometry.py [--trajectories DIR] [--json out.json]
+
+It needs two things beside the package: a source checkout (the numpy reference is
+``tests/geometry/geometry_numpy_reference.py``), and the real KITTI-00 trajectories
+``KITTI_00_gt.txt`` and ``KITTI_00_<estimate>.txt``, by default in ``../shared/data/trajectories``
+beside the clone (where CI keeps them, see its README), otherwise ``--trajectories DIR``.
 """
 
 from __future__ import annotations
@@ -23,30 +28,35 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "2")  # the numpy side gets the sa
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests" / "geometry"))
-
-from geometry_numpy_reference import odometry_metrics as numpy_odometry_metrics  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from measure import SOURCE_ROOT, import_test_helper, write_json_atomically  # noqa: E402
 
 from asanet import geometry  # noqa: E402
-from asanet._atomic import write_json_atomic  # noqa: E402
 
-TRAJECTORIES = ROOT.parent / "shared" / "data" / "trajectories"
+#: Where CI keeps the real trajectories: ../shared/data/trajectories beside the clone.
+TRAJECTORIES = SOURCE_ROOT.parent / "shared" / "data" / "trajectories"
 TARGET_SPEEDUP = 20.0
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--trajectories", type=Path, default=TRAJECTORIES, help="folder with KITTI_00_gt.txt")
+    parser.add_argument("--trajectories", type=Path, default=TRAJECTORIES,
+                        help=f"folder with KITTI_00_gt.txt and KITTI_00_<estimate>.txt (default {TRAJECTORIES})")
     parser.add_argument("--estimate", default="ORB", help="KITTI_00_<estimate>.txt (default ORB)")
     parser.add_argument("--rounds", type=int, default=15, help="interleaved rounds (default 15)")
     parser.add_argument("--native-repeats", type=int, default=10, help="native calls per round (default 10)")
     parser.add_argument("--json", type=Path, help="also write the results to this JSON file")
     args = parser.parse_args()
+    files = [args.trajectories / "KITTI_00_gt.txt", args.trajectories / f"KITTI_00_{args.estimate}.txt"]
+    missing = [str(path) for path in files if not path.is_file()]
+    if missing:
+        parser.error(f"trajectory file(s) not found: {', '.join(missing)}; pass --trajectories DIR "
+                     "(the real KITTI-00 trajectories, kept in ../shared/data/trajectories beside the clone in CI)")
+    numpy_odometry_metrics = import_test_helper("tests/geometry/geometry_numpy_reference.py").odometry_metrics
     torch.set_num_threads(2)
 
-    gt = geometry.read_trajectory(args.trajectories / "KITTI_00_gt.txt", "kitti").poses
-    est = geometry.read_trajectory(args.trajectories / f"KITTI_00_{args.estimate}.txt", "kitti").poses
+    gt = geometry.read_trajectory(files[0], "kitti").poses
+    est = geometry.read_trajectory(files[1], "kitti").poses
 
     native = geometry.odometry_metrics(gt, est, align="7dof")
     reference = numpy_odometry_metrics(gt, est, "7dof")
@@ -89,8 +99,7 @@ def main() -> int:
     print(f"  numpy           {numpy_ms:8.3f} ms  (median of {len(numpy_times)})")
     print(f"  speedup         {speedup:8.1f}x  (target {TARGET_SPEEDUP:.0f}x; load average {results['load_average_1min']:.2f})")
     if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        write_json_atomic(args.json, results)
+        write_json_atomically(args.json, results)
     return 0
 
 
