@@ -4,9 +4,11 @@
 
 Shapes: B = 4 target frames, S = 2 sources, 640x192, float32, 2 threads. The sources are stacked
 along the batch (B*S = 8 warps, pair b*S + s), as a training step does. "photometric path" is one training
-step's view-synthesis objective at one scale: warp of [image, source depth] (C = 4) with a
-global pose, photometric error of the warped and of the unwarped (identity) sources, the
-geometric error |z - D'| / (z + D') (paper eq. 5), auto-select, then the backward pass.
+step's view-synthesis objective at one scale (view_synthesis_objective of tests/ops/op_testing.py,
+which the compile test runs too): warp of [image, source depth] (C = 4) with a global pose,
+photometric error of the warped and of the unwarped (identity) sources, the geometric error
+|z - D'| / (z + D') (paper eq. 5), auto-select, then the backward pass. The benchmark runs from a
+source checkout (it imports that file).
 Timings run on a steady-state heap (measure.use_steady_state_heap), peak memory afterwards
 (median over three calls of the resident-memory high-water mark).
 Each line prints the median time of the native op and of the reference, measured in alternation
@@ -25,6 +27,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from measure import (  # noqa: E402
     enable_memory_measurement,
+    import_test_helper,
     interleaved_median_seconds,
     median_peak_memory_bytes,
     use_steady_state_heap,
@@ -35,6 +38,7 @@ from asanet.geometry import so3_exp  # noqa: E402
 from asanet.ops import reference  # noqa: E402
 
 BATCH, SOURCES, HEIGHT, WIDTH = 4, 2, 192, 640
+view_synthesis_objective = import_test_helper("tests/ops/op_testing.py").view_synthesis_objective
 
 
 def make_inputs(generator: torch.Generator) -> dict:
@@ -58,23 +62,12 @@ def fresh_leaf(tensor: torch.Tensor, requires_grad: bool) -> torch.Tensor:
     return tensor.detach().requires_grad_(requires_grad)
 
 
-def by_source(per_pair: torch.Tensor) -> torch.Tensor:
-    """``(B*S, 1, H, W)`` with pair ``b*S + s`` at row ``b*S + s`` -> ``(B, S, H, W)`` (a view)."""
-    return per_pair.reshape(BATCH, SOURCES, HEIGHT, WIDTH)
-
-
 def photometric_path(implementation, inputs: dict, backward: bool) -> torch.Tensor:
-    target_depth = fresh_leaf(inputs["target_depth"], backward)
-    src_T_tgt = fresh_leaf(inputs["src_T_tgt"], backward)
-    sources = torch.cat([inputs["sources"], inputs["source_depth"]], 1).requires_grad_(backward)
-    warped, _, z, _ = implementation.inverse_warp(sources, target_depth, inputs["K"], src_T_tgt)
-    image, interpolated_depth = warped.split([3, 1], dim=1)
-    pe_rigid = implementation.photometric_error(image, inputs["target"])
-    with torch.no_grad():
-        pe_identity = implementation.photometric_error(inputs["sources"], inputs["target"])
-    ge_rigid = implementation.geometric_error(z, interpolated_depth)  # paper eq. 5
-    selection = implementation.auto_select(by_source(pe_rigid), by_source(pe_identity), ge_rigid=by_source(ge_rigid))
-    loss = selection.pe.mean() + 0.1 * selection.ge.mean()
+    loss = view_synthesis_objective(
+        implementation, fresh_leaf(inputs["sources"], backward), inputs["source_depth"], inputs["target"],
+        fresh_leaf(inputs["target_depth"], backward), inputs["K"], fresh_leaf(inputs["src_T_tgt"], backward),
+        sources=SOURCES,
+    )
     if backward:
         loss.backward()
     return loss

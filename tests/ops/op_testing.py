@@ -1,10 +1,20 @@
-"""Helpers shared by the operator tests: tolerances, random images, comparisons, thread counts."""
+"""Helpers shared by the operator tests: random inputs, one ``sample_inputs`` per operator (which
+feeds the reference, gradcheck and opcheck tests of every operator alike), comparisons, thread
+counts, and the view-synthesis objective the compile test and ``benchmarks/bench_ops.py`` run.
+
+Imported by name (``from op_testing import ...``): keep the module name unique among the tests.
+"""
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+import contextlib
+from dataclasses import dataclass, field
+from typing import Callable, Optional, Sequence
 
 import torch
+
+from asanet import ops
+from asanet.ops import reference
 
 #: Agreement with the pure-PyTorch references (the issue's bar).
 TOLERANCE = {torch.float32: 1e-5, torch.float64: 1e-10}
@@ -12,6 +22,70 @@ TOLERANCE = {torch.float32: 1e-5, torch.float64: 1e-10}
 # 2x2 and 3-wide images exercise every reflection border case; odd and wider sizes leave vector
 # tails; 41 columns span several vector chunks.
 IMAGE_SHAPES = [(1, 1, 2, 2), (2, 3, 7, 9), (1, 4, 3, 33), (2, 1, 12, 41), (1, 3, 2, 17), (1, 2, 5, 3)]
+IMAGE_LAYOUTS = ("contiguous", "channels_last", "sliced")
+
+#: Which inputs are given to auto_select, in the order (pe_rigid, pe_identity, pe_dynamic,
+#: ge_rigid, ge_dynamic): every combination the rule allows.
+AUTO_SELECT_COMBINATIONS = [
+    (1, 0, 0, 0, 0),
+    (1, 1, 0, 0, 0),
+    (1, 1, 0, 1, 0),
+    (1, 1, 1, 0, 0),
+    (1, 1, 1, 1, 1),
+    (1, 0, 1, 1, 1),
+    (1, 0, 1, 0, 0),
+]
+
+
+# -- random inputs -------------------------------------------------------------------------------
+
+
+def rotation_from_axis_angle(axis_angle: torch.Tensor) -> torch.Tensor:
+    """``(..., 3)`` axis-angle -> ``(..., 3, 3)`` rotation via the matrix exponential (not asanet's)."""
+    zero = torch.zeros_like(axis_angle[..., 0])
+    rx, ry, rz = axis_angle.unbind(-1)
+    skew = torch.stack([zero, -rz, ry, rz, zero, -rx, -ry, rx, zero], dim=-1)
+    return torch.linalg.matrix_exp(skew.reshape(*axis_angle.shape[:-1], 3, 3))
+
+
+def random_pose(batch_shape, dtype, rotation_scale=0.05, translation_scale=0.2, generator=None) -> torch.Tensor:
+    """Random ``(*batch_shape, 3, 4)`` rigid transforms."""
+    axis_angle = torch.randn(*batch_shape, 3, dtype=dtype, generator=generator) * rotation_scale
+    translation = torch.randn(*batch_shape, 3, 1, dtype=dtype, generator=generator) * translation_scale
+    return torch.cat([rotation_from_axis_angle(axis_angle), translation], dim=-1)
+
+
+def intrinsics(height, width, dtype) -> torch.Tensor:
+    """A plausible ``(3, 3)`` pinhole K for an ``H x W`` image (non-integer centre)."""
+    return torch.tensor(
+        [[0.58 * width, 0.0, 0.5 * width - 0.37], [0.0, 1.92 * height, 0.5 * height - 0.21], [0.0, 0.0, 1.0]],
+        dtype=dtype,
+    )
+
+
+def warp_inputs(dtype, pose_kind="global", batch=2, channels=3, height=7, width=9, seed=0):
+    """Random ``(src, depth, K, src_T_tgt)`` with some points out of view and some behind the source camera.
+
+    ``pose_kind``: ``"global"`` (B, 3, 4), ``"homogeneous"`` (B, 4, 4), ``"per_pixel"``
+    (B, H, W, 3, 4) or ``"per_pixel_homogeneous"`` (B, H, W, 4, 4).
+    """
+    generator = torch.Generator().manual_seed(seed)
+    src = torch.rand(batch, channels, height, width, dtype=dtype, generator=generator)
+    depth = 1 + 5 * torch.rand(batch, 1, height, width, dtype=dtype, generator=generator)
+    K = intrinsics(height, width, dtype)
+    pose = random_pose((batch,), dtype, rotation_scale=0.1, translation_scale=0.5, generator=generator)
+    # Batch element 1 moves 3 m forward: the near points end up behind the source camera.
+    pose[1, 2, 3] = -3.0
+    if pose_kind == "homogeneous":
+        bottom = torch.tensor([0, 0, 0, 1], dtype=dtype).expand(batch, 1, 4)
+        pose = torch.cat([pose, bottom], dim=1)
+    elif pose_kind in ("per_pixel", "per_pixel_homogeneous"):
+        jitter = random_pose((batch, height, width), dtype, rotation_scale=0.02, translation_scale=0.05, generator=generator)
+        jitter_4x4 = torch.cat([jitter, torch.tensor([0, 0, 0, 1], dtype=dtype).expand(batch, height, width, 1, 4)], -2)
+        pose_4x4 = torch.cat([pose, torch.tensor([0, 0, 0, 1], dtype=dtype).expand(batch, 1, 4)], 1)
+        pose = jitter_4x4 @ pose_4x4[:, None, None]
+        pose = pose if pose_kind == "per_pixel_homogeneous" else pose[..., :3, :]
+    return src, depth, K, pose
 
 
 def image_pair(shape, dtype, layout="contiguous", seed=0):
@@ -31,6 +105,217 @@ def image_pair(shape, dtype, layout="contiguous", seed=0):
     if layout == "sliced" or (layout == "channels_last" and channels > 1):
         assert not (first.is_contiguous() or second.is_contiguous())
     return first, second
+
+
+def depth_pair(shape, dtype, layout="contiguous", seed=0):
+    """z and a sampled depth in [0.5, 20] metres; "sliced": D' is channel 3 of a 4-channel warp."""
+    generator = torch.Generator().manual_seed(seed)
+    batch, _, height, width = shape
+
+    def depth(channels=1):
+        return 0.5 + 19.5 * torch.rand(batch, channels, height, width, dtype=dtype, generator=generator)
+
+    z = depth()
+    if layout == "sliced":
+        sampled = depth(4)[:, 3:4]
+        assert batch == 1 or not sampled.is_contiguous()
+    elif layout == "transposed":  # rows not contiguous: the op copies
+        sampled = depth().transpose(2, 3).contiguous().transpose(2, 3)
+    else:
+        sampled = depth()
+    return z, sampled
+
+
+def error_inputs(dtype, present, shape=(2, 2, 5, 7), seed=0):
+    """auto_select's five inputs (None where ``present`` is 0); the dynamic test fires on about half."""
+    generator = torch.Generator().manual_seed(seed)
+    tensors = [torch.rand(shape, dtype=dtype, generator=generator) if flag else None for flag in present]
+    # Half of the pixels are better explained by the motion field: the dynamic test must fire.
+    if tensors[2] is not None:
+        tensors[2] = tensors[2] * torch.where(torch.rand(shape, generator=generator) < 0.5, 0.3, 1.5).to(dtype)
+    if tensors[4] is not None:
+        tensors[4] = tensors[4] * torch.where(torch.rand(shape, generator=generator) < 0.5, 0.3, 1.5).to(dtype)
+    return tensors
+
+
+# -- one sample_inputs per operator ------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SampleInput:
+    """One call of an operator's public function: ``ops.<op>(*args)``.
+
+    ``requires_grad`` lists the positions of the tensors that get gradients: the reference test
+    compares those gradients, gradcheck differentiates them, opcheck sees them requiring grad (a
+    mix of grad and no-grad inputs across the samples).
+    """
+
+    name: str
+    args: tuple
+    requires_grad: tuple = ()
+    details: dict = field(default_factory=dict)
+
+    def __str__(self) -> str:
+        return self.name
+
+    def leaves(self) -> tuple:
+        """The arguments, with fresh leaves requiring grad at the positions of ``requires_grad``."""
+        return tuple(
+            arg.detach().clone().requires_grad_() if index in self.requires_grad else arg
+            for index, arg in enumerate(self.args)
+        )
+
+
+def sample_inputs(op: str, dtype: torch.dtype = torch.float64, device="cpu") -> list[SampleInput]:
+    """The sample calls of ``op`` (``"inverse_warp"``, ``"ssim"``, ``"photometric_error"``,
+    ``"geometric_error"``, ``"auto_select"``), in ``dtype`` on ``device``.
+
+    Small inputs (so gradcheck stays fast) that together reach the kernels' special cases: image
+    borders, vector tails, non-contiguous layouts, channel slices, points behind the camera and
+    out of view, every pose layout and padding mode, every combination of auto_select's inputs.
+    """
+
+    def on_device(*tensors):
+        return tuple(None if tensor is None else tensor.to(device) for tensor in tensors)
+
+    samples = []
+    if op == "inverse_warp":
+        cases = [  # pose kind, padding, channels, height, width, inputs with gradients (src 0, depth 1, pose 3)
+            ("global", "border", 2, 5, 6, (0, 1, 3)),
+            ("homogeneous", "zeros", 3, 5, 6, (1, 3)),
+            ("per_pixel", "zeros", 4, 5, 6, (0, 3)),
+            ("per_pixel_homogeneous", "border", 1, 5, 6, (0, 1, 3)),
+            ("global", "zeros", 3, 7, 9, (0, 1, 3)),
+            ("per_pixel", "border", 3, 7, 9, ()),
+        ]
+        for pose_kind, padding_mode, channels, height, width, requires_grad in cases:
+            src, depth, K, pose = on_device(*warp_inputs(dtype, pose_kind, channels=channels, height=height, width=width))
+            name = f"{pose_kind}-{padding_mode}-{channels}x{height}x{width}"
+            samples.append(SampleInput(name, (src, depth, K, pose, padding_mode), requires_grad))
+    elif op in ("ssim", "photometric_error"):
+        grad_patterns = [(0, 1), (0,), (1,)]
+        for index, (shape, layout) in enumerate((s, l) for s in IMAGE_SHAPES for l in IMAGE_LAYOUTS):
+            first, second = on_device(*image_pair(shape, dtype, layout, seed=index))
+            arguments = (first, second) if op == "ssim" else (first, second, 0.85)
+            name = f"{layout}-{'x'.join(map(str, shape))}"
+            samples.append(SampleInput(name, arguments, grad_patterns[index % 3]))
+        if op == "photometric_error":
+            for alpha, requires_grad in ((0.0, (0, 1)), (0.3, (0,)), (1.0, (0, 1))):
+                pred, target = on_device(*image_pair((2, 3, 9, 21), dtype, "sliced", seed=7))
+                samples.append(SampleInput(f"alpha{alpha}-sliced-2x3x9x21", (pred, target, alpha), requires_grad))
+        samples[-1] = SampleInput(samples[-1].name + "-no-grad", samples[-1].args, ())
+    elif op == "geometric_error":
+        shapes = [(1, 1, 1, 1), (2, 1, 7, 9), (1, 1, 3, 33), (3, 1, 12, 41)]
+        grad_patterns = [(0, 1), (1,), (0,), ()]
+        for index, (shape, layout) in enumerate((s, l) for s in shapes for l in ("contiguous", "sliced", "transposed")):
+            z, sampled = on_device(*depth_pair(shape, dtype, layout, seed=index))
+            samples.append(SampleInput(f"{layout}-{'x'.join(map(str, shape))}", (z, sampled), grad_patterns[index % 4]))
+    elif op == "auto_select":
+        for index, present in enumerate(AUTO_SELECT_COMBINATIONS):
+            inputs = on_device(*error_inputs(dtype, present, seed=index))
+            # Every given error but the identity error (which carries no gradient) gets one.
+            requires_grad = tuple(i for i, flag in enumerate(present) if flag and i != 1)
+            name = "+".join(n for n, flag in zip(AUTO_SELECT_INPUTS, present) if flag)
+            samples.append(SampleInput(name, (*inputs, 1.2), requires_grad, {"present": present}))
+        pe_rigid, pe_identity = on_device(*error_inputs(dtype, (1, 1, 0, 0, 0), shape=(1, 3, 4, 5), seed=9)[:2])
+        samples.append(SampleInput("pe_rigid+pe_identity-3-sources-no-grad", (pe_rigid, pe_identity, None, None, None, 1.2)))
+    else:
+        raise ValueError(f"unknown operator {op!r}")
+    return samples
+
+
+AUTO_SELECT_INPUTS = ("pe_rigid", "pe_identity", "pe_dynamic", "ge_rigid", "ge_dynamic")
+
+
+def sample_names(op: str) -> list[str]:
+    """The names of ``op``'s samples, for ``pytest.mark.parametrize``."""
+    return [sample.name for sample in sample_inputs(op)]
+
+
+def sample_named(op: str, name: str, dtype: torch.dtype = torch.float64, device="cpu") -> SampleInput:
+    """The sample of ``op`` called ``name``, in ``dtype`` on ``device``."""
+    (sample,) = [sample for sample in sample_inputs(op, dtype, device) if sample.name == name]
+    return sample
+
+
+def reference_arguments(op: str, args: tuple) -> tuple:
+    """The arguments of the pure-PyTorch reference, which (unlike the public function) takes only the 3x4 poses."""
+    if op == "inverse_warp":
+        src, depth, K, pose, padding_mode = args
+        return src, depth, K, pose[..., :3, :], padding_mode
+    return args
+
+
+def registered_op_arguments(op: str, args: tuple) -> tuple:
+    """The arguments of ``torch.ops.asanet.<op>``, as the public function hands them over."""
+    if op == "inverse_warp":
+        src, depth, K, pose, padding_mode = args
+        K = K.expand(src.shape[0], 3, 3) if K.dim() == 2 else K
+        return src, depth, K, pose[..., :3, :], padding_mode
+    if op == "auto_select":
+        *errors, eta = args
+        identity = errors[1].detach() if errors[1] is not None else None
+        return (errors[0], identity, *errors[2:], eta)
+    return args
+
+
+def differentiable_outputs(op: str, result) -> list[torch.Tensor]:
+    """The outputs that carry gradients (the warp's coordinates scaled down: behind the camera they are huge)."""
+    if op == "inverse_warp":
+        return [result.warped, result.coords * 1e-3, result.z]
+    if op == "auto_select":
+        return [output for output in (result.pe, result.ge) if output is not None]
+    return [result]
+
+
+def all_outputs(result) -> list[Optional[torch.Tensor]]:
+    return list(result) if isinstance(result, tuple) else [result]
+
+
+def forward_and_gradients(op: str, function: Callable, sample: SampleInput, seed: int = 1) -> list:
+    """All outputs of ``function(*sample args)`` and the gradients of a fixed random weighting of its
+    differentiable outputs with respect to the inputs that require grad."""
+    leaves = sample.leaves()
+    arguments = reference_arguments(op, leaves) if function is getattr(reference, op) else leaves
+    result = function(*arguments)
+    outputs = [None if output is None else output.detach() for output in all_outputs(result)]
+    inputs = [leaves[index] for index in sample.requires_grad]
+    if not inputs:
+        return outputs
+    generator = torch.Generator().manual_seed(seed)
+    differentiable = differentiable_outputs(op, result)
+    weights = [torch.randn(output.shape, dtype=output.dtype, generator=generator).to(output.device)
+               for output in differentiable]
+    loss = sum((output * weight).sum() for output, weight in zip(differentiable, weights))
+    gradients = torch.autograd.grad(loss, inputs, allow_unused=True)
+    return outputs + [torch.zeros_like(leaf) if gradient is None else gradient for leaf, gradient in zip(inputs, gradients)]
+
+
+def differentiable_function(op: str, sample: SampleInput) -> tuple[Callable, tuple]:
+    """``ops.<op>`` as a function of the sample's inputs that require grad (for gradcheck), and those inputs."""
+    leaves = sample.leaves()
+
+    def function(*differentiable):
+        arguments = list(leaves)
+        for index, tensor in zip(sample.requires_grad, differentiable):
+            arguments[index] = tensor
+        return tuple(differentiable_outputs(op, getattr(ops, op)(*arguments)))
+
+    return function, tuple(leaves[index] for index in sample.requires_grad)
+
+
+@contextlib.contextmanager
+def threads(count: int):
+    """Runs the block with ``count`` threads, restoring the count afterwards."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(count)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
+
+
+# -- comparisons ---------------------------------------------------------------------------------
 
 
 def assert_close(actual, expected, dtype, relative_to=None, rtol=0.0):
@@ -62,15 +347,11 @@ def assert_one_input_gradients_unchanged(function, first, second, grad_output):
 
 def results_for_thread_counts(compute: Callable[[], Sequence[torch.Tensor]], counts=(1, 2, 2, 1)) -> list:
     """Runs ``compute`` once per thread count (restoring the count afterwards)."""
-    threads = torch.get_num_threads()
-    try:
-        results = []
-        for count in counts:
-            torch.set_num_threads(count)
+    results = []
+    for count in counts:
+        with threads(count):
             results.append(list(compute()))
-        return results
-    finally:
-        torch.set_num_threads(threads)
+    return results
 
 
 def assert_all_bitwise_equal(results: list) -> None:
@@ -78,3 +359,37 @@ def assert_all_bitwise_equal(results: list) -> None:
     for other in results[1:]:
         for got, first in zip(other, results[0]):
             assert torch.equal(got, first)
+
+
+# -- the objective -------------------------------------------------------------------------------
+
+
+def view_synthesis_objective(
+    implementation, source, source_depth, target, target_depth, K, src_T_tgt, *,
+    sources=1, padding_mode="border", ssim_weight=0.0,
+):
+    """One scale of the view-synthesis loss through every fused operator (docs/operators.md,
+    putting them together), with ``implementation`` ``asanet.ops`` or ``asanet.ops.reference``.
+
+    The pairs are stacked along the batch, ``sources`` per target (pair ``b * sources + s``):
+    warp of ``[source, source depth]`` (C = 4) into the target, photometric error of the warped
+    and of the unwarped (identity) source, geometric error ``|z - D'| / (z + D')``, auto-select
+    over the sources, ``L_pe + 0.1 L_ge`` (plus ``ssim_weight`` times the mean SSIM).
+    """
+    warped, _, z, _ = implementation.inverse_warp(
+        torch.cat([source, source_depth], 1), target_depth, K, src_T_tgt, padding_mode
+    )
+    image, interpolated_depth = warped.split([3, 1], dim=1)
+    pe_rigid = implementation.photometric_error(image, target)
+    with torch.no_grad():
+        pe_identity = implementation.photometric_error(source, target)
+    ge_rigid = implementation.geometric_error(z, interpolated_depth)
+
+    def by_source(per_pair):  # (B*S, 1, H, W) -> (B, S, H, W), a view
+        return per_pair.reshape(-1, sources, *per_pair.shape[-2:])
+
+    selection = implementation.auto_select(by_source(pe_rigid), by_source(pe_identity), ge_rigid=by_source(ge_rigid))
+    loss = selection.pe.mean() + 0.1 * selection.ge.mean()
+    if ssim_weight:
+        loss = loss + ssim_weight * implementation.ssim(image, target).mean()
+    return loss

@@ -8,46 +8,9 @@ import torch
 from asanet import ops
 from asanet.ops import reference
 from asanet.ops.selection import MAX_SOURCES
-from op_testing import assert_all_bitwise_equal, results_for_thread_counts
+from op_testing import AUTO_SELECT_INPUTS, assert_all_bitwise_equal, error_inputs, results_for_thread_counts
 
-NAMES = ("pe_rigid", "pe_identity", "pe_dynamic", "ge_rigid", "ge_dynamic")
-#: Which inputs are given, in NAMES order: every combination the rule allows.
-COMBINATIONS = [
-    (1, 0, 0, 0, 0),
-    (1, 1, 0, 0, 0),
-    (1, 1, 0, 1, 0),
-    (1, 1, 1, 0, 0),
-    (1, 1, 1, 1, 1),
-    (1, 0, 1, 1, 1),
-    (1, 0, 1, 0, 0),
-]
-
-
-def error_inputs(dtype, present, shape=(2, 2, 5, 7), seed=0):
-    generator = torch.Generator().manual_seed(seed)
-    tensors = [torch.rand(shape, dtype=dtype, generator=generator) if flag else None for flag in present]
-    # Half of the pixels are better explained by the motion field: the dynamic test must fire.
-    if tensors[2] is not None:
-        tensors[2] = tensors[2] * torch.where(torch.rand(shape, generator=generator) < 0.5, 0.3, 1.5).to(dtype)
-    if tensors[4] is not None:
-        tensors[4] = tensors[4] * torch.where(torch.rand(shape, generator=generator) < 0.5, 0.3, 1.5).to(dtype)
-    return tensors
-
-
-@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
-@pytest.mark.parametrize("present", COMBINATIONS)
-def test_matches_reference_exactly(dtype, present):
-    inputs = error_inputs(dtype, present)
-    native = ops.auto_select(*inputs, eta=1.2)
-    expected = reference.auto_select(*inputs, eta=1.2)
-    for name, actual, wanted in zip(native._fields, native, expected):
-        assert (actual is None) == (wanted is None), name
-        if actual is not None:
-            assert actual.dtype == wanted.dtype and torch.equal(actual, wanted), name
-    if present[2]:
-        assert 0 < native.dynamic_mask.mean() < 1, "inputs must exercise both branches"
-    if present[1]:
-        assert 0 < native.auto_mask.mean() < 1
+NAMES = AUTO_SELECT_INPUTS
 
 
 def test_ties_go_to_the_lowest_source():
@@ -62,55 +25,12 @@ def test_auto_mask_is_strict():
     assert bool((result.auto_mask == 0).all()) and bool((result.pe == 0).all())
 
 
-@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
-@pytest.mark.parametrize("present", COMBINATIONS)
-def test_gradients_match_reference(dtype, present):
-    inputs = error_inputs(dtype, present)
-
-    def gradients(function):
-        leaves = [t.clone().requires_grad_() if t is not None and i != 1 else t for i, t in enumerate(inputs)]
-        result = function(*leaves, eta=1.2)
-        loss = (result.pe * torch.linspace(-1, 2, result.pe.numel(), dtype=dtype).view_as(result.pe)).sum()
-        if result.ge is not None:
-            loss = loss + (3 * result.ge).sum()
-        differentiable = [leaf for leaf in leaves if leaf is not None and leaf.requires_grad]
-        return torch.autograd.grad(loss, differentiable, allow_unused=True)
-
-    for native, expected in zip(gradients(ops.auto_select), gradients(reference.auto_select)):
-        expected = torch.zeros_like(native) if expected is None else expected
-        assert torch.equal(native, expected)
-
-
-@pytest.mark.parametrize("present", [(1, 1, 1, 1, 1), (1, 1, 0, 1, 0), (1, 0, 1, 0, 0)])
-def test_gradcheck(present):
-    inputs = error_inputs(torch.float64, present, shape=(1, 2, 3, 4))
-    differentiable = [i for i, t in enumerate(inputs) if t is not None and i != 1]
-
-    def select(*leaves):
-        arguments = list(inputs)
-        for index, leaf in zip(differentiable, leaves):
-            arguments[index] = leaf
-        result = ops.auto_select(*arguments)
-        return tuple(t for t in (result.pe, result.ge) if t is not None)
-
-    leaves = tuple(inputs[i].clone().requires_grad_() for i in differentiable)
-    assert torch.autograd.gradcheck(select, leaves)
-
-
 def test_identity_error_carries_no_gradient():
     pe_rigid, pe_identity = error_inputs(torch.float64, (1, 1, 0, 0, 0))[:2]
     pe_identity.requires_grad_()
     result = ops.auto_select(pe_rigid.requires_grad_(), pe_identity)
     result.pe.sum().backward()
     assert pe_identity.grad is None and pe_rigid.grad is not None
-
-
-@pytest.mark.parametrize("present", [(1, 1, 1, 1, 1), (1, 1, 0, 1, 0), (1, 0, 0, 0, 0)])
-def test_opcheck(present):
-    inputs = error_inputs(torch.float64, present, shape=(2, 2, 3, 4))
-    for requires_grad in (True, False):
-        arguments = [t.clone().requires_grad_(requires_grad and i != 1) if t is not None else None for i, t in enumerate(inputs)]
-        torch.library.opcheck(torch.ops.asanet.auto_select.default, (*arguments, 1.2))
 
 
 def test_non_contiguous_inputs():
@@ -131,6 +51,7 @@ def test_bitwise_deterministic_across_thread_counts():
     assert_all_bitwise_equal(results_for_thread_counts(run))
 
 
+@pytest.mark.reference
 def test_nan_propagates():
     inputs = error_inputs(torch.float32, (1, 1, 1, 1, 1))
     inputs[0][0, 1, 2, 3] = math.nan
@@ -140,6 +61,7 @@ def test_nan_propagates():
     assert torch.equal(native.auto_mask, expected.auto_mask)
 
 
+@pytest.mark.reference
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 def test_three_sources_with_nans_match_reference(dtype):
     """Vector lanes and the per-pixel remainder (plane 9 x 13 = 117 pixels), NaNs in both, S = 3."""
@@ -246,6 +168,7 @@ def test_the_source_limit_of_the_native_kernel_is_checked():
         ops.auto_select(too_many)
 
 
+@pytest.mark.reference
 def test_the_last_of_the_most_sources_gets_its_gradients():
     """At S = MAX_SOURCES the selected source fills its bits of the route: gradients still land right."""
     shape = (1, MAX_SOURCES, 1, 2)

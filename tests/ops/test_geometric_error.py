@@ -5,43 +5,7 @@ import torch
 
 from asanet import ops
 from asanet.ops import reference
-from op_testing import assert_all_bitwise_equal, assert_close, gradients, results_for_thread_counts
-
-SHAPES = [(1, 1, 1, 1), (2, 1, 7, 9), (1, 1, 3, 33), (3, 1, 12, 41)]
-
-
-def depth_pair(shape, dtype, layout="contiguous", seed=0):
-    """z and a sampled depth in [0.5, 20] metres; "sliced": D' is channel 3 of a 4-channel warp."""
-    generator = torch.Generator().manual_seed(seed)
-    batch, _, height, width = shape
-
-    def depth(channels=1):
-        return 0.5 + 19.5 * torch.rand(batch, channels, height, width, dtype=dtype, generator=generator)
-
-    z = depth()
-    if layout == "sliced":
-        sampled = depth(4)[:, 3:4]
-        assert batch == 1 or not sampled.is_contiguous()
-    elif layout == "transposed":  # rows not contiguous: the op copies
-        sampled = depth().transpose(2, 3).contiguous().transpose(2, 3)
-    else:
-        sampled = depth()
-    return z, sampled
-
-
-@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
-@pytest.mark.parametrize("shape", SHAPES)
-@pytest.mark.parametrize("layout", ["contiguous", "sliced", "transposed"])
-def test_matches_reference(dtype, shape, layout):
-    z, sampled = depth_pair(shape, dtype, layout)
-    grad_output = torch.randn(shape, dtype=dtype, generator=torch.Generator().manual_seed(1))
-    native = gradients(ops.geometric_error, z, sampled, grad_output)
-    expected = gradients(reference.geometric_error, z, sampled, grad_output)
-    assert native[0].shape == shape and native[0].is_contiguous()
-    for got, want in zip(native, expected):
-        assert_close(got, want, dtype, relative_to=want)
-    assert float(native[0].min()) >= 0 and float(native[0].max()) < 1
-
+from op_testing import assert_all_bitwise_equal, assert_close, depth_pair, gradients, results_for_thread_counts
 
 def test_value_and_gradient_by_hand():
     z = torch.tensor([3.0, 1.0, 2.0], dtype=torch.float64).view(1, 1, 1, 3).requires_grad_()
@@ -52,23 +16,6 @@ def test_value_and_gradient_by_hand():
     # d/dz |z-D|/(z+D) = (sgn - e)/(z+D): (1 - 0.5)/4, (-1 - 0.5)/4, (0 - 0)/4 (sgn 0 = 0, as torch.abs).
     assert z.grad.flatten().tolist() == [0.125, -0.375, 0.0]
     assert sampled.grad.flatten().tolist() == [-0.375, 0.125, 0.0]
-
-
-def test_gradcheck():
-    z, sampled = depth_pair((2, 1, 3, 5), torch.float64, "sliced", seed=2)
-    z.requires_grad_()
-    sampled.requires_grad_()
-    assert torch.autograd.gradcheck(ops.geometric_error, (z, sampled))
-    assert torch.autograd.gradcheck(lambda d: ops.geometric_error(z.detach(), d), (sampled,))
-    assert torch.autograd.gradcheck(lambda depth: ops.geometric_error(depth, sampled.detach()), (z,))
-
-
-@pytest.mark.parametrize("requires_grad", [(True, True), (True, False), (False, True), (False, False)])
-def test_opcheck(requires_grad):
-    z, sampled = depth_pair((2, 1, 4, 6), torch.float64, "sliced")
-    z.requires_grad_(requires_grad[0])
-    sampled.requires_grad_(requires_grad[1])
-    torch.library.opcheck(torch.ops.asanet.geometric_error.default, (z, sampled))
 
 
 def test_opcheck_backward():
@@ -96,6 +43,7 @@ def test_deterministic_across_runs_and_thread_counts():
     assert_all_bitwise_equal(results_for_thread_counts(lambda: gradients(ops.geometric_error, z, sampled, grad_output)))
 
 
+@pytest.mark.reference
 def test_non_finite_inputs_propagate_as_nan():
     z, sampled = depth_pair((2, 1, 6, 20), torch.float32)
     z[1, 0, 3, 7] = float("nan")

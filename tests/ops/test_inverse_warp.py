@@ -7,70 +7,25 @@ import torch
 
 from asanet import ops
 from asanet.ops import reference
-from op_testing import TOLERANCE, assert_all_bitwise_equal, assert_close, results_for_thread_counts
+from op_testing import (
+    TOLERANCE,
+    assert_all_bitwise_equal,
+    assert_close,
+    intrinsics,
+    random_pose,
+    results_for_thread_counts,
+    warp_inputs,
+)
 
 
 
-def warp_inputs(make_pose, make_intrinsics, dtype, pose_kind="global", batch=2, channels=3, height=7, width=9, seed=0):
-    """Random inputs with some points out of view and some behind the source camera."""
-    generator = torch.Generator().manual_seed(seed)
-    src = torch.rand(batch, channels, height, width, dtype=dtype, generator=generator)
-    depth = 1 + 5 * torch.rand(batch, 1, height, width, dtype=dtype, generator=generator)
-    K = make_intrinsics(height, width, dtype)
-    pose = make_pose((batch,), dtype, rotation_scale=0.1, translation_scale=0.5, generator=generator)
-    # Batch element 1 moves 3 m forward: the near points end up behind the source camera.
-    pose[1, 2, 3] = -3.0
-    if pose_kind == "homogeneous":
-        bottom = torch.tensor([0, 0, 0, 1], dtype=dtype).expand(batch, 1, 4)
-        pose = torch.cat([pose, bottom], dim=1)
-    elif pose_kind in ("per_pixel", "per_pixel_homogeneous"):
-        jitter = make_pose((batch, height, width), dtype, rotation_scale=0.02, translation_scale=0.05, generator=generator)
-        jitter_4x4 = torch.cat([jitter, torch.tensor([0, 0, 0, 1], dtype=dtype).expand(batch, height, width, 1, 4)], -2)
-        pose_4x4 = torch.cat([pose, torch.tensor([0, 0, 0, 1], dtype=dtype).expand(batch, 1, 4)], 1)
-        pose = jitter_4x4 @ pose_4x4[:, None, None]
-        pose = pose if pose_kind == "per_pixel_homogeneous" else pose[..., :3, :]
-    return src, depth, K, pose
-
-
-@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
-@pytest.mark.parametrize("padding_mode", ["border", "zeros"])
-@pytest.mark.parametrize("pose_kind", ["global", "homogeneous", "per_pixel", "per_pixel_homogeneous"])
-def test_forward_matches_reference(make_pose, make_intrinsics, dtype, padding_mode, pose_kind):
-    src, depth, K, pose = warp_inputs(make_pose, make_intrinsics, dtype, pose_kind)
-    native = ops.inverse_warp(src, depth, K, pose, padding_mode)
-    expected = reference.inverse_warp(src, depth, K, pose[..., :3, :], padding_mode)
-    assert native.valid.min() == 0 and native.valid.max() == 1, "the inputs must mix valid and invalid pixels"
-    assert bool((native.z == reference.MIN_SOURCE_Z).any()), "some points must lie behind the source camera"
-    for name in ("warped", "z", "valid"):
-        assert_close(getattr(native, name), getattr(expected, name), dtype, rtol=TOLERANCE[dtype])
-    assert_close(native.coords, expected.coords, dtype, relative_to=expected.coords, rtol=TOLERANCE[dtype])
-
-
-@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
-@pytest.mark.parametrize("padding_mode", ["border", "zeros"])
-@pytest.mark.parametrize("pose_kind", ["global", "per_pixel"])
-def test_gradients_match_reference(make_pose, make_intrinsics, dtype, padding_mode, pose_kind):
-    src, depth, K, pose = warp_inputs(make_pose, make_intrinsics, dtype, pose_kind, channels=4)
-    generator = torch.Generator().manual_seed(1)
-    weights = [torch.randn(shape, dtype=dtype, generator=generator) for shape in (src.shape, (2, 2, 7, 9), depth.shape)]
-
-    def gradients(function):
-        inputs = [tensor.clone().requires_grad_() for tensor in (src, depth, pose)]
-        warped, coords, z, _ = function(inputs[0], inputs[1], K, inputs[2], padding_mode)
-        # Coordinates of points behind the camera are huge; weight them down so the sum is well scaled.
-        loss = (warped * weights[0]).sum() + (coords * weights[1] * 1e-3).sum() + (z * weights[2]).sum()
-        return torch.autograd.grad(loss, inputs)
-
-    for native, expected in zip(gradients(ops.inverse_warp), gradients(reference.inverse_warp)):
-        assert_close(native, expected, dtype, relative_to=expected, rtol=TOLERANCE[dtype])
-
-
+@pytest.mark.reference
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 @pytest.mark.parametrize("channels", [1, 3, 5, 9])
-def test_any_channel_count_matches_reference(make_pose, make_intrinsics, dtype, channels):
+def test_any_channel_count_matches_reference(dtype, channels):
     """Channel groups of four in the kernels: partial groups (1, 3), one full and one partial (5),
     three groups (9); 12 x 21 pixels leave a vector tail; both paddings."""
-    src, depth, K, pose = warp_inputs(make_pose, make_intrinsics, dtype, channels=channels, height=12, width=21)
+    src, depth, K, pose = warp_inputs(dtype, channels=channels, height=12, width=21)
     weights = torch.randn(src.shape, dtype=dtype, generator=torch.Generator().manual_seed(2))
     for padding_mode in ("border", "zeros"):
         def run(function, mode=padding_mode):
@@ -82,30 +37,8 @@ def test_any_channel_count_matches_reference(make_pose, make_intrinsics, dtype, 
             assert_close(native, expected, dtype, relative_to=expected, rtol=TOLERANCE[dtype])
 
 
-@pytest.mark.parametrize("padding_mode", ["border", "zeros"])
-@pytest.mark.parametrize("pose_kind", ["global", "per_pixel"])
-def test_gradcheck(make_pose, make_intrinsics, padding_mode, pose_kind):
-    src, depth, K, pose = warp_inputs(make_pose, make_intrinsics, torch.float64, pose_kind, channels=2, height=5, width=6)
-    src, depth, pose = (tensor.requires_grad_() for tensor in (src, depth, pose))
-
-    def warp(src, depth, pose):
-        warped, coords, z, _ = ops.inverse_warp(src, depth, K, pose, padding_mode)
-        return warped, coords * 1e-3, z
-
-    assert torch.autograd.gradcheck(warp, (src, depth, pose))
-
-
-@pytest.mark.parametrize("pose_kind", ["global", "per_pixel"])
-def test_opcheck(make_pose, make_intrinsics, pose_kind):
-    for requires_grad in [(True, True, True), (False, True, False), (True, False, True)]:
-        src, depth, K, pose = warp_inputs(make_pose, make_intrinsics, torch.float64, pose_kind, height=5, width=6)
-        src, depth, pose = (t.requires_grad_(flag) for t, flag in zip((src, depth, pose), requires_grad))
-        for padding_mode in ("border", "zeros"):
-            torch.library.opcheck(torch.ops.asanet.inverse_warp.default, (src, depth, K, pose, padding_mode))
-
-
-def test_non_contiguous_inputs(make_pose, make_intrinsics):
-    src, depth, K, pose = warp_inputs(make_pose, make_intrinsics, torch.float64, channels=3, height=8, width=10)
+def test_non_contiguous_inputs():
+    src, depth, K, pose = warp_inputs(torch.float64, channels=3, height=8, width=10)
     src_strided = src.permute(0, 2, 3, 1).contiguous().permute(0, 3, 1, 2)
     depth_strided = torch.stack([depth, 2 * depth], dim=-1).flatten(-2)[..., ::2]
     pose_strided = pose.transpose(1, 2).contiguous().transpose(1, 2)
@@ -117,10 +50,10 @@ def test_non_contiguous_inputs(make_pose, make_intrinsics):
         torch.testing.assert_close(a, e, rtol=0, atol=0)
 
 
-def test_identity_pose_reproduces_source(make_intrinsics):
+def test_identity_pose_reproduces_source():
     src = torch.rand(2, 5, 6, 8, dtype=torch.float64)
     depth = 1 + torch.rand(2, 1, 6, 8, dtype=torch.float64)
-    result = ops.inverse_warp(src, depth, make_intrinsics(6, 8, torch.float64), torch.eye(4, dtype=torch.float64).expand(2, 4, 4))
+    result = ops.inverse_warp(src, depth, intrinsics(6, 8, torch.float64), torch.eye(4, dtype=torch.float64).expand(2, 4, 4))
     torch.testing.assert_close(result.warped, src, rtol=0, atol=1e-12)
     u = torch.arange(8, dtype=torch.float64).expand(6, 8)
     torch.testing.assert_close(result.coords[:, 0], u.expand(2, 6, 8), rtol=0, atol=1e-12)
@@ -129,7 +62,7 @@ def test_identity_pose_reproduces_source(make_intrinsics):
     assert bool((result.valid[..., 1:-1, 1:-1] == 1).all())
 
 
-def test_sampling_reads_pixel_centres_at_integer_coordinates(make_intrinsics):
+def test_sampling_reads_pixel_centres_at_integer_coordinates():
     # A pure translation by exactly one pixel (tx = depth / fx) samples the right neighbour.
     height, width = 4, 6
     K = torch.tensor([[10.0, 0, 2.5], [0, 10.0, 1.5], [0, 0, 1]], dtype=torch.float64)
@@ -165,12 +98,12 @@ def render_textured_plane(K, world_T_camera, height, width):
     return texture.reshape(1, 1, height, width), scale.reshape(1, 1, height, width)  # depth = z since ray z = 1
 
 
-def test_warping_the_rendered_source_view_reproduces_the_target(make_pose):
+def test_warping_the_rendered_source_view_reproduces_the_target():
     height, width = 48, 64
     K = torch.tensor([[50.0, 0, 31.7], [0, 50.0, 23.4], [0, 0, 1]], dtype=torch.float64)
     world_T_target = torch.eye(4, dtype=torch.float64)
     world_T_source = torch.eye(4, dtype=torch.float64)
-    world_T_source[:3] = make_pose((), torch.float64, rotation_scale=0.03, translation_scale=0.0)
+    world_T_source[:3] = random_pose((), torch.float64, rotation_scale=0.03, translation_scale=0.0)
     world_T_source[:3, 3] = torch.tensor([0.25, -0.05, 0.6], dtype=torch.float64)
     target, target_depth = render_textured_plane(K, world_T_target, height, width)
     source, _ = render_textured_plane(K, world_T_source, height, width)
@@ -186,9 +119,9 @@ def test_warping_the_rendered_source_view_reproduces_the_target(make_pose):
 
 
 @pytest.mark.parametrize("pose_kind", ["global", "per_pixel"])
-def test_bitwise_deterministic_across_runs_and_thread_counts(make_pose, make_intrinsics, pose_kind):
+def test_bitwise_deterministic_across_runs_and_thread_counts(pose_kind):
     def run():
-        src, depth, K, pose = warp_inputs(make_pose, make_intrinsics, torch.float32, pose_kind, batch=2, channels=4, height=40, width=56)
+        src, depth, K, pose = warp_inputs(torch.float32, pose_kind, batch=2, channels=4, height=40, width=56)
         src, depth, pose = (t.requires_grad_() for t in (src, depth, pose))
         warped, coords, z, valid = ops.inverse_warp(src, depth, K, pose)
         (warped.square().sum() + coords.sum() * 1e-3 + z.sum()).backward()
@@ -198,10 +131,10 @@ def test_bitwise_deterministic_across_runs_and_thread_counts(make_pose, make_int
 
 
 @pytest.mark.parametrize("channels", [3, 4, 6])
-def test_per_image_and_per_row_forward_agree_bitwise(make_pose, make_intrinsics, channels):
+def test_per_image_and_per_row_forward_agree_bitwise(channels):
     """One batch element on 2 threads is split by rows (taps gathered); on 1 thread it is one
     task with a pixel-major copy of the image (float with AVX2). Same values, bit for bit."""
-    inputs = warp_inputs(make_pose, make_intrinsics, torch.float32, "global", channels=channels, height=20, width=37)
+    inputs = warp_inputs(torch.float32, "global", channels=channels, height=20, width=37)
     src, depth, pose = (tensor[1:].clone() for tensor in (inputs[0], inputs[1], inputs[3]))  # partly behind the camera
     K = inputs[2]
     src[0, 0, 3, 4] = math.nan  # a NaN in the image reaches only the samples whose taps read it
@@ -212,8 +145,9 @@ def test_per_image_and_per_row_forward_agree_bitwise(make_pose, make_intrinsics,
         assert torch.equal(results[0][0].isnan(), expected.warped.isnan())
 
 
-def test_non_finite_depth_propagates_as_nan(make_pose, make_intrinsics):
-    src, depth, K, pose = warp_inputs(make_pose, make_intrinsics, torch.float32)
+@pytest.mark.reference
+def test_non_finite_depth_propagates_as_nan():
+    src, depth, K, pose = warp_inputs(torch.float32)
     depth[0, 0, 2, 3] = math.nan
     depth[0, 0, 4, 5] = math.inf
     src.requires_grad_()
@@ -227,14 +161,15 @@ def test_non_finite_depth_propagates_as_nan(make_pose, make_intrinsics):
     assert src.grad.shape == src.shape
 
 
-def test_huge_coordinates_do_not_overflow(make_intrinsics):
+@pytest.mark.reference
+def test_huge_coordinates_do_not_overflow():
     src = torch.rand(1, 2, 5, 6)
     depth = torch.ones(1, 1, 5, 6)
     for axis, offset in [(0, 1e30), (1, -1e30), (2, -1e30)]:
         pose = torch.eye(4)[None]
         pose[0, axis, 3] = offset
         for padding_mode in ("border", "zeros"):
-            result = ops.inverse_warp(src, depth, make_intrinsics(5, 6, torch.float32), pose, padding_mode)
+            result = ops.inverse_warp(src, depth, intrinsics(5, 6, torch.float32), pose, padding_mode)
             assert bool(result.warped.isfinite().all()) and bool((result.valid == 0).all())
 
 
@@ -290,10 +225,11 @@ def test_mixed_devices_are_rejected():
         ops.inverse_warp(**arguments)
 
 
+@pytest.mark.reference
 @pytest.mark.parametrize("used", ["warped", "coords", "z"])
-def test_gradients_from_a_single_output(make_pose, make_intrinsics, used):
+def test_gradients_from_a_single_output(used):
     # The unused outputs reach the kernel as empty gradients (read as zeros), not zero tensors.
-    src, depth, K, pose = warp_inputs(make_pose, make_intrinsics, torch.float64, "global")
+    src, depth, K, pose = warp_inputs(torch.float64, "global")
 
     def gradients(function):
         inputs = [tensor.clone().requires_grad_() for tensor in (src, depth, pose)]
@@ -307,8 +243,8 @@ def test_gradients_from_a_single_output(make_pose, make_intrinsics, used):
 
 
 @pytest.mark.parametrize("pose_kind", ["global", "per_pixel"])
-def test_opcheck_backward(make_pose, make_intrinsics, pose_kind):
-    src, depth, K, pose = warp_inputs(make_pose, make_intrinsics, torch.float64, pose_kind, height=5, width=6)
+def test_opcheck_backward(pose_kind):
+    src, depth, K, pose = warp_inputs(torch.float64, pose_kind, height=5, width=6)
     warped, coords, z, _ = ops.inverse_warp(src, depth, K, pose)
     grads = [torch.randn_like(t) for t in (warped, coords, z)]
     empty = src.new_empty((0,))

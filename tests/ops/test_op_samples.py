@@ -1,0 +1,86 @@
+"""Every operator on its sample inputs (op_testing.sample_inputs): the public function against the
+pure-PyTorch reference (outputs and gradients, in float32 and float64, on every device), gradcheck
+in float64, and opcheck of the registered op."""
+
+import pytest
+import torch
+
+from asanet import ops
+from asanet.ops import reference
+from op_testing import (
+    TOLERANCE,
+    assert_close,
+    differentiable_function,
+    forward_and_gradients,
+    registered_op_arguments,
+    sample_inputs,
+    sample_named,
+    sample_names,
+    threads,
+)
+
+OPS = ("inverse_warp", "ssim", "photometric_error", "geometric_error", "auto_select")
+CASES = [(op, name) for op in OPS for name in sample_names(op)]
+IDS = [f"{op}-{name}" for op, name in CASES]
+
+
+def assert_matches(op, actual, expected, dtype):
+    """auto_select is exact (it selects); the others agree to the tolerance of their dtype."""
+    if op == "auto_select":
+        assert (actual is None) == (expected is None)
+        if actual is not None:
+            assert actual.dtype == expected.dtype and torch.equal(actual, expected)
+        return
+    rtol = TOLERANCE[dtype] if op == "inverse_warp" else 0.0  # coordinates behind the camera are huge
+    assert_close(actual, expected, dtype, relative_to=expected, rtol=rtol)
+
+
+@pytest.mark.reference
+@pytest.mark.parametrize("op, name", CASES, ids=IDS)
+def test_matches_reference(op, name, dtype, device):
+    sample = sample_named(op, name, dtype, device)
+    native = forward_and_gradients(op, getattr(ops, op), sample)
+    expected = forward_and_gradients(op, getattr(reference, op), sample)
+    assert len(native) == len(expected)
+    for actual, wanted in zip(native, expected):
+        if op == "auto_select" and actual is not None and actual.stride() == (0,) * actual.dim():
+            actual = actual.contiguous()  # the CPU's broadcast zero dynamic_mask without pe_dynamic
+        assert_matches(op, actual, wanted, dtype)
+        assert actual is None or actual.device == device
+
+
+@pytest.mark.parametrize("op, name", [case for case in CASES if sample_named(*case).requires_grad],
+                         ids=[i for i, case in zip(IDS, CASES) if sample_named(*case).requires_grad])
+def test_gradcheck(op, name, device):
+    # gradcheck calls the op a few hundred times on tiny inputs: one thread keeps each call cheap on
+    # a loaded machine; test_matches_reference checks the multi-threaded gradients.
+    function, inputs = differentiable_function(op, sample_named(op, name, torch.float64, device))
+    with threads(1):
+        assert torch.autograd.gradcheck(function, inputs)
+
+
+@pytest.mark.parametrize("op, name", CASES, ids=IDS)
+def test_opcheck(op, name):
+    sample = sample_named(op, name)
+    arguments = registered_op_arguments(op, sample.leaves())
+    torch.library.opcheck(getattr(torch.ops.asanet, op).default, arguments)
+
+
+def test_the_samples_reach_the_special_cases():
+    """What the kernels must get right is in the samples: pixels out of view and behind the
+    source camera (every warp sample), both branches of the dynamic test and of the auto-mask."""
+    for sample in sample_inputs("inverse_warp"):
+        result = ops.inverse_warp(*sample.args)
+        assert result.valid.min() == 0 and result.valid.max() == 1, sample.name
+        assert bool((result.z == reference.MIN_SOURCE_Z).any()), sample.name
+    for sample in sample_inputs("auto_select"):
+        selection = ops.auto_select(*sample.args)
+        if sample.args[2] is not None:
+            assert 0 < float(selection.dynamic_mask.mean()) < 1, sample.name
+        if sample.args[1] is not None:
+            assert 0 < float(selection.auto_mask.mean()) < 1, sample.name
+    layouts = {sample.name.split("-")[0] for sample in sample_inputs("ssim")}
+    assert layouts == {"contiguous", "channels_last", "sliced"}
+    for op in OPS:
+        patterns = {sample.requires_grad for sample in sample_inputs(op)}
+        assert () in patterns and len(patterns) >= 3, op  # opcheck sees grad, no-grad and mixed inputs
