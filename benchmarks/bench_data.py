@@ -26,7 +26,6 @@ from pathlib import Path
 
 from asanet._atomic import write_json_atomic  # standard library only: cheap for spawned workers
 
-
 # torch and the datasets are imported inside the functions: the generator's worker processes are
 # spawned and import this module again, which should stay cheap.
 
@@ -97,7 +96,7 @@ def main() -> int:
         loader = torch.utils.data.DataLoader(direct, batch_size=4, num_workers=2, persistent_workers=True)
         read_epoch(loader)  # start the workers
         results["loader_snippets_per_s_dataloader_2_workers"] = snippets / median_time(
-            lambda: read_epoch(loader), args.repeats)
+            lambda loader=loader: read_epoch(loader), args.repeats)
         del loader
         results["loader_ratio_cached_vs_direct"] = (
             results["loader_snippets_per_s_cached"] / results["loader_snippets_per_s_direct"]

@@ -29,9 +29,8 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from measure import SOURCE_ROOT, import_test_helper, write_json_atomically  # noqa: E402
-
 from asanet import geometry  # noqa: E402
+from measure import SOURCE_ROOT, import_test_helper, write_json_atomically  # noqa: E402
 
 #: Where CI keeps the real trajectories: ../shared/data/trajectories beside the clone.
 TRAJECTORIES = SOURCE_ROOT.parent / "shared" / "data" / "trajectories"
@@ -97,7 +96,8 @@ def main() -> int:
           f"t_err {native['t_err']:.3f} %, r_err {native['r_err']:.3f} deg/100m)")
     print(f"  native (Eigen)  {native_ms:8.3f} ms  (median of {len(native_times)})")
     print(f"  numpy           {numpy_ms:8.3f} ms  (median of {len(numpy_times)})")
-    print(f"  speedup         {speedup:8.1f}x  (target {TARGET_SPEEDUP:.0f}x; load average {results['load_average_1min']:.2f})")
+    print(f"  speedup         {speedup:8.1f}x  (target {TARGET_SPEEDUP:.0f}x; "
+          f"load average {results['load_average_1min']:.2f})")
     if args.json is not None:
         write_json_atomically(args.json, results)
     return 0

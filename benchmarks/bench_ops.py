@@ -25,6 +25,9 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from asanet import ops  # noqa: E402
+from asanet.geometry import so3_exp  # noqa: E402
+from asanet.ops import reference  # noqa: E402
 from measure import (  # noqa: E402
     enable_memory_measurement,
     import_test_helper,
@@ -33,9 +36,6 @@ from measure import (  # noqa: E402
     use_steady_state_heap,
     write_json_atomically,
 )
-from asanet import ops  # noqa: E402
-from asanet.geometry import so3_exp  # noqa: E402
-from asanet.ops import reference  # noqa: E402
 
 BATCH, SOURCES, HEIGHT, WIDTH = 4, 2, 192, 640
 view_synthesis_objective = import_test_helper("tests/ops/op_testing.py").view_synthesis_objective

@@ -46,7 +46,9 @@ class PlainBasicBlock(nn.Module):
         self.bn2 = nn.BatchNorm2d(planes)
         self.downsample = None
         if stride != 1 or in_channels != planes:
-            self.downsample = nn.Sequential(nn.Conv2d(in_channels, planes, 1, stride, bias=False), nn.BatchNorm2d(planes))
+            self.downsample = nn.Sequential(
+                nn.Conv2d(in_channels, planes, 1, stride, bias=False), nn.BatchNorm2d(planes)
+            )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         identity = x if self.downsample is None else self.downsample(x)
@@ -65,7 +67,9 @@ class PlainPoseNet(nn.Module):
         layers, in_channels = [], 64
         for index, planes in enumerate((64, 128, 256, 512)):
             stride = 1 if index == 0 else 2
-            layers.append(nn.Sequential(PlainBasicBlock(in_channels, planes, stride), PlainBasicBlock(planes, planes, 1)))
+            layers.append(
+                nn.Sequential(PlainBasicBlock(in_channels, planes, stride), PlainBasicBlock(planes, planes, 1))
+            )
             in_channels = planes
         self.layers = nn.Sequential(*layers)
         self.squeeze = nn.Conv2d(512, 256, 1)

@@ -30,12 +30,11 @@ import numpy as np
 import torch
 
 from asanet import geometry, ops
+from asanet._atomic import write_json_atomic
 from asanet.cli import main as asanet_command
 from asanet.cli import parse_size
 from asanet.data import KittiOdometryDataset
-from asanet._atomic import write_json_atomic
 from asanet.networks import DepthNet, MotionNet
-
 
 #: The networks take sides that are multiples of 32, at least 64 (their U-Net decoders).
 network_size = functools.partial(parse_size, multiple=32, minimum=64)
@@ -52,8 +51,8 @@ def generate(data_dir: Path, frames: int, size: tuple[int, int]) -> None:
 def ground_truth_view_synthesis(dataset: KittiOdometryDataset) -> dict:
     """Photometric errors of the true rigid warp on static and on moving pixels (docs/operators.md)."""
     print(f"[2/4] view synthesis with the true depth and ego-motion over {len(dataset)} snippets")
-    sums = {"static_rigid": [], "moving_rigid": [], "static_identity": [], "moving_identity": [], "auto_mask_moving": [],
-            "auto_mask_static": []}
+    sums = {name: [] for name in ("static_rigid", "moving_rigid", "static_identity", "moving_identity",
+                                  "auto_mask_moving", "auto_mask_static")}
     for index in range(len(dataset)):
         sample = dataset[index]
         target = sample["image"][None]
@@ -101,7 +100,8 @@ def networks(dataset: KittiOdometryDataset) -> dict:
             start = time.perf_counter()
             motion_net.ego_motion(target, source)
             latencies.append(time.perf_counter() - start)
-    counts = {name: sum(p.numel() for p in net.parameters()) for name, net in (("DepthNet", depth_net), ("MotionNet", motion_net))}
+    counts = {name: sum(p.numel() for p in net.parameters())
+              for name, net in (("DepthNet", depth_net), ("MotionNet", motion_net))}
     print(f"      DepthNet {counts['DepthNet']:,} parameters; disparities {[tuple(d.shape) for d in disparities]}")
     print(f"      MotionNet {counts['MotionNet']:,} parameters; src_T_tgt {tuple(src_T_tgt.shape)}, "
           f"motion-field residuals {[tuple(r.shape) for r in residuals]}")

@@ -28,7 +28,8 @@ def joined_text(path: Path) -> str:
 
 
 def headings(doc: Path) -> set[str]:
-    return {line.lstrip("#").strip().strip("`").lower() for line in doc.read_text().splitlines() if line.startswith("## ")}
+    lines = doc.read_text().splitlines()
+    return {line.lstrip("#").strip().strip("`").lower() for line in lines if line.startswith("## ")}
 
 
 def citations(text: str):

@@ -6,7 +6,6 @@ import torch
 
 from asanet.data import KittiOdometryDataset
 from asanet.data.calibration import odometry_projection
-
 from conftest import ODOMETRY_CAMERA_2_OFFSET, ODOMETRY_K, ODOMETRY_SIZE, odometry_poses
 
 

@@ -8,8 +8,15 @@ from asanet.cli import main
 from asanet.data import KittiRawDataset, load_ground_truth_depth, read_split, velodyne_depth
 from asanet.data.calibration import raw_projection, velodyne_to_image
 from asanet.data.velodyne import project_velodyne, read_velodyne_points
-
-from conftest import RAW_CENTRE, RAW_DATE, RAW_DRIVE, RAW_FOCAL, RAW_SIZE, VELO_TO_CAM_TRANSLATION, write_raw_calibration
+from conftest import (
+    RAW_CENTRE,
+    RAW_DATE,
+    RAW_DRIVE,
+    RAW_FOCAL,
+    RAW_SIZE,
+    VELO_TO_CAM_TRANSLATION,
+    write_raw_calibration,
+)
 
 
 def expected_velodyne_depth(frame):

@@ -32,7 +32,8 @@ def loaded_after(statement: str, modules: list[str]) -> list[bool]:
         ("import asanet.geometry", ["torch", "asanet._geometry"], [False, True]),
         # Datasets need torch, but the Eigen module only once a snippet has poses.
         ("import asanet.data.snippets", ["torch", "asanet._geometry"], [True, False]),
-        ("from asanet.data.snippets import source_T_target_poses as f; import numpy as n; f(n.tile(n.eye(4), (3, 1, 1)))",
+        ("from asanet.data.snippets import source_T_target_poses as f; import numpy as n; "
+         "f(n.tile(n.eye(4), (3, 1, 1)))",
          ["asanet._geometry"], [True]),
     ],
 )

@@ -97,12 +97,15 @@ def test_brightness_and_saturation_follow_their_formulas():
 @pytest.mark.parametrize(
     "call, error, message",
     [
-        (lambda: scale_intrinsics(np.eye(4), (10, 10), (5, 5)), ValueError, r"K must have shape \(3, 3\), got shape \(4, 4\)"),
-        (lambda: scale_intrinsics(np.eye(3), (10, 0), (5, 5)), ValueError, r"from_size must be a \(width, height\) with both at least 1"),
+        (lambda: scale_intrinsics(np.eye(4), (10, 10), (5, 5)), ValueError,
+         r"K must have shape \(3, 3\), got shape \(4, 4\)"),
+        (lambda: scale_intrinsics(np.eye(3), (10, 0), (5, 5)), ValueError,
+         r"from_size must be a \(width, height\) with both at least 1"),
         (lambda: scale_intrinsics(np.eye(3), (10, 10), 5), TypeError, r"to_size must be a \(width, height\) pair"),
         (lambda: flip_intrinsics(np.eye(3)[:2], 640), ValueError, r"K must have shape \(\.\.\., 3, 3\)"),
         (lambda: flip_intrinsics(np.eye(3), 0), ValueError, "width must be a positive whole number"),
-        (lambda: flip_pose(torch.eye(4)[:3]), ValueError, r"a_T_b must have shape \(\.\.\., 4, 4\), got shape \(3, 4\)"),
+        (lambda: flip_pose(torch.eye(4)[:3]), ValueError,
+         r"a_T_b must have shape \(\.\.\., 4, 4\), got shape \(3, 4\)"),
         (lambda: flip_pose(np.eye(4)), TypeError, "a_T_b must be a torch.Tensor"),
         (lambda: adjust_brightness(torch.rand(1, 4, 4), 1.1), ValueError, r"image must have shape \(\.\.\., 3, H, W\)"),
         (lambda: adjust_saturation(torch.zeros(3, 2, 2, dtype=torch.uint8), 1.1), TypeError,

@@ -14,7 +14,6 @@ from asanet.data.images import read_depth_png, read_image, read_mask_png
 from asanet.data.synthetic import SyntheticConfig, SyntheticSequence, synthetic_intrinsics, write_synthetic_dataset
 from asanet.data.synthetic.noise import NoiseBank
 from asanet.geometry import read_trajectory
-
 from conftest import SYNTHETIC_CONFIG
 
 

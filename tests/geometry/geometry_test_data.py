@@ -40,7 +40,9 @@ def random_drive(rng: np.random.Generator, count: int, step_metres: float = 1.0)
     from geometry_numpy_reference import so3_exp_series
 
     yaw_rates = np.cumsum(rng.normal(scale=0.004, size=count))
-    small = np.stack([rng.normal(scale=0.002, size=count), 0.02 * np.sin(yaw_rates), rng.normal(scale=0.002, size=count)], 1)
+    small = np.stack(
+        [rng.normal(scale=0.002, size=count), 0.02 * np.sin(yaw_rates), rng.normal(scale=0.002, size=count)], 1
+    )
     increments = so3_exp_series(small)
     poses = np.tile(np.eye(4), (count, 1, 1))
     for i in range(1, count):

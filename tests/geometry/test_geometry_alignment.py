@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from asanet import geometry
-from geometry_numpy_reference import scale_only, umeyama as numpy_umeyama
+from geometry_numpy_reference import scale_only
+from geometry_numpy_reference import umeyama as numpy_umeyama
 from geometry_test_data import kitti_poses, random_rotations, requires_trajectories
 
 
@@ -94,8 +95,10 @@ def test_align_trajectories_reexpresses_and_aligns(rng):
     [
         (np.zeros((2, 3)), np.zeros((2, 3)), "at least 3 points"),
         (np.ones((5, 3)), np.random.default_rng(0).normal(size=(5, 3)), "source points are coincident"),
-        (np.outer(np.arange(6.0), [1.0, 2.0, 3.0]), np.random.default_rng(0).normal(size=(6, 3)), "source points are collinear"),
-        (np.random.default_rng(0).normal(size=(6, 3)), np.outer(np.arange(6.0), [1.0, 0.0, 0.0]) + 5, "target points are collinear"),
+        (np.outer(np.arange(6.0), [1.0, 2.0, 3.0]), np.random.default_rng(0).normal(size=(6, 3)),
+         "source points are collinear"),
+        (np.random.default_rng(0).normal(size=(6, 3)), np.outer(np.arange(6.0), [1.0, 0.0, 0.0]) + 5,
+         "target points are collinear"),
         (np.array([[np.nan, 0, 0], [1, 0, 0], [0, 1, 0]]), np.eye(3), "source point 0 is not finite"),
         (np.eye(3), np.array([[0, 0, 0], [1, 0, np.inf], [0, 1, 0]]), "target point 1 is not finite"),
         (np.zeros((4, 3)), np.zeros((5, 3)), "same number of points"),

@@ -131,21 +131,25 @@ def test_torch_tensors_in_and_out():
 @pytest.mark.parametrize(
     "call, message",
     [
-        (lambda: geometry.so3_exp(np.zeros((4, 2))), r"axis_angle must have shape \(3,\) or \(\*, 3\) \(axis-angle vectors\), got shape \(4, 2\)"),
+        (lambda: geometry.so3_exp(np.zeros((4, 2))),
+         r"axis_angle must have shape \(3,\) or \(\*, 3\) \(axis-angle vectors\), got shape \(4, 2\)"),
         (lambda: geometry.so3_exp([np.nan, 0, 0]), "axis_angle entry 0 is not finite"),
         (lambda: geometry.so3_log(np.diag([1.0, 1.0, -1.0])), "rotation entry 0 is not a rotation"),
         (lambda: geometry.so3_log(2 * np.eye(3)), "not a rotation"),
-        (lambda: geometry.matrix_to_pose_vector(np.diag([1.0, 2.0, 1.0, 1.0])), "rotation block that is not a rotation"),
+        (lambda: geometry.matrix_to_pose_vector(np.diag([1.0, 2.0, 1.0, 1.0])),
+         "rotation block that is not a rotation"),
         (lambda: geometry.invert_pose(np.zeros((4, 4))), "bottom row"),
         (lambda: geometry.invert_pose(np.eye(4)[:3] * 0), "singular"),
-        (lambda: geometry.compose_poses(np.tile(np.eye(4), (2, 1, 1)), np.tile(np.eye(4), (3, 1, 1))), "same number of poses"),
+        (lambda: geometry.compose_poses(np.tile(np.eye(4), (2, 1, 1)), np.tile(np.eye(4), (3, 1, 1))),
+         "same number of poses"),
         (lambda: geometry.relative_poses(np.eye(4)[None]), "at least 2 poses"),
         (lambda: geometry.quaternion_to_rotation([0.0, 0.0, 0.0, 0.0]), "non-zero quaternion"),
         (lambda: geometry.pose_vector_to_matrix([1, 2, 3]),
          r"pose_vector must have shape \(6,\) or \(\*, 6\) \(rx, ry, rz, tx, ty, tz\), got shape \(3,\)$"),
         (lambda: geometry.quaternion_to_rotation([1.0, 0.0]),
          r"quaternion must have shape \(4,\) or \(\*, 4\) \(qx, qy, qz, qw\), got shape \(2,\)$"),
-        (lambda: geometry.invert_pose(np.eye(3)), r"a_T_b must have shape \(4, 4\) or \(3, 4\) or \(\*, 4, 4\) or \(\*, 3, 4\)"),
+        (lambda: geometry.invert_pose(np.eye(3)),
+         r"a_T_b must have shape \(4, 4\) or \(3, 4\) or \(\*, 4, 4\) or \(\*, 3, 4\)"),
     ],
 )
 def test_bad_input_raises_value_error(call, message):
@@ -164,7 +168,8 @@ def test_bad_input_raises_value_error(call, message):
 def test_tensor_requiring_grad_raises_type_error_on_the_eigen_path(call, name):
     # The Eigen computation would cut the graph; refusing beats returning a grad-less tensor.
     pose = geometry.pose_vector_to_matrix(torch.tensor([0.1, -0.2, 0.3, 1.0, 2.0, 3.0], requires_grad=True))
-    with pytest.raises(TypeError, match=rf"{name} requires grad.*not differentiable.*pose_vector_to_matrix and invert_pose"):
+    message = rf"{name} requires grad.*not differentiable.*pose_vector_to_matrix and invert_pose"
+    with pytest.raises(TypeError, match=message):
         call(pose)
     call(pose.detach())  # accepted without grad
 

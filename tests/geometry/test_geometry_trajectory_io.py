@@ -63,7 +63,8 @@ TUM_LINE = "0.5 1 2 3 0 0 0 1"
 @pytest.mark.parametrize(
     "format, lines, line_number, message",
     [
-        ("kitti", [KITTI_LINE, "1 0 0 0 0 1 0 0 0 0 1"], 2, "expected 12 numbers per line for the kitti format, got 11"),
+        ("kitti", [KITTI_LINE, "1 0 0 0 0 1 0 0 0 0 1"], 2,
+         "expected 12 numbers per line for the kitti format, got 11"),
         ("kitti", [KITTI_LINE, "", "1 0 0 0 0 1 0 x 0 0 1 0"], 3, "'x' is not a number"),
         ("kitti", ["1 0 0 0 0 1 0 0 0 0 1 nan"], 1, "NaN or infinity"),
         ("kitti", [KITTI_LINE, "2 0 0 0 0 1 0 0 0 0 1 0"], 2, "the 3x3 block is not a rotation"),
@@ -122,7 +123,10 @@ def test_association_rejects_bad_input():
     with pytest.raises(ValueError, match="max_difference must be a non-negative"):
         geometry.associate_timestamps([1.0], [1.0], -1)
     with pytest.raises(ValueError, match="must be a Trajectory with timestamps"):
-        geometry.associate_trajectories(geometry.Trajectory(np.tile(np.eye(4), (3, 1, 1))), geometry.Trajectory(np.tile(np.eye(4), (3, 1, 1)), np.arange(3.0)))
+        geometry.associate_trajectories(
+            geometry.Trajectory(np.tile(np.eye(4), (3, 1, 1))),
+            geometry.Trajectory(np.tile(np.eye(4), (3, 1, 1)), np.arange(3.0)),
+        )
     far = geometry.Trajectory(np.tile(np.eye(4), (3, 1, 1)), np.arange(3.0))
     near = geometry.Trajectory(np.tile(np.eye(4), (3, 1, 1)), np.arange(3.0) + 100)
     with pytest.raises(ValueError, match="no timestamps of gt and est are within"):

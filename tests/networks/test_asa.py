@@ -18,7 +18,9 @@ def two_path_reference(encoder: networks.ASANetEncoder, images: torch.Tensor):
             residual_static, residual_dynamic = asa.block.residual(static), asa.block.residual(dynamic)
             mask_static, mask_dynamic = asa.attention(residual_static), asa.attention(residual_dynamic)
             static, dynamic = (
-                torch.relu(asa.block.shortcut(static) + mask_static * residual_static + mask_dynamic * residual_dynamic),
+                torch.relu(
+                    asa.block.shortcut(static) + mask_static * residual_static + mask_dynamic * residual_dynamic
+                ),
                 torch.relu(
                     asa.block.shortcut(dynamic)
                     + (1 - mask_static) * residual_static
@@ -52,7 +54,9 @@ def test_feature_and_attention_shapes_and_ranges(encoder):
     images = torch.rand(2, 6, HEIGHT, WIDTH)
     with torch.no_grad():
         statics, dynamics, masks = encoder(images, return_attention=True)
-    expected_shapes = [(2, c, HEIGHT // 2 ** (k + 1), WIDTH // 2 ** (k + 1)) for k, c in enumerate(encoder.num_channels)]
+    expected_shapes = [
+        (2, c, HEIGHT // 2 ** (k + 1), WIDTH // 2 ** (k + 1)) for k, c in enumerate(encoder.num_channels)
+    ]
     assert [tuple(f.shape) for f in statics] == expected_shapes
     assert [tuple(f.shape) for f in dynamics] == expected_shapes
     assert statics[0] is dynamics[0]  # the stem feeds both paths

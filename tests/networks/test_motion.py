@@ -123,9 +123,11 @@ def test_bad_pairs_raise(motion_net, target_shape, source_shape, message):
 @pytest.mark.parametrize(
     "source, error, message",
     [
-        (torch.rand(1, 3, HEIGHT, WIDTH, dtype=torch.float64), TypeError, "source has dtype torch.float64 but target has torch.float32"),
+        (torch.rand(1, 3, HEIGHT, WIDTH, dtype=torch.float64), TypeError,
+         "source has dtype torch.float64 but target has torch.float32"),
         (torch.rand(1, 3, HEIGHT, WIDTH, device="meta"), ValueError, "source is on meta but target is on cpu"),
-        (torch.zeros(1, 3, HEIGHT, WIDTH, dtype=torch.uint8), TypeError, "source must be a floating-point torch.Tensor, got dtype"),
+        (torch.zeros(1, 3, HEIGHT, WIDTH, dtype=torch.uint8), TypeError,
+         "source must be a floating-point torch.Tensor, got dtype"),
         (torch.rand(1, 3, HEIGHT, WIDTH).numpy(), TypeError, "source must be a torch.Tensor, got ndarray"),
     ],
 )

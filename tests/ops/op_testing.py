@@ -80,7 +80,9 @@ def warp_inputs(dtype, pose_kind="global", batch=2, channels=3, height=7, width=
         bottom = torch.tensor([0, 0, 0, 1], dtype=dtype).expand(batch, 1, 4)
         pose = torch.cat([pose, bottom], dim=1)
     elif pose_kind in ("per_pixel", "per_pixel_homogeneous"):
-        jitter = random_pose((batch, height, width), dtype, rotation_scale=0.02, translation_scale=0.05, generator=generator)
+        jitter = random_pose(
+            (batch, height, width), dtype, rotation_scale=0.02, translation_scale=0.05, generator=generator
+        )
         jitter_4x4 = torch.cat([jitter, torch.tensor([0, 0, 0, 1], dtype=dtype).expand(batch, height, width, 1, 4)], -2)
         pose_4x4 = torch.cat([pose, torch.tensor([0, 0, 0, 1], dtype=dtype).expand(batch, 1, 4)], 1)
         pose = jitter_4x4 @ pose_4x4[:, None, None]
@@ -189,12 +191,13 @@ def sample_inputs(op: str, dtype: torch.dtype = torch.float64, device="cpu") -> 
             ("per_pixel", "border", 3, 7, 9, ()),
         ]
         for pose_kind, padding_mode, channels, height, width, requires_grad in cases:
-            src, depth, K, pose = on_device(*warp_inputs(dtype, pose_kind, channels=channels, height=height, width=width))
+            inputs = warp_inputs(dtype, pose_kind, channels=channels, height=height, width=width)
+            src, depth, K, pose = on_device(*inputs)
             name = f"{pose_kind}-{padding_mode}-{channels}x{height}x{width}"
             samples.append(SampleInput(name, (src, depth, K, pose, padding_mode), requires_grad))
     elif op in ("ssim", "photometric_error"):
         grad_patterns = [(0, 1), (0,), (1,)]
-        for index, (shape, layout) in enumerate((s, l) for s in IMAGE_SHAPES for l in IMAGE_LAYOUTS):
+        for index, (shape, layout) in enumerate((s, layout) for s in IMAGE_SHAPES for layout in IMAGE_LAYOUTS):
             first, second = on_device(*image_pair(shape, dtype, layout, seed=index))
             arguments = (first, second) if op == "ssim" else (first, second, 0.85)
             name = f"{layout}-{'x'.join(map(str, shape))}"
@@ -207,7 +210,8 @@ def sample_inputs(op: str, dtype: torch.dtype = torch.float64, device="cpu") -> 
     elif op == "geometric_error":
         shapes = [(1, 1, 1, 1), (2, 1, 7, 9), (1, 1, 3, 33), (3, 1, 12, 41)]
         grad_patterns = [(0, 1), (1,), (0,), ()]
-        for index, (shape, layout) in enumerate((s, l) for s in shapes for l in ("contiguous", "sliced", "transposed")):
+        layouts = ("contiguous", "sliced", "transposed")
+        for index, (shape, layout) in enumerate((s, layout) for s in shapes for layout in layouts):
             z, sampled = on_device(*depth_pair(shape, dtype, layout, seed=index))
             samples.append(SampleInput(f"{layout}-{'x'.join(map(str, shape))}", (z, sampled), grad_patterns[index % 4]))
     elif op == "auto_select":
@@ -218,7 +222,8 @@ def sample_inputs(op: str, dtype: torch.dtype = torch.float64, device="cpu") -> 
             name = "+".join(n for n, flag in zip(AUTO_SELECT_INPUTS, present) if flag)
             samples.append(SampleInput(name, (*inputs, 1.2), requires_grad, {"present": present}))
         pe_rigid, pe_identity = on_device(*error_inputs(dtype, (1, 1, 0, 0, 0), shape=(1, 3, 4, 5), seed=9)[:2])
-        samples.append(SampleInput("pe_rigid+pe_identity-3-sources-no-grad", (pe_rigid, pe_identity, None, None, None, 1.2)))
+        arguments = (pe_rigid, pe_identity, None, None, None, 1.2)
+        samples.append(SampleInput("pe_rigid+pe_identity-3-sources-no-grad", arguments))
     else:
         raise ValueError(f"unknown operator {op!r}")
     return samples
@@ -288,7 +293,9 @@ def forward_and_gradients(op: str, function: Callable, sample: SampleInput, seed
                for output in differentiable]
     loss = sum((output * weight).sum() for output, weight in zip(differentiable, weights))
     gradients = torch.autograd.grad(loss, inputs, allow_unused=True)
-    return outputs + [torch.zeros_like(leaf) if gradient is None else gradient for leaf, gradient in zip(inputs, gradients)]
+    return outputs + [
+        torch.zeros_like(leaf) if gradient is None else gradient for leaf, gradient in zip(inputs, gradients)
+    ]
 
 
 def differentiable_function(op: str, sample: SampleInput) -> tuple[Callable, tuple]:

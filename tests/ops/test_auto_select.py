@@ -1,4 +1,6 @@
-"""asanet.ops.auto_select: kernel vs reference, routing of gradients, determinism, bad input (docs/operators.md, auto_select)."""
+"""asanet.ops.auto_select: routing of gradients, determinism, bad input (docs/operators.md, auto_select).
+
+The kernel against the reference on the sample inputs: test_op_samples.py."""
 
 import math
 
@@ -43,7 +45,8 @@ def test_non_contiguous_inputs():
 
 def test_bitwise_deterministic_across_thread_counts():
     def run():
-        leaves = [t.requires_grad_(i != 1) for i, t in enumerate(error_inputs(torch.float32, (1, 1, 1, 1, 1), shape=(4, 2, 48, 64)))]
+        inputs = error_inputs(torch.float32, (1, 1, 1, 1, 1), shape=(4, 2, 48, 64))
+        leaves = [t.requires_grad_(i != 1) for i, t in enumerate(inputs)]
         result = ops.auto_select(*leaves)
         (result.pe.sum() + result.ge.square().sum()).backward()
         return list(result) + [leaves[i].grad for i in (0, 2, 3, 4)]
@@ -189,5 +192,6 @@ def test_the_last_of_the_most_sources_gets_its_gradients():
     (native, native_gradients), (expected, expected_gradients) = run(ops.auto_select), run(reference.auto_select)
     assert native.pe_index.flatten().tolist() == [MAX_SOURCES - 1] * 2
     assert native.ge_index.flatten().tolist() == [MAX_SOURCES - 1] * 2
+    assert torch.equal(native.pe_index, expected.pe_index) and torch.equal(native.ge_index, expected.ge_index)
     for actual, wanted in zip(native_gradients, expected_gradients):
         assert torch.equal(actual, wanted) and bool((actual != 0).any())

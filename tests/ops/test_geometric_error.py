@@ -1,4 +1,6 @@
-"""asanet.ops.geometric_error: kernel vs reference, gradients, determinism, bad input (docs/operators.md, geometric_error)."""
+"""asanet.ops.geometric_error: gradients, determinism, bad input (docs/operators.md, geometric_error).
+
+The kernel against the reference on the sample inputs: test_op_samples.py."""
 
 import pytest
 import torch
@@ -6,6 +8,7 @@ import torch
 from asanet import ops
 from asanet.ops import reference
 from op_testing import assert_all_bitwise_equal, assert_close, depth_pair, gradients, results_for_thread_counts
+
 
 def test_value_and_gradient_by_hand():
     z = torch.tensor([3.0, 1.0, 2.0], dtype=torch.float64).view(1, 1, 1, 3).requires_grad_()
@@ -64,7 +67,8 @@ def test_non_finite_inputs_propagate_as_nan():
         (torch.rand(2, 1, 4, 5), torch.rand(1, 1, 4, 5), ValueError, "interpolated_depth must have shape"),
         (torch.ones(1, 1, 4, 5, dtype=torch.int32), torch.rand(1, 1, 4, 5), TypeError, "z must be float32"),
         (torch.rand(1, 1, 4, 5), torch.rand(1, 1, 4, 5).half(), TypeError, "interpolated_depth must be float32"),
-        (torch.rand(1, 1, 4, 5, dtype=torch.float64), torch.rand(1, 1, 4, 5), TypeError, "interpolated_depth has dtype"),
+        (torch.rand(1, 1, 4, 5, dtype=torch.float64), torch.rand(1, 1, 4, 5), TypeError,
+         "interpolated_depth has dtype"),
         (torch.rand(0, 1, 4, 5), torch.rand(0, 1, 4, 5), ValueError, "z must not be empty"),
         (torch.rand(1, 1, 4, 5), torch.rand(1, 1, 4, 5, device="meta"), ValueError, "interpolated_depth is on meta"),
         (torch.rand(1, 1, 4, 5), [1.0], TypeError, "interpolated_depth must be a torch.Tensor"),

@@ -1,4 +1,6 @@
-"""asanet.ops.inverse_warp: kernel vs reference, gradients, determinism, bad input (docs/operators.md, inverse_warp)."""
+"""asanet.ops.inverse_warp: geometry, gradients, determinism, bad input (docs/operators.md, inverse_warp).
+
+The kernel against the reference on the sample inputs: test_op_samples.py."""
 
 import math
 
@@ -16,7 +18,6 @@ from op_testing import (
     results_for_thread_counts,
     warp_inputs,
 )
-
 
 
 @pytest.mark.reference
@@ -53,7 +54,8 @@ def test_non_contiguous_inputs():
 def test_identity_pose_reproduces_source():
     src = torch.rand(2, 5, 6, 8, dtype=torch.float64)
     depth = 1 + torch.rand(2, 1, 6, 8, dtype=torch.float64)
-    result = ops.inverse_warp(src, depth, intrinsics(6, 8, torch.float64), torch.eye(4, dtype=torch.float64).expand(2, 4, 4))
+    identity = torch.eye(4, dtype=torch.float64).expand(2, 4, 4)
+    result = ops.inverse_warp(src, depth, intrinsics(6, 8, torch.float64), identity)
     torch.testing.assert_close(result.warped, src, rtol=0, atol=1e-12)
     u = torch.arange(8, dtype=torch.float64).expand(6, 8)
     torch.testing.assert_close(result.coords[:, 0], u.expand(2, 6, 8), rtol=0, atol=1e-12)
@@ -72,7 +74,8 @@ def test_sampling_reads_pixel_centres_at_integer_coordinates():
     pose[0, 0, 3] = 2.0 / 10.0
     result = ops.inverse_warp(src, depth, K, pose, "zeros")
     torch.testing.assert_close(result.warped[..., :-1], src[..., 1:], rtol=0, atol=1e-12)
-    torch.testing.assert_close(result.warped[..., -1], torch.zeros(1, 1, height, dtype=torch.float64), rtol=0, atol=1e-12)
+    zeros = torch.zeros(1, 1, height, dtype=torch.float64)
+    torch.testing.assert_close(result.warped[..., -1], zeros, rtol=0, atol=1e-12)
     assert bool((result.valid[..., -1] == 0).all()) and bool((result.valid[..., 1:-1, 1:-1] == 1).all())
 
 
@@ -113,7 +116,9 @@ def test_warping_the_rendered_source_view_reproduces_the_target():
     valid = result.valid.bool()
     assert valid.float().mean() > 0.7
     warped_error = reference.photometric_error(result.warped, target.expand(1, 3, height, width))[valid]
-    identity_error = reference.photometric_error(source.expand(1, 3, height, width), target.expand(1, 3, height, width))[valid]
+    identity_error = reference.photometric_error(
+        source.expand(1, 3, height, width), target.expand(1, 3, height, width)
+    )[valid]
     assert warped_error.mean() < 0.05 * identity_error.mean()
     assert (result.warped[0, 0] - target[0, 0])[valid[0, 0]].abs().median() < 5e-3
 
@@ -139,7 +144,9 @@ def test_per_image_and_per_row_forward_agree_bitwise(channels):
     K = inputs[2]
     src[0, 0, 3, 4] = math.nan  # a NaN in the image reaches only the samples whose taps read it
     for padding_mode in ("border", "zeros"):
-        results = results_for_thread_counts(lambda mode=padding_mode: ops.inverse_warp(src, depth, K, pose, mode), counts=(1, 2))
+        results = results_for_thread_counts(
+            lambda mode=padding_mode: ops.inverse_warp(src, depth, K, pose, mode), counts=(1, 2)
+        )
         assert_all_bitwise_equal(results)
         expected = reference.inverse_warp(src, depth, K, pose[:, :3], padding_mode)
         assert torch.equal(results[0][0].isnan(), expected.warped.isnan())

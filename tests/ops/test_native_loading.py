@@ -63,6 +63,7 @@ def test_pyproject_admits_exactly_the_torch_releases_the_extension_loads_under(m
     (runtime,) = [Requirement(text) for text in pyproject["project"]["dependencies"] if text.startswith("torch")]
     (build,) = [Requirement(text) for text in pyproject["build-system"]["requires"] if text.startswith("torch")]
     (built_against,) = [specifier.version for specifier in build.specifier]
-    for candidate in ("2.13.0", "2.13.0+cpu", "2.13.0+cu126", "2.13.1", "2.13.0.post1", "2.14.0", "2.12.1", "2.13.0rc1"):
+    candidates = ("2.13.0", "2.13.0+cpu", "2.13.0+cu126", "2.13.1", "2.13.0.post1", "2.14.0", "2.12.1", "2.13.0rc1")
+    for candidate in candidates:
         allowed = runtime.specifier.contains(candidate, prereleases=True)
         assert allowed == loads_under(monkeypatch, built_against + "+cpu", candidate), candidate

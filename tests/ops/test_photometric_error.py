@@ -1,11 +1,12 @@
-"""asanet.ops.photometric_error: kernel vs reference, gradients, determinism, bad input (docs/operators.md, photometric_error)."""
+"""asanet.ops.photometric_error: gradients, determinism, bad input (docs/operators.md, photometric_error).
+
+The kernel against the reference on the sample inputs: test_op_samples.py."""
 
 import pytest
 import torch
 
 from asanet import ops
 from asanet.ops import reference
-from op_testing import IMAGE_SHAPES as SHAPES
 from op_testing import (
     assert_all_bitwise_equal,
     assert_close,
@@ -53,7 +54,8 @@ def test_opcheck_backward():
     pred, target = image_pair((1, 2, 4, 6), torch.float64)
     grad = torch.randn(1, 1, 4, 6, dtype=torch.float64)
     for output_mask in ([True, True], [True, False], [False, True]):
-        torch.library.opcheck(torch.ops.asanet.photometric_error_backward.default, (grad, pred, target, 0.85, output_mask))
+        arguments = (grad, pred, target, 0.85, output_mask)
+        torch.library.opcheck(torch.ops.asanet.photometric_error_backward.default, arguments)
 
 
 def test_torch_compile_matches_eager():

@@ -1,16 +1,12 @@
-"""asanet.ops.ssim: kernel vs reference, gradients, determinism, bad input (docs/operators.md, ssim)."""
+"""asanet.ops.ssim: gradients, determinism, bad input (docs/operators.md, ssim).
 
-import os
-import subprocess
-import sys
-import textwrap
+The kernel against the reference on the sample inputs: test_op_samples.py."""
 
 import pytest
 import torch
 
 from asanet import ops
 from asanet.ops import reference
-from op_testing import IMAGE_SHAPES as SHAPES
 from op_testing import (
     assert_all_bitwise_equal,
     assert_close,

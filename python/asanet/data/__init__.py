@@ -1,4 +1,5 @@
-"""Data: synthetic dynamic scenes, KITTI raw / odometry and video snippets (docs/evaluation.md, data; augmentation: docs/method.md, training).
+"""Data: synthetic dynamic scenes, KITTI raw / odometry and video snippets (docs/evaluation.md, data;
+augmentation: docs/method.md, training).
 
 Datasets return dicts of tensors described in :mod:`asanet.data.snippets`; augmentation is in
 :mod:`asanet.data.transforms`; the generator is :mod:`asanet.data.synthetic`.

@@ -72,7 +72,9 @@ def register(subparsers) -> None:
 
     export = subparsers.add_parser(
         "export-gt-depth", help="write Velodyne ground-truth depth of a KITTI raw split (e.g. Eigen) to an .npz",
-        description="Projects the Velodyne scans of a split into camera 2 (docs/evaluation.md, depth) and writes them once.",
+        description=(
+            "Projects the Velodyne scans of a split into camera 2 (docs/evaluation.md, depth) and writes them once."
+        ),
     )
     export.add_argument("--data-path", required=True, help="KITTI raw folder (Monodepth2 layout)")
     export.add_argument("--split-file", required=True, help="split file, lines '<date>/<drive> <frame> l|r'")

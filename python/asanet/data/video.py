@@ -84,7 +84,9 @@ class VideoDataset(SnippetDataset):
     ) -> None:
         super().__init__(size, augmentation, cache_dir)
         stride = check_stride(stride)
-        if max_frames is not None and (isinstance(max_frames, bool) or not isinstance(max_frames, int) or max_frames < 3):
+        if max_frames is not None and (
+            isinstance(max_frames, bool) or not isinstance(max_frames, int) or max_frames < 3
+        ):
             raise ValueError(f"max_frames must be None or an int >= 3, got {max_frames!r}")
         self.source = Path(source)
         K = resolve_intrinsics(intrinsics)

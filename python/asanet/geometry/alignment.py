@@ -10,9 +10,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .._native import load_geometry_library
 from .._validation import check_shape
 from ._arrays import ArrayLike, poses_batch, result_like, to_float64
-from .._native import load_geometry_library
 
 native = load_geometry_library()
 
@@ -140,7 +140,8 @@ def trajectory_pair(gt: ArrayLike, est: ArrayLike) -> tuple[np.ndarray, np.ndarr
 
 
 def align_trajectories(gt: ArrayLike, est: ArrayLike, align: str = "7dof") -> AlignedTrajectories:
-    """Re-expresses both trajectories relative to their first frame and aligns the estimate (docs/evaluation.md, visual odometry).
+    """Re-expresses both trajectories relative to their first frame and aligns the estimate
+    (docs/evaluation.md, visual odometry).
 
     ``c0_T_ci = inv(w_T_c0) w_T_ci`` for each; then the similarity from the estimated positions to
     the ground-truth positions (``"7dof"`` Sim(3), ``"6dof"`` SE(3), ``"scale"`` scale only,

@@ -33,7 +33,8 @@ def register(subparsers: Any) -> None:
                         help="TUM association: largest timestamp difference in seconds (default 0.01)")
     parser.add_argument("--lengths", type=float, nargs="+", default=list(KITTI_SEGMENT_LENGTHS),
                         help="segment lengths in metres (default: KITTI's 100 ... 800)")
-    parser.add_argument("--step", type=int, default=KITTI_SEGMENT_STEP, help="frames between segment starts (default 10)")
+    parser.add_argument("--step", type=int, default=KITTI_SEGMENT_STEP,
+                        help="frames between segment starts (default 10)")
     parser.add_argument("--json", type=Path, help="also write the metrics to this JSON file")
     parser.add_argument("--plot", type=Path, help="draw the aligned trajectories (top view) into this PNG")
     parser.set_defaults(run=run)
@@ -57,9 +58,10 @@ def run(args: argparse.Namespace) -> int:
         from .plot import draw_top_view
 
         aligned = align_trajectories(gt.poses, est.poses, args.align)
-        title = f"t_err {_number(metrics['t_err'], '%')}  r_err {_number(metrics['r_err'], ' deg/100m')}  ATE {metrics['ate']:.3f} m"
-        draw_top_view(args.plot, aligned.gt[:, :3, 3], aligned.est[:, :3, 3],
-                      labels=(f"ground truth ({args.gt.name})", f"estimate ({args.est.name}, {args.align})"), title=title)
+        title = (f"t_err {_number(metrics['t_err'], '%')}  r_err {_number(metrics['r_err'], ' deg/100m')}  "
+                 f"ATE {metrics['ate']:.3f} m")
+        labels = (f"ground truth ({args.gt.name})", f"estimate ({args.est.name}, {args.align})")
+        draw_top_view(args.plot, aligned.gt[:, :3, 3], aligned.est[:, :3, 3], labels=labels, title=title)
     return 0
 
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import math
 from typing import Any, Sequence
 
-from ._arrays import ArrayLike
 from .._native import load_geometry_library
+from ._arrays import ArrayLike
 from .alignment import check_alignment, trajectory_pair
 
 native = load_geometry_library()

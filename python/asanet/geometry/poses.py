@@ -20,9 +20,9 @@ from typing import Any, Optional
 
 import numpy as np
 
+from .._native import load_geometry_library
 from .._validation import is_torch_tensor
 from ._arrays import ArrayLike, batched, poses_batch, result_like
-from .._native import load_geometry_library
 
 native = load_geometry_library()
 

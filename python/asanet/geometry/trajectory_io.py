@@ -16,8 +16,8 @@ from typing import NamedTuple, Optional, Union
 import numpy as np
 
 from .._atomic import PathLike, write_text_atomic
-from ._arrays import ArrayLike, poses_batch, to_float64
 from .._native import load_geometry_library
+from ._arrays import ArrayLike, poses_batch, to_float64
 
 native = load_geometry_library()
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import torch
 
-from . import reference
 from .._validation import check_same_device_and_dtype, check_shape
+from . import reference
 from ._autograd import empty_gradients, register_pair_autograd
 from ._validation import check_float_tensor, uses_native_kernel
 

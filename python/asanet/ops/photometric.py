@@ -30,7 +30,10 @@ def photometric_error(pred: torch.Tensor, target: torch.Tensor, alpha: float = 0
         True
     """
     check_image_pair("pred", pred, "target", target)
-    if isinstance(alpha, bool) or not isinstance(alpha, (int, float)) or not math.isfinite(alpha) or not 0 <= alpha <= 1:
+    if (
+        isinstance(alpha, bool) or not isinstance(alpha, (int, float))
+        or not math.isfinite(alpha) or not 0 <= alpha <= 1
+    ):
         raise ValueError(f"alpha must be a number in [0, 1], got {alpha!r}")
     if not uses_native_kernel(pred):
         return reference.photometric_error(pred, target, float(alpha))

@@ -1,4 +1,5 @@
-"""``asanet.ops.auto_select``: per-pixel ego-motion / motion-field choice and auto-mask (docs/operators.md, auto_select)."""
+"""``asanet.ops.auto_select``: per-pixel ego-motion / motion-field choice and auto-mask
+(docs/operators.md, auto_select)."""
 
 from __future__ import annotations
 
@@ -7,11 +8,10 @@ from typing import Optional
 
 import torch
 
-from . import reference
 from .._validation import check_same_device_and_dtype, check_shape, describe
+from . import reference
 from ._validation import check_float_tensor, uses_native_kernel
 from .types import AutoSelection
-
 
 #: Sources the native kernel accepts: the int32 route it saves per pixel holds each selected
 #: source in 14 bits.

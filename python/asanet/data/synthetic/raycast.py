@@ -120,5 +120,6 @@ def screen_bounds(
 def box_corners(box_min: np.ndarray, box_max: np.ndarray) -> np.ndarray:
     """``(8, 3)`` corners of an axis-aligned box."""
     return np.array(
-        [[x, y, z] for x in (box_min[0], box_max[0]) for y in (box_min[1], box_max[1]) for z in (box_min[2], box_max[2])]
+        [[x, y, z]
+         for x in (box_min[0], box_max[0]) for y in (box_min[1], box_max[1]) for z in (box_min[2], box_max[2])]
     )

@@ -246,7 +246,9 @@ class FrameRenderer:
             normal = -side[:, None] * np.stack([np.cos(heading), np.zeros_like(heading), -np.sin(heading)], -1)
             footprint, across = self._footprints(t, d, normal)
             arc = s * (1.0 - road.curvature * side * FACADE_OFFSET)  # arc length along the wall
-            colour[facade] = shader.facade(index, arc, -points[:, 1], footprint, across) * shader.lighting(normal)[:, None]
+            colour[facade] = (
+                shader.facade(index, arc, -points[:, 1], footprint, across) * shader.lighting(normal)[:, None]
+            )
 
         car_parts = []
         for number, window in hits.bounds.items():

@@ -73,7 +73,9 @@ class StreetShader:
         # (1 lane width out), worn by noise.
         distance = np.abs(l)
         dash_phase = np.mod(s, 9.0)
-        dashes = filtered_band(dash_phase, 1.5, 1.5, footprint) * filtered_band(distance, LANE_WIDTH, 0.06, footprint_across)
+        dashes = (
+            filtered_band(dash_phase, 1.5, 1.5, footprint) * filtered_band(distance, LANE_WIDTH, 0.06, footprint_across)
+        )
         solid = (
             filtered_band(distance, 0.12, 0.06, footprint_across)
             + filtered_band(distance, 2.0 * LANE_WIDTH, 0.08, footprint_across)
