@@ -11,6 +11,7 @@ take tensors, so numpy-only callers (the geometry facade, the synthetic generato
 
 from __future__ import annotations
 
+import math
 import numbers
 from typing import Any, Iterable, Optional, Sequence, Union
 
@@ -149,3 +150,60 @@ def check_size(name: str, size: object, minimum: int = 1) -> tuple[int, int]:
     if width < minimum or height < minimum:
         raise ValueError(f"{name} must be a (width, height) with both at least {minimum}, got {size!r}")
     return int(width), int(height)
+
+
+def check_integer(name: str, value: object, minimum: Optional[int] = None) -> int:
+    """Checks ``value`` is a whole number (a Python or numpy int, not a bool), at least ``minimum``.
+
+    Returns:
+        ``value`` as a Python int.
+    """
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"{name} must be an int, got {type(value).__name__}")
+    if minimum is not None and value < minimum:
+        raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def check_real(
+    name: str,
+    value: object,
+    low: Optional[float] = None,
+    high: Optional[float] = None,
+    *,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> float:
+    """Checks ``value`` is a finite real number (not a bool) in the interval from ``low`` to ``high``.
+
+    The bounds are included unless ``low_open`` / ``high_open``; None leaves that side unbounded.
+
+    Returns:
+        ``value`` as a Python float.
+
+    Example:
+        >>> check_real("alpha", 1.5, 0, 1)
+        Traceback (most recent call last):
+        ...
+        ValueError: alpha must be a finite number in [0, 1], got 1.5
+    """
+    if low is None and high is None:
+        expected = "a finite number"
+    elif high is None:
+        positive = low == 0 and low_open
+        expected = "a positive finite number" if positive else f"a finite number {'>' if low_open else '>='} {low}"
+    elif low is None:
+        expected = f"a finite number {'<' if high_open else '<='} {high}"
+    else:
+        expected = f"a finite number in {'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}"
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be {expected}, got {type(value).__name__}")
+    number = float(value)
+    within = math.isfinite(number)
+    if within and low is not None:
+        within = number > low if low_open else number >= low
+    if within and high is not None:
+        within = number < high if high_open else number <= high
+    if not within:
+        raise ValueError(f"{name} must be {expected}, got {value!r}")
+    return number

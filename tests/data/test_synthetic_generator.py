@@ -145,7 +145,7 @@ def test_synth_command_and_config_errors(tmp_path, capsys):
     assert (out / "sequences/00/image_2/000002.png").is_file()
     assert read_image(out / "sequences/00/image_2/000002.png").shape == (16, 40, 3)
     assert main(["synth", "--out", str(out), "--frames", "2"]) == 1
-    assert "frames must be >= 3" in capsys.readouterr().err
+    assert "frames must be an int >= 3" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["synth", "--out", str(out), "--size", "40by16"])
     with pytest.raises(TypeError, match="seed"):

@@ -107,8 +107,9 @@ def test_non_finite_inputs_propagate_as_nan():
         (torch.rand(1, 3, 4, 5, dtype=torch.float64), torch.rand(1, 3, 4, 5), 0.85, TypeError, "target has dtype"),
         (torch.rand(1, 0, 4, 5), torch.rand(1, 0, 4, 5), 0.85, ValueError, "pred must not be empty"),
         (torch.rand(1, 3, 1, 9), torch.rand(1, 3, 1, 9), 0.85, ValueError, "pred must be at least 2x2"),
-        (torch.rand(1, 3, 4, 5), torch.rand(1, 3, 4, 5), 1.5, ValueError, "alpha must be a number in"),
-        (torch.rand(1, 3, 4, 5), torch.rand(1, 3, 4, 5), float("nan"), ValueError, "alpha must be a number in"),
+        (torch.rand(1, 3, 4, 5), torch.rand(1, 3, 4, 5), 1.5, ValueError,
+         r"alpha must be a finite number in \[0, 1\], got 1.5"),
+        (torch.rand(1, 3, 4, 5), torch.rand(1, 3, 4, 5), float("nan"), ValueError, "alpha must be a finite number in"),
         (torch.rand(1, 3, 4, 5), "image", 0.85, TypeError, "target must be a torch.Tensor"),
     ],
 )

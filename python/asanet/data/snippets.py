@@ -34,7 +34,7 @@ import torch
 from torch.utils.data import Dataset
 
 from .._atomic import PathLike
-from .._validation import check_size
+from .._validation import check_integer, check_size
 from .images import FrameCache, Size, load_resized
 from .transforms import AUGMENTED_KEYS, IMAGE_KEYS, SnippetAugmentation, scale_intrinsics
 
@@ -57,9 +57,8 @@ class SnippetRecord:
 
 
 def check_stride(stride: int) -> int:
-    if isinstance(stride, bool) or not isinstance(stride, (int, np.integer)) or stride < 1:
-        raise ValueError(f"stride must be a positive int (frames between I_t and its neighbours), got {stride!r}")
-    return int(stride)
+    """Frames between ``I_t`` and its neighbours: an int >= 1."""
+    return check_integer("stride", stride, 1)
 
 
 def to_tensor_image(image: np.ndarray) -> torch.Tensor:

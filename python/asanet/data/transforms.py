@@ -11,14 +11,13 @@ whole snippet is flipped horizontally: every image and ground-truth map, ``K``
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
 import torch
 
-from .._validation import check_shape, check_size, check_tensor, is_torch_tensor
+from .._validation import check_real, check_shape, check_size, check_tensor, is_torch_tensor
 
 #: Sample keys holding ``(C, H, W)`` maps that flip with the images.
 IMAGE_KEYS = ("image_prev", "image", "image_next")
@@ -103,8 +102,7 @@ def _check_rgb(image: object) -> None:
 
 
 def _check_factor(factor: float) -> None:
-    if not (math.isfinite(factor) and factor >= 0.0):
-        raise ValueError(f"factor must be a finite number >= 0, got {factor!r}")
+    check_real("factor", factor, 0)
 
 
 def _grayscale(image: torch.Tensor) -> torch.Tensor:
@@ -223,15 +221,10 @@ class SnippetAugmentation:
 
     def __post_init__(self) -> None:
         for name in ("jitter_probability", "flip_probability"):
-            value = getattr(self, name)
-            if not 0.0 <= value <= 1.0:
-                raise ValueError(f"{name} must be in [0, 1], got {value}")
+            check_real(name, getattr(self, name), 0, 1)
         for name in ("brightness", "contrast", "saturation"):
-            value = getattr(self, name)
-            if not 0.0 <= value < 1.0:
-                raise ValueError(f"{name} must be in [0, 1), got {value}")
-        if not 0.0 <= self.hue <= 0.5:
-            raise ValueError(f"hue must be in [0, 0.5], got {self.hue}")
+            check_real(name, getattr(self, name), 0, 1, high_open=True)
+        check_real("hue", self.hue, 0, 0.5)
 
     def draw_jitter(self, generator: Optional[torch.Generator] = None) -> ColourJitter:
         values = torch.rand(4, generator=generator, dtype=torch.float64).tolist()

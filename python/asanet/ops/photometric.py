@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import math
-
 import torch
 
+from .._validation import check_real
 from . import reference
 from ._autograd import empty_gradients, register_pair_autograd
 from ._validation import check_image_pair, uses_native_kernel
@@ -30,14 +29,10 @@ def photometric_error(pred: torch.Tensor, target: torch.Tensor, alpha: float = 0
         True
     """
     check_image_pair("pred", pred, "target", target)
-    if (
-        isinstance(alpha, bool) or not isinstance(alpha, (int, float))
-        or not math.isfinite(alpha) or not 0 <= alpha <= 1
-    ):
-        raise ValueError(f"alpha must be a number in [0, 1], got {alpha!r}")
+    alpha = check_real("alpha", alpha, 0, 1)
     if not uses_native_kernel(pred):
-        return reference.photometric_error(pred, target, float(alpha))
-    return torch.ops.asanet.photometric_error(pred, target, float(alpha))
+        return reference.photometric_error(pred, target, alpha)
+    return torch.ops.asanet.photometric_error(pred, target, alpha)
 
 
 @torch.library.register_fake("asanet::photometric_error")

@@ -3,12 +3,11 @@
 
 from __future__ import annotations
 
-import math
 from typing import Optional
 
 import torch
 
-from .._validation import check_same_device_and_dtype, check_shape, describe
+from .._validation import check_real, check_same_device_and_dtype, check_shape, describe
 from . import reference
 from ._validation import check_float_tensor, uses_native_kernel
 from .types import AutoSelection
@@ -68,10 +67,9 @@ def auto_select(
         raise ValueError("ge_dynamic needs ge_rigid and pe_dynamic: the dynamic test compares rigid and dynamic errors")
     if ge_dynamic is None and ge_rigid is not None and pe_dynamic is not None:
         raise ValueError("ge_dynamic must be given when pe_dynamic and ge_rigid are: ge_sel would be undefined")
-    if isinstance(eta, bool) or not isinstance(eta, (int, float)) or not math.isfinite(eta) or eta <= 0:
-        raise ValueError(f"eta must be a positive finite number, got {eta!r}")
+    eta = check_real("eta", eta, 0, low_open=True)
     if not uses_native_kernel(pe_rigid):
-        return reference.auto_select(pe_rigid, pe_identity, pe_dynamic, ge_rigid, ge_dynamic, float(eta))
+        return reference.auto_select(pe_rigid, pe_identity, pe_dynamic, ge_rigid, ge_dynamic, eta)
     if pe_rigid.shape[1] > MAX_SOURCES:
         raise ValueError(f"pe_rigid must have at most {MAX_SOURCES} sources (dimension 1), got {describe(pe_rigid)}")
     identity = pe_identity.detach() if pe_identity is not None else None

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..._validation import check_integer
 from .layout import generate_layout
 from .noise import NoiseBank
 from .renderer import FrameRenderer, RenderedFrame
@@ -41,11 +42,7 @@ class SyntheticConfig:
     def __post_init__(self) -> None:
         for name, minimum in (("sequences", 1), ("frames", 3), ("width", 16), ("height", 16),
                               ("movers", 0), ("seed", 0), ("supersample", 1)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-                raise TypeError(f"SyntheticConfig.{name} must be an int, got {type(value).__name__}")
-            if value < minimum:
-                raise ValueError(f"SyntheticConfig.{name} must be >= {minimum}, got {value}")
+            check_integer(f"SyntheticConfig.{name}", getattr(self, name), minimum)
 
 
 def synthetic_intrinsics(width: int, height: int) -> np.ndarray:

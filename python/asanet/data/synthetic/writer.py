@@ -29,6 +29,7 @@ import cv2
 import numpy as np
 
 from ..._atomic import PathLike, write_png_atomic, write_text_atomic
+from ..._validation import check_integer
 from ..calibration import format_calibration_line
 from .renderer import RenderedFrame
 from .sequence import SyntheticConfig, SyntheticSequence
@@ -115,8 +116,7 @@ def write_synthetic_dataset(
     """
     if not isinstance(config, SyntheticConfig):
         raise TypeError(f"config must be a SyntheticConfig, got {type(config).__name__}")
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers must be a positive int, got {workers!r}")
+    check_integer("workers", workers, 1)
     out = Path(out)
     total = config.sequences * config.frames
     for index in range(config.sequences):
