@@ -46,7 +46,7 @@ def test_matches_reference(op, name, dtype, device):
         if op == "auto_select" and actual is not None and actual.stride() == (0,) * actual.dim():
             actual = actual.contiguous()  # the CPU's broadcast zero dynamic_mask without pe_dynamic
         assert_matches(op, actual, wanted, dtype)
-        assert actual is None or actual.device == device
+        assert actual is None or actual.device.type == device.type
 
 
 @pytest.mark.parametrize("op, name", [case for case in CASES if sample_named(*case).requires_grad],
