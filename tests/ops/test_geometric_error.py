@@ -28,18 +28,6 @@ def test_opcheck_backward():
         torch.library.opcheck(torch.ops.asanet.geometric_error_backward.default, (grad, z, sampled, output_mask))
 
 
-def test_torch_compile_matches_eager():
-    z, sampled = depth_pair((2, 1, 8, 12), torch.float32, "sliced")
-
-    def loss(z, sampled):
-        return ops.geometric_error(z, sampled).mean()
-
-    compiled = torch.compile(loss, fullgraph=True, backend="aot_eager")
-    eager = gradients(loss, z, sampled, torch.tensor(1.0))
-    for got, want in zip(gradients(compiled, z, sampled, torch.tensor(1.0)), eager):
-        torch.testing.assert_close(got, want, rtol=0, atol=1e-7)
-
-
 def test_deterministic_across_runs_and_thread_counts():
     z, sampled = depth_pair((3, 1, 40, 640), torch.float32, "sliced", seed=5)
     grad_output = torch.randn(3, 1, 40, 640, generator=torch.Generator().manual_seed(6))

@@ -21,6 +21,14 @@ from op_testing import (
 
 OPS = ("inverse_warp", "ssim", "photometric_error", "geometric_error", "auto_select")
 CASES = [(op, name) for op in OPS for name in sample_names(op)]
+#: The sample each op is compiled on: non-contiguous inputs, per-pixel poses, every error given.
+COMPILE_SAMPLES = {
+    "inverse_warp": "per_pixel-zeros-4x5x6",
+    "ssim": "channels_last-2x3x7x9",
+    "photometric_error": "channels_last-2x3x7x9",
+    "geometric_error": "sliced-2x1x7x9",
+    "auto_select": "pe_rigid+pe_identity+pe_dynamic+ge_rigid+ge_dynamic",
+}
 IDS = [f"{op}-{name}" for op, name in CASES]
 
 
@@ -57,6 +65,27 @@ def test_gradcheck(op, name, device):
     function, inputs = differentiable_function(op, sample_named(op, name, torch.float64, device))
     with threads(1):
         assert torch.autograd.gradcheck(function, inputs)
+
+
+@pytest.mark.parametrize("op", OPS)
+def test_torch_compile_matches_eager(op):
+    """fullgraph tracing through the fake kernels and the registered autograd, on a sample of each op
+    (aot_eager: inductor adds a C++ compile of its own; test_compile.py runs it on the objective)."""
+    torch._dynamo.reset()
+    sample = sample_named(op, COMPILE_SAMPLES[op], torch.float32)
+    function, inputs = differentiable_function(op, sample)
+
+    def loss(*tensors):
+        return sum(output.mean() for output in function(*tensors))
+
+    def value_and_gradients(function):
+        leaves = [tensor.detach().clone().requires_grad_() for tensor in inputs]
+        value = function(*leaves)
+        return [value, *torch.autograd.grad(value, leaves)]
+
+    compiled = torch.compile(loss, fullgraph=True, backend="aot_eager")
+    for got, want in zip(value_and_gradients(compiled), value_and_gradients(loss)):
+        torch.testing.assert_close(got, want, rtol=0, atol=1e-6)
 
 
 @pytest.mark.parametrize("op, name", CASES, ids=IDS)

@@ -58,20 +58,6 @@ def test_opcheck_backward():
         torch.library.opcheck(torch.ops.asanet.photometric_error_backward.default, arguments)
 
 
-def test_torch_compile_matches_eager():
-    """fullgraph tracing through the fake kernels and the registered autograd (aot_eager)."""
-    pred, target = image_pair((2, 3, 8, 12), torch.float32, layout="sliced")
-
-    def loss(pred, target):
-        return ops.photometric_error(pred, target).mean()
-
-    compiled = torch.compile(loss, fullgraph=True, backend="aot_eager")
-    eager = gradients(loss, pred, target, torch.tensor(1.0))
-    compiled_result = gradients(compiled, pred, target, torch.tensor(1.0))
-    for got, want in zip(compiled_result, eager):
-        torch.testing.assert_close(got, want, rtol=0, atol=1e-7)
-
-
 def test_deterministic_across_runs_and_thread_counts():
     # 3 images of 40 rows at 640 columns: the parallel split falls inside an image.
     pred, target = image_pair((3, 3, 40, 640), torch.float32, seed=5)

@@ -29,22 +29,6 @@ def test_opcheck_backward():
         torch.library.opcheck(torch.ops.asanet.ssim_backward.default, (grad, x, y, output_mask))
 
 
-def test_torch_compile_matches_eager():
-    """fullgraph tracing through the fake kernels and the registered autograd (aot_eager: the
-    inductor backend adds a C++ compile of its own, far beyond this file's time budget)."""
-    x, y = image_pair((2, 3, 8, 12), torch.float32, layout="channels_last")
-
-    def loss(x, y):
-        return (1 - ops.ssim(x, y)).mean()
-
-    compiled = torch.compile(loss, fullgraph=True, backend="aot_eager")
-    eager_value, eager_grad_x, eager_grad_y = gradients(loss, x, y, torch.tensor(1.0))
-    compiled_value, compiled_grad_x, compiled_grad_y = gradients(compiled, x, y, torch.tensor(1.0))
-    torch.testing.assert_close(compiled_value, eager_value, rtol=0, atol=1e-6)
-    torch.testing.assert_close(compiled_grad_x, eager_grad_x, rtol=0, atol=1e-7)
-    torch.testing.assert_close(compiled_grad_y, eager_grad_y, rtol=0, atol=1e-7)
-
-
 def test_deterministic_across_runs_and_thread_counts():
     # 640 columns: the parallel split then falls inside an image plane (halo rows recomputed).
     x, y = image_pair((1, 3, 40, 640), torch.float32, seed=5)
