@@ -50,8 +50,10 @@ def ensure_data(folder: Path, sequences: int, frames: int, size: tuple[int, int]
         return folder
     from asanet.data.synthetic import SyntheticConfig, write_synthetic_dataset
 
-    print(f"[bench] writing {sequences} synthetic sequences of {frames} frames ({size[0]}x{size[1]}) to {folder}",
-          file=sys.stderr)
+    print(
+        f"[bench] writing {sequences} synthetic sequences of {frames} frames ({size[0]}x{size[1]}) to {folder}",
+        file=sys.stderr,
+    )
     config = SyntheticConfig(sequences=sequences, frames=frames, width=size[0], height=size[1], seed=seed)
     write_synthetic_dataset(folder, config, workers=1)
     return folder
@@ -88,9 +90,17 @@ def main() -> int:
     data = Path(f"{args.data}-seed{args.data_seed}")
     ensure_data(data, 3, 200, size, args.data_seed)
     values = apply_overrides(base, [parse_override(text) for text in args.set])
-    values = apply_overrides(values, [{"data": {"root": str(data)}, "seed": args.seed,
-                                       "logging": {"out": args.out, "progress": False},
-                                       "schedule": {"max_minutes": args.minutes}}])
+    values = apply_overrides(
+        values,
+        [
+            {
+                "data": {"root": str(data)},
+                "seed": args.seed,
+                "logging": {"out": args.out, "progress": False},
+                "schedule": {"max_minutes": args.minutes},
+            }
+        ],
+    )
     config = config_from_dict(values)
     started = time.perf_counter()
     train(config, overwrite=True)
@@ -99,12 +109,21 @@ def main() -> int:
     print(format_table(validations))
     first, last = validations[0], validations[-1]
     reduction = 1.0 - last["abs_rel_static"] / first["abs_rel_static"]
-    print(f"held-out AbsRel (median-scaled, static pixels) {first['abs_rel_static']:.3f} -> "
-          f"{last['abs_rel_static']:.3f} ({100 * reduction:.0f} % lower) in {wall / 60:.1f} min; translation "
-          f"cosine prev {last['cosine_prev']:.3f}, next {last['cosine_next']:.3f}")
+    print(
+        f"held-out AbsRel (median-scaled, static pixels) {first['abs_rel_static']:.3f} -> "
+        f"{last['abs_rel_static']:.3f} ({100 * reduction:.0f} % lower) in {wall / 60:.1f} min; translation "
+        f"cosine prev {last['cosine_prev']:.3f}, next {last['cosine_next']:.3f}"
+    )
     if args.json:
-        write_json_atomic(args.json, {"config": config_to_dict(config), "wall_s": wall, "validations": validations,
-                                      "abs_rel_reduction": reduction})
+        write_json_atomic(
+            args.json,
+            {
+                "config": config_to_dict(config),
+                "wall_s": wall,
+                "validations": validations,
+                "abs_rel_reduction": reduction,
+            },
+        )
     return 0
 
 

@@ -28,6 +28,9 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from asanet import ops  # noqa: E402
+from asanet.losses import Objective, ObjectiveConfig  # noqa: E402
+from asanet.train.system import DepthMotionSystem  # noqa: E402
 from measure import (  # noqa: E402
     enable_memory_measurement,
     interleaved_median_seconds,
@@ -36,16 +39,14 @@ from measure import (  # noqa: E402
     write_json_atomically,
 )
 
-from asanet import ops  # noqa: E402
-from asanet.losses import Objective, ObjectiveConfig  # noqa: E402
-from asanet.train.system import DepthMotionSystem  # noqa: E402
-
 BATCH = 4
 
 
 def make_batch(width: int, height: int, seed: int = 0) -> dict:
     generator = torch.Generator().manual_seed(seed)
-    images = {key: torch.rand(BATCH, 3, height, width, generator=generator) for key in ("image_prev", "image", "image_next")}
+    images = {
+        key: torch.rand(BATCH, 3, height, width, generator=generator) for key in ("image_prev", "image", "image_next")
+    }
     K = torch.tensor([[0.58 * width, 0, width / 2 - 0.5], [0, 1.92 * height, height / 2 - 0.5], [0, 0, 1]])
     return {**images, "K": K}
 
@@ -62,9 +63,16 @@ class StepCase:
     def step(self, batch: dict, phase: int) -> None:
         self.system.configure_phase(phase)
         outputs = self.system(batch["image"], batch["image_prev"], batch["image_next"], phase)
-        result = self.objective(phase, batch["image"], [batch["image_prev"], batch["image_next"]], batch["K"],
-                                outputs.target_disparities, outputs.source_disparities, outputs.src_T_tgt,
-                                outputs.motion_residuals)
+        result = self.objective(
+            phase,
+            batch["image"],
+            [batch["image_prev"], batch["image_next"]],
+            batch["K"],
+            outputs.target_disparities,
+            outputs.source_disparities,
+            outputs.src_T_tgt,
+            outputs.motion_residuals,
+        )
         self.optimizer.zero_grad(set_to_none=True)
         result.loss.backward()
         self.optimizer.step()
@@ -87,9 +95,16 @@ def fixed_outputs(case: StepCase, batch: dict):
 
 
 def loss_only(objective: Objective, batch: dict, outputs) -> None:
-    result = objective(3, batch["image"], [batch["image_prev"], batch["image_next"]], batch["K"],
-                       outputs.target_disparities, outputs.source_disparities, outputs.src_T_tgt,
-                       outputs.motion_residuals)
+    result = objective(
+        3,
+        batch["image"],
+        [batch["image_prev"], batch["image_next"]],
+        batch["K"],
+        outputs.target_disparities,
+        outputs.source_disparities,
+        outputs.src_T_tgt,
+        outputs.motion_residuals,
+    )
     result.loss.backward()
 
 
@@ -98,7 +113,9 @@ def networks_only(case: StepCase, batch: dict) -> None:
     outputs = case.system(batch["image"], batch["image_prev"], batch["image_next"], 3)
     total = sum(d.mean() for d in outputs.target_disparities)
     total = total + sum(d.mean() for per in outputs.source_disparities for d in per)
-    total = total + sum(t.sum() for t in outputs.src_T_tgt) + sum(r.mean() for per in outputs.motion_residuals for r in per)
+    total = (
+        total + sum(t.sum() for t in outputs.src_T_tgt) + sum(r.mean() for per in outputs.motion_residuals for r in per)
+    )
     total.backward()
 
 
@@ -112,8 +129,15 @@ def plain_phase_one_step(case: StepCase, batch: dict) -> None:
     source_disparities = [depth_net(previous), depth_net(following)]
     previous_T_target, _, _ = motion_net(target, previous)
     following_T_target, _, _ = motion_net(target, following)
-    result = objective(1, target, [previous, following], batch["K"], target_disparities, source_disparities,
-                       [previous_T_target, following_T_target])
+    result = objective(
+        1,
+        target,
+        [previous, following],
+        batch["K"],
+        target_disparities,
+        source_disparities,
+        [previous_T_target, following_T_target],
+    )
     case.optimizer.zero_grad(set_to_none=True)
     result.loss.backward()
     case.optimizer.step()
@@ -124,15 +148,19 @@ def measure_size(width: int, height: int, repeats: int) -> tuple[list[dict], tup
     native, reference = StepCase(ops), StepCase(ops.reference)
     plain = StepCase(ops.reference, channels_last=False)
     outputs = fixed_outputs(native, batch)
-    timings = interleaved_median_seconds({
-        "step (native)": lambda: native.step(batch, 3),
-        "step (reference)": lambda: reference.step(batch, 3),
-        "loss (native)": lambda: loss_only(native.objective, batch, outputs),
-        "loss (reference)": lambda: loss_only(reference.objective, batch, outputs),
-        "networks": lambda: networks_only(native, batch),
-        "phase-1 step": lambda: native.step(batch, 1),
-        "plain phase-1 loop": lambda: plain_phase_one_step(plain, batch),
-    }, repeats=repeats, warmup=1)
+    timings = interleaved_median_seconds(
+        {
+            "step (native)": lambda: native.step(batch, 3),
+            "step (reference)": lambda: reference.step(batch, 3),
+            "loss (native)": lambda: loss_only(native.objective, batch, outputs),
+            "loss (reference)": lambda: loss_only(reference.objective, batch, outputs),
+            "networks": lambda: networks_only(native, batch),
+            "phase-1 step": lambda: native.step(batch, 1),
+            "plain phase-1 loop": lambda: plain_phase_one_step(plain, batch),
+        },
+        repeats=repeats,
+        warmup=1,
+    )
     rows = [{"size": f"{width}x{height}", "case": name, **value} for name, value in timings.items()]
     return rows, (native, reference, batch)
 
@@ -170,13 +198,17 @@ def main() -> int:
         share = by_case["loss (native)"] / by_case["step (native)"]
         plain_speedup = by_case["plain phase-1 loop"] / by_case["phase-1 step"]
         step_speedup = by_case["step (reference)"] / by_case["step (native)"]
-        line = (f"{text}: loss part {loss_speedup:.1f}x faster native (target 5x), {100 * share:.0f} % of the native "
-                f"step (target <= 15 %); phase-3 step {step_speedup:.2f}x; phase-1 step {plain_speedup:.2f}x the plain "
-                "loop (target 2x)")
+        line = (
+            f"{text}: loss part {loss_speedup:.1f}x faster native (target 5x), {100 * share:.0f} % of the native "
+            f"step (target <= 15 %); phase-3 step {step_speedup:.2f}x; phase-1 step {plain_speedup:.2f}x the plain "
+            "loop (target 2x)"
+        )
         if text in memory and None not in memory[text].values():
             peaks = memory[text]
-            line += (f"; peak memory native {peaks['step (native)'] / 2**20:.0f} MiB, reference "
-                     f"{peaks['step (reference)'] / 2**20:.0f} MiB")
+            line += (
+                f"; peak memory native {peaks['step (native)'] / 2**20:.0f} MiB, reference "
+                f"{peaks['step (reference)'] / 2**20:.0f} MiB"
+            )
         print(line)
     if args.json:
         write_json_atomically(args.json, {"timings": results, "peak_memory_bytes": memory})

@@ -53,7 +53,9 @@ def test_disparity_smoothness_matches_a_loop_over_pixels():
 
 def test_disparity_smoothness_is_zero_for_a_constant_disparity_and_scale_invariant():
     image = torch.rand(1, 3, 5, 7, dtype=torch.float64)
-    assert float(disparity_smoothness(torch.full((1, 1, 5, 7), 0.3, dtype=torch.float64), image)) == pytest.approx(0, abs=1e-12)
+    assert float(disparity_smoothness(torch.full((1, 1, 5, 7), 0.3, dtype=torch.float64), image)) == pytest.approx(
+        0, abs=1e-12
+    )
     disparity = torch.rand(1, 1, 5, 7, dtype=torch.float64) + 0.1
     torch.testing.assert_close(disparity_smoothness(disparity, image), disparity_smoothness(7 * disparity, image))
 
@@ -67,13 +69,21 @@ def test_motion_field_smoothness_matches_a_loop_over_pixels():
         for v in range(5):
             for u in range(6):
                 if 0 < u < 5:
-                    weight = math.exp(-abs(float(depth[b, 0, v, u + 1] - 2 * depth[b, 0, v, u] + depth[b, 0, v, u - 1])))
+                    weight = math.exp(
+                        -abs(float(depth[b, 0, v, u + 1] - 2 * depth[b, 0, v, u] + depth[b, 0, v, u - 1]))
+                    )
                     for c in range(2):
-                        total_x += abs(float(flow[b, c, v, u + 1] - 2 * flow[b, c, v, u] + flow[b, c, v, u - 1])) * weight
+                        total_x += (
+                            abs(float(flow[b, c, v, u + 1] - 2 * flow[b, c, v, u] + flow[b, c, v, u - 1])) * weight
+                        )
                 if 0 < v < 4:
-                    weight = math.exp(-abs(float(depth[b, 0, v + 1, u] - 2 * depth[b, 0, v, u] + depth[b, 0, v - 1, u])))
+                    weight = math.exp(
+                        -abs(float(depth[b, 0, v + 1, u] - 2 * depth[b, 0, v, u] + depth[b, 0, v - 1, u]))
+                    )
                     for c in range(2):
-                        total_y += abs(float(flow[b, c, v + 1, u] - 2 * flow[b, c, v, u] + flow[b, c, v - 1, u])) * weight
+                        total_y += (
+                            abs(float(flow[b, c, v + 1, u] - 2 * flow[b, c, v, u] + flow[b, c, v - 1, u])) * weight
+                        )
     expected = total_x / (2 * 2 * 5 * 4) + total_y / (2 * 2 * 3 * 6)
     assert float(motion_field_smoothness(flow, depth)) == pytest.approx(expected, rel=1e-10)
 
@@ -89,11 +99,22 @@ def test_pixel_flow_is_zero_for_the_identity_warp():
     depth = torch.full((1, 1, 4, 6), 3.0, dtype=torch.float64)
     K = torch.tensor([[5.0, 0, 2.5], [0, 5.0, 1.5], [0, 0, 1]], dtype=torch.float64)
     warp = ops.inverse_warp(depth, depth, K, torch.eye(4, dtype=torch.float64)[None])
-    torch.testing.assert_close(pixel_flow(warp.coords), torch.zeros(1, 2, 4, 6, dtype=torch.float64), atol=1e-12, rtol=0)
+    torch.testing.assert_close(
+        pixel_flow(warp.coords), torch.zeros(1, 2, 4, 6, dtype=torch.float64), atol=1e-12, rtol=0
+    )
 
 
-@pytest.mark.parametrize("bad", [dict(geometric_weight=-1), dict(eta=0), dict(num_scales=5), dict(padding_mode="wrap"),
-                                 dict(min_depth=10, max_depth=1), dict(ssim_weight=1.5)])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        dict(geometric_weight=-1),
+        dict(eta=0),
+        dict(num_scales=5),
+        dict(padding_mode="wrap"),
+        dict(min_depth=10, max_depth=1),
+        dict(ssim_weight=1.5),
+    ],
+)
 def test_objective_config_refuses_out_of_range_values(bad):
     name = next(iter(bad))
     with pytest.raises(ValueError, match=name.split("_")[0]):
@@ -112,18 +133,31 @@ def make_inputs(batch=2, scales=2, seed=0, dtype=torch.float64, requires_grad=Fa
     K = torch.tensor([[10.0, 0, 5.5], [0, 10.0, 3.5], [0, 0, 1]], dtype=dtype)
 
     def disparities():
-        return [(0.2 + 0.6 * torch.rand(batch, 1, HEIGHT >> s, WIDTH >> s, dtype=dtype, generator=generator))
-                .requires_grad_(requires_grad) for s in range(scales)]
+        return [
+            (
+                0.2 + 0.6 * torch.rand(batch, 1, HEIGHT >> s, WIDTH >> s, dtype=dtype, generator=generator)
+            ).requires_grad_(requires_grad)
+            for s in range(scales)
+        ]
 
     target_disparities = disparities()
     source_disparities = [disparities(), disparities()]
     poses = []
     for sign in (-1, 1):
         pose = torch.eye(4, dtype=dtype).repeat(batch, 1, 1)
-        pose[:, :3, 3] = torch.tensor([0.01, -0.02, 0.2 * sign], dtype=dtype) + 0.01 * torch.rand(batch, 3, dtype=dtype, generator=generator)
+        pose[:, :3, 3] = torch.tensor([0.01, -0.02, 0.2 * sign], dtype=dtype) + 0.01 * torch.rand(
+            batch, 3, dtype=dtype, generator=generator
+        )
         poses.append(pose.requires_grad_(requires_grad))
-    residuals = [[(0.01 * torch.randn(batch, 6, HEIGHT >> s, WIDTH >> s, dtype=dtype, generator=generator)).requires_grad_(requires_grad)
-                  for s in range(scales)] for _ in range(2)]
+    residuals = [
+        [
+            (0.01 * torch.randn(batch, 6, HEIGHT >> s, WIDTH >> s, dtype=dtype, generator=generator)).requires_grad_(
+                requires_grad
+            )
+            for s in range(scales)
+        ]
+        for _ in range(2)
+    ]
     return target, sources, K, target_disparities, source_disparities, poses, residuals
 
 
@@ -159,7 +193,9 @@ def direct_phase_loss(phase, config, target, sources, K, target_disparities, sou
         elif phase == 2:
             pe, ge = cat["pe_dynamic"], cat["ge_dynamic"]
         else:  # eq. 10-11
-            dynamic = (cat["pe_rigid"] > config.eta * cat["pe_dynamic"]) & (cat["ge_rigid"] > config.eta * cat["ge_dynamic"])
+            dynamic = (cat["pe_rigid"] > config.eta * cat["pe_dynamic"]) & (
+                cat["ge_rigid"] > config.eta * cat["ge_dynamic"]
+            )
             pe = torch.where(dynamic, cat["pe_dynamic"], cat["pe_rigid"])
             ge = torch.where(dynamic, cat["ge_dynamic"], cat["ge_rigid"])
         pe_min, ge_min = pe.min(1, keepdim=True).values, ge.min(1, keepdim=True).values
@@ -168,7 +204,9 @@ def direct_phase_loss(phase, config, target, sources, K, target_disparities, sou
         if phase in (1, 3):
             disparity = target_disparities[scale]
             image = F.interpolate(target, size=disparity.shape[-2:], mode="area")
-            scale_loss = scale_loss + config.disparity_smoothness_weight * disparity_smoothness(disparity, image) / 2**scale
+            scale_loss = (
+                scale_loss + config.disparity_smoothness_weight * disparity_smoothness(disparity, image) / 2**scale
+            )
         if phase in (2, 3):
             scale_loss = scale_loss + config.motion_smoothness_weight * torch.stack(smooth_f).mean()
         total = total + scale_loss
@@ -180,13 +218,16 @@ def test_objective_matches_the_phase_equations(phase):
     config = ObjectiveConfig(num_scales=2)
     inputs = make_inputs(scales=2, seed=phase)
     target, sources, K, target_disparities, source_disparities, poses, residuals = inputs
-    result = Objective(config)(phase, target, sources, K, target_disparities, source_disparities, poses,
-                               residuals if phase > 1 else None)
+    result = Objective(config)(
+        phase, target, sources, K, target_disparities, source_disparities, poses, residuals if phase > 1 else None
+    )
     expected = direct_phase_loss(phase, config, *inputs)
     torch.testing.assert_close(result.loss, expected, rtol=1e-9, atol=1e-12)
-    expected_terms = {1: {"photometric", "geometric", "disparity_smoothness"},
-                      2: {"photometric", "geometric", "motion_smoothness"},
-                      3: {"photometric", "geometric", "disparity_smoothness", "motion_smoothness"}}[phase]
+    expected_terms = {
+        1: {"photometric", "geometric", "disparity_smoothness"},
+        2: {"photometric", "geometric", "motion_smoothness"},
+        3: {"photometric", "geometric", "disparity_smoothness", "motion_smoothness"},
+    }[phase]
     assert set(result.terms) == expected_terms
     assert result.auto_mask.shape == (2, 1, HEIGHT, WIDTH) and result.dynamic_mask.shape == (2, 2, HEIGHT, WIDTH)
     assert result.warped.shape == (2, 2, 3, HEIGHT, WIDTH)
@@ -210,13 +251,20 @@ def test_objective_gradient_matches_the_direct_equations():
 def test_phase_three_photometric_gradient_reaches_the_motion_field_only_where_it_was_selected(ssim_weight):
     """With the L1 error alone a pixel's error depends on its own warp only, so the motion field
     gets gradient exactly where M_dynamic chose it; SSIM's 3x3 window widens that by one pixel."""
-    config = ObjectiveConfig(num_scales=1, geometric_weight=0.1, motion_smoothness_weight=0.0,
-                             disparity_smoothness_weight=0.0, ssim_weight=ssim_weight)
+    config = ObjectiveConfig(
+        num_scales=1,
+        geometric_weight=0.1,
+        motion_smoothness_weight=0.0,
+        disparity_smoothness_weight=0.0,
+        ssim_weight=ssim_weight,
+    )
     target, sources, K, target_disparities, source_disparities, poses, _ = make_inputs(scales=1, seed=11)
     generator = torch.Generator().manual_seed(5)
     # Residuals large enough that the motion field wins on part of the image.
-    residuals = [[(0.05 * torch.randn(2, 6, HEIGHT, WIDTH, dtype=torch.float64, generator=generator)).requires_grad_()]
-                 for _ in range(2)]
+    residuals = [
+        [(0.05 * torch.randn(2, 6, HEIGHT, WIDTH, dtype=torch.float64, generator=generator)).requires_grad_()]
+        for _ in range(2)
+    ]
     result = Objective(config)(3, target, sources, K, target_disparities, source_disparities, poses, residuals)
     result.loss.backward()
     dynamic = result.dynamic_mask > 0
@@ -239,19 +287,24 @@ def test_objective_takes_any_batch_size(batch):
 
 def test_objective_without_auto_mask_keeps_every_pixel_and_without_geometric_needs_no_source_depth():
     target, sources, K, target_disparities, _, poses, _ = make_inputs(scales=4, seed=3, dtype=torch.float32)
-    result = Objective(ObjectiveConfig(geometric_weight=0.0, auto_mask=False))(1, target, sources, K, target_disparities, None, poses)
+    result = Objective(ObjectiveConfig(geometric_weight=0.0, auto_mask=False))(
+        1, target, sources, K, target_disparities, None, poses
+    )
     assert float(result.auto_mask.min()) == 1.0
     assert "geometric" not in result.terms
 
 
-@pytest.mark.parametrize("change, message", [
-    (lambda args: args.__setitem__(0, 4), "phase"),
-    (lambda args: args.__setitem__(7, None), "motion_residuals"),
-    (lambda args: args.__setitem__(5, None), "source_disparities"),
-    (lambda args: args.__setitem__(2, [args[2][0]]), "src_T_tgt"),
-    (lambda args: args.__setitem__(4, args[4][:1]), "target_disparities"),
-    (lambda args: args.__setitem__(1, args[1][:, :2]), "target"),
-])
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (lambda args: args.__setitem__(0, 4), "phase"),
+        (lambda args: args.__setitem__(7, None), "motion_residuals"),
+        (lambda args: args.__setitem__(5, None), "source_disparities"),
+        (lambda args: args.__setitem__(2, [args[2][0]]), "src_T_tgt"),
+        (lambda args: args.__setitem__(4, args[4][:1]), "target_disparities"),
+        (lambda args: args.__setitem__(1, args[1][:, :2]), "target"),
+    ],
+)
 def test_objective_refuses_bad_inputs_naming_them(change, message):
     target, sources, K, target_disparities, source_disparities, poses, residuals = make_inputs(scales=4)
     args = [2, target, sources, K, target_disparities, source_disparities, poses, residuals]
@@ -268,8 +321,10 @@ def test_objective_on_the_reference_operators_matches_the_fused_ones(phase):
     native = Objective(config)(phase, *inputs[:6], inputs[6] if phase > 1 else None)
     reference = Objective(config, operators=ops.reference)(phase, *inputs[:6], inputs[6] if phase > 1 else None)
     torch.testing.assert_close(native.loss, reference.loss, rtol=1e-10, atol=1e-12)
-    for got, expected in zip(torch.autograd.grad(native.loss, leaves, allow_unused=True),
-                             torch.autograd.grad(reference.loss, leaves, allow_unused=True)):
+    for got, expected in zip(
+        torch.autograd.grad(native.loss, leaves, allow_unused=True),
+        torch.autograd.grad(reference.loss, leaves, allow_unused=True),
+    ):
         if expected is not None:
             torch.testing.assert_close(got, expected, rtol=1e-8, atol=1e-10)
 

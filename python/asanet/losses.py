@@ -120,7 +120,11 @@ class ObjectiveResult:
 
 def _check_map(name: str, tensor: object, channels: Optional[int] = None) -> torch.Tensor:
     if not isinstance(tensor, torch.Tensor) or not tensor.is_floating_point() or tensor.dim() != 4:
-        got = f"{type(tensor).__name__}" if not isinstance(tensor, torch.Tensor) else f"{tuple(tensor.shape)} {tensor.dtype}"
+        got = (
+            f"{type(tensor).__name__}"
+            if not isinstance(tensor, torch.Tensor)
+            else f"{tuple(tensor.shape)} {tensor.dtype}"
+        )
         raise ValueError(f"{name} must be a floating-point (B, C, H, W) tensor, got {got}")
     if channels is not None and tensor.shape[1] != channels:
         raise ValueError(f"{name} must have {channels} channel(s), got shape {tuple(tensor.shape)}")
@@ -143,7 +147,9 @@ def disparity_smoothness(disparity: torch.Tensor, image: torch.Tensor) -> torch.
     _check_map("disparity", disparity, 1)
     _check_map("image", image)
     if image.shape[0] != disparity.shape[0] or image.shape[-2:] != disparity.shape[-2:]:
-        raise ValueError(f"image must match disparity in batch and size, got {tuple(image.shape)} and {tuple(disparity.shape)}")
+        raise ValueError(
+            f"image must match disparity in batch and size, got {tuple(image.shape)} and {tuple(disparity.shape)}"
+        )
     normalised = disparity / (disparity.mean(dim=(2, 3), keepdim=True) + 1e-7)
     loss = disparity.new_zeros(())
     for dim in (3, 2):  # x, then y; a direction of length 1 has no differences and adds nothing
@@ -258,8 +264,9 @@ class Objective:
     def uses_geometric(self) -> bool:
         return self.config.geometric_weight > 0
 
-    def _check_inputs(self, phase, target, sources, src_T_tgt, target_disparities, source_disparities,
-                      motion_residuals) -> None:
+    def _check_inputs(
+        self, phase, target, sources, src_T_tgt, target_disparities, source_disparities, motion_residuals
+    ) -> None:
         if phase not in PHASES:
             raise ValueError(f"phase must be 1, 2 or 3, got {phase!r}")
         _check_map("target", target, 3)
@@ -268,26 +275,36 @@ class Objective:
         for index, source in enumerate(sources):
             _check_map(f"sources[{index}]", source, 3)
             if source.shape != target.shape:
-                raise ValueError(f"sources[{index}] must have the target's shape {tuple(target.shape)}, got {tuple(source.shape)}")
+                raise ValueError(
+                    f"sources[{index}] must have the target's shape {tuple(target.shape)}, got {tuple(source.shape)}"
+                )
         count = len(sources)
         if not isinstance(src_T_tgt, (list, tuple)) or len(src_T_tgt) != count:
-            raise ValueError(f"src_T_tgt must hold one (B, 4, 4) pose per source ({count}), got {type(src_T_tgt).__name__}")
+            raise ValueError(
+                f"src_T_tgt must hold one (B, 4, 4) pose per source ({count}), got {type(src_T_tgt).__name__}"
+            )
         scales = self.config.num_scales
         if len(target_disparities) < scales:
             raise ValueError(f"target_disparities must hold at least {scales} scales, got {len(target_disparities)}")
         if self.uses_geometric:
             if source_disparities is None or len(source_disparities) != count:
-                raise ValueError(f"source_disparities must hold the disparities of each of the {count} sources "
-                                 "when geometric_weight > 0")
+                raise ValueError(
+                    f"source_disparities must hold the disparities of each of the {count} sources "
+                    "when geometric_weight > 0"
+                )
             for index, per_scale in enumerate(source_disparities):
                 if len(per_scale) < scales:
-                    raise ValueError(f"source_disparities[{index}] must hold at least {scales} scales, got {len(per_scale)}")
+                    raise ValueError(
+                        f"source_disparities[{index}] must hold at least {scales} scales, got {len(per_scale)}"
+                    )
         if phase in (2, 3):
             if motion_residuals is None or len(motion_residuals) != count:
                 raise ValueError(f"phase {phase} needs motion_residuals for each of the {count} sources")
             for index, per_scale in enumerate(motion_residuals):
                 if len(per_scale) < scales:
-                    raise ValueError(f"motion_residuals[{index}] must hold at least {scales} scales, got {len(per_scale)}")
+                    raise ValueError(
+                        f"motion_residuals[{index}] must hold at least {scales} scales, got {len(per_scale)}"
+                    )
 
     def __call__(
         self,
@@ -301,8 +318,7 @@ class Objective:
         motion_residuals: Optional[Sequence[Sequence[torch.Tensor]]] = None,
         auto_mask: Optional[bool] = None,
     ) -> ObjectiveResult:
-        self._check_inputs(phase, target, sources, src_T_tgt, target_disparities, source_disparities,
-                           motion_residuals)
+        self._check_inputs(phase, target, sources, src_T_tgt, target_disparities, source_disparities, motion_residuals)
         config, operators = self.config, self.ops
         use_auto_mask = config.auto_mask if auto_mask is None else bool(auto_mask)
         size = (target.shape[-2], target.shape[-1])
@@ -311,7 +327,9 @@ class Objective:
         pe_identity = None
         if use_auto_mask:
             with torch.no_grad():
-                pe_identity = torch.cat([operators.photometric_error(source, target, config.ssim_weight) for source in sources], 1)
+                pe_identity = torch.cat(
+                    [operators.photometric_error(source, target, config.ssim_weight) for source in sources], 1
+                )
         totals = {name: target.new_zeros(()) for name in TERM_NAMES}
         result = ObjectiveResult(loss=target.new_zeros(()), used_auto_mask=use_auto_mask)
         for scale in range(config.num_scales):
@@ -321,8 +339,9 @@ class Objective:
             smoothness = []
             for index, source in enumerate(sources):
                 if self.uses_geometric:
-                    source_depth = disp_to_depth(_upsample(source_disparities[index][scale], size),
-                                                 config.min_depth, config.max_depth)
+                    source_depth = disp_to_depth(
+                        _upsample(source_disparities[index][scale], size), config.min_depth, config.max_depth
+                    )
                     sampled = torch.cat([source, source_depth], 1)
                 else:
                     sampled = source
@@ -335,7 +354,9 @@ class Objective:
                     # L_fs trains Θ_ASA and Θ_F only (eq. 16): its flow comes from the residual on a
                     # detached ego-motion and depth.
                     flow_pose = motion_field_src_T_tgt(motion_residuals[index][scale], src_T_tgt[index].detach(), size)
-                    flow_warp = operators.inverse_warp(depth.detach(), depth.detach(), K, flow_pose, config.padding_mode)
+                    flow_warp = operators.inverse_warp(
+                        depth.detach(), depth.detach(), K, flow_pose, config.padding_mode
+                    )
                     smoothness.append(motion_field_smoothness(pixel_flow(flow_warp.coords), depth.detach()))
                 for kind, pose in kinds:
                     warp = operators.inverse_warp(sampled, depth, K, pose, config.padding_mode)
@@ -350,15 +371,23 @@ class Objective:
             elif phase == 2:  # the motion field alone plays the part of the rigid warp (eq. 15)
                 selection = operators.auto_select(stacked["pe_dynamic"], pe_identity, ge_rigid=stacked["ge_dynamic"])
             else:
-                selection = operators.auto_select(stacked["pe_rigid"], pe_identity, stacked["pe_dynamic"],
-                                            stacked["ge_rigid"], stacked["ge_dynamic"], config.eta)
+                selection = operators.auto_select(
+                    stacked["pe_rigid"],
+                    pe_identity,
+                    stacked["pe_dynamic"],
+                    stacked["ge_rigid"],
+                    stacked["ge_dynamic"],
+                    config.eta,
+                )
             totals["photometric"] = totals["photometric"] + selection.pe.mean()
             if self.uses_geometric:
                 totals["geometric"] = totals["geometric"] + selection.ge.mean()
             if rigid and config.disparity_smoothness_weight > 0:
                 disparity = target_disparities[scale]
                 image = _downsample(target, (disparity.shape[-2], disparity.shape[-1]))
-                totals["disparity_smoothness"] = totals["disparity_smoothness"] + disparity_smoothness(disparity, image) / 2**scale
+                totals["disparity_smoothness"] = (
+                    totals["disparity_smoothness"] + disparity_smoothness(disparity, image) / 2**scale
+                )
             if dynamic:
                 totals["motion_smoothness"] = totals["motion_smoothness"] + torch.stack(smoothness).mean()
             if scale == 0:

@@ -14,7 +14,6 @@ from asanet.data.images import read_depth_png, read_image, read_mask_png
 from asanet.data.synthetic import SyntheticConfig, SyntheticSequence, synthetic_intrinsics, write_synthetic_dataset
 from asanet.data.synthetic.noise import NoiseBank
 from asanet.geometry import read_trajectory
-
 from conftest import SYNTHETIC_CONFIG
 
 
@@ -72,7 +71,7 @@ def sky_as_far(depth):
 
 
 def test_warp_with_true_depth_and_pose_explains_static_pixels_only(synthetic_root):
-    """SPEC §3.1 warp of I_{t+1} into I_t with the generator's depth and relative pose."""
+    """The warp (docs/operators.md, inverse_warp) of I_{t+1} into I_t with the generator's depth and relative pose."""
     dataset = KittiOdometryDataset(synthetic_root, size=None)
     next_depths = KittiOdometryDataset(synthetic_root, size=None)
     static_warp, static_identity, moving_warp, consistency = [], [], [], []
@@ -146,7 +145,7 @@ def test_synth_command_and_config_errors(tmp_path, capsys):
     assert (out / "sequences/00/image_2/000002.png").is_file()
     assert read_image(out / "sequences/00/image_2/000002.png").shape == (16, 40, 3)
     assert main(["synth", "--out", str(out), "--frames", "2"]) == 1
-    assert "frames must be >= 3" in capsys.readouterr().err
+    assert "frames must be an int >= 3" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["synth", "--out", str(out), "--size", "40by16"])
     with pytest.raises(TypeError, match="seed"):

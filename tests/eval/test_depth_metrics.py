@@ -1,4 +1,4 @@
-"""Depth metrics against an independent transcription of Monodepth2's evaluation (SPEC §7)."""
+"""Depth metrics against an independent transcription of Monodepth2's evaluation (docs/evaluation.md, depth)."""
 
 import math
 
@@ -43,11 +43,10 @@ def monodepth2_image(pred_depth, gt_depth, median_scaling=True, garg_crop=True):
     if garg_crop:
         mask = np.logical_and(gt_depth > MIN_DEPTH, gt_depth < MAX_DEPTH)
         crop = np.array(
-            [0.40810811 * gt_height, 0.99189189 * gt_height,
-             0.03594771 * gt_width, 0.96405229 * gt_width]
+            [0.40810811 * gt_height, 0.99189189 * gt_height, 0.03594771 * gt_width, 0.96405229 * gt_width]
         ).astype(np.int32)
         crop_mask = np.zeros(mask.shape)
-        crop_mask[crop[0]:crop[1], crop[2]:crop[3]] = 1
+        crop_mask[crop[0] : crop[1], crop[2] : crop[3]] = 1
         mask = np.logical_and(mask, crop_mask)
     else:
         mask = gt_depth > 0
@@ -129,11 +128,9 @@ def test_garg_crop_kitti_indices():
 
 @pytest.mark.parametrize("height, width", [(192, 640), (1000, 1000), (7, 13)])
 def test_garg_crop_matches_monodepth2(height, width):
-    crop = np.array(
-        [0.40810811 * height, 0.99189189 * height, 0.03594771 * width, 0.96405229 * width]
-    ).astype(np.int32)
+    crop = np.array([0.40810811 * height, 0.99189189 * height, 0.03594771 * width, 0.96405229 * width]).astype(np.int32)
     expected = np.zeros((height, width), dtype=bool)
-    expected[crop[0]:crop[1], crop[2]:crop[3]] = True
+    expected[crop[0] : crop[1], crop[2] : crop[3]] = True
     np.testing.assert_array_equal(garg_crop_mask(height, width), expected)
 
 
@@ -143,9 +140,7 @@ def test_garg_crop_matches_monodepth2(height, width):
 def test_image_metrics_match_monodepth2(seed, median_scaling, garg_crop):
     rng = np.random.default_rng(100 + seed)
     pred, gt = random_scene(rng, height=40, width=60)
-    result = image_depth_metrics(
-        torch.from_numpy(pred), gt[None], median_scaling=median_scaling, garg_crop=garg_crop
-    )
+    result = image_depth_metrics(torch.from_numpy(pred), gt[None], median_scaling=median_scaling, garg_crop=garg_crop)
     assert result is not None
     metrics, ratio = result
     reference, reference_ratio = monodepth2_image(pred.copy(), gt, median_scaling, garg_crop)

@@ -26,7 +26,9 @@ def test_hand_made_counts_and_ratios():
     metrics = mask_metrics(pred, true)
     assert set(metrics) == set(MASK_METRIC_NAMES)
     assert (metrics["true_positive"], metrics["false_positive"], metrics["false_negative"]) == (
-        3, 2, 1,
+        3,
+        2,
+        1,
     )
     assert metrics["precision"] == pytest.approx(3 / 5)
     assert metrics["recall"] == pytest.approx(3 / 4)

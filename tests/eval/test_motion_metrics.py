@@ -76,13 +76,8 @@ def test_rotation_angle_error_constructed():
     angles = [0.0, 0.1, 1.0, 2.5, math.pi]
     base = [rotation_about(rng.normal(size=3), rng.uniform(0, 3)) for _ in angles]
     # pred^-1 true = delta  <=>  true = pred @ delta.
-    true = [
-        rotation @ rotation_about(rng.normal(size=3), angle)
-        for rotation, angle in zip(base, angles)
-    ]
-    error = rotation_angle_error(
-        transforms(base, [[1, 2, 3]] * 5), transforms(true, [[0, 0, 0]] * 5, rows=3)
-    )
+    true = [rotation @ rotation_about(rng.normal(size=3), angle) for rotation, angle in zip(base, angles)]
+    error = rotation_angle_error(transforms(base, [[1, 2, 3]] * 5), transforms(true, [[0, 0, 0]] * 5, rows=3))
     assert error.shape == (5,) and error.dtype == torch.float64
     torch.testing.assert_close(error, torch.tensor(angles, dtype=torch.float64), atol=1e-6, rtol=0)
     # (B, 3, 3) rotations are accepted, and the error is symmetric.

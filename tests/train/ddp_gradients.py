@@ -20,12 +20,15 @@ from asanet.train.trainer import Trainer
 
 def main(data: str, out: str, result: str) -> None:
     torch.set_num_threads(1)
-    config = load_config(None, {
-        "data": {"root": data, "size": [64, 64], "augment": False},
-        "optim": {"batch_size": 4},
-        "schedule": {"phases": [2], "epochs_per_phase": [1]},
-        "logging": {"out": out, "progress": False, "validate": False},
-    })
+    config = load_config(
+        None,
+        {
+            "data": {"root": data, "size": [64, 64], "augment": False},
+            "optim": {"batch_size": 4},
+            "schedule": {"phases": [2], "epochs_per_phase": [1]},
+            "logging": {"out": out, "progress": False, "validate": False},
+        },
+    )
     trainer = Trainer(config, overwrite=True)
     share = 4 // trainer.world_size
     indices = range(trainer.rank * share, (trainer.rank + 1) * share)
@@ -34,7 +37,9 @@ def main(data: str, out: str, result: str) -> None:
     trainer.system.double()
     trainer.compute_gradients(trainer.model_for(2), batch, 2)
     if trainer.rank == 0:
-        gradients = {name: p.grad.detach().clone() for name, p in trainer.system.named_parameters() if p.grad is not None}
+        gradients = {
+            name: p.grad.detach().clone() for name, p in trainer.system.named_parameters() if p.grad is not None
+        }
         torch.save(gradients, result)
     if torch.distributed.is_initialized():
         torch.distributed.destroy_process_group()

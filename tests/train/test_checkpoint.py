@@ -36,9 +36,7 @@ CONFIG = {"seed": 3, "optim": {"lr": 1e-3, "betas": [0.9, 0.999]}, "data": {"siz
 
 def _make_training(seed: int = 0):
     torch.manual_seed(seed)
-    model = torch.nn.Sequential(
-        torch.nn.Linear(4, 8), torch.nn.BatchNorm1d(8), torch.nn.ReLU(), torch.nn.Linear(8, 2)
-    )
+    model = torch.nn.Sequential(torch.nn.Linear(4, 8), torch.nn.BatchNorm1d(8), torch.nn.ReLU(), torch.nn.Linear(8, 2))
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step_size=1, gamma=0.5)
     return model, optimizer, scheduler
@@ -56,9 +54,16 @@ def _train_step(model, optimizer, scheduler) -> None:
 
 def _state(model, optimizer, scheduler, step: int = 1) -> dict:
     return {
-        "config": CONFIG, "models": {"depth": model.state_dict()}, "optimizer": optimizer.state_dict(),
-        "scheduler": scheduler.state_dict(), "phase": 1, "epoch": 0, "step": step,
-        "sampler": {"epoch": 0, "position": 6, "seed": 3}, "rng": capture_rng_state(), "metrics": {"loss": 0.25},
+        "config": CONFIG,
+        "models": {"depth": model.state_dict()},
+        "optimizer": optimizer.state_dict(),
+        "scheduler": scheduler.state_dict(),
+        "phase": 1,
+        "epoch": 0,
+        "step": step,
+        "sampler": {"epoch": 0, "position": 6, "seed": 3},
+        "rng": capture_rng_state(),
+        "metrics": {"loss": 0.25},
     }
 
 
@@ -126,8 +131,11 @@ def test_rng_round_trip_for_torch_numpy_and_python(tmp_path):
 
     def draw():
         return (
-            torch.rand(5).tolist(), np.random.standard_normal(3).tolist(),
-            np.random.randint(0, 1 << 30, 4).tolist(), [random.random() for _ in range(3)], random.gauss(0.0, 1.0),
+            torch.rand(5).tolist(),
+            np.random.standard_normal(3).tolist(),
+            np.random.randint(0, 1 << 30, 4).tolist(),
+            [random.random() for _ in range(3)],
+            random.gauss(0.0, 1.0),
         )
 
     state = capture_rng_state()
@@ -177,7 +185,7 @@ def test_damaged_file_is_a_clear_error(tmp_path, damage):
         path.write_bytes(b"")
     else:  # one byte inside the tensor's data: torch.load alone would not notice
         middle = len(data) // 2
-        path.write_bytes(data[:middle] + bytes([data[middle] ^ 0xFF]) + data[middle + 1:])
+        path.write_bytes(data[:middle] + bytes([data[middle] ^ 0xFF]) + data[middle + 1 :])
     with pytest.raises(CheckpointError, match="not a readable asanet checkpoint") as caught:
         load_checkpoint(path)
     assert str(path) in str(caught.value)
@@ -377,8 +385,13 @@ def test_sigkill_while_saving_leaves_a_loadable_checkpoint(tmp_path):
     delays = random.Random(1234)
     kills, mid_write = 0, 0
     while kills < 3 or (mid_write == 0 and kills < 6):
-        writer = subprocess.Popen([sys.executable, "-c", _KILLED_WRITER, str(path), str(numel)],
-                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=environment)
+        writer = subprocess.Popen(
+            [sys.executable, "-c", _KILLED_WRITER, str(path), str(numel)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=environment,
+        )
         watchdog = threading.Timer(60.0, writer.kill)
         watchdog.start()
         try:

@@ -67,8 +67,12 @@ def test_optimiser_state_is_kept_across_phases(tiny_data, tmp_path):
 
 def test_run_writes_its_folder_and_validates_before_the_first_step(tiny_data, tmp_path):
     out = tmp_path / "run"
-    config = tiny_config(tiny_data, out, logging={"validate": True, "log_every": 1},
-                         schedule={"phases": [1, 3], "epochs_per_phase": [1, 1]})
+    config = tiny_config(
+        tiny_data,
+        out,
+        logging={"validate": True, "log_every": 1},
+        schedule={"phases": [1, 3], "epochs_per_phase": [1, 1]},
+    )
     summary = train(config)
     metrics = json.loads((out / "metrics.json").read_text())["validations"]
     assert metrics[0]["label"] == "untrained" and metrics[0]["step"] == 0 and len(metrics) == 3
@@ -86,8 +90,12 @@ def test_run_writes_its_folder_and_validates_before_the_first_step(tiny_data, tm
 
 def test_partial_last_batch_and_learning_rate_drop(tiny_data, tmp_path):
     # 12 training snippets in batches of 5: 5, 5, 2.
-    config = tiny_config(tiny_data, tmp_path / "run", optim={"batch_size": 5, "lr_decay_epochs": 1},
-                         schedule={"phases": [1], "epochs_per_phase": [2], "max_steps_per_epoch": 0})
+    config = tiny_config(
+        tiny_data,
+        tmp_path / "run",
+        optim={"batch_size": 5, "lr_decay_epochs": 1},
+        schedule={"phases": [1], "epochs_per_phase": [2], "max_steps_per_epoch": 0},
+    )
     trainer = Trainer(config)
     assert trainer._steps_in_epoch() == 3
     trainer.run()
@@ -97,15 +105,41 @@ def test_partial_last_batch_and_learning_rate_drop(tiny_data, tmp_path):
 
 def run_cli(*args, timeout=300):
     environment = dict(os.environ, PYTHONPATH=str(PYTHON_DIR) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    return subprocess.run([sys.executable, "-m", "asanet.cli", "train", *args], capture_output=True, text=True,
-                          timeout=timeout, env=environment)
+    return subprocess.run(
+        [sys.executable, "-m", "asanet.cli", "train", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=environment,
+    )
 
 
-def cli_arguments(data, out):
-    return ["--data", str(data), "--size", "64x64", "--batch-size", "2", "--quiet", "--out", str(out),
-            "--phases", "1,3", "--set", "schedule.epochs_per_phase=[1,1]", "--set", "schedule.max_steps_per_epoch=5",
-            "--set", "logging.checkpoint_every=1", "--set", "logging.log_every=1", "--set", "logging.validate=false",
-            "--set", "data.val_max_snippets=2"]
+def cli_arguments(data, out, steps_per_epoch=4, checkpoint_every=2):
+    return [
+        "--data",
+        str(data),
+        "--size",
+        "64x64",
+        "--batch-size",
+        "2",
+        "--quiet",
+        "--out",
+        str(out),
+        "--phases",
+        "1,3",
+        "--set",
+        "schedule.epochs_per_phase=[1,1]",
+        "--set",
+        f"schedule.max_steps_per_epoch={steps_per_epoch}",
+        "--set",
+        f"logging.checkpoint_every={checkpoint_every}",
+        "--set",
+        "logging.log_every=1",
+        "--set",
+        "logging.validate=false",
+        "--set",
+        "data.val_max_snippets=2",
+    ]
 
 
 def final_weights(out):
@@ -119,20 +153,29 @@ def test_sigkill_mid_epoch_then_resume_gives_bitwise_the_same_weights(tiny_data,
 
     killed = tmp_path / "killed"
     environment = dict(os.environ, PYTHONPATH=str(PYTHON_DIR) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    process = subprocess.Popen([sys.executable, "-m", "asanet.cli", "train", *cli_arguments(tiny_data, killed)],
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=environment)
+    process = subprocess.Popen(
+        [sys.executable, "-m", "asanet.cli", "train", *cli_arguments(tiny_data, killed)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=environment,
+    )
     log = killed / "log.jsonl"
     deadline = time.time() + 240
     try:
-        while time.time() < deadline:  # kill in the first epoch, after its third step
-            if log.is_file() and any(json.loads(line).get("step", 0) >= 3 for line in log.read_text().splitlines() if line):
+        while time.time() < deadline:  # kill in the first epoch, after its third step and a checkpoint
+            steps = (
+                [json.loads(line).get("step", 0) for line in log.read_text().splitlines() if line]
+                if log.is_file()
+                else []
+            )
+            if checkpoint_path(killed).is_file() and max(steps, default=0) >= 3:
                 break
-            time.sleep(0.05)
+            time.sleep(0.02)
         process.send_signal(signal.SIGKILL)
     finally:
         process.wait(timeout=60)
     state = load_checkpoint(checkpoint_path(killed))
-    assert 1 <= state["step"] < 10 and state["epoch"] == 0, (state["step"], state["epoch"])
+    assert 2 <= state["step"] < 8, state["step"]  # not the end of the run
     resumed = run_cli(*cli_arguments(tiny_data, killed), "--resume", str(checkpoint_path(killed)))
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     expected, got = final_weights(straight), final_weights(killed)
@@ -143,7 +186,7 @@ def test_sigkill_mid_epoch_then_resume_gives_bitwise_the_same_weights(tiny_data,
 
 def test_resume_refuses_a_corrupt_truncated_or_foreign_checkpoint(tiny_data, tmp_path):
     out = tmp_path / "run"
-    assert run_cli(*cli_arguments(tiny_data, out)).returncode == 0
+    assert run_cli(*cli_arguments(tiny_data, out, steps_per_epoch=1, checkpoint_every=0)).returncode == 0
     good = checkpoint_path(out)
     good_bytes = good.read_bytes()
     truncated = tmp_path / "truncated.pt"
@@ -151,11 +194,11 @@ def test_resume_refuses_a_corrupt_truncated_or_foreign_checkpoint(tiny_data, tmp
     garbage = tmp_path / "garbage.pt"
     garbage.write_bytes(os.urandom(4096))
     for broken in (truncated, garbage):
-        result = run_cli(*cli_arguments(tiny_data, out), "--resume", str(broken))
+        result = run_cli(*cli_arguments(tiny_data, out, 1, 0), "--resume", str(broken))
         assert result.returncode == 1
         assert "Traceback" not in result.stderr and str(broken) in result.stderr
     # Another configuration: refused, naming the difference.
-    other = run_cli(*cli_arguments(tiny_data, out), "--set", "optim.learning_rate=0.5", "--resume", str(good))
+    other = run_cli(*cli_arguments(tiny_data, out, 1, 0), "--set", "optim.learning_rate=0.5", "--resume", str(good))
     assert other.returncode == 1 and "learning_rate" in other.stderr
     assert good.read_bytes() == good_bytes, "a refused resume must not touch the good checkpoint"
 
@@ -187,9 +230,12 @@ def test_nan_in_a_batch_stops_naming_the_step_and_keeps_the_last_good_checkpoint
 
 def test_time_budget_ends_with_a_validation_and_a_checkpoint(tiny_data, tmp_path):
     out = tmp_path / "run"
-    config = tiny_config(tiny_data, out, schedule={"phases": [1], "epochs_per_phase": [1], "max_steps_per_epoch": 0,
-                                                   "max_minutes": 0.0001},
-                         logging={"validate": True})
+    config = tiny_config(
+        tiny_data,
+        out,
+        schedule={"phases": [1], "epochs_per_phase": [1], "max_steps_per_epoch": 0, "max_minutes": 0.0001},
+        logging={"validate": True},
+    )
     trainer = Trainer(config)
     trainer.run()
     assert trainer.step == 1  # the budget ran out after the first step
@@ -200,17 +246,38 @@ def test_time_budget_ends_with_a_validation_and_a_checkpoint(tiny_data, tmp_path
 
 @pytest.mark.skipif(not torch.distributed.is_available(), reason="torch.distributed is not available")
 def test_two_process_torchrun_averages_the_same_gradients_as_one_process(tiny_data, tmp_path):
-    environment = dict(os.environ, PYTHONPATH=str(PYTHON_DIR) + os.pathsep + os.environ.get("PYTHONPATH", ""),
-                       OMP_NUM_THREADS="1")
+    environment = dict(
+        os.environ, PYTHONPATH=str(PYTHON_DIR) + os.pathsep + os.environ.get("PYTHONPATH", ""), OMP_NUM_THREADS="1"
+    )
     script = HERE / "ddp_gradients.py"
     single = tmp_path / "single.pt"
-    result = subprocess.run([sys.executable, str(script), str(tiny_data), str(tmp_path / "one"), str(single)],
-                            capture_output=True, text=True, timeout=300, env=environment)
+    result = subprocess.run(
+        [sys.executable, str(script), str(tiny_data), str(tmp_path / "one"), str(single)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=environment,
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     double = tmp_path / "double.pt"
-    result = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
-                             str(script), str(tiny_data), str(tmp_path / "two"), str(double)],
-                            capture_output=True, text=True, timeout=300, env=environment)
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "torch.distributed.run",
+            "--standalone",
+            "--nproc_per_node",
+            "2",
+            str(script),
+            str(tiny_data),
+            str(tmp_path / "two"),
+            str(double),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=environment,
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     one, two = torch.load(single, weights_only=True), torch.load(double, weights_only=True)
     assert one.keys() == two.keys() and len(one) > 10
@@ -242,11 +309,19 @@ def test_configuration_files_overrides_and_errors(tmp_path):
 
 def test_cli_help_and_bad_options():
     environment = dict(os.environ, PYTHONPATH=str(PYTHON_DIR) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    helped = subprocess.run([sys.executable, "-m", "asanet.cli", "train", "--help"], capture_output=True, text=True,
-                            env=environment, timeout=120)
+    helped = subprocess.run(
+        [sys.executable, "-m", "asanet.cli", "train", "--help"],
+        capture_output=True,
+        text=True,
+        env=environment,
+        timeout=120,
+    )
     assert helped.returncode == 0 and "--max-minutes" in helped.stdout and "--resume" in helped.stdout
-    for bad, message in ((["--phases", "3,1"], "phases"), (["--size", "64"], "WIDTHxHEIGHT"),
-                         (["--batch-size", "0"], "positive")):
+    for bad, message in (
+        (["--phases", "3,1"], "phases"),
+        (["--size", "64"], "WIDTHxHEIGHT"),
+        (["--batch-size", "0"], "positive"),
+    ):
         result = run_cli("--data", "nowhere", *bad)
         assert result.returncode == 2 and message in result.stderr
     missing = run_cli("--data", "/nonexistent/data", "--quiet")

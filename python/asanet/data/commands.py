@@ -8,13 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-
-def parse_size(text: str) -> tuple[int, int]:
-    """``"640x192"`` -> ``(640, 192)``."""
-    width, separator, height = text.lower().partition("x")
-    if not separator or not width.isdigit() or not height.isdigit():
-        raise argparse.ArgumentTypeError(f"size must look like WIDTHxHEIGHT (e.g. 640x192), got {text!r}")
-    return int(width), int(height)
+from ..cli import parse_size
 
 
 class ProgressLine:
@@ -78,7 +72,9 @@ def register(subparsers) -> None:
 
     export = subparsers.add_parser(
         "export-gt-depth", help="write Velodyne ground-truth depth of a KITTI raw split (e.g. Eigen) to an .npz",
-        description="Projects the Velodyne scans of a split into camera 2 (SPEC §7) and writes them once.",
+        description=(
+            "Projects the Velodyne scans of a split into camera 2 (docs/evaluation.md, depth) and writes them once."
+        ),
     )
     export.add_argument("--data-path", required=True, help="KITTI raw folder (Monodepth2 layout)")
     export.add_argument("--split-file", required=True, help="split file, lines '<date>/<drive> <frame> l|r'")

@@ -1,4 +1,4 @@
-"""Eigen-split ground-truth depth, exported once to an ``.npz`` (SPEC §7).
+"""Eigen-split ground-truth depth, exported once to an ``.npz`` (docs/evaluation.md, depth).
 
 The file holds ``depth_00000``, ``depth_00001``, ... (float32 ``(H, W)`` metres, 0 = no point, at
 each drive's rectified image size, camera 2 as in Monodepth2's ``export_gt_depth``) and
@@ -13,7 +13,7 @@ from typing import Callable, Optional, Sequence, Union
 
 import numpy as np
 
-from .atomic import PathLike, write_npz_atomic
+from .._atomic import PathLike, write_npz_atomic
 from .kitti_raw import raw_velodyne_path, read_split
 from .velodyne import velodyne_depth
 

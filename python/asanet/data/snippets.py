@@ -10,7 +10,7 @@ key                 shape, dtype      meaning
 ``image_next``      (3, H, W) float32 ``I_{t+1}``
 ``*_aug``           (3, H, W) float32 the same frames after colour jitter (for the networks;
                                       equal to the above when no jitter was drawn)
-``K``               (3, 3) float32    intrinsics of the output size (SPEC §2 scaling)
+``K``               (3, 3) float32    intrinsics of the output size (docs/conventions.md)
 ``index``           () int64          ``i``
 ``flipped``         () bool           whether the snippet was flipped
 ``depth_gt``        (1, H, W) float32 target-frame depth in metres, 0 = none (if available)
@@ -34,6 +34,7 @@ import torch
 from torch.utils.data import Dataset
 
 from .._atomic import PathLike
+from .._validation import check_integer, check_size
 from .images import FrameCache, Size, load_resized
 from .transforms import AUGMENTED_KEYS, IMAGE_KEYS, SnippetAugmentation, scale_intrinsics
 
@@ -55,19 +56,9 @@ class SnippetRecord:
     extras: Optional[dict] = None
 
 
-def check_size(size: Optional[Sequence[int]]) -> Optional[Size]:
-    """Validates a ``(width, height)`` output size (None = keep the original size)."""
-    if size is None:
-        return None
-    if len(size) != 2 or any(isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 2 for v in size):
-        raise ValueError(f"size must be (width, height) with integers >= 2, got {size!r}")
-    return int(size[0]), int(size[1])
-
-
 def check_stride(stride: int) -> int:
-    if isinstance(stride, bool) or not isinstance(stride, (int, np.integer)) or stride < 1:
-        raise ValueError(f"stride must be a positive int (frames between I_t and its neighbours), got {stride!r}")
-    return int(stride)
+    """Frames between ``I_t`` and its neighbours: an int >= 1."""
+    return check_integer("stride", stride, 1)
 
 
 def to_tensor_image(image: np.ndarray) -> torch.Tensor:
@@ -83,7 +74,7 @@ def to_tensor_map(array: np.ndarray) -> torch.Tensor:
 
 
 def source_T_target_poses(world_T_camera: np.ndarray) -> dict[str, torch.Tensor]:
-    """``prev_T_tgt`` and ``next_T_tgt``, ``src_T_tgt = inv(w_T_src) w_T_tgt`` (SPEC §2).
+    """``prev_T_tgt`` and ``next_T_tgt``, ``src_T_tgt = inv(w_T_src) w_T_tgt`` (docs/conventions.md, poses).
 
     Args:
         world_T_camera: ``(3, 4, 4)`` camera-to-world poses of ``(t-1, t, t+1)``.
@@ -117,7 +108,7 @@ class SnippetDataset(Dataset):
         augmentation: Optional[SnippetAugmentation] = None,
         cache_dir: Optional[PathLike] = None,
     ) -> None:
-        self.size = check_size(size)
+        self.size = None if size is None else check_size("size", size, minimum=2)
         if augmentation is not None and not isinstance(augmentation, SnippetAugmentation):
             raise TypeError(f"augmentation must be a SnippetAugmentation or None, got {type(augmentation).__name__}")
         self.augmentation = augmentation

@@ -2,7 +2,7 @@
 
 The intrinsics describe the original frames: ``(fx, fy, cx, cy)``, a ``(3, 3)`` K, or the path of
 an intrinsics file (see :func:`asanet.data.calibration.read_intrinsics_file`); they are scaled to
-the output size like everything else (SPEC §2). A video file is decoded once, sequentially, when
+the output size like everything else (docs/conventions.md, intrinsics). A video file is decoded once, sequentially, when
 the dataset is built, and its resized frames are kept in memory (``max_frames`` bounds that); a
 folder of frames (``.png``, ``.jpg``, ``.jpeg``, ``.bmp``, sorted by name) is read lazily.
 """
@@ -84,7 +84,9 @@ class VideoDataset(SnippetDataset):
     ) -> None:
         super().__init__(size, augmentation, cache_dir)
         stride = check_stride(stride)
-        if max_frames is not None and (isinstance(max_frames, bool) or not isinstance(max_frames, int) or max_frames < 3):
+        if max_frames is not None and (
+            isinstance(max_frames, bool) or not isinstance(max_frames, int) or max_frames < 3
+        ):
             raise ValueError(f"max_frames must be None or an int >= 3, got {max_frames!r}")
         self.source = Path(source)
         K = resolve_intrinsics(intrinsics)

@@ -1,4 +1,4 @@
-"""Monocular depth metrics on the KITTI Eigen split (SPEC §7).
+"""Monocular depth metrics on the KITTI Eigen split (docs/evaluation.md, depth).
 
 The formulas, the valid-pixel mask, the Garg crop, per-image median scaling and the clamp are
 those of Monodepth2's ``evaluate_depth.py``: an image's metrics are computed over its valid
@@ -32,9 +32,7 @@ def _as_float64(value, name: str) -> np.ndarray:
     if isinstance(value, torch.Tensor):
         value = value.detach().cpu().numpy()
     elif not isinstance(value, np.ndarray):
-        raise TypeError(
-            f"{name}: expected a numpy array or torch tensor, got {type(value).__name__}"
-        )
+        raise TypeError(f"{name}: expected a numpy array or torch tensor, got {type(value).__name__}")
     if not (np.issubdtype(value.dtype, np.floating) or np.issubdtype(value.dtype, np.integer)):
         raise TypeError(f"{name}: expected a real numeric dtype, got {value.dtype}")
     return value.astype(np.float64, copy=False)
@@ -45,9 +43,7 @@ def _as_bool(value, name: str) -> np.ndarray:
     if isinstance(value, torch.Tensor):
         value = value.detach().cpu().numpy()
     elif not isinstance(value, np.ndarray):
-        raise TypeError(
-            f"{name}: expected a numpy array or torch tensor, got {type(value).__name__}"
-        )
+        raise TypeError(f"{name}: expected a numpy array or torch tensor, got {type(value).__name__}")
     if value.dtype != np.bool_:
         raise TypeError(f"{name}: expected dtype bool, got {value.dtype}")
     return value
@@ -81,9 +77,7 @@ def compute_depth_errors(gt, pred) -> dict[str, float]:
     if gt.ndim != 1:
         raise ValueError(f"gt: expected shape (N,), got {tuple(gt.shape)}")
     if pred.shape != gt.shape:
-        raise ValueError(
-            f"pred: expected shape {tuple(gt.shape)} (that of gt), got {tuple(pred.shape)}"
-        )
+        raise ValueError(f"pred: expected shape {tuple(gt.shape)} (that of gt), got {tuple(pred.shape)}")
     if gt.size == 0:
         raise ValueError("gt: expected at least one pixel, got 0")
 
@@ -133,9 +127,7 @@ def _check_range(min_depth: float, max_depth: float) -> None:
     if not (math.isfinite(min_depth) and min_depth > 0.0):
         raise ValueError(f"min_depth: expected a positive finite number, got {min_depth!r}")
     if not (math.isfinite(max_depth) and max_depth > min_depth):
-        raise ValueError(
-            f"max_depth: expected a finite number > min_depth={min_depth!r}, got {max_depth!r}"
-        )
+        raise ValueError(f"max_depth: expected a finite number > min_depth={min_depth!r}, got {max_depth!r}")
 
 
 def _valid_pixels(
@@ -199,7 +191,7 @@ def image_depth_metrics(
     max_depth: float = 80.0,
     garg_crop: bool = False,
 ) -> tuple[dict[str, float], float] | None:
-    """Depth metrics of one image, as Monodepth2's ``evaluate_depth`` (SPEC §7).
+    """Depth metrics of one image, as Monodepth2's ``evaluate_depth`` (docs/evaluation.md, depth).
 
     Valid pixels are those with ``min_depth < gt_depth < max_depth``, inside ``mask`` if given,
     and inside the Garg crop (:func:`garg_crop_mask`) if ``garg_crop``. Over them, with median
@@ -237,9 +229,7 @@ def image_depth_metrics(
 def _as_batch(value, name: str, expected: str) -> int:
     """Returns the batch size of a ``(B, 1, H, W)`` input (``(B, H, W)`` too for masks)."""
     if not isinstance(value, (np.ndarray, torch.Tensor)):
-        raise TypeError(
-            f"{name}: expected a numpy array or torch tensor, got {type(value).__name__}"
-        )
+        raise TypeError(f"{name}: expected a numpy array or torch tensor, got {type(value).__name__}")
     shape = tuple(value.shape)
     ok = (len(shape) == 4 and shape[1] == 1) or (name == "mask" and len(shape) == 3)
     if not ok:
@@ -248,7 +238,7 @@ def _as_batch(value, name: str, expected: str) -> int:
 
 
 class DepthMetricAccumulator:
-    """Per-image depth metrics over a data set, with and without median scaling (SPEC §7).
+    """Per-image depth metrics over a data set, with and without median scaling (docs/evaluation.md, depth).
 
     Every image's metrics are computed with :func:`image_depth_metrics`, then averaged over the
     images (each image weighs the same, whatever its number of valid pixels). Images without a
@@ -294,13 +284,10 @@ class DepthMetricAccumulator:
         batch = _as_batch(gt_depth, "gt_depth", "(B, 1, H, W)")
         if _as_batch(pred_depth, "pred_depth", "(B, 1, H, W)") != batch:
             raise ValueError(
-                f"pred_depth: expected batch size {batch} (that of gt_depth), got "
-                f"{tuple(pred_depth.shape)}"
+                f"pred_depth: expected batch size {batch} (that of gt_depth), got {tuple(pred_depth.shape)}"
             )
         if mask is not None and _as_batch(mask, "mask", "(B, 1, H, W) or (B, H, W)") != batch:
-            raise ValueError(
-                f"mask: expected batch size {batch} (that of gt_depth), got {tuple(mask.shape)}"
-            )
+            raise ValueError(f"mask: expected batch size {batch} (that of gt_depth), got {tuple(mask.shape)}")
         for index in range(batch):
             pred, gt = _valid_pixels(
                 pred_depth[index],
@@ -334,10 +321,7 @@ class DepthMetricAccumulator:
         def mean_of(per_image: list[dict[str, float]]) -> dict[str, float]:
             if not per_image:
                 return {name: math.nan for name in DEPTH_METRIC_NAMES}
-            return {
-                name: float(np.mean([metrics[name] for metrics in per_image]))
-                for name in DEPTH_METRIC_NAMES
-            }
+            return {name: float(np.mean([metrics[name] for metrics in per_image])) for name in DEPTH_METRIC_NAMES}
 
         if self._ratios:
             ratios = np.asarray(self._ratios, dtype=np.float64)

@@ -1,4 +1,4 @@
-"""Moving-object mask metrics: precision, recall and IoU of ``M_dynamic`` (SPEC §7).
+"""Moving-object mask metrics: precision, recall and IoU of ``M_dynamic`` (docs/evaluation.md, moving-object masks).
 
 Where ground-truth moving-object masks exist (the synthetic scenes), a predicted binary mask is
 compared with them pixel by pixel. Masks may be numpy arrays or torch tensors of any dtype and
@@ -20,8 +20,7 @@ import math
 import numpy as np
 import torch
 
-MASK_METRIC_NAMES = ("precision", "recall", "iou", "true_positive", "false_positive",
-                     "false_negative")
+MASK_METRIC_NAMES = ("precision", "recall", "iou", "true_positive", "false_positive", "false_negative")
 
 
 def _as_binary(value, name: str) -> np.ndarray:
@@ -29,9 +28,7 @@ def _as_binary(value, name: str) -> np.ndarray:
     if isinstance(value, torch.Tensor):
         value = value.detach().cpu().numpy()
     elif not isinstance(value, np.ndarray):
-        raise TypeError(
-            f"{name}: expected a numpy array or torch tensor, got {type(value).__name__}"
-        )
+        raise TypeError(f"{name}: expected a numpy array or torch tensor, got {type(value).__name__}")
     return value != 0
 
 
@@ -40,10 +37,7 @@ def _confusion_counts(pred_mask, true_mask) -> tuple[int, int, int]:
     pred = _as_binary(pred_mask, "pred_mask")
     true = _as_binary(true_mask, "true_mask")
     if pred.shape != true.shape:
-        raise ValueError(
-            f"pred_mask: expected shape {tuple(true.shape)} (that of true_mask), got "
-            f"{tuple(pred.shape)}"
-        )
+        raise ValueError(f"pred_mask: expected shape {tuple(true.shape)} (that of true_mask), got {tuple(pred.shape)}")
     true_positive = int(np.count_nonzero(pred & true))
     false_positive = int(np.count_nonzero(pred & ~true))
     false_negative = int(np.count_nonzero(~pred & true))

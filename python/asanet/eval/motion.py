@@ -1,6 +1,6 @@
 """Frame-to-frame ego-motion errors: translation direction and rotation angle.
 
-Transforms follow SPEC §2: ``src_T_tgt`` maps target-frame points into the source frame; a batch
+Transforms follow docs/conventions.md, poses: ``src_T_tgt`` maps target-frame points into the source frame; a batch
 is ``(B, 4, 4)`` or ``(B, 3, 4)`` (rotation ``[:3, :3]``, translation ``[:3, 3]``). A monocular
 estimate has an unknown scale, so the direction of its translation (a cosine) and its rotation
 are what can be checked against the truth frame by frame.
@@ -23,9 +23,7 @@ def _as_transforms(value, name: str, allowed: tuple[tuple[int, int], ...]) -> to
     if isinstance(value, np.ndarray):
         value = torch.from_numpy(value)
     elif not isinstance(value, torch.Tensor):
-        raise TypeError(
-            f"{name}: expected a torch tensor or numpy array, got {type(value).__name__}"
-        )
+        raise TypeError(f"{name}: expected a torch tensor or numpy array, got {type(value).__name__}")
     expected = " or ".join(f"(B, {rows}, {cols})" for rows, cols in allowed)
     if value.ndim != 3 or tuple(value.shape[1:]) not in allowed:
         raise ValueError(f"{name}: expected shape {expected}, got {tuple(value.shape)}")
@@ -37,18 +35,13 @@ def _as_transforms(value, name: str, allowed: tuple[tuple[int, int], ...]) -> to
 def _check_pair(pred: torch.Tensor, true: torch.Tensor, pred_name: str, true_name: str) -> None:
     if pred.shape[0] != true.shape[0]:
         raise ValueError(
-            f"{pred_name}: expected batch size {true.shape[0]} (that of {true_name}), got "
-            f"{tuple(pred.shape)}"
+            f"{pred_name}: expected batch size {true.shape[0]} (that of {true_name}), got {tuple(pred.shape)}"
         )
     if pred.device != true.device:
-        raise ValueError(
-            f"{pred_name}: expected device {true.device} (that of {true_name}), got {pred.device}"
-        )
+        raise ValueError(f"{pred_name}: expected device {true.device} (that of {true_name}), got {pred.device}")
 
 
-def translation_direction_cosine(
-    pred_src_T_tgt, true_src_T_tgt, eps: float = 1e-12
-) -> torch.Tensor:
+def translation_direction_cosine(pred_src_T_tgt, true_src_T_tgt, eps: float = 1e-12) -> torch.Tensor:
     """Cosine of the angle between predicted and true translations (scale-free direction check).
 
     ``cos = <t_pred, t_true> / (|t_pred| |t_true|)`` with ``t = src_T_tgt[:, :3, 3]``, clamped to

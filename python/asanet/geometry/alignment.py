@@ -10,8 +10,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._arrays import ArrayLike, check_shape, poses_batch, result_like, to_float64
-from ._native import native
+from .._native import load_geometry_library
+from .._validation import check_shape
+from ._arrays import ArrayLike, poses_batch, result_like, to_float64
+
+native = load_geometry_library()
 
 #: Alignment choices of :func:`align_trajectories` and :func:`~asanet.geometry.odometry_metrics`.
 ALIGNMENTS = ("none", "scale", "6dof", "7dof")
@@ -137,7 +140,8 @@ def trajectory_pair(gt: ArrayLike, est: ArrayLike) -> tuple[np.ndarray, np.ndarr
 
 
 def align_trajectories(gt: ArrayLike, est: ArrayLike, align: str = "7dof") -> AlignedTrajectories:
-    """Re-expresses both trajectories relative to their first frame and aligns the estimate (SPEC §7).
+    """Re-expresses both trajectories relative to their first frame and aligns the estimate
+    (docs/evaluation.md, visual odometry).
 
     ``c0_T_ci = inv(w_T_c0) w_T_ci`` for each; then the similarity from the estimated positions to
     the ground-truth positions (``"7dof"`` Sim(3), ``"6dof"`` SE(3), ``"scale"`` scale only,

@@ -1,13 +1,15 @@
-"""Visual-odometry metrics of SPEC §7: KITTI segment errors, ATE and RPE."""
+"""Visual-odometry metrics (docs/evaluation.md, visual odometry): KITTI segment errors, ATE and RPE."""
 
 from __future__ import annotations
 
 import math
 from typing import Any, Sequence
 
+from .._native import load_geometry_library
 from ._arrays import ArrayLike
-from ._native import native
 from .alignment import check_alignment, trajectory_pair
+
+native = load_geometry_library()
 
 #: Segment lengths of the KITTI odometry devkit, metres.
 KITTI_SEGMENT_LENGTHS = (100, 200, 300, 400, 500, 600, 700, 800)
@@ -25,7 +27,7 @@ def odometry_metrics(
     lengths: Sequence[float] = KITTI_SEGMENT_LENGTHS,
     step: int = KITTI_SEGMENT_STEP,
 ) -> dict[str, Any]:
-    """Odometry errors of ``est`` against ``gt`` (SPEC §7, paper Table 2).
+    """Odometry errors of ``est`` against ``gt`` (docs/evaluation.md, visual odometry; paper Table 2).
 
     Both trajectories are re-expressed relative to their first frame and the estimate is aligned
     to the ground truth on positions (``align``: ``"7dof"`` Umeyama Sim(3), ``"6dof"`` SE(3),

@@ -1,7 +1,7 @@
-"""Networks of ASANet (SPEC §5): ResNet encoders, DepthNet, the ASA block and encoder, MotionNet.
+"""Networks of ASANet (docs/method.md, networks): ResNet encoders, DepthNet, the ASA block and encoder, MotionNet.
 
 Images are ``(B, 3, H, W)`` floats in ``[0, 1]`` with ``H, W`` multiples of 32; every network
-normalises them inside. Poses follow SPEC §2 (``src_T_tgt``, 6-vectors ``(rx, ry, rz, tx, ty, tz)``).
+normalises them inside. Poses follow docs/conventions.md, poses (``src_T_tgt``, 6-vectors ``(rx, ry, rz, tx, ty, tz)``).
 """
 
 from .asa import ASABlock, ASANetEncoder, SpatialAttention
@@ -9,7 +9,7 @@ from .decoder import MultiScaleDecoder
 from .depth import DepthNet, disp_to_depth
 from .inference import compile_for_inference, fuse_for_inference
 from .motion import EgoMotionDecoder, EgoMotionPath, MotionFieldDecoder, MotionNet, PoseNet
-from .pose import axis_angle_to_rotation_matrix, motion_field_src_T_tgt, pose_vector_to_matrix
+from .pose import motion_field_src_T_tgt
 from .resnet import BasicBlock, Bottleneck, ResNetEncoder, read_torchvision_resnet
 
 __all__ = [
@@ -26,11 +26,9 @@ __all__ = [
     "PoseNet",
     "ResNetEncoder",
     "SpatialAttention",
-    "axis_angle_to_rotation_matrix",
     "compile_for_inference",
     "disp_to_depth",
     "fuse_for_inference",
     "motion_field_src_T_tgt",
-    "pose_vector_to_matrix",
     "read_torchvision_resnet",
 ]

@@ -1,19 +1,17 @@
-"""``asanet.ops.photometric_error``: SSIM + L1 appearance error in one pass (SPEC §3.3)."""
+"""``asanet.ops.photometric_error``: SSIM + L1 appearance error in one pass (docs/operators.md, photometric_error)."""
 
 from __future__ import annotations
 
-import math
-
 import torch
 
+from .._validation import check_real
 from . import reference
-from ._validation import uses_native_kernel
 from ._autograd import empty_gradients, register_pair_autograd
-from .ssim import check_image_pair
+from ._validation import check_image_pair, uses_native_kernel
 
 
 def photometric_error(pred: torch.Tensor, target: torch.Tensor, alpha: float = 0.85) -> torch.Tensor:
-    """Photometric error of paper eq. 3 (Monodepth2's ``alpha = 0.85`` SSIM + L1 mix).
+    """Photometric error of paper eq. 2 (Monodepth2's ``alpha = 0.85`` SSIM + L1 mix).
 
     ``pe = alpha * mean_c clamp((1 - SSIM)/2, 0, 1) + (1 - alpha) * mean_c |pred - target|``.
 
@@ -31,11 +29,10 @@ def photometric_error(pred: torch.Tensor, target: torch.Tensor, alpha: float = 0
         True
     """
     check_image_pair("pred", pred, "target", target)
-    if isinstance(alpha, bool) or not isinstance(alpha, (int, float)) or not math.isfinite(alpha) or not 0 <= alpha <= 1:
-        raise ValueError(f"alpha must be a number in [0, 1], got {alpha!r}")
+    alpha = check_real("alpha", alpha, 0, 1)
     if not uses_native_kernel(pred):
-        return reference.photometric_error(pred, target, float(alpha))
-    return torch.ops.asanet.photometric_error(pred, target, float(alpha))
+        return reference.photometric_error(pred, target, alpha)
+    return torch.ops.asanet.photometric_error(pred, target, alpha)
 
 
 @torch.library.register_fake("asanet::photometric_error")

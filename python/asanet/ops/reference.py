@@ -1,4 +1,4 @@
-"""Pure-PyTorch references of the fused operators (SPEC §3).
+"""Pure-PyTorch references of the fused operators (docs/operators.md).
 
 These are the readable definitions: what a careful user writes with stock PyTorch ops
 (Monodepth2's formulation: backproject, project, ``grid_sample(align_corners=True)``,
@@ -17,9 +17,11 @@ import torch.nn.functional as F
 
 from .types import AutoSelection, WarpResult
 
-#: Lower clamp of the source-camera depth (SPEC §3.1).
-MIN_DEPTH = 1e-3
-#: SSIM stabilisers for images in [0, 1] (SPEC §3.2).
+#: Lower clamp of ``z``, the depth of a warped point in the source camera: points behind (or on)
+#: the source camera get finite coordinates and ``valid = 0`` (docs/operators.md, inverse_warp).
+#: Unrelated to DepthNet's output range, ``asanet.networks.depth.MIN_DEPTH``.
+MIN_SOURCE_Z = 1e-3
+#: SSIM stabilisers for images in [0, 1] (docs/operators.md, ssim).
 SSIM_C1 = 0.01**2
 SSIM_C2 = 0.03**2
 
@@ -52,7 +54,7 @@ def inverse_warp(
 
     Returns:
         :class:`WarpResult` ``(warped, coords, z, valid)``. Points behind the camera get
-        ``z = 1e-3`` and coordinates divided by that clamped depth (finite, ``valid = 0``).
+        ``z = MIN_SOURCE_Z`` and coordinates divided by that clamped depth (finite, ``valid = 0``).
     """
     batch, _, height, width = src.shape
     K = K.expand(batch, 3, 3) if K.dim() == 2 else K
@@ -65,11 +67,11 @@ def inverse_warp(
         pose = src_T_tgt.reshape(batch, height * width, 3, 4)
         points_src = torch.einsum("bnij,bjn->bin", pose[..., :3], points) + pose[..., 3].transpose(1, 2)
     z_unclamped = points_src[:, 2:3]
-    z = z_unclamped.clamp(min=MIN_DEPTH)
+    z = z_unclamped.clamp(min=MIN_SOURCE_Z)
     coords = (K @ points_src)[:, :2] / z  # (u', v') = (K X')_xy / z
     u_src, v_src = coords[:, 0], coords[:, 1]
     valid = (
-        (z_unclamped[:, 0] > MIN_DEPTH)
+        (z_unclamped[:, 0] > MIN_SOURCE_Z)
         & (u_src >= 0) & (u_src <= width - 1)
         & (v_src >= 0) & (v_src <= height - 1)
     )
@@ -90,7 +92,7 @@ def inverse_warp(
 
 
 def ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-    """Per-pixel SSIM map ``(B, C, H, W)``: 3x3 mean window, reflection padding of 1 (SPEC §3.2)."""
+    """Per-pixel SSIM map ``(B, C, H, W)``: 3x3 mean window, reflection padding of 1 (docs/operators.md, ssim)."""
     x = F.pad(x, (1, 1, 1, 1), mode="reflect")
     y = F.pad(y, (1, 1, 1, 1), mode="reflect")
     mu_x = F.avg_pool2d(x, 3, 1)
@@ -123,7 +125,7 @@ def auto_select(
     ge_dynamic: Optional[torch.Tensor] = None,
     eta: float = 1.2,
 ) -> AutoSelection:
-    """Per-pixel choice between ego-motion and motion field, then the auto-mask (SPEC §3.4).
+    """Per-pixel choice between ego-motion and motion field, then the auto-mask (docs/operators.md, auto_select).
 
     All inputs ``(B, S, H, W)``. Paper eq. 10-13: a pixel is dynamic for source ``s`` when the
     rigid errors exceed ``eta`` times the dynamic ones; the minimum over sources then competes

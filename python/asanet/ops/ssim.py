@@ -1,4 +1,4 @@
-"""``asanet.ops.ssim``: the per-pixel SSIM map of SPEC §3.2."""
+"""``asanet.ops.ssim``: the per-pixel SSIM map (docs/operators.md, ssim)."""
 
 from __future__ import annotations
 
@@ -6,20 +6,11 @@ import torch
 
 from . import reference
 from ._autograd import empty_gradients, register_pair_autograd
-from ._validation import check_float_tensor, check_min_image_size, check_same_device_and_dtype, check_shape, uses_native_kernel
-
-
-def check_image_pair(first_name: str, first: torch.Tensor, second_name: str, second: torch.Tensor) -> None:
-    """Checks two ``(B, C, H, W)`` images of the same shape, dtype and device, at least 2x2."""
-    check_float_tensor(first_name, first, (4,))
-    check_min_image_size(first_name, first)
-    check_float_tensor(second_name, second, (4,))
-    check_shape(second_name, second, tuple(first.shape), f"(the shape of {first_name})")
-    check_same_device_and_dtype([(first_name, first), (second_name, second)])
+from ._validation import check_image_pair, uses_native_kernel
 
 
 def ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-    """Structural similarity per pixel and channel (SPEC §3.2).
+    """Structural similarity per pixel and channel (docs/operators.md, ssim).
 
     3x3 mean window, reflection padding of 1, ``C1 = 0.01^2``, ``C2 = 0.03^2``, biased variances:
     ``SSIM = (2 mu_x mu_y + C1)(2 sigma_xy + C2) / ((mu_x^2 + mu_y^2 + C1)(sigma_x^2 + sigma_y^2 + C2))``.

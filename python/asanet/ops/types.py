@@ -8,13 +8,14 @@ import torch
 
 
 class WarpResult(NamedTuple):
-    """Result of :func:`asanet.ops.inverse_warp` (SPEC §3.1).
+    """Result of :func:`asanet.ops.inverse_warp` (docs/operators.md, inverse_warp).
 
     Attributes:
         warped: ``(B, C, H, W)`` source sampled at the projected coordinates.
         coords: ``(B, 2, H, W)`` projected pixel coordinates ``(u', v')`` in the source image;
             the optical flow is ``coords - (u, v)``.
-        z: ``(B, 1, H, W)`` depth of each target point in the source camera, clamped below at 1e-3.
+        z: ``(B, 1, H, W)`` depth of each target point in the source camera, clamped below at ``MIN_SOURCE_Z = 1e-3``
+            (:mod:`asanet.ops.reference`).
         valid: ``(B, 1, H, W)`` 1 where the unclamped depth is above 1e-3 and ``(u', v')`` lies
             in ``[0, W-1] x [0, H-1]``, else 0 (same dtype as ``src``, no gradient).
     """
@@ -26,7 +27,7 @@ class WarpResult(NamedTuple):
 
 
 class AutoSelection(NamedTuple):
-    """Result of :func:`asanet.ops.auto_select` (SPEC §3.4, paper eq. 10-13).
+    """Result of :func:`asanet.ops.auto_select` (docs/operators.md, auto_select; paper eq. 10-13).
 
     Attributes:
         pe: ``(B, 1, H, W)`` ``auto_mask * min_s pe_sel[s]``.

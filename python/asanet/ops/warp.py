@@ -4,15 +4,9 @@ from __future__ import annotations
 
 import torch
 
+from .._validation import check_same_device_and_dtype, check_shape
 from . import reference
-from ._validation import (
-    check_float_tensor,
-    check_min_image_size,
-    check_same_device_and_dtype,
-    check_shape,
-    uses_native_kernel,
-    values_checkable,
-)
+from ._validation import check_float_tensor, check_min_image_size, uses_native_kernel, values_checkable
 from .types import WarpResult
 
 PADDING_MODES = ("border", "zeros")
@@ -27,7 +21,7 @@ def inverse_warp(
     src_T_tgt: torch.Tensor,
     padding_mode: str = "border",
 ) -> WarpResult:
-    """Synthesises the target view from ``src`` (SPEC §3.1, paper eq. 1-2).
+    """Synthesises the target view from ``src`` (docs/operators.md, inverse_warp; paper eq. 1).
 
     For each target pixel ``p = (u, v, 1)``: ``X = depth(p) K^-1 p``, ``X' = R(p) X + t(p)``,
     ``z = X'_z``, ``(u', v') = (K X')_xy / max(z, 1e-3)``, and ``src`` is sampled bilinearly at
@@ -68,7 +62,8 @@ def inverse_warp(
         check_shape("src_T_tgt", src_T_tgt, (batch, rows, 4), "(global (B, 3, 4) or (B, 4, 4))")
     else:
         rows = 4 if src_T_tgt.shape[-2] == 4 else 3
-        check_shape("src_T_tgt", src_T_tgt, (batch, height, width, rows, 4), "(per-pixel (B, H, W, 3, 4) or (B, H, W, 4, 4))")
+        check_shape("src_T_tgt", src_T_tgt, (batch, height, width, rows, 4),
+                    "(per-pixel (B, H, W, 3, 4) or (B, H, W, 4, 4))")
     check_same_device_and_dtype([("src", src), ("depth", depth), ("K", K), ("src_T_tgt", src_T_tgt)])
     if padding_mode not in PADDING_MODES:
         raise ValueError(f"padding_mode must be one of {PADDING_MODES}, got {padding_mode!r}")

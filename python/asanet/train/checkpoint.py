@@ -165,13 +165,15 @@ def restore_rng_state(state: dict) -> None:
     try:
         torch.set_rng_state(state["torch"].cpu().to(torch.uint8))
         numpy_state = state["numpy"]
-        np.random.set_state((
-            numpy_state["bit_generator"],
-            numpy_state["keys"].cpu().numpy().astype(np.uint32),
-            int(numpy_state["position"]),
-            int(numpy_state["has_gauss"]),
-            float(numpy_state["cached_gaussian"]),
-        ))
+        np.random.set_state(
+            (
+                numpy_state["bit_generator"],
+                numpy_state["keys"].cpu().numpy().astype(np.uint32),
+                int(numpy_state["position"]),
+                int(numpy_state["has_gauss"]),
+                float(numpy_state["cached_gaussian"]),
+            )
+        )
         python_state = state["python"]
         internal = tuple(int(value) for value in python_state["internal"])
         random.setstate((int(python_state["version"]), internal, python_state["gauss_next"]))
@@ -189,7 +191,8 @@ def restore_rng_state(state: dict) -> None:
         warnings.warn(
             f"restore_rng_state: the checkpoint has CUDA generator states for {len(cuda_states)} device(s), "
             f"this machine has {available}; the others are not restored, so the run will not repeat exactly",
-            RuntimeWarning, stacklevel=2,
+            RuntimeWarning,
+            stacklevel=2,
         )
 
 
@@ -389,9 +392,7 @@ def load_checkpoint(
         raise CheckpointError(f"{unreadable}: {_reason(error)}") from error
 
     if not isinstance(checkpoint, dict):
-        raise CheckpointError(
-            f"{path}: not an asanet checkpoint: holds a {type(checkpoint).__name__}, expected a dict"
-        )
+        raise CheckpointError(f"{path}: not an asanet checkpoint: holds a {type(checkpoint).__name__}, expected a dict")
     missing = [key for key in (*_REQUIRED_KEYS, *required_keys) if key not in checkpoint]
     unmarked = [repr(key) for key in ("format", "asanet_version") if key in missing]
     if unmarked:

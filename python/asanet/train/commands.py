@@ -47,9 +47,9 @@ def register(subparsers) -> None:
         "train",
         help="train DepthNet and MotionNet (three phases)",
         description="Self-supervised training of DepthNet and MotionNet on snippets of a folder in the KITTI "
-                    "odometry layout (e.g. written by `asanet synth`). Writes config.yaml, log.jsonl, "
-                    "metrics.json and checkpoints/last.pt into --out. Several processes: "
-                    "`torchrun --nproc_per_node N -m asanet.cli train ...`.",
+        "odometry layout (e.g. written by `asanet synth`). Writes config.yaml, log.jsonl, "
+        "metrics.json and checkpoints/last.pt into --out. Several processes: "
+        "`torchrun --nproc_per_node N -m asanet.cli train ...`.",
     )
     parser.add_argument("--data", required=True, help="data folder (sequences/NN/image_2, calib.txt, poses/)")
     parser.add_argument("--config", help="configuration: a YAML/JSON file or a preset (paper, small); default paper")
@@ -62,10 +62,18 @@ def register(subparsers) -> None:
     parser.add_argument("--out", help="run folder (default runs/train)")
     parser.add_argument("--device", help="cpu (default) or cuda")
     parser.add_argument("--pretrained", metavar="PATH", help="local torchvision ResNet checkpoint for the encoders")
-    parser.add_argument("--baseline", action="store_true",
-                        help="the Monodepth2-style baseline: plain ResNet PoseNet, no geometric term, phase 1")
-    parser.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
-                        help="override any configuration field, e.g. --set optim.learning_rate=2e-4")
+    parser.add_argument(
+        "--baseline",
+        action="store_true",
+        help="the Monodepth2-style baseline: plain ResNet PoseNet, no geometric term, phase 1",
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.FIELD=VALUE",
+        help="override any configuration field, e.g. --set optim.learning_rate=2e-4",
+    )
     parser.add_argument("--overwrite", action="store_true", help="start a new run in a folder that holds one")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(run=run_train)
@@ -76,8 +84,13 @@ def overrides_from_args(args: argparse.Namespace) -> list[dict]:
 
     overrides: list[dict] = [{"data": {"root": args.data}}]
     if args.baseline:
-        overrides.append({"model": {"pose_network": "resnet"}, "objective": {"geometric_weight": 0.0},
-                          "schedule": {"phases": [1], "epochs_per_phase": [10]}})
+        overrides.append(
+            {
+                "model": {"pose_network": "resnet"},
+                "objective": {"geometric_weight": 0.0},
+                "schedule": {"phases": [1], "epochs_per_phase": [10]},
+            }
+        )
     if args.phases is not None:
         overrides.append({"schedule": {"phases": args.phases}})
     if args.size is not None:
@@ -124,4 +137,3 @@ def run_train(args: argparse.Namespace) -> int:
 
     print(f"trained {config.schedule.phases} into {config.logging.out}: {headline(summary) or 'no validation'}")
     return 0
-

@@ -84,6 +84,10 @@ class OptimConfig:
             ``learning_rate * lr_decay_factor`` (paper: the last 5 epochs of phase 3).
         lr_decay_factor: the factor of that drop.
         grad_clip_norm: clip the global gradient norm to this value (0 = off).
+        ego_motion_lr_factor: the ego-motion decoder learns at ``learning_rate`` times this. Its
+            output is scaled by 0.01 (Monodepth2), so an untrained network predicts
+            translations of about 1e-3 per frame; the depth then sits against its lower bound
+            until the translation has grown to the scene's scale.
     """
 
     learning_rate: float = 1e-4
@@ -92,6 +96,7 @@ class OptimConfig:
     lr_decay_epochs: int = 5
     lr_decay_factor: float = 0.1
     grad_clip_norm: float = 0.0
+    ego_motion_lr_factor: float = 1.0
 
 
 @dataclass
@@ -151,10 +156,6 @@ class TrainConfig:
         validate_config(self)
 
 
-#: Sections that decide what a run computes: a checkpoint is resumed only under the same values.
-#: (Logging, the device, the worker count and the time budget may change on resume.)
-IDENTITY_SECTIONS = ("model", "objective", "optim", "schedule_identity", "data_identity", "seed")
-
 _SECTIONS = {
     "data": DataConfig,
     "model": ModelConfig,
@@ -183,7 +184,9 @@ def validate_config(config: TrainConfig) -> None:
     """Raises ``ValueError`` naming the first field that is out of range."""
     data, model, optim, schedule, logging = config.data, config.model, config.optim, config.schedule, config.logging
     if len(data.size) != 2 or any(isinstance(v, bool) or not isinstance(v, int) or v < 32 or v % 32 for v in data.size):
-        raise ValueError(f"data.size must be [width, height], multiples of 32 (at least 64 for MotionNet), got {data.size!r}")
+        raise ValueError(
+            f"data.size must be [width, height], multiples of 32 (at least 64 for MotionNet), got {data.size!r}"
+        )
     _check_int("data.stride", data.stride, 1)
     _check_int("data.workers", data.workers, 0)
     _check_int("data.val_max_snippets", data.val_max_snippets, 0)
@@ -206,15 +209,26 @@ def validate_config(config: TrainConfig) -> None:
     _check_int("optim.lr_decay_epochs", optim.lr_decay_epochs, 0)
     if not isinstance(optim.lr_decay_factor, (int, float)) or not 0 < optim.lr_decay_factor <= 1:
         raise ValueError(f"optim.lr_decay_factor must be in (0, 1], got {optim.lr_decay_factor!r}")
+    if (
+        isinstance(optim.ego_motion_lr_factor, bool)
+        or not isinstance(optim.ego_motion_lr_factor, (int, float))
+        or not optim.ego_motion_lr_factor > 0
+    ):
+        raise ValueError(f"optim.ego_motion_lr_factor must be a positive number, got {optim.ego_motion_lr_factor!r}")
     if not isinstance(optim.grad_clip_norm, (int, float)) or optim.grad_clip_norm < 0:
         raise ValueError(f"optim.grad_clip_norm must be >= 0, got {optim.grad_clip_norm!r}")
     phases = schedule.phases
     if not phases or any(p not in PHASES for p in phases) or list(phases) != sorted(set(phases)):
         raise ValueError(f"schedule.phases must be an increasing subsequence of [1, 2, 3], got {phases!r}")
     if model.pose_network == "resnet" and list(phases) != [1]:
-        raise ValueError(f"model.pose_network 'resnet' (the baseline) has no motion field: schedule.phases must be [1], got {phases!r}")
+        raise ValueError(
+            f"model.pose_network 'resnet' (the baseline) has no motion field: schedule.phases must be [1], "
+            f"got {phases!r}"
+        )
     if len(schedule.epochs_per_phase) != len(phases):
-        raise ValueError(f"schedule.epochs_per_phase must give one epoch count per phase {phases}, got {schedule.epochs_per_phase!r}")
+        raise ValueError(
+            f"schedule.epochs_per_phase must give one epoch count per phase {phases}, got {schedule.epochs_per_phase!r}"
+        )
     for epochs in schedule.epochs_per_phase:
         _check_int("schedule.epochs_per_phase", epochs, 1)
     _check_int("schedule.max_steps_per_epoch", schedule.max_steps_per_epoch, 0)
@@ -247,8 +261,10 @@ def identity_of(config_dict: dict) -> dict:
         "optim": config_dict["optim"],
         "seed": config_dict["seed"],
         "data": {key: data[key] for key in ("train_sequences", "val_sequences", "size", "stride", "augment")},
-        "schedule": {key: schedule[key] for key in ("phases", "epochs_per_phase", "max_steps_per_epoch",
-                                                    "auto_mask_warmup_steps")},
+        "schedule": {
+            key: schedule[key]
+            for key in ("phases", "epochs_per_phase", "max_steps_per_epoch", "auto_mask_warmup_steps")
+        },
     }
 
 
@@ -265,8 +281,10 @@ def config_from_dict(values: dict) -> TrainConfig:
             known = {f.name for f in dataclasses.fields(cls)}
             unknown = sorted(set(value) - known)
             if unknown:
-                raise ValueError(f"unknown field(s) {', '.join(f'{key}.{name}' for name in unknown)}; "
-                                 f"{key} has {', '.join(sorted(known))}")
+                raise ValueError(
+                    f"unknown field(s) {', '.join(f'{key}.{name}' for name in unknown)}; "
+                    f"{key} has {', '.join(sorted(known))}"
+                )
             try:
                 sections[key] = cls(**value)
             except TypeError as error:  # a wrongly typed value reaching a dataclass check
@@ -274,15 +292,18 @@ def config_from_dict(values: dict) -> TrainConfig:
         elif key in ("seed", "device"):
             sections[key] = value
         else:
-            raise ValueError(f"unknown configuration section {key!r}; sections are "
-                             f"{', '.join(list(_SECTIONS) + ['seed', 'device'])}")
+            raise ValueError(
+                f"unknown configuration section {key!r}; sections are {', '.join(list(_SECTIONS) + ['seed', 'device'])}"
+            )
     return TrainConfig(**sections)
 
 
 def _merge(base: dict, update: dict) -> dict:
     merged = dict(base)
     for key, value in update.items():
-        merged[key] = _merge(merged[key], value) if isinstance(value, dict) and isinstance(merged.get(key), dict) else value
+        merged[key] = (
+            _merge(merged[key], value) if isinstance(value, dict) and isinstance(merged.get(key), dict) else value
+        )
     return merged
 
 

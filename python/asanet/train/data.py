@@ -41,8 +41,13 @@ class EpochIndexedSnippets(Dataset):
         keys: sample keys to keep (None keeps all).
     """
 
-    def __init__(self, dataset: Dataset, augmentation: Optional[SnippetAugmentation], seed: int,
-                 keys: Optional[tuple] = TRAINING_KEYS) -> None:
+    def __init__(
+        self,
+        dataset: Dataset,
+        augmentation: Optional[SnippetAugmentation],
+        seed: int,
+        keys: Optional[tuple] = TRAINING_KEYS,
+    ) -> None:
         self.dataset, self.augmentation, self.seed, self.keys = dataset, augmentation, int(seed), keys
 
     def __len__(self) -> int:
@@ -85,11 +90,11 @@ class ResumableSampler(Sampler):
             order = torch.randperm(self.length, generator=generator).tolist()
         else:
             order = list(range(self.length))
-        return order[self.rank::self.world_size]
+        return order[self.rank :: self.world_size]
 
     def __iter__(self) -> Iterator[int]:
         offset = self.epoch * self.length
-        for index in self.share()[self.start:]:
+        for index in self.share()[self.start :]:
             yield offset + index
 
     def __len__(self) -> int:
@@ -106,8 +111,9 @@ def held_out_split(data: DataConfig) -> tuple[list[str], list[str]]:
     root = Path(data.root)
     folder = root / "sequences"
     if not folder.is_dir():
-        raise FileNotFoundError(f"no 'sequences' folder in {root} (KITTI odometry layout expected; "
-                                "`asanet synth --out DIR` writes one)")
+        raise FileNotFoundError(
+            f"no 'sequences' folder in {root} (KITTI odometry layout expected; `asanet synth --out DIR` writes one)"
+        )
     available = sorted(p.name for p in folder.iterdir() if p.is_dir())
     if not available:
         raise ValueError(f"no sequences in {folder}")

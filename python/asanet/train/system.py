@@ -24,7 +24,8 @@ from typing import Optional
 import torch
 from torch import nn
 
-from ..networks import DepthNet, MotionNet, PoseNet, pose_vector_to_matrix
+from ..geometry import invert_pose, pose_vector_to_matrix
+from ..networks import DepthNet, MotionNet, PoseNet
 
 #: The trainable parts, by name, and the modules each phase trains.
 PHASE_MODULES = {
@@ -54,13 +55,6 @@ class NetworkOutputs:
     motion_residuals: Optional[list]
 
 
-def invert_transform(a_T_b: torch.Tensor) -> torch.Tensor:
-    """``b_T_a = [R^T | -R^T t]`` of ``(B, 4, 4)`` rigid transforms (differentiable)."""
-    rotation_t = a_T_b[:, :3, :3].transpose(1, 2)
-    translation = -(rotation_t @ a_T_b[:, :3, 3:])
-    return torch.cat([torch.cat([rotation_t, translation], 2), a_T_b[:, 3:]], 1)
-
-
 class DepthMotionSystem(nn.Module):
     """DepthNet + MotionNet (``pose_network="asanet"``) or + PoseNet (``"resnet"``).
 
@@ -75,8 +69,13 @@ class DepthMotionSystem(nn.Module):
         networks see), ``phase``, ``with_source_depth`` -> :class:`NetworkOutputs`.
     """
 
-    def __init__(self, num_layers: int = 18, pose_network: str = "asanet", pair_order: str = "temporal",
-                 channels_last: bool = True) -> None:
+    def __init__(
+        self,
+        num_layers: int = 18,
+        pose_network: str = "asanet",
+        pair_order: str = "temporal",
+        channels_last: bool = True,
+    ) -> None:
         super().__init__()
         if pose_network not in ("asanet", "resnet"):
             raise ValueError(f"pose_network must be 'asanet' or 'resnet', got {pose_network!r}")
@@ -117,8 +116,14 @@ class DepthMotionSystem(nn.Module):
     def _format(self, images: torch.Tensor) -> torch.Tensor:
         return images.contiguous(memory_format=torch.channels_last) if self.channels_last else images
 
-    def forward(self, target: torch.Tensor, previous: torch.Tensor, following: torch.Tensor,
-                phase: int, with_source_depth: bool = True) -> NetworkOutputs:
+    def forward(
+        self,
+        target: torch.Tensor,
+        previous: torch.Tensor,
+        following: torch.Tensor,
+        phase: int,
+        with_source_depth: bool = True,
+    ) -> NetworkOutputs:
         batch = target.shape[0]
         depth_trains = phase in (1, 3)
         with torch.set_grad_enabled(depth_trains and torch.is_grad_enabled()):
@@ -127,7 +132,7 @@ class DepthMotionSystem(nn.Module):
         target_disparities = [d[:batch] for d in disparities]
         source_disparities = None
         if with_source_depth:
-            source_disparities = [[d[batch:2 * batch] for d in disparities], [d[2 * batch:] for d in disparities]]
+            source_disparities = [[d[batch : 2 * batch] for d in disparities], [d[2 * batch :] for d in disparities]]
 
         if self.pair_order == "temporal":  # both pairs are forward motions: (earlier, later)
             first, second = torch.cat([previous, target]), torch.cat([target, following])
@@ -145,7 +150,7 @@ class DepthMotionSystem(nn.Module):
         matrices = pose_vector_to_matrix(pose_vector)
         previous_T_target = matrices[:batch]
         if self.pair_order == "temporal":  # the first pair predicted t_T_{t-1}; the warp takes {t-1}_T_t
-            previous_T_target = invert_transform(previous_T_target)
+            previous_T_target = invert_pose(previous_T_target)
         residuals = None
         if phase in (2, 3):
             raw = motion_net.motion_field_decoder(dynamic_features)
@@ -159,4 +164,4 @@ class DepthMotionSystem(nn.Module):
         )
 
 
-__all__ = ["DepthMotionSystem", "NetworkOutputs", "PHASE_MODULES", "invert_transform"]
+__all__ = ["DepthMotionSystem", "NetworkOutputs", "PHASE_MODULES"]

@@ -62,8 +62,11 @@ def _copy_tensors(value):
     return value
 
 
-class TrainingDiverged(RuntimeError):
-    """A loss term or a gradient became NaN or infinite; the message names the step and term."""
+class TrainingDiverged(ValueError):
+    """A loss term or a gradient became NaN or infinite; the message names the step and term.
+
+    A ``ValueError`` (a value out of its domain), so that the command prints it as one line.
+    """
 
 
 class RunFolderError(ValueError):
@@ -99,8 +102,9 @@ class Trainer:
         self.config_dict = config_to_dict(config)
         self.rank, self.world_size = _distributed_context(config.device)
         if config.optim.batch_size % self.world_size:
-            raise ValueError(f"optim.batch_size {config.optim.batch_size} must be a multiple of the "
-                             f"{self.world_size} processes")
+            raise ValueError(
+                f"optim.batch_size {config.optim.batch_size} must be a multiple of the {self.world_size} processes"
+            )
         self.device = torch.device(config.device)
         if self.device.type == "cuda" and not torch.cuda.is_available():
             raise ValueError("device 'cuda' was asked for but torch sees no CUDA device")
@@ -122,14 +126,21 @@ class Trainer:
             self.system.motion_net.load_pretrained(model.pretrained)
         self.system.to(self.device)
         optim = config.optim
-        self.optimizer = torch.optim.Adam(self.system.parameters(), lr=optim.learning_rate, betas=tuple(optim.betas))
+        ego_motion = list(self.system.motion_net.ego_motion_decoder.parameters())
+        ego_ids = {id(p) for p in ego_motion}
+        groups = [
+            {"params": [p for p in self.system.parameters() if id(p) not in ego_ids]},
+            {"params": ego_motion, "lr": optim.learning_rate * optim.ego_motion_lr_factor},
+        ]
+        self.optimizer = torch.optim.Adam(groups, lr=optim.learning_rate, betas=tuple(optim.betas))
         schedule = config.schedule
         self.plan = list(zip(schedule.phases, schedule.epochs_per_phase))
         self.total_epochs = sum(schedule.epochs_per_phase)
         decay_start = self.total_epochs - optim.lr_decay_epochs
         factor = optim.lr_decay_factor
         self.scheduler = torch.optim.lr_scheduler.LambdaLR(
-            self.optimizer, lambda epoch: factor if epoch >= decay_start else 1.0)
+            self.optimizer, lambda epoch: factor if epoch >= decay_start else 1.0
+        )
         self.per_process_batch = optim.batch_size // self.world_size
         self.sampler = ResumableSampler(len(self.train_set), config.seed, self.rank, self.world_size)
         self.step = 0  # optimiser steps done
@@ -146,8 +157,10 @@ class Trainer:
             return
         existing = checkpoint_path(self.out)
         if self.resume_path is None and existing.exists() and not overwrite:
-            raise RunFolderError(f"{self.out} already holds a run ({existing}); pass --resume {existing} to "
-                                 "continue it, another --out, or --overwrite to start again there")
+            raise RunFolderError(
+                f"{self.out} already holds a run ({existing}); pass --resume {existing} to "
+                "continue it, another --out, or --overwrite to start again there"
+            )
         try:
             self.out.mkdir(parents=True, exist_ok=True)
         except OSError as error:
@@ -256,10 +269,16 @@ class Trainer:
             return None
         started = time.perf_counter()
         summary = validate(self.system, self.config.objective, self.val_set, self.val_indices, self.device)
-        summary.update({"label": label, "phase": self._phase_of(min(self.epoch, self.total_epochs - 1)),
-                        "epoch": self.epoch, "step": self.step,
-                        "elapsed_s": self.elapsed_before + (time.perf_counter() - self.started),
-                        "validation_s": time.perf_counter() - started})
+        summary.update(
+            {
+                "label": label,
+                "phase": self._phase_of(min(self.epoch, self.total_epochs - 1)),
+                "epoch": self.epoch,
+                "step": self.step,
+                "elapsed_s": self.elapsed_before + (time.perf_counter() - self.started),
+                "validation_s": time.perf_counter() - started,
+            }
+        )
         self.validations.append(summary)
         self._log({"event": "validation", **{k: v for k, v in summary.items() if k != "depth"}})
         self._write_metrics()
@@ -285,11 +304,24 @@ class Trainer:
         """
         batch = {key: value.to(self.device, non_blocking=True) for key, value in batch.items()}
         use_auto_mask = self.config.objective.auto_mask and self.step >= self.config.schedule.auto_mask_warmup_steps
-        outputs = model(batch["image_aug"], batch["image_prev_aug"], batch["image_next_aug"], phase,
-                        with_source_depth=self.objective.uses_geometric)
-        result = self.objective(phase, batch["image"], [batch["image_prev"], batch["image_next"]], batch["K"],
-                                outputs.target_disparities, outputs.source_disparities, outputs.src_T_tgt,
-                                outputs.motion_residuals, auto_mask=use_auto_mask)
+        outputs = model(
+            batch["image_aug"],
+            batch["image_prev_aug"],
+            batch["image_next_aug"],
+            phase,
+            with_source_depth=self.objective.uses_geometric,
+        )
+        result = self.objective(
+            phase,
+            batch["image"],
+            [batch["image_prev"], batch["image_next"]],
+            batch["K"],
+            outputs.target_disparities,
+            outputs.source_disparities,
+            outputs.src_T_tgt,
+            outputs.motion_residuals,
+            auto_mask=use_auto_mask,
+        )
         where = f"step {self.step + 1} (phase {phase}, epoch {self.epoch + 1})"
         if not torch.isfinite(result.loss):
             bad = [name for name, value in result.terms.items() if not torch.isfinite(value)] or ["total"]
@@ -300,8 +332,14 @@ class Trainer:
         clip = self.config.optim.grad_clip_norm
         norm = torch.nn.utils.clip_grad_norm_(parameters, clip if clip > 0 else float("inf"))
         if not torch.isfinite(norm):
-            bad = next((name for name, p in self.system.named_parameters()
-                        if p.grad is not None and not torch.isfinite(p.grad).all()), "?")
+            bad = next(
+                (
+                    name
+                    for name, p in self.system.named_parameters()
+                    if p.grad is not None and not torch.isfinite(p.grad).all()
+                ),
+                "?",
+            )
             raise TrainingDiverged(f"{where}: the gradient of {bad} is not finite")
         return result, norm
 
@@ -310,9 +348,13 @@ class Trainer:
         result, norm = self.compute_gradients(model, batch, phase)
         self.optimizer.step()
         values = {name: float(value) for name, value in result.terms.items()}
-        values.update(loss=float(result.loss.detach()), grad_norm=float(norm), auto_mask=result.used_auto_mask,
-                      masked_fraction=float(1.0 - result.auto_mask.mean()),
-                      dynamic_fraction=float(result.dynamic_mask.float().mean()))
+        values.update(
+            loss=float(result.loss.detach()),
+            grad_norm=float(norm),
+            auto_mask=result.used_auto_mask,
+            masked_fraction=float(1.0 - result.auto_mask.mean()),
+            dynamic_fraction=float(result.dynamic_mask.float().mean()),
+        )
         return values
 
     # --- the run ---------------------------------------------------------------------------
@@ -333,16 +375,28 @@ class Trainer:
                 share = (self.epoch + 1 - first_epoch) / (self.total_epochs - first_epoch)
                 deadline = self.started + budget * share
             self.sampler.set_epoch(self.epoch, start=self.epoch_step * self.per_process_batch)
-            loader = DataLoader(self.train_set, batch_size=self.per_process_batch, sampler=self.sampler,
-                                num_workers=self.config.data.workers, drop_last=False,
-                                persistent_workers=False)
+            loader = DataLoader(
+                self.train_set,
+                batch_size=self.per_process_batch,
+                sampler=self.sampler,
+                num_workers=self.config.data.workers,
+                drop_last=False,
+                persistent_workers=False,
+            )
             steps = self._steps_in_epoch()
             bar = None
             if progress_enabled:
                 from tqdm import tqdm
 
-                bar = tqdm(total=steps, initial=self.epoch_step, desc=f"phase {phase} epoch {self.epoch + 1}/{self.total_epochs}",
-                           file=sys.stderr, mininterval=1.0, dynamic_ncols=True, leave=True)
+                bar = tqdm(
+                    total=steps,
+                    initial=self.epoch_step,
+                    desc=f"phase {phase} epoch {self.epoch + 1}/{self.total_epochs}",
+                    file=sys.stderr,
+                    mininterval=1.0,
+                    dynamic_ncols=True,
+                    leave=True,
+                )
             window_start, window_steps = time.perf_counter(), 0
             data_started = time.perf_counter()
             stopped_by_budget = False
@@ -361,10 +415,20 @@ class Trainer:
                     bar.update(1)
                     bar.set_postfix_str(f"loss {values['loss']:.4f}, {rate:.2f} steps/s", refresh=False)
                 if self.step % self.config.logging.log_every == 0:
-                    self._log({"event": "step", "step": self.step, "phase": phase, "epoch": self.epoch + 1,
-                               "lr": self.optimizer.param_groups[0]["lr"], **values, "data_s": data_time,
-                               "step_s": step_time, "steps_per_s": rate,
-                               "elapsed_s": self.elapsed_before + (time.perf_counter() - self.started)})
+                    self._log(
+                        {
+                            "event": "step",
+                            "step": self.step,
+                            "phase": phase,
+                            "epoch": self.epoch + 1,
+                            "lr": self.optimizer.param_groups[0]["lr"],
+                            **values,
+                            "data_s": data_time,
+                            "step_s": step_time,
+                            "steps_per_s": rate,
+                            "elapsed_s": self.elapsed_before + (time.perf_counter() - self.started),
+                        }
+                    )
                 every = self.config.logging.checkpoint_every
                 if every and self.step % every == 0 and self.epoch_step < steps:
                     self.save()
@@ -381,8 +445,11 @@ class Trainer:
             if summary is not None:
                 last_summary = summary
                 if self.rank == 0:
-                    print(f"[train] phase {phase} epoch {self.epoch}/{self.total_epochs}: {headline(summary)}",
-                          file=sys.stderr, flush=True)
+                    print(
+                        f"[train] phase {phase} epoch {self.epoch}/{self.total_epochs}: {headline(summary)}",
+                        file=sys.stderr,
+                        flush=True,
+                    )
             self.save()
         self.wait_for_checkpoint()
         self._write_metrics()

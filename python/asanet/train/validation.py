@@ -74,8 +74,16 @@ def _validate(system, objective_config, dataset, indices, device, batch_size) ->
         batch = _to(batch, device)
         target, previous, following = batch["image"], batch["image_prev"], batch["image_next"]
         outputs = system(target, previous, following, phase, with_source_depth=False)
-        result = objective(phase, target, [previous, following], batch["K"], outputs.target_disparities,
-                           outputs.source_disparities, outputs.src_T_tgt, outputs.motion_residuals)
+        result = objective(
+            phase,
+            target,
+            [previous, following],
+            batch["K"],
+            outputs.target_disparities,
+            outputs.source_disparities,
+            outputs.src_T_tgt,
+            outputs.motion_residuals,
+        )
         losses.append(float(result.loss) * target.shape[0])
         if "depth_gt" in batch:
             depth = disp_to_depth(outputs.target_disparities[0], objective_config.min_depth, objective_config.max_depth)
@@ -94,7 +102,7 @@ def _validate(system, objective_config, dataset, indices, device, batch_size) ->
             has_masks = True
             true_mask = batch["dynamic_mask_gt"] > 0
             for source in range(result.dynamic_mask.shape[1]):
-                masks.add(result.dynamic_mask[:, source:source + 1] > 0, true_mask)
+                masks.add(result.dynamic_mask[:, source : source + 1] > 0, true_mask)
     count = len(indices)
     summary: dict = {"snippets": count, "loss": sum(losses) / max(count, 1)}
     depth_results = {region: accumulator.result() for region, accumulator in depth_metrics.items()}
@@ -127,8 +135,12 @@ def headline(summary: Optional[dict]) -> str:
     if not summary:
         return ""
     parts = []
-    for key, label in (("abs_rel_static", "AbsRel"), ("cosine_prev", "cos-"), ("cosine_next", "cos+"),
-                       ("dynamic_iou", "IoU")):
+    for key, label in (
+        ("abs_rel_static", "AbsRel"),
+        ("cosine_prev", "cos-"),
+        ("cosine_next", "cos+"),
+        ("dynamic_iou", "IoU"),
+    ):
         value = summary.get(key)
         if value is not None and isinstance(value, float) and math.isfinite(value):
             parts.append(f"{label} {value:.3f}")

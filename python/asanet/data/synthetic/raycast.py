@@ -1,7 +1,7 @@
 """Closed-form ray intersections with the primitives of the street (vectorised numpy, float64).
 
 Rays are ``origin + t * direction`` with ``direction = scene_R_camera @ K^-1 (u, v, 1)``, whose
-camera-z component is 1, so the ray parameter ``t`` of a hit *is* its depth (SPEC §2). Every
+camera-z component is 1, so the ray parameter ``t`` of a hit *is* its depth (docs/conventions.md, depth). Every
 function returns ``t`` with ``inf`` where the ray misses.
 """
 
@@ -120,5 +120,6 @@ def screen_bounds(
 def box_corners(box_min: np.ndarray, box_max: np.ndarray) -> np.ndarray:
     """``(8, 3)`` corners of an axis-aligned box."""
     return np.array(
-        [[x, y, z] for x in (box_min[0], box_max[0]) for y in (box_min[1], box_max[1]) for z in (box_min[2], box_max[2])]
+        [[x, y, z]
+         for x in (box_min[0], box_max[0]) for y in (box_min[1], box_max[1]) for z in (box_min[2], box_max[2])]
     )

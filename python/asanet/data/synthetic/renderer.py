@@ -3,7 +3,7 @@
 Two passes per set of rays: *visibility* finds, per pixel, the nearest hit among the ground,
 the two facades, the poles and the cars (objects only inside their projected screen rectangle),
 then *shading* colours each surface class with :class:`~.shading.StreetShader`. Depth and mask
-come from rays through the pixel centres (SPEC §2: the pixel centre is at integer coordinates),
+come from rays through the pixel centres (docs/conventions.md: the pixel centre is at integer coordinates),
 so they are exact for the warp; colour may average ``supersample x supersample`` rays per pixel
 (textures are always filtered to the pixel footprint, and a 0.5-pixel Gaussian point-spread
 softens geometric edges).
@@ -246,7 +246,9 @@ class FrameRenderer:
             normal = -side[:, None] * np.stack([np.cos(heading), np.zeros_like(heading), -np.sin(heading)], -1)
             footprint, across = self._footprints(t, d, normal)
             arc = s * (1.0 - road.curvature * side * FACADE_OFFSET)  # arc length along the wall
-            colour[facade] = shader.facade(index, arc, -points[:, 1], footprint, across) * shader.lighting(normal)[:, None]
+            colour[facade] = (
+                shader.facade(index, arc, -points[:, 1], footprint, across) * shader.lighting(normal)[:, None]
+            )
 
         car_parts = []
         for number, window in hits.bounds.items():

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..._validation import check_integer
 from .layout import generate_layout
 from .noise import NoiseBank
 from .renderer import FrameRenderer, RenderedFrame
@@ -41,16 +42,12 @@ class SyntheticConfig:
     def __post_init__(self) -> None:
         for name, minimum in (("sequences", 1), ("frames", 3), ("width", 16), ("height", 16),
                               ("movers", 0), ("seed", 0), ("supersample", 1)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-                raise TypeError(f"SyntheticConfig.{name} must be an int, got {type(value).__name__}")
-            if value < minimum:
-                raise ValueError(f"SyntheticConfig.{name} must be >= {minimum}, got {value}")
+            check_integer(f"SyntheticConfig.{name}", getattr(self, name), minimum)
 
 
 def synthetic_intrinsics(width: int, height: int) -> np.ndarray:
     """``(3, 3)`` float64 intrinsics of the synthetic camera at ``width x height`` (pixel centres
-    at integers, SPEC §2: ``cx = (W - 1) / 2``)."""
+    at integers, docs/conventions.md: ``cx = (W - 1) / 2``)."""
     fx, fy = NORMALISED_FOCAL[0] * width, NORMALISED_FOCAL[1] * height
     return np.array([[fx, 0.0, 0.5 * width - 0.5], [0.0, fy, 0.5 * height - 0.5], [0.0, 0.0, 1.0]])
 

@@ -11,7 +11,7 @@ Layout under ``out``::
     sequences/NN/calib.txt                P0..P3 (P2 = K [I | 0]: camera 2 *is* the posed camera;
                                           P1/P3 add KITTI's 0.54 m stereo baseline)
     sequences/NN/times.txt                timestamps, 0.1 s apart
-    poses/NN.txt                          w_T_ci per frame, world = first camera (SPEC §2)
+    poses/NN.txt                          w_T_ci per frame, world = first camera (docs/conventions.md)
 
 Every file is written atomically. Frames are pure functions of (config, sequence, frame), so
 the files are identical for the same seed whatever the number of worker processes (on the same
@@ -28,7 +28,8 @@ from typing import Callable, Optional
 import cv2
 import numpy as np
 
-from ..atomic import PathLike, write_png_atomic, write_text_atomic
+from ..._atomic import PathLike, write_png_atomic, write_text_atomic
+from ..._validation import check_integer
 from ..calibration import format_calibration_line
 from .renderer import RenderedFrame
 from .sequence import SyntheticConfig, SyntheticSequence
@@ -115,8 +116,7 @@ def write_synthetic_dataset(
     """
     if not isinstance(config, SyntheticConfig):
         raise TypeError(f"config must be a SyntheticConfig, got {type(config).__name__}")
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers must be a positive int, got {workers!r}")
+    check_integer("workers", workers, 1)
     out = Path(out)
     total = config.sequences * config.frames
     for index in range(config.sequences):
