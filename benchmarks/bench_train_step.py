@@ -30,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from asanet import ops  # noqa: E402
 from asanet.losses import Objective, ObjectiveConfig  # noqa: E402
-from asanet.train.system import DepthMotionSystem  # noqa: E402
+from asanet.train.system import DepthMotionSystem, evaluate_objective, run_networks  # noqa: E402
 from measure import (  # noqa: E402
     enable_memory_measurement,
     interleaved_median_seconds,
@@ -62,17 +62,8 @@ class StepCase:
 
     def step(self, batch: dict, phase: int) -> None:
         self.system.configure_phase(phase)
-        outputs = self.system(batch["image"], batch["image_prev"], batch["image_next"], phase)
-        result = self.objective(
-            phase,
-            batch["image"],
-            [batch["image_prev"], batch["image_next"]],
-            batch["K"],
-            outputs.target_disparities,
-            outputs.source_disparities,
-            outputs.src_T_tgt,
-            outputs.motion_residuals,
-        )
+        outputs = run_networks(self.system, batch, phase, augmented=False)
+        result = evaluate_objective(self.objective, phase, batch, outputs)
         self.optimizer.zero_grad(set_to_none=True)
         result.loss.backward()
         self.optimizer.step()
@@ -82,7 +73,7 @@ def fixed_outputs(case: StepCase, batch: dict):
     """Network outputs of phase 3 as leaf tensors (for timing the objective alone)."""
     case.system.configure_phase(3)
     with torch.no_grad():
-        outputs = case.system(batch["image"], batch["image_prev"], batch["image_next"], 3)
+        outputs = run_networks(case.system, batch, 3, augmented=False)
 
     def leaf(tensor):
         return tensor.detach().contiguous().requires_grad_()
@@ -95,22 +86,12 @@ def fixed_outputs(case: StepCase, batch: dict):
 
 
 def loss_only(objective: Objective, batch: dict, outputs) -> None:
-    result = objective(
-        3,
-        batch["image"],
-        [batch["image_prev"], batch["image_next"]],
-        batch["K"],
-        outputs.target_disparities,
-        outputs.source_disparities,
-        outputs.src_T_tgt,
-        outputs.motion_residuals,
-    )
-    result.loss.backward()
+    evaluate_objective(objective, 3, batch, outputs).loss.backward()
 
 
 def networks_only(case: StepCase, batch: dict) -> None:
     case.system.configure_phase(3)
-    outputs = case.system(batch["image"], batch["image_prev"], batch["image_next"], 3)
+    outputs = run_networks(case.system, batch, 3, augmented=False)
     total = sum(d.mean() for d in outputs.target_disparities)
     total = total + sum(d.mean() for per in outputs.source_disparities for d in per)
     total = (

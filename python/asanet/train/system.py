@@ -164,4 +164,37 @@ class DepthMotionSystem(nn.Module):
         )
 
 
-__all__ = ["DepthMotionSystem", "NetworkOutputs", "PHASE_MODULES"]
+def run_networks(
+    model, batch: dict, phase: int, with_source_depth: bool = True, augmented: bool = True
+) -> NetworkOutputs:
+    """The networks (a :class:`DepthMotionSystem`, or DDP around one) on a batch of snippets.
+
+    ``augmented`` feeds the colour-jittered frames (``*_aug``, training) instead of the plain ones.
+    """
+    suffix = "_aug" if augmented else ""
+    return model(
+        batch[f"image{suffix}"],
+        batch[f"image_prev{suffix}"],
+        batch[f"image_next{suffix}"],
+        phase,
+        with_source_depth=with_source_depth,
+    )
+
+
+def evaluate_objective(objective, phase: int, batch: dict, outputs: NetworkOutputs, auto_mask=None):
+    """``objective`` (:class:`~asanet.losses.Objective`) of a batch on its network outputs; the
+    losses compare the un-augmented frames."""
+    return objective(
+        phase,
+        batch["image"],
+        [batch["image_prev"], batch["image_next"]],
+        batch["K"],
+        outputs.target_disparities,
+        outputs.source_disparities,
+        outputs.src_T_tgt,
+        outputs.motion_residuals,
+        auto_mask=auto_mask,
+    )
+
+
+__all__ = ["DepthMotionSystem", "NetworkOutputs", "PHASE_MODULES", "evaluate_objective", "run_networks"]

@@ -47,7 +47,7 @@ from .checkpoint import (
 )
 from .config import TrainConfig, config_to_dict, identity_of
 from .data import ResumableSampler, build_datasets
-from .system import DepthMotionSystem
+from .system import DepthMotionSystem, evaluate_objective, run_networks
 from .validation import headline, validate, validation_indices
 
 
@@ -304,24 +304,8 @@ class Trainer:
         """
         batch = {key: value.to(self.device, non_blocking=True) for key, value in batch.items()}
         use_auto_mask = self.config.objective.auto_mask and self.step >= self.config.schedule.auto_mask_warmup_steps
-        outputs = model(
-            batch["image_aug"],
-            batch["image_prev_aug"],
-            batch["image_next_aug"],
-            phase,
-            with_source_depth=self.objective.uses_geometric,
-        )
-        result = self.objective(
-            phase,
-            batch["image"],
-            [batch["image_prev"], batch["image_next"]],
-            batch["K"],
-            outputs.target_disparities,
-            outputs.source_disparities,
-            outputs.src_T_tgt,
-            outputs.motion_residuals,
-            auto_mask=use_auto_mask,
-        )
+        outputs = run_networks(model, batch, phase, with_source_depth=self.objective.uses_geometric)
+        result = evaluate_objective(self.objective, phase, batch, outputs, auto_mask=use_auto_mask)
         where = f"step {self.step + 1} (phase {phase}, epoch {self.epoch + 1})"
         if not torch.isfinite(result.loss):
             bad = [name for name, value in result.terms.items() if not torch.isfinite(value)] or ["total"]

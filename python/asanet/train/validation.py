@@ -21,7 +21,7 @@ from torch.utils.data import DataLoader, Subset
 from ..eval import DepthMetricAccumulator, MaskMetricAccumulator, translation_direction_cosine
 from ..losses import Objective, ObjectiveConfig
 from ..networks.depth import disp_to_depth
-from .system import DepthMotionSystem
+from .system import DepthMotionSystem, evaluate_objective, run_networks
 
 #: Keys of a validation result that the learning benchmark and the demo report.
 HEADLINE_KEYS = ("abs_rel_static", "abs_rel_moving", "cosine_prev", "cosine_next", "dynamic_iou")
@@ -72,18 +72,9 @@ def _validate(system, objective_config, dataset, indices, device, batch_size) ->
     has_masks = has_poses = False
     for batch in loader:
         batch = _to(batch, device)
-        target, previous, following = batch["image"], batch["image_prev"], batch["image_next"]
-        outputs = system(target, previous, following, phase, with_source_depth=False)
-        result = objective(
-            phase,
-            target,
-            [previous, following],
-            batch["K"],
-            outputs.target_disparities,
-            outputs.source_disparities,
-            outputs.src_T_tgt,
-            outputs.motion_residuals,
-        )
+        target = batch["image"]
+        outputs = run_networks(system, batch, phase, with_source_depth=False, augmented=False)
+        result = evaluate_objective(objective, phase, batch, outputs)
         losses.append(float(result.loss) * target.shape[0])
         if "depth_gt" in batch:
             depth = disp_to_depth(outputs.target_disparities[0], objective_config.min_depth, objective_config.max_depth)
