@@ -1,0 +1,190 @@
+"""Direct ``torch.ops.asanet.*`` calls refuse bad input as the Python wrappers do.
+
+A bad shape, size or value raises ``ValueError`` and a bad dtype ``TypeError``; every message
+starts with ``asanet.<op>: `` and names the argument. Where a wrapper hands its arguments to the
+op unchanged, the two raise the same exception with the same message.
+"""
+
+import pytest
+import torch
+
+from asanet import ops
+from asanet.ops import reference
+
+raw = torch.ops.asanet
+
+
+def image(*shape, dtype=torch.float32):
+    return torch.rand(*shape, dtype=dtype)
+
+
+def errors(shape=(2, 2, 4, 5), dtype=torch.float32):
+    return [torch.rand(shape, dtype=dtype) for _ in range(5)]
+
+
+K = torch.tensor([[5.0, 0, 3.0], [0, 5.0, 2.0], [0, 0, 1]])
+POSE = torch.eye(4)[:3].expand(2, 3, 4)
+
+
+def warp_arguments(**change):
+    arguments = dict(src=image(2, 3, 4, 6), depth=image(2, 1, 4, 6) + 1, K=K, src_T_tgt=POSE, padding_mode="border")
+    arguments.update(change)
+    return arguments
+
+
+def selection_arguments(**change):
+    pe_rigid, pe_identity, pe_dynamic, ge_rigid, ge_dynamic = errors()
+    arguments = dict(pe_rigid=pe_rigid, pe_identity=pe_identity, pe_dynamic=pe_dynamic, ge_rigid=ge_rigid,
+                     ge_dynamic=ge_dynamic, eta=1.2)
+    arguments.update(change)
+    return arguments
+
+
+# (wrapper, raw op, arguments, error, message start): the wrapper takes the arguments as they are.
+SHARED_CASES = [
+    (ops.ssim, raw.ssim, (image(1, 3, 4), image(1, 3, 4)), ValueError, "asanet.ssim: x must have 4 dimensions"),
+    (ops.ssim, raw.ssim, (image(1, 3, 1, 5), image(1, 3, 1, 5)), ValueError, "asanet.ssim: x must be at least 2x2"),
+    (ops.ssim, raw.ssim, (image(1, 3, 4, 5), image(1, 3, 4, 6)), ValueError, "asanet.ssim: y must have shape"),
+    (ops.ssim, raw.ssim, (image(0, 3, 4, 5), image(0, 3, 4, 5)), ValueError, "asanet.ssim: x must not be empty"),
+    (ops.ssim, raw.ssim, (torch.ones(1, 3, 4, 5, dtype=torch.int32), image(1, 3, 4, 5)), TypeError,
+     "asanet.ssim: x must be float32 or float64"),
+    (ops.ssim, raw.ssim, (image(1, 3, 4, 5), image(1, 3, 4, 5).half()), TypeError,
+     "asanet.ssim: y must be float32 or float64"),
+    (ops.ssim, raw.ssim, (image(1, 3, 4, 5), image(1, 3, 4, 5, dtype=torch.float64)), TypeError,
+     "asanet.ssim: y has dtype torch.float64 but x has torch.float32"),
+    (ops.photometric_error, raw.photometric_error, (image(1, 3, 4, 5), image(1, 3, 5, 5), 0.85), ValueError,
+     "asanet.photometric_error: target must have shape"),
+    (ops.photometric_error, raw.photometric_error, (image(1, 0, 4, 5), image(1, 0, 4, 5), 0.85), ValueError,
+     "asanet.photometric_error: pred must not be empty"),
+    (ops.photometric_error, raw.photometric_error, (image(1, 3, 4, 5), image(1, 3, 4, 5), 1.5), ValueError,
+     "asanet.photometric_error: alpha must be a number in [0, 1], got 1.5"),
+    (ops.photometric_error, raw.photometric_error, (image(1, 3, 4, 5), image(1, 3, 4, 5), float("nan")), ValueError,
+     "asanet.photometric_error: alpha must be a number in [0, 1], got nan"),
+    (ops.geometric_error, raw.geometric_error, (image(1, 2, 4, 5), image(1, 2, 4, 5)), ValueError,
+     "asanet.geometric_error: z must have shape (*, 1, *, *)"),
+    (ops.geometric_error, raw.geometric_error, (image(2, 1, 4, 5), image(1, 1, 4, 5)), ValueError,
+     "asanet.geometric_error: interpolated_depth must have shape (2, 1, 4, 5)"),
+    (ops.geometric_error, raw.geometric_error, (image(1, 1, 4, 5, dtype=torch.float64), image(1, 1, 4, 5)), TypeError,
+     "asanet.geometric_error: interpolated_depth has dtype torch.float32"),
+    (ops.inverse_warp, raw.inverse_warp, tuple(warp_arguments(src=image(2, 3, 1, 6)).values()), ValueError,
+     "asanet.inverse_warp: src must be at least 2x2"),
+    (ops.inverse_warp, raw.inverse_warp, tuple(warp_arguments(depth=image(2, 1, 4, 5)).values()), ValueError,
+     "asanet.inverse_warp: depth must have shape (2, 1, 4, 6)"),
+    (ops.inverse_warp, raw.inverse_warp, tuple(warp_arguments(depth=image(2, 1, 4, 6, dtype=torch.float64)).values()),
+     TypeError, "asanet.inverse_warp: depth has dtype torch.float64 but src has torch.float32"),
+    (ops.inverse_warp, raw.inverse_warp, tuple(warp_arguments(K=torch.eye(4)).values()), ValueError,
+     "asanet.inverse_warp: K must have shape (3, 3)"),
+    (ops.inverse_warp, raw.inverse_warp, tuple(warp_arguments(K=torch.eye(3).expand(3, 3, 3)).values()), ValueError,
+     "asanet.inverse_warp: K must have shape (2, 3, 3)"),
+    (ops.inverse_warp, raw.inverse_warp, tuple(warp_arguments(src_T_tgt=torch.eye(4)[:3]).values()), ValueError,
+     "asanet.inverse_warp: src_T_tgt must have 3 or 5 dimensions"),
+    (ops.inverse_warp, raw.inverse_warp, tuple(warp_arguments(padding_mode="reflection").values()), ValueError,
+     "asanet.inverse_warp: padding_mode must be one of ('border', 'zeros'), got 'reflection'"),
+    (ops.auto_select, raw.auto_select, tuple(selection_arguments(pe_rigid=torch.rand(2, 0, 4, 5)).values()),
+     ValueError, "asanet.auto_select: pe_rigid must not be empty"),
+    (ops.auto_select, raw.auto_select, tuple(selection_arguments(pe_identity=torch.rand(2, 3, 4, 5)).values()),
+     ValueError, "asanet.auto_select: pe_identity must have shape (2, 2, 4, 5)"),
+    (ops.auto_select, raw.auto_select, tuple(selection_arguments(ge_rigid=torch.ones(2, 2, 4, 5, dtype=torch.int32)).values()),
+     TypeError, "asanet.auto_select: ge_rigid must be float32 or float64"),
+    (ops.auto_select, raw.auto_select, tuple(selection_arguments(ge_dynamic=torch.rand(2, 2, 4, 5).double()).values()),
+     TypeError, "asanet.auto_select: ge_dynamic has dtype torch.float64"),
+    (ops.auto_select, raw.auto_select, tuple(selection_arguments(ge_rigid=None).values()), ValueError,
+     "asanet.auto_select: ge_dynamic needs ge_rigid and pe_dynamic"),
+    (ops.auto_select, raw.auto_select, tuple(selection_arguments(ge_dynamic=None).values()), ValueError,
+     "asanet.auto_select: ge_dynamic must be given when pe_dynamic and ge_rigid are"),
+    (ops.auto_select, raw.auto_select, tuple(selection_arguments(eta=-1.5).values()), ValueError,
+     "asanet.auto_select: eta must be a positive finite number, got -1.5"),
+    (ops.auto_select, raw.auto_select, tuple(selection_arguments(eta=float("inf")).values()), ValueError,
+     "asanet.auto_select: eta must be a positive finite number, got inf"),
+]
+
+
+@pytest.mark.parametrize("wrapper, op, arguments, error, start", SHARED_CASES)
+def test_raw_op_raises_what_the_wrapper_raises(wrapper, op, arguments, error, start):
+    with pytest.raises(error) as from_op:
+        op(*arguments)
+    with pytest.raises(error) as from_wrapper:
+        wrapper(*arguments)
+    assert str(from_op.value).startswith(start), str(from_op.value)
+    assert str(from_op.value).split("\n")[0] == str(from_wrapper.value)
+
+
+def test_raw_auto_select_refuses_zero_sources():
+    """S = 0 has no minimum: the backward and the reference refuse it, and so does the op."""
+    empty = torch.rand(2, 0, 4, 5)
+    with pytest.raises(ValueError, match="asanet.auto_select: pe_rigid must not be empty"):
+        raw.auto_select(empty, None, None, None, None, 1.2)
+    with pytest.raises(ValueError, match="asanet.auto_select_backward: sources must be in"):
+        raw.auto_select_backward(torch.rand(2, 1, 4, 5), torch.rand(0), torch.zeros(2, 1, 4, 5, dtype=torch.int32),
+                                 0, [True, False, False, False])
+    with pytest.raises((ValueError, IndexError, RuntimeError)):
+        reference.auto_select(empty)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_pe_dynamic_and_ge_rigid_need_ge_dynamic_everywhere(dtype):
+    """M_dyn takes both ge terms or neither: wrapper, op and reference all refuse one alone."""
+    pe_rigid, pe_identity, pe_dynamic, ge_rigid, _ = errors(dtype=dtype)
+    message = "asanet.auto_select: ge_dynamic must be given when pe_dynamic and ge_rigid are"
+    with pytest.raises(ValueError, match=message):
+        ops.auto_select(pe_rigid, pe_identity, pe_dynamic, ge_rigid)
+    with pytest.raises(ValueError, match=message):
+        raw.auto_select(pe_rigid, pe_identity, pe_dynamic, ge_rigid, None, 1.2)
+    with pytest.raises(ValueError, match=message):
+        reference.auto_select(pe_rigid, pe_identity, pe_dynamic, ge_rigid)
+
+
+def test_reference_refuses_ge_dynamic_without_its_partners():
+    pe_rigid, _, pe_dynamic, ge_rigid, ge_dynamic = errors()
+    for arguments in ((pe_rigid, None, None, ge_rigid, ge_dynamic), (pe_rigid, None, pe_dynamic, None, ge_dynamic)):
+        with pytest.raises(ValueError, match="asanet.auto_select: ge_dynamic needs ge_rigid and pe_dynamic"):
+            reference.auto_select(*arguments)
+
+
+RAW_ONLY_CASES = [
+    # The wrapper also prints the determinants; the op says which matrix is singular.
+    (raw.inverse_warp, tuple(warp_arguments(K=torch.zeros(3, 3)).values()), ValueError,
+     "asanet.inverse_warp: K must be invertible"),
+    (raw.inverse_warp, tuple(warp_arguments(src_T_tgt=torch.zeros(2, 4, 6, 2, 4)).values()), ValueError,
+     "asanet.inverse_warp: src_T_tgt must have shape (2, 4, 6, 3, 4)"),
+    # The ops take 3x4 poses only (the wrapper drops the last row of a 4x4).
+    (raw.inverse_warp, tuple(warp_arguments(src_T_tgt=torch.eye(4).expand(2, 4, 4)).values()), ValueError,
+     "asanet.inverse_warp: src_T_tgt must have shape (2, 3, 4)"),
+    (raw.inverse_warp_backward,
+     (image(2, 3, 4, 6), torch.rand(0), torch.rand(0)) + tuple(warp_arguments(K=torch.zeros(3, 3)).values())
+     + ([True, True, True],), ValueError, "asanet.inverse_warp_backward: K must be invertible"),
+    (raw.inverse_warp_backward,
+     (image(2, 3, 4, 5), torch.rand(0), torch.rand(0)) + tuple(warp_arguments().values()) + ([True, True, True],),
+     ValueError, "asanet.inverse_warp_backward: grad_warped must have shape (2, 3, 4, 6)"),
+    (raw.inverse_warp_backward,
+     (torch.rand(0), image(2, 2, 4, 6, dtype=torch.float64), torch.rand(0)) + tuple(warp_arguments().values())
+     + ([True, True, True],), TypeError, "asanet.inverse_warp_backward: grad_coords has dtype torch.float64"),
+    (raw.ssim_backward, (image(1, 3, 4, 4), image(1, 3, 4, 5), image(1, 3, 4, 5), [True, True]), ValueError,
+     "asanet.ssim_backward: grad must have shape (1, 3, 4, 5)"),
+    (raw.ssim_backward, (image(1, 3, 4, 5).double(), image(1, 3, 4, 5), image(1, 3, 4, 5), [True, True]), TypeError,
+     "asanet.ssim_backward: grad has dtype torch.float64 but x has torch.float32"),
+    (raw.photometric_error_backward, (image(1, 3, 4, 5), image(1, 3, 4, 5), image(1, 3, 4, 5), 0.85, [True, True]),
+     ValueError, "asanet.photometric_error_backward: grad must have shape (1, 1, 4, 5)"),
+    (raw.photometric_error_backward, (image(1, 1, 4, 5), image(1, 3, 4, 5), image(1, 3, 4, 5), -0.5, [True, True]),
+     ValueError, "asanet.photometric_error_backward: alpha must be a number in [0, 1]"),
+    (raw.geometric_error_backward, (image(1, 1, 4, 5).half(), image(1, 1, 4, 5), image(1, 1, 4, 5), [True, True]),
+     TypeError, "asanet.geometric_error_backward: grad has dtype torch.float16"),
+    (raw.auto_select, tuple(selection_arguments(pe_rigid=torch.rand(1, (1 << 14) + 1, 1, 1), pe_identity=None,
+                                                pe_dynamic=None, ge_rigid=None, ge_dynamic=None).values()),
+     ValueError, "asanet.auto_select: pe_rigid must have at most 16384 sources"),
+    (raw.auto_select_backward, (torch.rand(2, 1, 4, 5), torch.rand(0), torch.zeros(2, 1, 4, 5), 2, [True] * 4),
+     TypeError, "asanet.auto_select_backward: route must be int32, got torch.float32"),
+    (raw.auto_select_backward,
+     (torch.rand(2, 1, 4, 4), torch.rand(0), torch.zeros(2, 1, 4, 5, dtype=torch.int32), 2, [True] * 4),
+     ValueError, "asanet.auto_select_backward: grad_pe must have shape (2, 1, 4, 5)"),
+    (raw.auto_select_backward,
+     (torch.rand(2, 1, 4, 5), torch.rand(2, 1, 4, 5).double(), torch.zeros(2, 1, 4, 5, dtype=torch.int32), 2,
+      [True] * 4), TypeError, "asanet.auto_select_backward: grad_ge has dtype torch.float64 but grad_pe has"),
+]
+
+
+@pytest.mark.parametrize("op, arguments, error, start", RAW_ONLY_CASES)
+def test_raw_op_raises_value_and_type_errors(op, arguments, error, start):
+    with pytest.raises(error) as raised:
+        op(*arguments)
+    assert str(raised.value).startswith(start), str(raised.value)
