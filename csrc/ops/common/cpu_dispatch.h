@@ -3,9 +3,17 @@
 //
 // CMakeLists.txt compiles every vectorized/*.cpp twice: with CPU_CAPABILITY=DEFAULT, and on x86-64
 // with CPU_CAPABILITY=AVX2 and -mavx2 -mfma (some also a third time, with CPU_CAPABILITY=AVX512).
-// Each copy lives in its own namespace (asanet::cpu::DEFAULT / AVX2 / AVX512). Include this
-// header only from translation units built without AVX2 flags.
+// Each copy lives in its own namespace (asanet::cpu::DEFAULT / AVX2 / AVX512) and hands out its
+// kernels as a table of function pointers from a factory function (e.g. warp_kernels()); an op
+// file picks the table for this CPU once:
+//   static const WarpKernels kernels = choose_kernels(ASANET_KERNEL_BUILDS(warp_kernels));
 #pragma once
+
+// The choice must run on every CPU: an inline function of a unit built with AVX2 flags may be
+// the copy the linker keeps for every unit.
+#ifdef CPU_CAPABILITY
+#error "common/cpu_dispatch.h is built without vector flags: include it only from csrc/ops/cpu/*.cpp"
+#endif
 
 #include <ATen/Context.h>
 
@@ -44,4 +52,45 @@ inline bool cpu_runs_avx512_kernels() {
 #endif
 }
 
+//! The copies of one kernel table that CMakeLists.txt built: the generic one always, the AVX2
+//! one on x86-64, the AVX-512 one for the kernels in ASANET_OPS_AVX512_KERNELS; nullptr where
+//! there is none. Written by ASANET_KERNEL_BUILDS / ASANET_KERNEL_BUILDS_WITH_AVX512.
+template <typename Kernels>
+struct KernelBuilds {
+  Kernels (*generic)();
+  Kernels (*avx2)() = nullptr;
+  Kernels (*avx512)() = nullptr;
+};
+
+//! The copy for this CPU: AVX-512 where built and cpu_runs_avx512_kernels(), else AVX2 where
+//! built and cpu_runs_avx2_kernels(), else the generic one.
+template <typename Kernels>
+Kernels choose_kernels(const KernelBuilds<Kernels>& builds) {
+  if (builds.avx512 != nullptr && cpu_runs_avx512_kernels()) return builds.avx512();
+  if (builds.avx2 != nullptr && cpu_runs_avx2_kernels()) return builds.avx2();
+  return builds.generic();
+}
+
 }  // namespace asanet::cpu
+
+#ifdef ASANET_HAVE_AVX2_UNIT
+#define ASANET_AVX2_BUILD(factory) &::asanet::cpu::AVX2::factory
+#else
+#define ASANET_AVX2_BUILD(factory) nullptr
+#endif
+#ifdef ASANET_HAVE_AVX512_UNIT
+#define ASANET_AVX512_BUILD(factory) &::asanet::cpu::AVX512::factory
+#else
+#define ASANET_AVX512_BUILD(factory) nullptr
+#endif
+
+//! The builds of the kernel table made by `factory` (a function of every capability namespace).
+#define ASANET_KERNEL_BUILDS(factory)                                         \
+  ::asanet::cpu::KernelBuilds<decltype(::asanet::cpu::DEFAULT::factory())> { \
+    &::asanet::cpu::DEFAULT::factory, ASANET_AVX2_BUILD(factory)             \
+  }
+//! Likewise for a kernel table also built for AVX-512.
+#define ASANET_KERNEL_BUILDS_WITH_AVX512(factory)                                          \
+  ::asanet::cpu::KernelBuilds<decltype(::asanet::cpu::DEFAULT::factory())> {              \
+    &::asanet::cpu::DEFAULT::factory, ASANET_AVX2_BUILD(factory), ASANET_AVX512_BUILD(factory) \
+  }

@@ -24,13 +24,7 @@ at::Tensor contiguous_or_undefined(const c10::optional<at::Tensor>& tensor) {
 
 const cpu::AutoSelectKernels& auto_select_kernels_for_this_cpu() {
   static const cpu::AutoSelectKernels kernels =
-#ifdef ASANET_HAVE_AVX512_UNIT
-      cpu::cpu_runs_avx512_kernels() ? cpu::AVX512::auto_select_kernels() :
-#endif
-#ifdef ASANET_HAVE_AVX2_UNIT
-      cpu::cpu_runs_avx2_kernels() ? cpu::AVX2::auto_select_kernels() :
-#endif
-                                   cpu::DEFAULT::auto_select_kernels();
+      cpu::choose_kernels(ASANET_KERNEL_BUILDS_WITH_AVX512(auto_select_kernels));
   return kernels;
 }
 

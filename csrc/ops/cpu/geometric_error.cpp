@@ -15,11 +15,7 @@ namespace asanet::cpu {
 namespace {
 
 const GeometricErrorKernels& geometric_error_kernels_for_this_cpu() {
-  static const GeometricErrorKernels kernels =
-#ifdef ASANET_HAVE_AVX2_UNIT
-      cpu_runs_avx2_kernels() ? AVX2::geometric_error_kernels() :
-#endif
-                              DEFAULT::geometric_error_kernels();
+  static const GeometricErrorKernels kernels = choose_kernels(ASANET_KERNEL_BUILDS(geometric_error_kernels));
   return kernels;
 }
 

@@ -58,11 +58,7 @@ at::Tensor camera_table(const at::Tensor& K, int64_t batch) {
 }
 
 const cpu::WarpKernels& warp_kernels_for_this_cpu() {
-  static const cpu::WarpKernels kernels =
-#ifdef ASANET_HAVE_AVX2_UNIT
-      cpu::cpu_runs_avx2_kernels() ? cpu::AVX2::warp_kernels() :
-#endif
-                                   cpu::DEFAULT::warp_kernels();
+  static const cpu::WarpKernels kernels = cpu::choose_kernels(ASANET_KERNEL_BUILDS(warp_kernels));
   return kernels;
 }
 

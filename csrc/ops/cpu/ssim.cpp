@@ -17,15 +17,6 @@
 namespace asanet::cpu {
 namespace {
 
-SsimKernels select_ssim_kernels() {
-#ifdef ASANET_HAVE_AVX2_UNIT
-  if (cpu_runs_avx2_kernels()) {
-    return AVX2::ssim_kernels();
-  }
-#endif
-  return DEFAULT::ssim_kernels();
-}
-
 at::Tensor ssim_cpu(const at::Tensor& x, const at::Tensor& y) {
   check_image_pair("asanet::ssim", "x", x, "y", y);
   const at::Tensor x_contiguous = x.contiguous(), y_contiguous = y.contiguous();
@@ -55,7 +46,7 @@ std::tuple<at::Tensor, at::Tensor> ssim_backward_cpu(const at::Tensor& grad, con
 }  // namespace
 
 const SsimKernels& ssim_kernels_for_this_cpu() {
-  static const SsimKernels kernels = select_ssim_kernels();
+  static const SsimKernels kernels = choose_kernels(ASANET_KERNEL_BUILDS(ssim_kernels));
   return kernels;
 }
 
