@@ -59,7 +59,7 @@ if(ASANET_OPS_AVX2_SOURCES AND CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
     target_sources(_C PRIVATE "${_avx2}" "${_default}")
     set_source_files_properties("${_avx2}" PROPERTIES
       COMPILE_OPTIONS "-mavx2;-mfma;-mf16c"
-      COMPILE_DEFINITIONS "CPU_CAPABILITY=AVX2;CPU_CAPABILITY_AVX2;ASANET_HAVE_AVX2_UNIT")
+      COMPILE_DEFINITIONS "CPU_CAPABILITY=AVX2;CPU_CAPABILITY_AVX2")
     set_source_files_properties("${_default}" PROPERTIES
       COMPILE_DEFINITIONS "CPU_CAPABILITY=DEFAULT")
     # auto_select is bound by memory writes: with AVX-512 every vector store fills a whole

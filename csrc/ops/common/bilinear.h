@@ -16,6 +16,10 @@
 // reading memory. The row loop is branch-free so that the compiler vectorises it.
 #pragma once
 
+#ifndef CPU_CAPABILITY
+#error "bilinear.h is built per CPU capability: include it only from csrc/ops/cpu/vectorized/"
+#endif
+
 #include <ATen/cpu/vec/vec.h>
 
 #include <algorithm>

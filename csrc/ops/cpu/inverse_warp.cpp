@@ -17,7 +17,7 @@ namespace asanet {
 namespace {
 
 struct WarpShape {
-  int64_t batch, channels, height, width;
+  int64_t batch, height, width;
 };
 
 bool is_border(c10::string_view padding_mode) {
@@ -48,7 +48,7 @@ WarpShape warp_shape(const at::Tensor& src, const at::Tensor& depth, const at::T
   TORCH_CHECK(src.scalar_type() != at::kFloat || height * width <= std::numeric_limits<int32_t>::max(),
               "inverse_warp: float32 images must have at most 2^31 - 1 pixels (H * W), got ", height, "x", width,
               "; use float64");
-  return {batch, src.size(1), height, width};
+  return {batch, height, width};
 }
 
 // K and K^-1 per batch element as (B, 18) float64 (K^-1 computed in double precision).

@@ -5,7 +5,6 @@
 // argument; the checks here (common/checks.h, shared with photometric_error.cpp) only keep
 // direct torch.ops.asanet calls from reaching the kernels with tensors they cannot handle.
 #include <ATen/ATen.h>
-#include <ATen/Version.h>
 #include <torch/library.h>
 
 #include <array>
