@@ -279,7 +279,7 @@ def test_too_many_float32_pixels_are_rejected():
     K = torch.tensor([[5.0, 0, 3.0], [0, 5.0, 2.0], [0, 0, 1]])
     with pytest.raises(ValueError, match="src must have at most 2147483647 pixels"):
         ops.inverse_warp(huge, huge, K, torch.eye(4).expand(1, 4, 4))
-    with pytest.raises(RuntimeError, match="float32 images must have at most"):  # the op itself checks too
+    with pytest.raises(ValueError, match="asanet.inverse_warp: src must have at most 2147483647 pixels"):  # the op too
         torch.ops.asanet.inverse_warp(huge, huge, K.expand(1, 3, 3), torch.eye(4)[:3].expand(1, 3, 4), "border")
 
 

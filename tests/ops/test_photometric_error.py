@@ -147,11 +147,11 @@ def test_bad_input_raises(pred, target, alpha, error, match):
 
 def test_direct_op_call_rejects_bad_input():
     image = torch.rand(1, 3, 4, 5)
-    with pytest.raises(RuntimeError, match="alpha must be in"):
+    with pytest.raises(ValueError, match="asanet.photometric_error: alpha must be a number in"):
         torch.ops.asanet.photometric_error(image, image, -0.5)
-    with pytest.raises(RuntimeError, match="must be at least 2x2"):
+    with pytest.raises(ValueError, match="asanet.photometric_error: pred must be at least 2x2"):
         torch.ops.asanet.photometric_error(image[:, :, :1], image[:, :, :1], 0.85)
-    with pytest.raises(RuntimeError, match="grad must have shape"):
+    with pytest.raises(ValueError, match="asanet.photometric_error_backward: grad must have shape"):
         torch.ops.asanet.photometric_error_backward(torch.rand(1, 3, 4, 5), image, image, 0.85, [True, True])
 
 

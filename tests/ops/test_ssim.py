@@ -151,18 +151,18 @@ def test_bad_input_raises(x, y, error, match):
 
 
 @pytest.mark.parametrize(
-    "x, y",
+    "x, y, error",
     [
-        (torch.rand(1, 3, 4), torch.rand(1, 3, 4)),
-        (torch.rand(1, 3, 1, 4), torch.rand(1, 3, 1, 4)),
-        (torch.ones(1, 3, 4, 4, dtype=torch.int32), torch.ones(1, 3, 4, 4, dtype=torch.int32)),
-        (torch.rand(1, 3, 4, 4), torch.rand(1, 3, 4, 4, dtype=torch.float64)),
-        (torch.rand(1, 3, 4, 4), torch.rand(1, 3, 4, 5)),
+        (torch.rand(1, 3, 4), torch.rand(1, 3, 4), ValueError),
+        (torch.rand(1, 3, 1, 4), torch.rand(1, 3, 1, 4), ValueError),
+        (torch.ones(1, 3, 4, 4, dtype=torch.int32), torch.ones(1, 3, 4, 4, dtype=torch.int32), TypeError),
+        (torch.rand(1, 3, 4, 4), torch.rand(1, 3, 4, 4, dtype=torch.float64), TypeError),
+        (torch.rand(1, 3, 4, 4), torch.rand(1, 3, 4, 5), ValueError),
     ],
 )
-def test_direct_op_call_rejects_bad_input(x, y):
+def test_direct_op_call_rejects_bad_input(x, y, error):
     """The registered op itself refuses what the kernel cannot handle (no crash, no bad read)."""
-    with pytest.raises(RuntimeError, match="asanet::ssim"):
+    with pytest.raises(error, match="^asanet.ssim: "):
         torch.ops.asanet.ssim(x, y)
 
 

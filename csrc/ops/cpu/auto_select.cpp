@@ -7,6 +7,7 @@
 #include <array>
 #include <vector>
 
+#include "common/checks.h"
 #include "common/cpu_dispatch.h"
 #include "cpu/vectorized/auto_select_kernels.h"
 
@@ -28,23 +29,13 @@ const cpu::AutoSelectKernels& auto_select_kernels_for_this_cpu() {
   return kernels;
 }
 
-constexpr int64_t kMaxSources = cpu::kMaxAutoSelectSources;
-
 std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor> auto_select_cpu(
     const at::Tensor& pe_rigid_in, const c10::optional<at::Tensor>& pe_identity_in,
     const c10::optional<at::Tensor>& pe_dynamic_in, const c10::optional<at::Tensor>& ge_rigid_in,
     const c10::optional<at::Tensor>& ge_dynamic_in, double eta) {
-  TORCH_CHECK(pe_rigid_in.dim() == 4, "auto_select: pe_rigid must be (B, S, H, W), got ", pe_rigid_in.sizes());
-  for (const auto* other : {&pe_identity_in, &pe_dynamic_in, &ge_rigid_in, &ge_dynamic_in}) {
-    const at::Tensor* tensor = optional_ptr(*other);
-    TORCH_CHECK(tensor == nullptr || (tensor->sizes() == pe_rigid_in.sizes() &&
-                                      tensor->scalar_type() == pe_rigid_in.scalar_type()),
-                "auto_select: every error input must have the shape and dtype of pe_rigid");
-  }
-  TORCH_CHECK(!optional_ptr(ge_dynamic_in) || (optional_ptr(ge_rigid_in) && optional_ptr(pe_dynamic_in)),
-              "auto_select: ge_dynamic needs ge_rigid and pe_dynamic");
-  TORCH_CHECK(pe_rigid_in.size(1) <= kMaxSources, "auto_select: at most ", kMaxSources, " sources, got ",
-              pe_rigid_in.size(1));
+  cpu::check_auto_select_inputs("asanet.auto_select", pe_rigid_in, optional_ptr(pe_identity_in),
+                                optional_ptr(pe_dynamic_in), optional_ptr(ge_rigid_in), optional_ptr(ge_dynamic_in),
+                                eta);
   const at::Tensor pe_rigid = pe_rigid_in.contiguous();
   const at::Tensor pe_identity = contiguous_or_undefined(pe_identity_in);
   const at::Tensor pe_dynamic = contiguous_or_undefined(pe_dynamic_in);
@@ -87,19 +78,8 @@ at::Tensor contiguous_gradient(const at::Tensor& grad) {
 std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> auto_select_backward_cpu(
     const at::Tensor& grad_pe_in, const at::Tensor& grad_ge_in, const at::Tensor& route_in, int64_t sources,
     std::array<bool, 4> output_mask) {
-  TORCH_CHECK(route_in.dim() == 4 && route_in.size(1) == 1 && grad_pe_in.sizes() == route_in.sizes(),
-              "auto_select_backward: grad_pe and route must be (B, 1, H, W), got ", grad_pe_in.sizes(), " and ",
-              route_in.sizes());
-  TORCH_CHECK(route_in.scalar_type() == at::kInt, "auto_select_backward: route must be int32, got ",
-              route_in.scalar_type());
-  TORCH_CHECK(sources >= 1 && sources <= kMaxSources, "auto_select_backward: sources must be in [1, ", kMaxSources,
-              "], got ", sources);
+  cpu::check_auto_select_gradients("asanet.auto_select_backward", grad_pe_in, grad_ge_in, route_in, sources);
   const bool has_ge = grad_ge_in.numel() > 0;
-  TORCH_CHECK(!has_ge || grad_ge_in.sizes() == route_in.sizes(),
-              "auto_select_backward: grad_ge must be empty or (B, 1, H, W)");
-  TORCH_CHECK(at::isFloatingType(grad_pe_in.scalar_type()) &&
-                  (!has_ge || grad_ge_in.scalar_type() == grad_pe_in.scalar_type()),
-              "auto_select_backward: the gradients must share one floating dtype");
   const at::Tensor grad_pe = contiguous_gradient(grad_pe_in), route = route_in.contiguous();
   const at::Tensor grad_ge = has_ge ? contiguous_gradient(grad_ge_in) : at::Tensor();
 

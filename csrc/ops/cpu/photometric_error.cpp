@@ -12,35 +12,24 @@
 namespace asanet::cpu {
 namespace {
 
-void check_alpha(const char* op, double alpha) {
-  TORCH_CHECK(alpha >= 0.0 && alpha <= 1.0, op, ": alpha must be in [0, 1], got ", alpha);
-}
-
 at::Tensor photometric_error_cpu(const at::Tensor& pred, const at::Tensor& target, double alpha) {
-  constexpr const char* op = "asanet::photometric_error";
+  constexpr const char* op = "asanet.photometric_error";
   check_image_pair(op, "pred", pred, "target", target);
   check_alpha(op, alpha);
-  TORCH_CHECK(pred.size(1) >= 1, op, ": pred must have at least one channel, got shape ", pred.sizes());
   const at::Tensor pred_contiguous = with_contiguous_rows(pred), target_contiguous = with_contiguous_rows(target);
   at::Tensor error = at::empty({pred.size(0), 1, pred.size(2), pred.size(3)}, pred.options());
-  if (error.numel() > 0) {
-    ssim_kernels_for_this_cpu().photometric_error_forward(pred_contiguous, target_contiguous, alpha, error);
-  }
+  ssim_kernels_for_this_cpu().photometric_error_forward(pred_contiguous, target_contiguous, alpha, error);
   return error;
 }
 
 std::tuple<at::Tensor, at::Tensor> photometric_error_backward_cpu(const at::Tensor& grad, const at::Tensor& pred,
                                                                   const at::Tensor& target, double alpha,
                                                                   std::array<bool, 2> output_mask) {
-  constexpr const char* op = "asanet::photometric_error_backward";
+  constexpr const char* op = "asanet.photometric_error_backward";
   check_image_pair(op, "pred", pred, "target", target);
   check_alpha(op, alpha);
-  TORCH_CHECK(pred.size(1) >= 1, op, ": pred must have at least one channel, got shape ", pred.sizes());
-  TORCH_CHECK(grad.dim() == 4 && grad.size(0) == pred.size(0) && grad.size(1) == 1 &&
-                  grad.size(2) == pred.size(2) && grad.size(3) == pred.size(3),
-              op, ": grad must have shape (B, 1, H, W) of pred, got ", grad.sizes(), " for pred ", pred.sizes());
-  TORCH_CHECK(grad.scalar_type() == pred.scalar_type() && grad.device() == pred.device(), op,
-              ": grad must have the dtype and device of pred");
+  check_gradient(op, "grad", grad, {pred.size(0), 1, pred.size(2), pred.size(3)}, "pred", pred,
+                 "((B, 1, H, W) of pred)");
   const at::Tensor grad_contiguous = grad.contiguous();
   const at::Tensor pred_contiguous = with_contiguous_rows(pred), target_contiguous = with_contiguous_rows(target);
   // Gradients not asked for by output_mask come back empty and are never computed.
@@ -48,7 +37,7 @@ std::tuple<at::Tensor, at::Tensor> photometric_error_backward_cpu(const at::Tens
       output_mask[0] ? at::empty(pred.sizes(), pred.options()) : pred.new_empty({0});
   at::Tensor grad_target =
       output_mask[1] ? at::empty(target.sizes(), target.options()) : target.new_empty({0});
-  if (pred.numel() > 0 && (output_mask[0] || output_mask[1])) {
+  if (output_mask[0] || output_mask[1]) {
     ssim_kernels_for_this_cpu().photometric_error_backward(grad_contiguous, pred_contiguous, target_contiguous,
                                                            alpha, output_mask[0] ? grad_pred : at::Tensor(),
                                                            output_mask[1] ? grad_target : at::Tensor());

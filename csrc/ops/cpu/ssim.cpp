@@ -17,24 +17,23 @@ namespace asanet::cpu {
 namespace {
 
 at::Tensor ssim_cpu(const at::Tensor& x, const at::Tensor& y) {
-  check_image_pair("asanet::ssim", "x", x, "y", y);
+  check_image_pair("asanet.ssim", "x", x, "y", y);
   const at::Tensor x_contiguous = x.contiguous(), y_contiguous = y.contiguous();
   at::Tensor ssim = at::empty_like(x_contiguous, at::MemoryFormat::Contiguous);
-  if (ssim.numel() > 0) {
-    ssim_kernels_for_this_cpu().ssim_forward(x_contiguous, y_contiguous, ssim);
-  }
+  ssim_kernels_for_this_cpu().ssim_forward(x_contiguous, y_contiguous, ssim);
   return ssim;
 }
 
 std::tuple<at::Tensor, at::Tensor> ssim_backward_cpu(const at::Tensor& grad, const at::Tensor& x,
                                                      const at::Tensor& y, std::array<bool, 2> output_mask) {
-  check_image_pair("asanet::ssim_backward", "x", x, "y", y);
-  check_same_layout("asanet::ssim_backward", "grad", grad, "x", x);
+  constexpr const char* op = "asanet.ssim_backward";
+  check_image_pair(op, "x", x, "y", y);
+  check_gradient(op, "grad", grad, x.sizes(), "x", x, "(the shape of x)");
   const at::Tensor grad_contiguous = grad.contiguous();
   const at::Tensor x_contiguous = x.contiguous(), y_contiguous = y.contiguous();
   at::Tensor grad_x = output_mask[0] ? at::empty_like(x_contiguous, at::MemoryFormat::Contiguous) : x.new_empty({0});
   at::Tensor grad_y = output_mask[1] ? at::empty_like(y_contiguous, at::MemoryFormat::Contiguous) : y.new_empty({0});
-  if (x.numel() > 0 && (output_mask[0] || output_mask[1])) {
+  if (output_mask[0] || output_mask[1]) {
     ssim_kernels_for_this_cpu().ssim_backward(grad_contiguous, x_contiguous, y_contiguous,
                                               output_mask[0] ? grad_x : at::Tensor(),
                                               output_mask[1] ? grad_y : at::Tensor());

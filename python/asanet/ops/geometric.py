@@ -29,11 +29,12 @@ def geometric_error(z: torch.Tensor, interpolated_depth: torch.Tensor) -> torch.
         >>> geometric_error(z, sampled)[0, 0, 0, 0].item()
         0.5
     """
-    check_float_tensor("z", z, (4,))
-    check_shape("z", z, (None, 1, None, None), "((B, 1, H, W))")
-    check_float_tensor("interpolated_depth", interpolated_depth, (4,))
-    check_shape("interpolated_depth", interpolated_depth, tuple(z.shape), "(the shape of z)")
-    check_same_device_and_dtype([("z", z), ("interpolated_depth", interpolated_depth)])
+    op = "asanet.geometric_error"
+    check_float_tensor(op, "z", z, (4,))
+    check_shape(op, "z", z, (None, 1, None, None), "((B, 1, H, W))")
+    check_float_tensor(op, "interpolated_depth", interpolated_depth, (4,))
+    check_shape(op, "interpolated_depth", interpolated_depth, tuple(z.shape), "(the shape of z)")
+    check_same_device_and_dtype(op, [("z", z), ("interpolated_depth", interpolated_depth)])
     if not uses_native_kernel(z):
         return reference.geometric_error(z, interpolated_depth)
     return torch.ops.asanet.geometric_error(z, interpolated_depth)

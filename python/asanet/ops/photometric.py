@@ -30,9 +30,10 @@ def photometric_error(pred: torch.Tensor, target: torch.Tensor, alpha: float = 0
         >>> photometric_error(image, image).abs().max().item() < 1e-6
         True
     """
-    check_image_pair("pred", pred, "target", target)
+    op = "asanet.photometric_error"
+    check_image_pair(op, "pred", pred, "target", target)
     if isinstance(alpha, bool) or not isinstance(alpha, (int, float)) or not math.isfinite(alpha) or not 0 <= alpha <= 1:
-        raise ValueError(f"alpha must be a number in [0, 1], got {alpha!r}")
+        raise ValueError(f"{op}: alpha must be a number in [0, 1], got {alpha!r}")
     if not uses_native_kernel(pred):
         return reference.photometric_error(pred, target, float(alpha))
     return torch.ops.asanet.photometric_error(pred, target, float(alpha))

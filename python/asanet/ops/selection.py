@@ -57,22 +57,27 @@ def auto_select(
         ("ge_rigid", ge_rigid),
         ("ge_dynamic", ge_dynamic),
     ]
-    check_float_tensor("pe_rigid", pe_rigid, (4,))
+    op = "asanet.auto_select"
+    check_float_tensor(op, "pe_rigid", pe_rigid, (4,))
     for name, tensor in named[1:]:
         if tensor is not None:
-            check_float_tensor(name, tensor, (4,))
-            check_shape(name, tensor, tuple(pe_rigid.shape), "(B, S, H, W) like pe_rigid")
-    check_same_device_and_dtype(named)
+            check_float_tensor(op, name, tensor, (4,))
+            check_shape(op, name, tensor, tuple(pe_rigid.shape), "(B, S, H, W) like pe_rigid")
+    check_same_device_and_dtype(op, named)
     if ge_dynamic is not None and (ge_rigid is None or pe_dynamic is None):
-        raise ValueError("ge_dynamic needs ge_rigid and pe_dynamic: the dynamic test compares rigid and dynamic errors")
+        raise ValueError(
+            f"{op}: ge_dynamic needs ge_rigid and pe_dynamic: the dynamic test compares rigid and dynamic errors"
+        )
     if ge_dynamic is None and ge_rigid is not None and pe_dynamic is not None:
-        raise ValueError("ge_dynamic must be given when pe_dynamic and ge_rigid are: ge_sel would be undefined")
+        raise ValueError(f"{op}: ge_dynamic must be given when pe_dynamic and ge_rigid are: ge_sel would be undefined")
     if isinstance(eta, bool) or not isinstance(eta, (int, float)) or not math.isfinite(eta) or eta <= 0:
-        raise ValueError(f"eta must be a positive finite number, got {eta!r}")
+        raise ValueError(f"{op}: eta must be a positive finite number, got {eta!r}")
     if not uses_native_kernel(pe_rigid):
         return reference.auto_select(pe_rigid, pe_identity, pe_dynamic, ge_rigid, ge_dynamic, float(eta))
     if pe_rigid.shape[1] > MAX_SOURCES:
-        raise ValueError(f"pe_rigid must have at most {MAX_SOURCES} sources (dimension 1), got {describe(pe_rigid)}")
+        raise ValueError(
+            f"{op}: pe_rigid must have at most {MAX_SOURCES} sources (dimension 1), got {describe(pe_rigid)}"
+        )
     identity = pe_identity.detach() if pe_identity is not None else None
     pe, ge, auto_mask, dynamic_mask, pe_index, ge_index, _ = torch.ops.asanet.auto_select(
         pe_rigid, identity, pe_dynamic, ge_rigid, ge_dynamic, float(eta)

@@ -9,13 +9,13 @@ from ._autograd import empty_gradients, register_pair_autograd
 from ._validation import check_float_tensor, check_min_image_size, check_same_device_and_dtype, check_shape, uses_native_kernel
 
 
-def check_image_pair(first_name: str, first: torch.Tensor, second_name: str, second: torch.Tensor) -> None:
+def check_image_pair(op: str, first_name: str, first: torch.Tensor, second_name: str, second: torch.Tensor) -> None:
     """Checks two ``(B, C, H, W)`` images of the same shape, dtype and device, at least 2x2."""
-    check_float_tensor(first_name, first, (4,))
-    check_min_image_size(first_name, first)
-    check_float_tensor(second_name, second, (4,))
-    check_shape(second_name, second, tuple(first.shape), f"(the shape of {first_name})")
-    check_same_device_and_dtype([(first_name, first), (second_name, second)])
+    check_float_tensor(op, first_name, first, (4,))
+    check_min_image_size(op, first_name, first)
+    check_float_tensor(op, second_name, second, (4,))
+    check_shape(op, second_name, second, tuple(first.shape), f"(the shape of {first_name})")
+    check_same_device_and_dtype(op, [(first_name, first), (second_name, second)])
 
 
 def ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
@@ -36,7 +36,7 @@ def ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         >>> torch.allclose(ssim(x, x), torch.ones_like(x))
         True
     """
-    check_image_pair("x", x, "y", y)
+    check_image_pair("asanet.ssim", "x", x, "y", y)
     if not uses_native_kernel(x):
         return reference.ssim(x, y)
     return torch.ops.asanet.ssim(x, y)

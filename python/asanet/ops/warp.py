@@ -55,34 +55,35 @@ def inverse_warp(
         >>> torch.allclose(inverse_warp(src, depth, K, identity).warped, src, atol=1e-6)
         True
     """
-    check_float_tensor("src", src, (4,))
+    op = "asanet.inverse_warp"
+    check_float_tensor(op, "src", src, (4,))
     batch, _, height, width = src.shape
-    check_min_image_size("src", src)
-    check_float_tensor("depth", depth, (4,))
-    check_shape("depth", depth, (batch, 1, height, width), "(B, 1, H, W) like src")
-    check_float_tensor("K", K, (2, 3))
-    check_shape("K", K, (3, 3) if K.dim() == 2 else (batch, 3, 3), "((3, 3) or (B, 3, 3))")
-    check_float_tensor("src_T_tgt", src_T_tgt, (3, 5))
+    check_min_image_size(op, "src", src)
+    check_float_tensor(op, "depth", depth, (4,))
+    check_shape(op, "depth", depth, (batch, 1, height, width), "(B, 1, H, W) like src")
+    check_float_tensor(op, "K", K, (2, 3))
+    check_shape(op, "K", K, (3, 3) if K.dim() == 2 else (batch, 3, 3), "((3, 3) or (B, 3, 3))")
+    check_float_tensor(op, "src_T_tgt", src_T_tgt, (3, 5))
     if src_T_tgt.dim() == 3:
         rows = 4 if src_T_tgt.shape[1] == 4 else 3
-        check_shape("src_T_tgt", src_T_tgt, (batch, rows, 4), "(global (B, 3, 4) or (B, 4, 4))")
+        check_shape(op, "src_T_tgt", src_T_tgt, (batch, rows, 4), "(global (B, 3, 4) or (B, 4, 4))")
     else:
         rows = 4 if src_T_tgt.shape[-2] == 4 else 3
-        check_shape("src_T_tgt", src_T_tgt, (batch, height, width, rows, 4), "(per-pixel (B, H, W, 3, 4) or (B, H, W, 4, 4))")
-    check_same_device_and_dtype([("src", src), ("depth", depth), ("K", K), ("src_T_tgt", src_T_tgt)])
+        check_shape(op, "src_T_tgt", src_T_tgt, (batch, height, width, rows, 4), "(per-pixel (B, H, W, 3, 4) or (B, H, W, 4, 4))")
+    check_same_device_and_dtype(op, [("src", src), ("depth", depth), ("K", K), ("src_T_tgt", src_T_tgt)])
     if padding_mode not in PADDING_MODES:
-        raise ValueError(f"padding_mode must be one of {PADDING_MODES}, got {padding_mode!r}")
+        raise ValueError(f"{op}: padding_mode must be one of {PADDING_MODES}, got {padding_mode!r}")
     K = K.expand(batch, 3, 3) if K.dim() == 2 else K
     if values_checkable():
         determinant = torch.linalg.det(K.detach().double())
         if not bool((determinant.abs() > 1e-12).all()):
-            raise ValueError(f"K must be invertible, got determinant(s) {determinant.tolist()}")
+            raise ValueError(f"{op}: K must be invertible, got determinant(s) {determinant.tolist()}")
     pose = src_T_tgt[..., :3, :]
     if not uses_native_kernel(src):
         return reference.inverse_warp(src, depth, K, pose, padding_mode)
     if src.dtype == torch.float32 and height * width > MAX_FLOAT32_PIXELS:
         raise ValueError(
-            f"src must have at most {MAX_FLOAT32_PIXELS} pixels (H * W) in float32 (the CPU kernels index "
+            f"{op}: src must have at most {MAX_FLOAT32_PIXELS} pixels (H * W) in float32 (the CPU kernels index "
             f"taps with int32), got {height}x{width}; use float64"
         )
     return WarpResult(*torch.ops.asanet.inverse_warp(src, depth, K.detach(), pose, padding_mode))
