@@ -236,8 +236,8 @@ inline bool check_warp_inputs(const char* op, const at::Tensor& src, const at::T
 }
 
 //! auto_select: error inputs (B, S, H, W) of one dtype on the CPU, S in [1, 2^14] (the int32
-//! route holds each source in 14 bits), ge_dynamic only with pe_dynamic and ge_rigid, eta
-//! positive and finite.
+//! route holds each source in 14 bits), ge_dynamic given exactly when pe_dynamic and ge_rigid
+//! are (M_dyn takes both ge terms or neither), eta positive and finite.
 inline void check_auto_select_inputs(const char* op, const at::Tensor& pe_rigid, const at::Tensor* pe_identity,
                                      const at::Tensor* pe_dynamic, const at::Tensor* ge_rigid,
                                      const at::Tensor* ge_dynamic, double eta) {
@@ -255,6 +255,8 @@ inline void check_auto_select_inputs(const char* op, const at::Tensor& pe_rigid,
   check_same_device_and_dtype(op, named);
   TORCH_CHECK_VALUE(ge_dynamic == nullptr || (ge_rigid != nullptr && pe_dynamic != nullptr), op,
                     ": ge_dynamic needs ge_rigid and pe_dynamic: the dynamic test compares rigid and dynamic errors");
+  TORCH_CHECK_VALUE(ge_dynamic != nullptr || ge_rigid == nullptr || pe_dynamic == nullptr, op,
+                    ": ge_dynamic must be given when pe_dynamic and ge_rigid are: ge_sel would be undefined");
   TORCH_CHECK_VALUE(std::isfinite(eta) && eta > 0, op, ": eta must be a positive finite number, got ", float_string(eta));
   TORCH_CHECK_VALUE(pe_rigid.size(1) <= kMaxAutoSelectSources, op, ": pe_rigid must have at most ",
                     kMaxAutoSelectSources, " sources (dimension 1), got ", describe(pe_rigid));

@@ -6,6 +6,8 @@ average-pooling SSIM). The native kernels in ``asanet._C`` must agree with them;
 the two together. They also run on devices without a native kernel (CUDA).
 
 They do not validate their inputs: the public functions in :mod:`asanet.ops` do that first.
+The one exception is the rule of which inputs :func:`auto_select` takes together, part of its
+definition (:func:`check_dynamic_inputs`).
 """
 
 from __future__ import annotations
@@ -115,6 +117,25 @@ def geometric_error(z: torch.Tensor, interpolated_depth: torch.Tensor) -> torch.
     return (z - interpolated_depth).abs() / (z + interpolated_depth)
 
 
+def check_dynamic_inputs(
+    pe_dynamic: Optional[torch.Tensor], ge_rigid: Optional[torch.Tensor], ge_dynamic: Optional[torch.Tensor]
+) -> None:
+    """The inputs :func:`auto_select` is defined for: ``M_dyn`` takes both ge terms or neither.
+
+    ``ge_dynamic`` is given exactly when ``pe_dynamic`` and ``ge_rigid`` both are; any other
+    combination raises ``ValueError`` (here, in the wrapper and in the C++ op alike).
+    """
+    if ge_dynamic is not None and (ge_rigid is None or pe_dynamic is None):
+        raise ValueError(
+            "asanet.auto_select: ge_dynamic needs ge_rigid and pe_dynamic: the dynamic test compares rigid and "
+            "dynamic errors"
+        )
+    if ge_dynamic is None and ge_rigid is not None and pe_dynamic is not None:
+        raise ValueError(
+            "asanet.auto_select: ge_dynamic must be given when pe_dynamic and ge_rigid are: ge_sel would be undefined"
+        )
+
+
 def auto_select(
     pe_rigid: torch.Tensor,
     pe_identity: Optional[torch.Tensor] = None,
@@ -127,8 +148,10 @@ def auto_select(
 
     All inputs ``(B, S, H, W)``. Paper eq. 10-13: a pixel is dynamic for source ``s`` when the
     rigid errors exceed ``eta`` times the dynamic ones; the minimum over sources then competes
-    with the identity (unwarped) error, Monodepth2's auto-mask.
+    with the identity (unwarped) error, Monodepth2's auto-mask. ``ge_dynamic`` comes with
+    ``pe_dynamic`` and ``ge_rigid`` or not at all (:func:`check_dynamic_inputs`).
     """
+    check_dynamic_inputs(pe_dynamic, ge_rigid, ge_dynamic)
     if pe_dynamic is not None:
         dynamic = pe_rigid > eta * pe_dynamic
         if ge_dynamic is not None:

@@ -64,12 +64,7 @@ def auto_select(
             check_float_tensor(op, name, tensor, (4,))
             check_shape(op, name, tensor, tuple(pe_rigid.shape), "(B, S, H, W) like pe_rigid")
     check_same_device_and_dtype(op, named)
-    if ge_dynamic is not None and (ge_rigid is None or pe_dynamic is None):
-        raise ValueError(
-            f"{op}: ge_dynamic needs ge_rigid and pe_dynamic: the dynamic test compares rigid and dynamic errors"
-        )
-    if ge_dynamic is None and ge_rigid is not None and pe_dynamic is not None:
-        raise ValueError(f"{op}: ge_dynamic must be given when pe_dynamic and ge_rigid are: ge_sel would be undefined")
+    reference.check_dynamic_inputs(pe_dynamic, ge_rigid, ge_dynamic)
     if isinstance(eta, bool) or not isinstance(eta, (int, float)) or not math.isfinite(eta) or eta <= 0:
         raise ValueError(f"{op}: eta must be a positive finite number, got {eta!r}")
     if not uses_native_kernel(pe_rigid):

@@ -215,9 +215,11 @@ struct RunningMinimum {
   }
 };
 
-template <typename scalar_t, bool kIdentity, bool kDynamic, bool kGe, bool kGeDynamic>
+// With pe_dynamic and ge_rigid, ge_dynamic is given too (the ge term of the dynamic test).
+template <typename scalar_t, bool kIdentity, bool kDynamic, bool kGe>
 void auto_select_forward_kernel(const ErrorPointers& in, int64_t batch, int64_t sources, int64_t plane,
                                 scalar_t margin, const SelectionOutputs<scalar_t>& outputs) {
+  constexpr bool kGeDynamic = kDynamic && kGe;
   scalar_t* pe_out = outputs.pe;
   scalar_t* ge_out = outputs.ge;
   scalar_t* auto_out = outputs.auto_mask;
@@ -279,11 +281,11 @@ void auto_select_forward(const at::Tensor& pe_rigid, const at::Tensor& pe_identi
   const int64_t batch = pe_rigid.size(0), sources = pe_rigid.size(1);
   const int64_t plane = pe_rigid.size(2) * pe_rigid.size(3);
   const bool has_identity = pe_identity.defined(), has_dynamic = pe_dynamic.defined();
-  const bool has_ge = ge_rigid.defined(), has_ge_dynamic = ge_dynamic.defined();
+  const bool has_ge = ge_rigid.defined();
   AT_DISPATCH_FLOATING_TYPES(pe_rigid.scalar_type(), "asanet::auto_select", [&] {
     const ErrorPointers in{pe_rigid.data_ptr(), has_identity ? pe_identity.data_ptr() : nullptr,
                            has_dynamic ? pe_dynamic.data_ptr() : nullptr, has_ge ? ge_rigid.data_ptr() : nullptr,
-                           has_ge_dynamic ? ge_dynamic.data_ptr() : nullptr};
+                           has_dynamic && has_ge ? ge_dynamic.data_ptr() : nullptr};
     const SelectionOutputs<scalar_t> outputs{
         pe.mutable_data_ptr<scalar_t>(),
         has_ge ? ge.mutable_data_ptr<scalar_t>() : nullptr,
@@ -293,20 +295,18 @@ void auto_select_forward(const at::Tensor& pe_rigid, const at::Tensor& pe_identi
         has_ge ? ge_index.mutable_data_ptr<int64_t>() : nullptr,
         route.mutable_data_ptr<int32_t>(),
     };
-    const auto run = [&](auto identity, auto dynamic, auto with_ge, auto ge_dynamic_flag) {
+    const auto run = [&](auto identity, auto dynamic, auto with_ge) {
       auto_select_forward_kernel<scalar_t, decltype(identity)::value, decltype(dynamic)::value,
-                                 decltype(with_ge)::value, decltype(ge_dynamic_flag)::value>(
-          in, batch, sources, plane, static_cast<scalar_t>(eta), outputs);
+                                 decltype(with_ge)::value>(in, batch, sources, plane, static_cast<scalar_t>(eta),
+                                                           outputs);
     };
     using Yes = std::true_type;
     using No = std::false_type;
-    // The valid combinations of inputs (ge_dynamic implies ge_rigid and pe_dynamic).
     const auto with_identity = [&](auto identity) {
-      if (has_ge_dynamic) return run(identity, Yes{}, Yes{}, Yes{});
-      if (has_dynamic && has_ge) return run(identity, Yes{}, Yes{}, No{});
-      if (has_dynamic) return run(identity, Yes{}, No{}, No{});
-      if (has_ge) return run(identity, No{}, Yes{}, No{});
-      return run(identity, No{}, No{}, No{});
+      if (has_dynamic && has_ge) return run(identity, Yes{}, Yes{});
+      if (has_dynamic) return run(identity, Yes{}, No{});
+      if (has_ge) return run(identity, No{}, Yes{});
+      return run(identity, No{}, No{});
     };
     if (has_identity) {
       with_identity(Yes{});

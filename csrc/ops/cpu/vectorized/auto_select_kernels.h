@@ -3,7 +3,8 @@
 // the outputs and picks the copy for this CPU (common/cpu_dispatch.h).
 //
 // All tensors are contiguous CPU tensors; error inputs (B, S, H, W) of one floating dtype, with
-// undefined tensors for the inputs not given (ge_dynamic implies ge_rigid and pe_dynamic).
+// undefined tensors for the inputs not given (ge_dynamic is given exactly when pe_dynamic and
+// ge_rigid are).
 // forward  -> pe, auto_mask (B, 1, H, W), dynamic_mask (B, S, H, W) when pe_dynamic is given,
 //             pe_index (B, 1, H, W) int64, route (B, 1, H, W) int32 (what the backward needs, see
 //             auto_select_kernels.cpp) and, when ge_rigid is given, ge and ge_index likewise.
