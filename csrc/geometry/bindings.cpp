@@ -404,5 +404,6 @@ PYBIND11_MODULE(_geometry, m) {
   m.def("align_trajectories", &align_trajectories_binding, py::arg("gt"), py::arg("est"), py::arg("mode"),
         "-> (gt relative to its first frame, est relative and aligned, (scale, R, t)).");
   m.def("odometry_metrics", &odometry_metrics_binding, py::arg("gt"), py::arg("est"), py::arg("mode"),
-        py::arg("lengths"), py::arg("step"), "SPEC §7 metrics as a dict of raw values (fractions, radians).");
+        py::arg("lengths"), py::arg("step"),
+        "The visual-odometry metrics of docs/evaluation.md as a dict of raw values (fractions, radians).");
 }

@@ -1,4 +1,4 @@
-// Visual-odometry metrics of SPEC §7 (see odometry_metrics.h).
+// Visual-odometry metrics (docs/evaluation.md, visual odometry; see odometry_metrics.h).
 #include "odometry_metrics.h"
 
 #include <algorithm>
@@ -22,7 +22,8 @@ std::vector<double> travelled_distances(const PoseSequence& poses) {
 }
 
 // The error E = inv(inv(P_a) P_b) inv(G_a) G_b of the estimated motion from frame a to frame b
-// (SPEC §7), reduced to what the metrics read: trace(R_E) and |t_E|. With exact inverses,
+// (docs/evaluation.md, visual odometry), reduced to what the metrics read: trace(R_E) and
+// |t_E|. With exact inverses,
 //   R_E = inv(R_Pb) R_Pa inv(R_Ga) R_Gb,   t_E = inv(R_Pb) (M_a (t_Gb - t_Ga) - (t_Pb - t_Pa)),
 // where M_a = R_Pa inv(R_Ga) depends on the first frame only. inv(R_Pb) = adj(R_Pb) / det(R_Pb),
 // so a segment costs one adjugate and three 3x3 products, read in place from the pose rows,

@@ -1,4 +1,5 @@
-// Visual-odometry metrics of SPEC §7: KITTI devkit segment errors, ATE and RPE.
+// Visual-odometry metrics (docs/evaluation.md, visual odometry): KITTI devkit segment errors,
+// ATE and RPE.
 //
 // The evaluation reads the poses in place from the caller's row-major buffers and applies the
 // re-expression and the alignment on the fly, so a full KITTI sequence is evaluated without
@@ -80,8 +81,9 @@ struct OdometryMetrics {
   Similarity alignment;                  // the similarity applied to the estimate
 };
 
-// Both trajectories re-expressed relative to their first frame, the estimate aligned to the
-// ground truth on positions with `mode` (SPEC §7): the maps to apply to gt and est poses.
+// Both trajectories re-expressed relative to their first frame, the estimate aligned to the ground
+// truth on positions with `mode` (docs/evaluation.md, visual odometry): the maps to apply to gt and
+// est poses.
 struct TrajectoryAlignment {
   PoseMap gt_map;
   PoseMap est_map;
@@ -94,10 +96,11 @@ TrajectoryAlignment align_trajectories(const PoseSequence& gt, const PoseSequenc
 // Applies a PoseMap to every pose.
 Trajectory map_poses(const PoseMap& map, const PoseSequence& poses);
 
-// The metrics of SPEC §7 on the aligned trajectories. Segments follow the KITTI devkit: a segment
-// starts every `step` frames; for each length L, its last frame is the first frame whose travelled
-// ground-truth distance exceeds that of the first frame plus L (segments without one are
-// skipped); E = inv(inv(P_f) P_l) inv(G_f) G_l; r = angle(R_E) / L, t = |t_E| / L.
+// The metrics (docs/evaluation.md, visual odometry) on the aligned trajectories. Segments follow
+// the KITTI devkit: a segment starts every `step` frames; for each length L, its last frame is the
+// first frame whose travelled ground-truth distance exceeds that of the first frame plus L
+// (segments without one are skipped); E = inv(inv(P_f) P_l) inv(G_f) G_l;
+// r = angle(R_E) / L, t = |t_E| / L.
 OdometryMetrics odometry_metrics(const PoseSequence& gt, const PoseSequence& est, AlignmentMode mode,
                                  const std::vector<double>& lengths, std::size_t step);
 

@@ -1,5 +1,5 @@
-// SO(3) maps used by the pose conventions of SPEC §2: Rodrigues' formula R = exp([r]x) and its
-// inverse, and unit quaternions (TUM files store qx qy qz qw).
+// SO(3) maps used by the pose conventions (docs/conventions.md, poses): Rodrigues' formula
+// R = exp([r]x) and its inverse, and unit quaternions (TUM files store qx qy qz qw).
 //
 // Both directions are stable over the whole range of angles: the exponential switches to its
 // Taylor series near 0, and the logarithm goes through Eigen's quaternion extraction
@@ -68,7 +68,7 @@ inline Eigen::Vector3d axis_angle_from_rotation(const Eigen::Matrix3d& rotation)
 }
 
 // Rotation angle of a (nearly) orthonormal matrix from its trace, as the KITTI devkit defines it
-// (SPEC §7): acos(clamp((trace(R) - 1) / 2, -1, 1)), in radians.
+// (docs/evaluation.md, visual odometry): acos(clamp((trace(R) - 1) / 2, -1, 1)), in radians.
 inline double rotation_angle_from_trace(double trace) {
   const double cosine = 0.5 * (trace - 1.0);
   return std::acos(std::max(-1.0, std::min(1.0, cosine)));

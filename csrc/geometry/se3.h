@@ -1,4 +1,4 @@
-// SE(3) and Sim(3) transforms and trajectories (SPEC §2).
+// SE(3) and Sim(3) transforms and trajectories (docs/conventions.md: poses, trajectories).
 //
 // A transform is stored as Eigen's compact affine [A | t] (3x4). For SE(3), A = R is a rotation;
 // for Sim(3), A = s R with s > 0. `a_T_b` maps points in frame b to frame a: X_a = a_T_b X_b.
@@ -53,7 +53,8 @@ inline Transform compose(const Transform& a_T_b, const Transform& b_T_c) {
   return a_T_c;
 }
 
-// Relative poses of a trajectory, in the direction MotionNet predicts them (SPEC §2):
+// Relative poses of a trajectory, in the direction MotionNet predicts them (docs/conventions.md,
+// trajectories):
 // c(i+1)_T_ci = inv(w_T_c(i+1)) w_T_ci, one fewer than the poses.
 inline Trajectory relative_poses(const Trajectory& w_T_c) {
   Trajectory next_T_current;
@@ -65,7 +66,7 @@ inline Trajectory relative_poses(const Trajectory& w_T_c) {
   return next_T_current;
 }
 
-// Chains frame-to-frame predictions into camera-to-world poses (SPEC §2):
+// Chains frame-to-frame predictions into camera-to-world poses (docs/conventions.md, trajectories):
 // w_T_c0 = first_pose, w_T_c(i+1) = w_T_ci inv(c(i+1)_T_ci).
 inline Trajectory chain_relative_poses(const Trajectory& next_T_current, const Transform& first_pose) {
   Trajectory w_T_c;

@@ -5,7 +5,7 @@
 //   kSim3  (7-DoF): s, R, t   (Eigen::umeyama with scaling)
 //   kSE3   (6-DoF): R, t, s = 1
 //   kScale (1-DoF): s only, R = I, t = 0: s = sum y_i.x_i / sum |x_i|^2 (both sets expressed
-//                   relative to a common origin, as trajectories are after SPEC §7's
+//                   relative to a common origin, as trajectories are after docs/evaluation.md's
 //                   re-expression relative to the first frame; Monodepth2's snippet scaling).
 // Errors (std::invalid_argument, a ValueError in Python) name the failing condition.
 #pragma once

@@ -7,31 +7,33 @@
 #include <torch/library.h>
 
 TORCH_LIBRARY(asanet, m) {
-  // SPEC §3.1. src (B,C,H,W), depth (B,1,H,W), K (B,3,3), src_T_tgt (B,3,4) or (B,H,W,3,4).
+  // docs/operators.md#inverse_warp. src (B,C,H,W), depth (B,1,H,W), K (3,3) or (B,3,3),
+  // src_T_tgt (B,3,4) or (B,H,W,3,4).
   m.def("inverse_warp(Tensor src, Tensor depth, Tensor K, Tensor src_T_tgt, str padding_mode) "
         "-> (Tensor warped, Tensor coords, Tensor z, Tensor valid)");
   m.def("inverse_warp_backward(Tensor grad_warped, Tensor grad_coords, Tensor grad_z, "
         "Tensor src, Tensor depth, Tensor K, Tensor src_T_tgt, str padding_mode, bool[3] output_mask) "
         "-> (Tensor grad_src, Tensor grad_depth, Tensor grad_src_T_tgt)");
 
-  // SPEC §3.2. x, y (B,C,H,W) -> SSIM map (B,C,H,W).
+  // docs/operators.md#ssim. x, y (B,C,H,W) -> SSIM map (B,C,H,W).
   m.def("ssim(Tensor x, Tensor y) -> Tensor");
   // output_mask says which gradients to compute; the others come back empty (numel 0).
   m.def("ssim_backward(Tensor grad, Tensor x, Tensor y, bool[2] output_mask) -> (Tensor grad_x, Tensor grad_y)");
 
-  // SPEC §3.3. pred, target (B,C,H,W) -> photometric error (B,1,H,W).
+  // docs/operators.md#photometric_error. pred, target (B,C,H,W) -> photometric error (B,1,H,W).
   m.def("photometric_error(Tensor pred, Tensor target, float alpha) -> Tensor");
   m.def("photometric_error_backward(Tensor grad, Tensor pred, Tensor target, float alpha, bool[2] output_mask) "
         "-> (Tensor grad_pred, Tensor grad_target)");
 
-  // SPEC §4, paper eq. 5. z, interpolated_depth (B,1,H,W) -> |z - D'| / (z + D') (B,1,H,W).
+  // docs/operators.md#geometric_error, paper eq. 5.
+  // z, interpolated_depth (B,1,H,W) -> |z - D'| / (z + D') (B,1,H,W).
   m.def("geometric_error(Tensor z, Tensor interpolated_depth) -> Tensor");
   m.def("geometric_error_backward(Tensor grad, Tensor z, Tensor interpolated_depth, bool[2] output_mask) "
         "-> (Tensor grad_z, Tensor grad_interpolated_depth)");
 
-  // SPEC §3.4. All error inputs (B,S,H,W). Without ge inputs, ge and ge_index come back empty
-  // (numel 0), and so does dynamic_mask without pe_dynamic (it would be all zeros). route
-  // (B,1,H,W) int32 encodes what the backward needs per pixel (selected sources, auto-mask,
+  // docs/operators.md#auto_select. All error inputs (B,S,H,W). Without ge inputs, ge and ge_index
+  // come back empty (numel 0), and so does dynamic_mask without pe_dynamic (it would be all zeros).
+  // route (B,1,H,W) int32 encodes what the backward needs per pixel (selected sources, auto-mask,
   // rigid or dynamic entries); the Python wrapper does not return it.
   m.def("auto_select(Tensor pe_rigid, Tensor? pe_identity, Tensor? pe_dynamic, Tensor? ge_rigid, "
         "Tensor? ge_dynamic, float eta) "

@@ -1,6 +1,7 @@
 // Bilinear taps of a row of sampling coordinates, shared by the forward and backward kernels of
-// inverse_warp (SPEC §3.1). Include only from csrc/ops/cpu/vectorized/ units: the code lives in
-// the CPU_CAPABILITY namespace so that the generic and the AVX2 copies stay apart.
+// inverse_warp (docs/operators.md#inverse_warp). Include only from csrc/ops/cpu/vectorized/ units:
+// the code lives in the CPU_CAPABILITY namespace so that the generic and the AVX2 copies stay
+// apart.
 //
 // Every pixel takes the same vector path, whether its taps lie inside the image or not: each
 // tap has a flat index clamped into the image (always safe to read) and a mask that is set only

@@ -1,5 +1,5 @@
-// The 3x3 SSIM window (SPEC §3.2) and its adjoint, row by row, shared by the SSIM and the
-// photometric-error kernels (csrc/ops/cpu/vectorized/ssim_kernels.cpp).
+// The 3x3 SSIM window (docs/operators.md#ssim) and its adjoint, row by row, shared by the SSIM and
+// the photometric-error kernels (csrc/ops/cpu/vectorized/ssim_kernels.cpp).
 //
 // Forward: the five window moments of a pixel are 3x3 box sums, with reflection padding of 1
 // (torch's "reflect": index -1 reads 1, index n reads n-2), of x, y, x^2, y^2 and x*y. They are
@@ -32,7 +32,7 @@
 namespace asanet::ssim_window {
 inline namespace CPU_CAPABILITY {
 
-//! SSIM stabilisers for images in [0, 1] (SPEC §3.2): C1 = 0.01^2, C2 = 0.03^2.
+//! SSIM stabilisers for images in [0, 1] (docs/operators.md#ssim): C1 = 0.01^2, C2 = 0.03^2.
 constexpr double kC1 = 0.01 * 0.01;
 constexpr double kC2 = 0.03 * 0.03;
 
@@ -200,7 +200,7 @@ inline void for_each_window(const ColumnSums<S>& sums, int64_t width, Fn&& fn) {
 // SSIM from the window sums, and its partial derivatives.
 // ---------------------------------------------------------------------------------------------
 
-//! The four factors of SSIM = (A * B) / (C * D) and the two means (SPEC §3.2):
+//! The four factors of SSIM = (A * B) / (C * D) and the two means (docs/operators.md#ssim):
 //! A = 2 mu_x mu_y + C1, B = 2 sigma_xy + C2, C = mu_x^2 + mu_y^2 + C1,
 //! D = sigma_x^2 + sigma_y^2 + C2, with biased variances E[x^2] - mu^2 and no epsilon.
 template <typename T>

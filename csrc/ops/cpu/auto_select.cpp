@@ -1,6 +1,7 @@
-// asanet::auto_select and asanet::auto_select_backward on the CPU (SPEC §3.4): input checks for
-// direct torch.ops calls, output allocation, and the choice of the generic, AVX2 or AVX-512 build
-// of the kernels (cpu/vectorized/auto_select_kernels.cpp, where the method is described).
+// asanet::auto_select and asanet::auto_select_backward on the CPU (docs/operators.md#auto_select):
+// input checks (common/checks.h), output allocation, and the choice of the generic, AVX2 or
+// AVX-512 build of the kernels (cpu/vectorized/auto_select_kernels.cpp, where the method is
+// described).
 #include <ATen/ATen.h>
 #include <torch/library.h>
 

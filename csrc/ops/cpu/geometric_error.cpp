@@ -1,7 +1,7 @@
-// asanet::geometric_error and asanet::geometric_error_backward on the CPU (SPEC §4, paper eq. 5):
-// input checks for direct torch.ops calls, output allocation, and the choice of the generic or
-// AVX2 build of the kernels (cpu/vectorized/geometric_error_kernels.cpp, where the method is
-// described).
+// asanet::geometric_error and asanet::geometric_error_backward on the CPU
+// (docs/operators.md#geometric_error, paper eq. 5): input checks (common/checks.h), output
+// allocation, and the choice of the generic or AVX2 build of the kernels
+// (cpu/vectorized/geometric_error_kernels.cpp, where the method is described).
 #include <ATen/ATen.h>
 #include <torch/library.h>
 

@@ -1,7 +1,7 @@
-// asanet::inverse_warp and asanet::inverse_warp_backward on the CPU (SPEC §3.1, paper eq. 1-2):
-// input checks for direct torch.ops calls, output allocation, and the choice of the generic or
-// AVX2 build of the kernels (cpu/vectorized/inverse_warp_kernels.cpp, where the method and its
-// determinism are described).
+// asanet::inverse_warp and asanet::inverse_warp_backward on the CPU
+// (docs/operators.md#inverse_warp, paper eq. 1-2): input checks (common/checks.h), output
+// allocation, and the choice of the generic or AVX2 build of the kernels
+// (cpu/vectorized/inverse_warp_kernels.cpp, where the method and its determinism are described).
 #include <ATen/ATen.h>
 #include <torch/library.h>
 

@@ -1,6 +1,6 @@
-// CPU kernels of asanet::photometric_error and asanet::photometric_error_backward (SPEC §3.3,
-// paper eq. 3): SSIM and L1 terms computed in one pass over the images, forward and backward
-// (cpu/vectorized/ssim_kernels.cpp).
+// CPU kernels of asanet::photometric_error and asanet::photometric_error_backward
+// (docs/operators.md#photometric_error, paper eq. 3): SSIM and L1 terms computed in one pass over
+// the images, forward and backward (cpu/vectorized/ssim_kernels.cpp).
 #include <ATen/ATen.h>
 #include <torch/library.h>
 

@@ -1,9 +1,10 @@
-// CPU kernels of asanet::ssim and asanet::ssim_backward (SPEC §3.2), and the run-time choice
-// between the generic and the AVX2 build of the SSIM kernels (cpu/vectorized/ssim_kernels.cpp).
+// CPU kernels of asanet::ssim and asanet::ssim_backward (docs/operators.md#ssim), and the run-time
+// choice between the generic and the AVX2 build of the SSIM kernels
+// (cpu/vectorized/ssim_kernels.cpp).
 //
-// The Python wrapper (python/asanet/ops/ssim.py) validates inputs with messages that name the
-// argument; the checks here (common/checks.h, shared with photometric_error.cpp) only keep
-// direct torch.ops.asanet calls from reaching the kernels with tensors they cannot handle.
+// The checks (common/checks.h, shared with photometric_error.cpp) are those of the Python wrapper
+// (python/asanet/ops/ssim.py), with its messages: a direct torch.ops.asanet call fails as the
+// wrapper does, and the kernels only receive tensors they can handle.
 #include <ATen/ATen.h>
 #include <torch/library.h>
 

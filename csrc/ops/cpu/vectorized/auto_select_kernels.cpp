@@ -1,4 +1,5 @@
-// auto_select on the CPU (SPEC §3.4, paper eq. 10-13): forward and backward kernels.
+// auto_select on the CPU (docs/operators.md#auto_select, paper eq. 10-13): forward and backward
+// kernels.
 //
 // Per pixel and source s: the dynamic test, the selected errors, their running minima over s
 // (ties keep the lowest s; a NaN wins over numbers, as torch.min), and the identity minimum for

@@ -1,6 +1,6 @@
-// Entry points of the auto_select CPU kernels (SPEC §3.4), built once per CPU capability like
-// ssim_kernels.h, and for AVX-512 too; csrc/ops/cpu/auto_select.cpp checks the inputs, allocates
-// the outputs and picks the copy for this CPU (common/cpu_dispatch.h).
+// Entry points of the auto_select CPU kernels (docs/operators.md#auto_select), built once per CPU
+// capability like ssim_kernels.h, and for AVX-512 too; csrc/ops/cpu/auto_select.cpp checks the
+// inputs, allocates the outputs and picks the copy for this CPU (common/cpu_dispatch.h).
 //
 // All tensors are contiguous CPU tensors; error inputs (B, S, H, W) of one floating dtype, with
 // undefined tensors for the inputs not given (ge_dynamic is given exactly when pe_dynamic and

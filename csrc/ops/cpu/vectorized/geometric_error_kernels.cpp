@@ -1,4 +1,5 @@
-// geometric_error on the CPU (SPEC §4, paper eq. 5, SC-SfMLearner's depth consistency):
+// geometric_error on the CPU (docs/operators.md#geometric_error, paper eq. 5, SC-SfMLearner's depth
+// consistency):
 //   error = |z - D'| / (z + D'),
 // with z the target depth seen from the source camera and D' the source depth sampled at the
 // warped coordinates. Backward, with d = z - D', s = z + D' and g the incoming gradient:

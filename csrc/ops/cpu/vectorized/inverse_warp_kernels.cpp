@@ -1,4 +1,5 @@
-// inverse_warp on the CPU (SPEC §3.1, paper eq. 1-2): forward and hand-written backward.
+// inverse_warp on the CPU (docs/operators.md#inverse_warp, paper eq. 1-2): forward and hand-written
+// backward.
 //
 // Per target pixel p = (u, v, 1):  X = depth(p) K^-1 p,  X' = R(p) X + t(p),
 // z = max(X'_z, 1e-3),  (u', v') = (K X')_xy / z,  warped = bilinear(src, u', v').

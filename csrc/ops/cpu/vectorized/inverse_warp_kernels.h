@@ -1,6 +1,6 @@
-// Entry points of the inverse_warp CPU kernels (SPEC §3.1), built once per CPU capability like
-// ssim_kernels.h; csrc/ops/cpu/inverse_warp.cpp checks the inputs, allocates the outputs and
-// picks the copy for this CPU (common/cpu_dispatch.h).
+// Entry points of the inverse_warp CPU kernels (docs/operators.md#inverse_warp), built once per CPU
+// capability like ssim_kernels.h; csrc/ops/cpu/inverse_warp.cpp checks the inputs, allocates the
+// outputs and picks the copy for this CPU (common/cpu_dispatch.h).
 //
 // All tensors are contiguous CPU tensors of one floating dtype:
 //   src (B, C, H, W), depth (B, 1, H, W), src_T_tgt (B, 3, 4) or (B, H, W, 3, 4);

@@ -1,5 +1,6 @@
-// SSIM map (SPEC §3.2) and photometric error (SPEC §3.3, paper eq. 3) on the CPU: forward and
-// hand-written backward, vectorised along rows with at::vec::Vectorized.
+// SSIM map (docs/operators.md#ssim) and photometric error (docs/operators.md#photometric_error,
+// paper eq. 3) on the CPU: forward and hand-written backward, vectorised along rows with
+// at::vec::Vectorized.
 //
 // Built once per CPU capability (see ssim_kernels.h); everything here lives in the namespace
 // named by CPU_CAPABILITY so that the generic and the AVX2 copies do not clash.

@@ -1,4 +1,5 @@
-// Entry points of the SSIM and photometric-error CPU kernels (SPEC §3.2-3.3).
+// Entry points of the SSIM and photometric-error CPU kernels (docs/operators.md#ssim,
+// docs/operators.md#photometric_error).
 //
 // ssim_kernels.cpp is compiled once per CPU capability (CMakeLists.txt: a generic copy with
 // CPU_CAPABILITY=DEFAULT and, on x86-64, an AVX2 + FMA copy with CPU_CAPABILITY=AVX2); each copy
