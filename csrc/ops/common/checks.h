@@ -30,9 +30,7 @@
 namespace asanet::cpu {
 
 //! A dtype as Python prints it: "torch.float32".
-inline std::string dtype_name(at::ScalarType dtype) {
-  return "torch." + std::string(c10::getDtypeNames(dtype).first);
-}
+inline std::string dtype_name(at::ScalarType dtype) { return "torch." + std::string(c10::getDtypeNames(dtype).first); }
 
 //! Sizes as a Python tuple: "(2, 3)", "(5,)", "()".
 inline std::string tuple_string(at::IntArrayRef sizes) {
@@ -136,8 +134,8 @@ inline void check_same_device_and_dtype(const char* op, std::initializer_list<Na
     }
     const at::Tensor& tensor = *entry.tensor;
     const at::Tensor& reference = *first->tensor;
-    TORCH_CHECK_VALUE(tensor.device() == reference.device(), op, ": ", entry.name, " is on ", tensor.device(),
-                      " but ", first->name, " is on ", reference.device(), "; all inputs must be on the same device");
+    TORCH_CHECK_VALUE(tensor.device() == reference.device(), op, ": ", entry.name, " is on ", tensor.device(), " but ",
+                      first->name, " is on ", reference.device(), "; all inputs must be on the same device");
     TORCH_CHECK_TYPE(tensor.scalar_type() == reference.scalar_type(), op, ": ", entry.name, " has dtype ",
                      dtype_name(tensor.scalar_type()), " but ", first->name, " has ",
                      dtype_name(reference.scalar_type()), "; all inputs must have the same dtype");
@@ -175,8 +173,8 @@ inline at::Tensor with_contiguous_rows(const at::Tensor& tensor) {
 
 //! ssim, photometric_error: two (B, C, H, W) images of one shape, dtype and device, at least 2x2
 //! (python/asanet/ops/ssim.py, check_image_pair).
-inline void check_image_pair(const char* op, const char* first_name, const at::Tensor& first,
-                             const char* second_name, const at::Tensor& second) {
+inline void check_image_pair(const char* op, const char* first_name, const at::Tensor& first, const char* second_name,
+                             const at::Tensor& second) {
   check_float_tensor(op, first_name, first, {4});
   check_min_image_size(op, first_name, first);
   check_float_tensor(op, second_name, second, {4});
@@ -257,7 +255,8 @@ inline void check_auto_select_inputs(const char* op, const at::Tensor& pe_rigid,
                     ": ge_dynamic needs ge_rigid and pe_dynamic: the dynamic test compares rigid and dynamic errors");
   TORCH_CHECK_VALUE(ge_dynamic != nullptr || ge_rigid == nullptr || pe_dynamic == nullptr, op,
                     ": ge_dynamic must be given when pe_dynamic and ge_rigid are: ge_sel would be undefined");
-  TORCH_CHECK_VALUE(std::isfinite(eta) && eta > 0, op, ": eta must be a positive finite number, got ", float_string(eta));
+  TORCH_CHECK_VALUE(std::isfinite(eta) && eta > 0, op, ": eta must be a positive finite number, got ",
+                    float_string(eta));
   TORCH_CHECK_VALUE(pe_rigid.size(1) <= kMaxAutoSelectSources, op, ": pe_rigid must have at most ",
                     kMaxAutoSelectSources, " sources (dimension 1), got ", describe(pe_rigid));
 }
@@ -267,8 +266,7 @@ inline void check_auto_select_inputs(const char* op, const at::Tensor& pe_rigid,
 inline void check_auto_select_gradients(const char* op, const at::Tensor& grad_pe, const at::Tensor& grad_ge,
                                         const at::Tensor& route, int64_t sources) {
   check_shape(op, "route", route, {-1, 1, -1, -1}, "((B, 1, H, W))");
-  TORCH_CHECK_TYPE(route.scalar_type() == at::kInt, op, ": route must be int32, got ",
-                   dtype_name(route.scalar_type()));
+  TORCH_CHECK_TYPE(route.scalar_type() == at::kInt, op, ": route must be int32, got ", dtype_name(route.scalar_type()));
   check_float_tensor(op, "grad_pe", grad_pe, {4});
   check_shape(op, "grad_pe", grad_pe, route.sizes(), "(the shape of route)");
   if (grad_ge.numel() > 0) {

@@ -85,12 +85,12 @@ Kernels choose_kernels(const KernelBuilds<Kernels>& builds) {
 #endif
 
 //! The builds of the kernel table made by `factory` (a function of every capability namespace).
-#define ASANET_KERNEL_BUILDS(factory)                                         \
+#define ASANET_KERNEL_BUILDS(factory)                                        \
   ::asanet::cpu::KernelBuilds<decltype(::asanet::cpu::DEFAULT::factory())> { \
     &::asanet::cpu::DEFAULT::factory, ASANET_AVX2_BUILD(factory)             \
   }
 //! Likewise for a kernel table also built for AVX-512.
-#define ASANET_KERNEL_BUILDS_WITH_AVX512(factory)                                          \
-  ::asanet::cpu::KernelBuilds<decltype(::asanet::cpu::DEFAULT::factory())> {              \
+#define ASANET_KERNEL_BUILDS_WITH_AVX512(factory)                                              \
+  ::asanet::cpu::KernelBuilds<decltype(::asanet::cpu::DEFAULT::factory())> {                   \
     &::asanet::cpu::DEFAULT::factory, ASANET_AVX2_BUILD(factory), ASANET_AVX512_BUILD(factory) \
   }

@@ -38,8 +38,7 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> inverse_warp_cpu(
   at::Tensor coords = at::empty({batch, 2, height, width}, src.options());
   at::Tensor z = at::empty({batch, 1, height, width}, src.options());
   at::Tensor valid = at::empty({batch, 1, height, width}, src.options());
-  warp_kernels_for_this_cpu().forward(src, depth, camera_table(K, batch), src_T_tgt, border, warped, coords,
-                                      z, valid);
+  warp_kernels_for_this_cpu().forward(src, depth, camera_table(K, batch), src_T_tgt, border, warped, coords, z, valid);
   return {warped, coords, z, valid};
 }
 
@@ -73,8 +72,7 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor> inverse_warp_backward_cpu(
     // Undefined tensors tell the kernel which gradients to skip.
     warp_kernels_for_this_cpu().backward(grad_warped, grad_coords, grad_z, src, depth, camera_table(K, batch),
                                          src_T_tgt, border, need_src ? grad_src : at::Tensor(),
-                                         need_depth ? grad_depth : at::Tensor(),
-                                         need_pose ? grad_pose : at::Tensor());
+                                         need_depth ? grad_depth : at::Tensor(), need_pose ? grad_pose : at::Tensor());
   }
   return {grad_src, grad_depth, grad_pose};
 }

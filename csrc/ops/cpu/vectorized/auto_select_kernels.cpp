@@ -218,8 +218,8 @@ struct RunningMinimum {
 
 // With pe_dynamic and ge_rigid, ge_dynamic is given too (the ge term of the dynamic test).
 template <typename scalar_t, bool kIdentity, bool kDynamic, bool kGe>
-void auto_select_forward_kernel(const ErrorPointers& in, int64_t batch, int64_t sources, int64_t plane,
-                                scalar_t margin, const SelectionOutputs<scalar_t>& outputs) {
+void auto_select_forward_kernel(const ErrorPointers& in, int64_t batch, int64_t sources, int64_t plane, scalar_t margin,
+                                const SelectionOutputs<scalar_t>& outputs) {
   constexpr bool kGeDynamic = kDynamic && kGe;
   scalar_t* pe_out = outputs.pe;
   scalar_t* ge_out = outputs.ge;
