@@ -76,6 +76,11 @@ SHARED_CASES = [
      "asanet.inverse_warp: K must have shape (3, 3)"),
     (ops.inverse_warp, raw.inverse_warp, tuple(warp_arguments(K=torch.eye(3).expand(3, 3, 3)).values()), ValueError,
      "asanet.inverse_warp: K must have shape (2, 3, 3)"),
+    (ops.inverse_warp, raw.inverse_warp, tuple(warp_arguments(K=torch.zeros(3, 3)).values()), ValueError,
+     "asanet.inverse_warp: K must be invertible, got determinant(s) [0.0, 0.0]"),
+    (ops.inverse_warp, raw.inverse_warp,
+     tuple(warp_arguments(K=torch.stack([torch.eye(3), torch.diag(torch.tensor([1.0, 2.0, 0.0]))])).values()),
+     ValueError, "asanet.inverse_warp: K must be invertible, got determinant(s) [1.0, 0.0]"),
     (ops.inverse_warp, raw.inverse_warp, tuple(warp_arguments(src_T_tgt=torch.eye(4)[:3]).values()), ValueError,
      "asanet.inverse_warp: src_T_tgt must have 3 or 5 dimensions"),
     (ops.inverse_warp, raw.inverse_warp, tuple(warp_arguments(padding_mode="reflection").values()), ValueError,
@@ -142,9 +147,6 @@ def test_reference_refuses_ge_dynamic_without_its_partners():
 
 
 RAW_ONLY_CASES = [
-    # The wrapper also prints the determinants; the op says which matrix is singular.
-    (raw.inverse_warp, tuple(warp_arguments(K=torch.zeros(3, 3)).values()), ValueError,
-     "asanet.inverse_warp: K must be invertible"),
     (raw.inverse_warp, tuple(warp_arguments(src_T_tgt=torch.zeros(2, 4, 6, 2, 4)).values()), ValueError,
      "asanet.inverse_warp: src_T_tgt must have shape (2, 4, 6, 3, 4)"),
     # The ops take 3x4 poses only (the wrapper drops the last row of a 4x4).

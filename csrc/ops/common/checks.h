@@ -24,6 +24,7 @@
 #include <limits>
 #include <sstream>
 #include <string>
+#include <vector>
 
 #include "cpu/vectorized/auto_select_kernels.h"
 
@@ -196,6 +197,26 @@ inline void check_depth_pair(const char* op, const at::Tensor& z, const at::Tens
   check_same_device_and_dtype(op, {{"z", &z}, {"interpolated_depth", &interpolated_depth}});
 }
 
+//! inverse_warp: every K of the batch invertible, |det K| > 1e-12, as the wrapper checks it (here
+//! by the 3x3 cofactor formula, cheaper than at::linalg_det for a few matrices).
+inline void check_invertible_intrinsics(const char* op, const at::Tensor& K, int64_t batch) {
+  const at::Tensor matrices = K.to(at::kDouble).contiguous();
+  const double* m = matrices.const_data_ptr<double>();
+  const int64_t count = matrices.numel() / 9;
+  std::vector<double> determinants(count);
+  bool invertible = true;
+  for (int64_t i = 0; i < count; ++i, m += 9) {
+    determinants[i] =
+        m[0] * (m[4] * m[8] - m[5] * m[7]) - m[1] * (m[3] * m[8] - m[5] * m[6]) + m[2] * (m[3] * m[7] - m[4] * m[6]);
+    invertible = invertible && std::abs(determinants[i]) > 1e-12;
+  }
+  if (!invertible) {
+    // A (3, 3) K stands for all B matrices: list its determinant B times, as the wrapper does.
+    const at::Tensor listed = at::tensor(determinants, at::kDouble).expand({batch});
+    TORCH_CHECK_VALUE(false, op, ": K must be invertible, got determinant(s) ", list_string(listed));
+  }
+}
+
 //! inverse_warp: src (B, C, H, W), depth (B, 1, H, W), K (3, 3) or (B, 3, 3) invertible,
 //! src_T_tgt (B, 3, 4) or (B, H, W, 3, 4) (the wrapper also takes 4x4 poses and passes their
 //! first three rows), of one dtype on the CPU; float32 images of at most 2^31 - 1 pixels (the
@@ -223,9 +244,7 @@ inline bool check_warp_inputs(const char* op, const at::Tensor& src, const at::T
   check_same_device_and_dtype(op, {{"src", &src}, {"depth", &depth}, {"K", &K}, {"src_T_tgt", &src_T_tgt}});
   TORCH_CHECK_VALUE(padding_mode == "border" || padding_mode == "zeros", op,
                     ": padding_mode must be one of ('border', 'zeros'), got '", std::string(padding_mode), "'");
-  const at::Tensor determinant = at::linalg_det(K.to(at::kDouble).expand({batch, 3, 3}));
-  TORCH_CHECK_VALUE((determinant.abs() > 1e-12).all().item<bool>(), op, ": K must be invertible, got determinant(s) ",
-                    list_string(determinant));
+  check_invertible_intrinsics(op, K, batch);
   TORCH_CHECK_VALUE(src.scalar_type() != at::kFloat || height * width <= std::numeric_limits<int32_t>::max(), op,
                     ": src must have at most ", std::numeric_limits<int32_t>::max(),
                     " pixels (H * W) in float32 (the CPU kernels index taps with int32), got ", height, "x", width,
