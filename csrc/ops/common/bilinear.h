@@ -1,6 +1,7 @@
 // Bilinear taps of a row of sampling coordinates, shared by the forward and backward kernels of
-// inverse_warp (SPEC §3.1). Include only from csrc/ops/cpu/vectorized/ units: the code lives in
-// the CPU_CAPABILITY namespace so that the generic and the AVX2 copies stay apart.
+// inverse_warp (docs/operators.md#inverse_warp). Include only from csrc/ops/cpu/vectorized/ units:
+// the code lives in the CPU_CAPABILITY namespace so that the generic and the AVX2 copies stay
+// apart.
 //
 // Every pixel takes the same vector path, whether its taps lie inside the image or not: each
 // tap has a flat index clamped into the image (always safe to read) and a mask that is set only
@@ -15,6 +16,10 @@
 // in grid_sample). Non-finite coordinates are flagged so that callers write NaN instead of
 // reading memory. The row loop is branch-free so that the compiler vectorises it.
 #pragma once
+
+#ifndef CPU_CAPABILITY
+#error "bilinear.h is built per CPU capability: include it only from csrc/ops/cpu/vectorized/"
+#endif
 
 #include <ATen/cpu/vec/vec.h>
 

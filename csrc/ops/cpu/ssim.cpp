@@ -1,11 +1,11 @@
-// CPU kernels of asanet::ssim and asanet::ssim_backward (SPEC §3.2), and the run-time choice
-// between the generic and the AVX2 build of the SSIM kernels (cpu/vectorized/ssim_kernels.cpp).
+// CPU kernels of asanet::ssim and asanet::ssim_backward (docs/operators.md#ssim), and the run-time
+// choice between the generic and the AVX2 build of the SSIM kernels
+// (cpu/vectorized/ssim_kernels.cpp).
 //
-// The Python wrapper (python/asanet/ops/ssim.py) validates inputs with messages that name the
-// argument; the checks here (common/checks.h, shared with photometric_error.cpp) only keep
-// direct torch.ops.asanet calls from reaching the kernels with tensors they cannot handle.
+// The checks (common/checks.h, shared with photometric_error.cpp) are those of the Python wrapper
+// (python/asanet/ops/ssim.py), with its messages: a direct torch.ops.asanet call fails as the
+// wrapper does, and the kernels only receive tensors they can handle.
 #include <ATen/ATen.h>
-#include <ATen/Version.h>
 #include <torch/library.h>
 
 #include <array>
@@ -17,34 +17,24 @@
 namespace asanet::cpu {
 namespace {
 
-SsimKernels select_ssim_kernels() {
-#ifdef ASANET_HAVE_AVX2_UNIT
-  if (cpu_runs_avx2_kernels()) {
-    return AVX2::ssim_kernels();
-  }
-#endif
-  return DEFAULT::ssim_kernels();
-}
-
 at::Tensor ssim_cpu(const at::Tensor& x, const at::Tensor& y) {
-  check_image_pair("asanet::ssim", "x", x, "y", y);
+  check_image_pair("asanet.ssim", "x", x, "y", y);
   const at::Tensor x_contiguous = x.contiguous(), y_contiguous = y.contiguous();
   at::Tensor ssim = at::empty_like(x_contiguous, at::MemoryFormat::Contiguous);
-  if (ssim.numel() > 0) {
-    ssim_kernels_for_this_cpu().ssim_forward(x_contiguous, y_contiguous, ssim);
-  }
+  ssim_kernels_for_this_cpu().ssim_forward(x_contiguous, y_contiguous, ssim);
   return ssim;
 }
 
 std::tuple<at::Tensor, at::Tensor> ssim_backward_cpu(const at::Tensor& grad, const at::Tensor& x,
                                                      const at::Tensor& y, std::array<bool, 2> output_mask) {
-  check_image_pair("asanet::ssim_backward", "x", x, "y", y);
-  check_same_layout("asanet::ssim_backward", "grad", grad, "x", x);
+  constexpr const char* op = "asanet.ssim_backward";
+  check_image_pair(op, "x", x, "y", y);
+  check_gradient(op, "grad", grad, x.sizes(), "x", x, "(the shape of x)");
   const at::Tensor grad_contiguous = grad.contiguous();
   const at::Tensor x_contiguous = x.contiguous(), y_contiguous = y.contiguous();
   at::Tensor grad_x = output_mask[0] ? at::empty_like(x_contiguous, at::MemoryFormat::Contiguous) : x.new_empty({0});
   at::Tensor grad_y = output_mask[1] ? at::empty_like(y_contiguous, at::MemoryFormat::Contiguous) : y.new_empty({0});
-  if (x.numel() > 0 && (output_mask[0] || output_mask[1])) {
+  if (output_mask[0] || output_mask[1]) {
     ssim_kernels_for_this_cpu().ssim_backward(grad_contiguous, x_contiguous, y_contiguous,
                                               output_mask[0] ? grad_x : at::Tensor(),
                                               output_mask[1] ? grad_y : at::Tensor());
@@ -55,7 +45,7 @@ std::tuple<at::Tensor, at::Tensor> ssim_backward_cpu(const at::Tensor& grad, con
 }  // namespace
 
 const SsimKernels& ssim_kernels_for_this_cpu() {
-  static const SsimKernels kernels = select_ssim_kernels();
+  static const SsimKernels kernels = choose_kernels(ASANET_KERNEL_BUILDS(ssim_kernels));
   return kernels;
 }
 

@@ -1,13 +1,16 @@
-"""``asanet.ops.photometric_error``: SSIM + L1 appearance error in one pass (docs/operators.md, photometric_error)."""
+"""``asanet.ops.photometric_error``: SSIM + L1 appearance error in one pass (docs/operators.md,
+photometric_error)."""
 
 from __future__ import annotations
 
+import math
+
 import torch
 
-from .._validation import check_real
 from . import reference
+from ._validation import uses_native_kernel
 from ._autograd import empty_gradients, register_pair_autograd
-from ._validation import check_image_pair, uses_native_kernel
+from .ssim import check_image_pair
 
 
 def photometric_error(pred: torch.Tensor, target: torch.Tensor, alpha: float = 0.85) -> torch.Tensor:
@@ -28,11 +31,13 @@ def photometric_error(pred: torch.Tensor, target: torch.Tensor, alpha: float = 0
         >>> photometric_error(image, image).abs().max().item() < 1e-6
         True
     """
-    check_image_pair("pred", pred, "target", target)
-    alpha = check_real("alpha", alpha, 0, 1)
+    op = "asanet.photometric_error"
+    check_image_pair(op, "pred", pred, "target", target)
+    if isinstance(alpha, bool) or not isinstance(alpha, (int, float)) or not math.isfinite(alpha) or not 0 <= alpha <= 1:
+        raise ValueError(f"{op}: alpha must be a number in [0, 1], got {alpha!r}")
     if not uses_native_kernel(pred):
-        return reference.photometric_error(pred, target, alpha)
-    return torch.ops.asanet.photometric_error(pred, target, alpha)
+        return reference.photometric_error(pred, target, float(alpha))
+    return torch.ops.asanet.photometric_error(pred, target, float(alpha))
 
 
 @torch.library.register_fake("asanet::photometric_error")
