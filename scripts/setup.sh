@@ -25,12 +25,13 @@ if ! .venv/bin/python -c "import torch, sys; sys.exit(torch.__version__.split('+
   echo "[setup] installing torch 2.13.0 (CPU)"
   "${pip[@]}" install torch==2.13.0
 fi
-# Build and test tools; ruff is pinned so that lint results do not change under a new release.
+# Run-time dependencies besides torch, build and test tools; ruff is pinned so that lint results do not change under a new release.
 ruff_version="0.17.7"
-if ! .venv/bin/python -c "import numpy, cv2, pybind11, scikit_build_core, pytest, hypothesis" 2>/dev/null \
+if ! .venv/bin/python -c "import numpy, cv2, tqdm, yaml, pybind11, scikit_build_core, pytest, hypothesis" 2>/dev/null \
   || [ "$(.venv/bin/ruff --version 2>/dev/null)" != "ruff $ruff_version" ]; then
   echo "[setup] installing the build and test tools"
-  "${pip[@]}" install numpy opencv-python-headless "pybind11>=2.12" "scikit-build-core>=0.10" "pytest>=7" hypothesis \
+  "${pip[@]}" install numpy opencv-python-headless tqdm pyyaml "pybind11>=2.12" "scikit-build-core>=0.10" "pytest>=7" \
+    hypothesis \
     "ruff==$ruff_version"
 fi
 

@@ -8,8 +8,8 @@ import math
 import torch
 
 from . import reference
-from ._validation import uses_native_kernel
 from ._autograd import empty_gradients, register_pair_autograd
+from ._validation import uses_native_kernel
 from .ssim import check_image_pair
 
 
@@ -33,7 +33,8 @@ def photometric_error(pred: torch.Tensor, target: torch.Tensor, alpha: float = 0
     """
     op = "asanet.photometric_error"
     check_image_pair(op, "pred", pred, "target", target)
-    if isinstance(alpha, bool) or not isinstance(alpha, (int, float)) or not math.isfinite(alpha) or not 0 <= alpha <= 1:
+    if isinstance(alpha, bool) or not isinstance(alpha, (int, float)) or not math.isfinite(alpha) \
+            or not 0 <= alpha <= 1:
         raise ValueError(f"{op}: alpha must be a number in [0, 1], got {alpha!r}")
     if not uses_native_kernel(pred):
         return reference.photometric_error(pred, target, float(alpha))

@@ -12,7 +12,6 @@ from . import reference
 from ._validation import check_float_tensor, check_same_device_and_dtype, check_shape, describe, uses_native_kernel
 from .types import AutoSelection
 
-
 #: Sources the native kernel accepts: the int32 route it saves per pixel holds each selected
 #: source in 14 bits.
 MAX_SOURCES = 1 << 14

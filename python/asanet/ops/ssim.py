@@ -6,7 +6,13 @@ import torch
 
 from . import reference
 from ._autograd import empty_gradients, register_pair_autograd
-from ._validation import check_float_tensor, check_min_image_size, check_same_device_and_dtype, check_shape, uses_native_kernel
+from ._validation import (
+    check_float_tensor,
+    check_min_image_size,
+    check_same_device_and_dtype,
+    check_shape,
+    uses_native_kernel,
+)
 
 
 def check_image_pair(op: str, first_name: str, first: torch.Tensor, second_name: str, second: torch.Tensor) -> None:

@@ -69,7 +69,8 @@ def inverse_warp(
         check_shape(op, "src_T_tgt", src_T_tgt, (batch, rows, 4), "(global (B, 3, 4) or (B, 4, 4))")
     else:
         rows = 4 if src_T_tgt.shape[-2] == 4 else 3
-        check_shape(op, "src_T_tgt", src_T_tgt, (batch, height, width, rows, 4), "(per-pixel (B, H, W, 3, 4) or (B, H, W, 4, 4))")
+        check_shape(op, "src_T_tgt", src_T_tgt, (batch, height, width, rows, 4),
+                    "(per-pixel (B, H, W, 3, 4) or (B, H, W, 4, 4))")
     check_same_device_and_dtype(op, [("src", src), ("depth", depth), ("K", K), ("src_T_tgt", src_T_tgt)])
     if padding_mode not in PADDING_MODES:
         raise ValueError(f"{op}: padding_mode must be one of {PADDING_MODES}, got {padding_mode!r}")
