@@ -112,19 +112,23 @@ def check_tensor(
     return value
 
 
-def check_same_device_and_dtype(named: Iterable[tuple[str, Any]]) -> None:
-    """Checks that all given tensors (None entries are skipped) share the first one's device and dtype."""
+def check_same_device_and_dtype(named: Iterable[tuple[str, Any]], op: str = "") -> None:
+    """Checks that all given tensors (None entries are skipped) share the first one's device and dtype.
+
+    ``op`` prefixes the message (``"asanet.inverse_warp: ..."``), as the operators' checks do.
+    """
+    prefix = f"{op}: " if op else ""
     present = [(name, tensor) for name, tensor in named if tensor is not None]
     first_name, first = present[0]
     for name, tensor in present[1:]:
         if tensor.device != first.device:
             raise ValueError(
-                f"{name} is on {tensor.device} but {first_name} is on {first.device}; "
+                f"{prefix}{name} is on {tensor.device} but {first_name} is on {first.device}; "
                 "all inputs must be on the same device"
             )
         if tensor.dtype != first.dtype:
             raise TypeError(
-                f"{name} has dtype {tensor.dtype} but {first_name} has {first.dtype}; "
+                f"{prefix}{name} has dtype {tensor.dtype} but {first_name} has {first.dtype}; "
                 "all inputs must have the same dtype"
             )
 

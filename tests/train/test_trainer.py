@@ -330,3 +330,18 @@ def test_cli_help_and_bad_options():
 
 def test_checkpoint_error_is_a_value_error():
     assert issubclass(CheckpointError, ValueError)
+
+
+def test_pretrained_encoders_come_from_a_local_torchvision_file(tiny_data, tmp_path):
+    from asanet.networks import ResNetEncoder
+
+    torch.manual_seed(5)
+    imagenet = ResNetEncoder(18).state_dict()  # torchvision's parameter names
+    imagenet["fc.weight"], imagenet["fc.bias"] = torch.zeros(1000, 512), torch.zeros(1000)
+    path = tmp_path / "resnet18.pth"
+    torch.save(imagenet, path)
+    config = tiny_config(tiny_data, tmp_path / "run", model={"pretrained": str(path)})
+    system = Trainer(config).system
+    assert torch.equal(system.depth_net.encoder.conv1.weight, imagenet["conv1.weight"])
+    stacked = imagenet["conv1.weight"].repeat(1, 2, 1, 1) / 2  # two stacked images (docs/method.md, networks)
+    torch.testing.assert_close(system.motion_net.encoder.conv1.weight, stacked, rtol=0, atol=0)

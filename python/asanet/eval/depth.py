@@ -130,34 +130,30 @@ def _check_range(min_depth: float, max_depth: float) -> None:
         raise ValueError(f"max_depth: expected a finite number > min_depth={min_depth!r}, got {max_depth!r}")
 
 
+def _like_ground_truth(array: np.ndarray, gt: np.ndarray, name: str, meaning: str) -> np.ndarray:
+    """``array`` as ``(H, W)`` when it is ``(H, W)`` or ``(1, H, W)`` like ``gt``; else a ValueError."""
+    squeezed = array[0] if array.ndim == 3 and array.shape[0] == 1 else array
+    if squeezed.shape != gt.shape:
+        raise ValueError(
+            f"{name}: expected shape {tuple(gt.shape)} or {(1, *gt.shape)} ({meaning}), got {tuple(array.shape)}"
+        )
+    return squeezed
+
+
 def _valid_pixels(
     pred_depth, gt_depth, mask, min_depth: float, max_depth: float, garg_crop: bool
 ) -> tuple[np.ndarray, np.ndarray]:
     """Checks one image's inputs and returns its valid ``(pred, gt)`` pixels, each ``(N,)``."""
-    pred = _as_float64(pred_depth, "pred_depth")
     gt = _as_float64(gt_depth, "gt_depth")
     if gt.ndim == 3 and gt.shape[0] == 1:
         gt = gt[0]
     if gt.ndim != 2:
         raise ValueError(f"gt_depth: expected shape (H, W) or (1, H, W), got {tuple(gt.shape)}")
-    if pred.ndim == 3 and pred.shape[0] == 1:
-        pred = pred[0]
-    if pred.shape != gt.shape:
-        raise ValueError(
-            f"pred_depth: expected shape {tuple(gt.shape)} or {(1, *gt.shape)} (that of "
-            f"gt_depth; resize the prediction first), got {tuple(pred_depth.shape)}"
-        )
+    pred = _like_ground_truth(_as_float64(pred_depth, "pred_depth"), gt, "pred_depth",
+                              "that of gt_depth; resize the prediction first")
     valid = (gt > min_depth) & (gt < max_depth)
     if mask is not None:
-        mask_array = _as_bool(mask, "mask")
-        if mask_array.ndim == 3 and mask_array.shape[0] == 1:
-            mask_array = mask_array[0]
-        if mask_array.shape != gt.shape:
-            raise ValueError(
-                f"mask: expected shape {tuple(gt.shape)} or {(1, *gt.shape)} (that of gt_depth), "
-                f"got {tuple(mask.shape)}"
-            )
-        valid &= mask_array
+        valid &= _like_ground_truth(_as_bool(mask, "mask"), gt, "mask", "that of gt_depth")
     if garg_crop:
         valid &= garg_crop_mask(*gt.shape)
     return pred[valid], gt[valid]

@@ -13,6 +13,7 @@ from typing import Iterable, Optional, Sequence
 
 import torch
 
+from .._validation import check_same_device_and_dtype as shared_check_same_device_and_dtype
 from .._validation import describe
 
 FLOATING_DTYPES = (torch.float32, torch.float64)
@@ -42,20 +43,8 @@ def check_shape(op: str, name: str, tensor: torch.Tensor, expected: Sequence[Opt
 
 
 def check_same_device_and_dtype(op: str, named: Iterable[tuple[str, Optional[torch.Tensor]]]) -> None:
-    """Checks that all given tensors share the first one's device and dtype."""
-    present = [(name, tensor) for name, tensor in named if tensor is not None]
-    first_name, first = present[0]
-    for name, tensor in present[1:]:
-        if tensor.device != first.device:
-            raise ValueError(
-                f"{op}: {name} is on {tensor.device} but {first_name} is on {first.device}; "
-                "all inputs must be on the same device"
-            )
-        if tensor.dtype != first.dtype:
-            raise TypeError(
-                f"{op}: {name} has dtype {tensor.dtype} but {first_name} has {first.dtype}; "
-                "all inputs must have the same dtype"
-            )
+    """Checks that all given tensors share the first one's device and dtype (message prefixed by ``op``)."""
+    shared_check_same_device_and_dtype(named, op)
 
 
 def check_min_image_size(op: str, name: str, tensor: torch.Tensor) -> None:
