@@ -288,11 +288,15 @@ def test_two_process_torchrun_averages_the_same_gradients_as_one_process(tiny_da
 
 def test_configuration_files_overrides_and_errors(tmp_path):
     path = tmp_path / "config.yaml"
-    path.write_text("optim:\n  learning_rate: 0.0003\nschedule:\n  phases: [1, 3]\n  epochs_per_phase: [4, 2]\n")
+    path.write_text("optim:\n  learning_rate: 3e-4\nschedule:\n  phases: [1, 3]\n  epochs_per_phase: [4, 2]\n")
     config = load_config(path, {"data": {"root": "x"}})
     assert config.optim.learning_rate == 3e-4 and config.schedule.phases == [1, 3] and config.data.root == "x"
     assert config.optim.batch_size == 4  # defaults where the file is silent
     assert load_config("small").data.size == [160, 64]
+    from asanet.train.config import parse_override
+
+    assert parse_override("optim.learning_rate=1e-4") == {"optim": {"learning_rate": 1e-4}}
+    assert parse_override("data.root=runs/x") == {"data": {"root": "runs/x"}}
     with pytest.raises(ValueError, match="optim.learnin_rate"):
         load_config(None, {"optim": {"learnin_rate": 1}})
     with pytest.raises(ValueError, match="epochs_per_phase"):

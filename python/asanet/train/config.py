@@ -268,6 +268,22 @@ def identity_of(config_dict: dict) -> dict:
     }
 
 
+def _numbers_from_strings(cls, values: dict) -> dict:
+    """Reads strings such as ``"1e-4"`` as numbers for the float fields of ``cls``: YAML 1.1 (PyYAML)
+    reads an exponent without a dot as a string, where the user means the number."""
+    floats = {
+        f.name for f in dataclasses.fields(cls) if isinstance(f.default, float) and not isinstance(f.default, bool)
+    }
+    result = dict(values)
+    for name in floats & set(values):
+        if isinstance(values[name], str):
+            try:
+                result[name] = float(values[name])
+            except ValueError:
+                pass  # left for the range checks to report
+    return result
+
+
 def config_from_dict(values: dict) -> TrainConfig:
     """Builds a :class:`TrainConfig` from nested dicts; unknown keys raise ``ValueError`` naming them."""
     if not isinstance(values, dict):
@@ -286,7 +302,7 @@ def config_from_dict(values: dict) -> TrainConfig:
                     f"{key} has {', '.join(sorted(known))}"
                 )
             try:
-                sections[key] = cls(**value)
+                sections[key] = cls(**_numbers_from_strings(cls, value))
             except TypeError as error:  # a wrongly typed value reaching a dataclass check
                 raise ValueError(f"configuration section {key!r}: {error}") from error
         elif key in ("seed", "device"):
@@ -348,6 +364,11 @@ def parse_override(text: str) -> dict:
         value = yaml.safe_load(raw)
     except yaml.YAMLError as error:
         raise ValueError(f"override {text!r}: value is not readable: {error}") from error
+    if isinstance(value, str):  # YAML 1.1 reads 1e-4 (no dot) as a string; a user means the number
+        try:
+            value = float(value) if any(c in value.lower() for c in ".e") else int(value)
+        except ValueError:
+            pass
     result: dict = {}
     cursor = result
     parts = key.strip().split(".")

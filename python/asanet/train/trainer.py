@@ -264,7 +264,8 @@ class Trainer:
         limit = self.config.schedule.max_steps_per_epoch
         return min(steps, limit) if limit else steps
 
-    def _validate(self, label: str) -> Optional[dict]:
+    def _validate(self, label: str, phase: int) -> Optional[dict]:
+        """Validates after ``phase`` (the phase of the epoch just ended, or the first one)."""
         if not (self.config.logging.validate and self.val_set is not None):
             return None
         started = time.perf_counter()
@@ -272,7 +273,7 @@ class Trainer:
         summary.update(
             {
                 "label": label,
-                "phase": self._phase_of(min(self.epoch, self.total_epochs - 1)),
+                "phase": phase,
                 "epoch": self.epoch,
                 "step": self.step,
                 "elapsed_s": self.elapsed_before + (time.perf_counter() - self.started),
@@ -348,7 +349,7 @@ class Trainer:
         budget = self.config.schedule.max_minutes * 60.0
         first_epoch = self.epoch
         if not self.validations:
-            self._validate("untrained")
+            self._validate("untrained", self._phase_of(self.epoch))
         last_summary = self.validations[-1] if self.validations else None
         progress_enabled = self.config.logging.progress and self.rank == 0
         while self.epoch < self.total_epochs:
@@ -425,7 +426,7 @@ class Trainer:
             self.scheduler.step()
             self.epoch += 1
             self.epoch_step = 0
-            summary = self._validate(f"epoch {self.epoch}" + (" (time budget)" if stopped_by_budget else ""))
+            summary = self._validate(f"epoch {self.epoch}" + (" (time budget)" if stopped_by_budget else ""), phase)
             if summary is not None:
                 last_summary = summary
                 if self.rank == 0:
