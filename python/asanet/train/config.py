@@ -170,8 +170,12 @@ def _small_preset() -> dict:
     """The CPU configuration of the learning benchmark and the demo (160x64 synthetic data)."""
     return {
         "data": {"size": [160, 64], "val_max_snippets": 24, "workers": 0},
-        "optim": {"learning_rate": 2e-4, "lr_decay_epochs": 1},
-        "schedule": {"phases": [1, 2, 3], "epochs_per_phase": [5, 1, 3], "auto_mask_warmup_steps": 100000},
+        "optim": {"learning_rate": 2e-4, "lr_decay_epochs": 1, "ego_motion_lr_factor": 10.0},
+        # No auto-mask: measured, it throws away the near-identity warps of the untrained networks
+        # (nothing is learned) and, switched on after 150 steps, it turned the translation cosine
+        # from 1.00 to 0.87 and ended at a higher AbsRel (docs/training.md).
+        "objective": {"auto_mask": False},
+        "schedule": {"phases": [1, 2, 3], "epochs_per_phase": [5, 1, 3]},
         "logging": {"log_every": 10, "checkpoint_every": 0},
     }
 
