@@ -11,11 +11,14 @@ from pathlib import Path
 import pytest
 import torch
 
+import asanet
 from asanet.train.checkpoint import CheckpointError, checkpoint_path, load_checkpoint
 from asanet.train.config import load_config
 from asanet.train.trainer import Trainer, TrainingDiverged, train
 
-PYTHON_DIR = Path(__file__).resolve().parents[2] / "python"
+#: Where this process imported asanet from (the source tree or the installed package): the
+#: subprocesses below import the same one.
+PYTHON_DIR = Path(asanet.__file__).resolve().parents[1]
 HERE = Path(__file__).resolve().parent
 
 
