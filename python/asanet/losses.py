@@ -34,8 +34,9 @@ import torch
 import torch.nn.functional as F
 
 from . import ops
+from ._validation import check_integer, check_real, check_shape, check_tensor
 from .networks.depth import MAX_DEPTH, MIN_DEPTH, disp_to_depth
-from .networks.pose import motion_field_src_T_tgt
+from .networks.pose import compose_motion_field, residual_transforms
 
 #: Phases of the schedule (paper §3.4): 1 rigid, 2 motion field only, 3 auto-selecting.
 PHASES = (1, 2, 3)
@@ -75,15 +76,11 @@ class ObjectiveConfig:
 
     def __post_init__(self) -> None:
         for name in ("geometric_weight", "motion_smoothness_weight", "disparity_smoothness_weight"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
-                raise ValueError(f"{name} must be a number >= 0, got {value!r}")
-        if isinstance(self.eta, bool) or not isinstance(self.eta, (int, float)) or not self.eta > 0:
-            raise ValueError(f"eta must be a positive number, got {self.eta!r}")
-        if isinstance(self.num_scales, bool) or not isinstance(self.num_scales, int) or not 1 <= self.num_scales <= 4:
+            check_real(name, getattr(self, name), 0)
+        check_real("eta", self.eta, 0, low_open=True)
+        if check_integer("num_scales", self.num_scales, 1) > 4:
             raise ValueError(f"num_scales must be an int in 1..4, got {self.num_scales!r}")
-        if not isinstance(self.ssim_weight, (int, float)) or not 0.0 <= self.ssim_weight <= 1.0:
-            raise ValueError(f"ssim_weight must be in [0, 1], got {self.ssim_weight!r}")
+        check_real("ssim_weight", self.ssim_weight, 0, 1)
         if self.padding_mode not in ("border", "zeros"):
             raise ValueError(f"padding_mode must be 'border' or 'zeros', got {self.padding_mode!r}")
         if not 0.0 < self.min_depth < self.max_depth:
@@ -119,15 +116,9 @@ class ObjectiveResult:
 
 
 def _check_map(name: str, tensor: object, channels: Optional[int] = None) -> torch.Tensor:
-    if not isinstance(tensor, torch.Tensor) or not tensor.is_floating_point() or tensor.dim() != 4:
-        got = (
-            f"{type(tensor).__name__}"
-            if not isinstance(tensor, torch.Tensor)
-            else f"{tuple(tensor.shape)} {tensor.dtype}"
-        )
-        raise ValueError(f"{name} must be a floating-point (B, C, H, W) tensor, got {got}")
-    if channels is not None and tensor.shape[1] != channels:
-        raise ValueError(f"{name} must have {channels} channel(s), got shape {tuple(tensor.shape)}")
+    """A floating-point ``(B, C, H, W)`` tensor (with ``channels`` channels when given)."""
+    check_tensor(name, tensor, (4,))
+    check_shape(name, tensor, ("B", "C" if channels is None else channels, "H", "W"))
     return tensor
 
 
@@ -196,12 +187,8 @@ def motion_field_smoothness(flow: torch.Tensor, depth: torch.Tensor) -> torch.Te
 def pixel_flow(coords: torch.Tensor) -> torch.Tensor:
     """Optical flow ``coords - (u, v)`` of a warp (``(B, 2, H, W)``, pixels, integer centres)."""
     _, _, height, width = coords.shape
-    v, u = torch.meshgrid(
-        torch.arange(height, dtype=coords.dtype, device=coords.device),
-        torch.arange(width, dtype=coords.dtype, device=coords.device),
-        indexing="ij",
-    )
-    return coords - torch.stack([u, v])
+    grid = ops.reference.pixel_grid(height, width, coords.dtype, coords.device)  # rows u, v, 1
+    return coords - grid[:2].reshape(2, height, width)
 
 
 def _upsample(tensor: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
@@ -301,6 +288,8 @@ class Objective:
             if motion_residuals is None or len(motion_residuals) != count:
                 raise ValueError(f"phase {phase} needs motion_residuals for each of the {count} sources")
             for index, per_scale in enumerate(motion_residuals):
+                for scale, residual in enumerate(per_scale[:scales]):
+                    _check_map(f"motion_residuals[{index}][{scale}]", residual, 6)
                 if len(per_scale) < scales:
                     raise ValueError(
                         f"motion_residuals[{index}] must hold at least {scales} scales, got {len(per_scale)}"
@@ -349,11 +338,13 @@ class Objective:
                 if rigid:
                     kinds.append(("rigid", src_T_tgt[index]))
                 if dynamic:
-                    per_pixel = motion_field_src_T_tgt(motion_residuals[index][scale], src_T_tgt[index], size)
+                    # exp(ΔT) once per source and scale, composed with T for the warp and, because
+                    # L_fs trains Θ_ASA and Θ_F only (eq. 16), with a detached T for the flow.
+                    residual = _upsample(motion_residuals[index][scale], size)
+                    delta = residual_transforms(residual)
+                    per_pixel = compose_motion_field(delta, src_T_tgt[index])
                     kinds.append(("dynamic", per_pixel))
-                    # L_fs trains Θ_ASA and Θ_F only (eq. 16): its flow comes from the residual on a
-                    # detached ego-motion and depth.
-                    flow_pose = motion_field_src_T_tgt(motion_residuals[index][scale], src_T_tgt[index].detach(), size)
+                    flow_pose = compose_motion_field(delta, src_T_tgt[index].detach())
                     flow_warp = operators.inverse_warp(
                         depth.detach(), depth.detach(), K, flow_pose, config.padding_mode
                     )
@@ -393,10 +384,16 @@ class Objective:
             if scale == 0:
                 result.auto_mask = selection.auto_mask.detach()
                 result.dynamic_mask = selection.dynamic_mask.detach()
-                result.warped = self._selected_warps(phase, warps, selection.dynamic_mask)
+                stacked_warps = {
+                    kind: torch.stack(images, 1).detach() if images else None for kind, images in warps.items()
+                }  # (B, S, 3, H, W)
+                result.warped = self._per_phase(
+                    phase, stacked_warps["rigid"], stacked_warps["dynamic"], result.dynamic_mask.unsqueeze(2)
+                )
                 if rigid:
                     result.pe_rigid = stacked["pe_rigid"].detach().amin(1, keepdim=True)
-                result.pe_selected = self._selected_minimum(phase, stacked, selection.dynamic_mask)
+                selected = self._per_phase(phase, stacked["pe_rigid"], stacked["pe_dynamic"], result.dynamic_mask)
+                result.pe_selected = selected.detach().amin(1, keepdim=True)  # before the auto-mask
         weights = {"photometric": 1.0}
         if self.uses_geometric:
             weights["geometric"] = config.geometric_weight
@@ -413,22 +410,10 @@ class Objective:
         return result
 
     @staticmethod
-    def _selected_warps(phase: int, warps: dict, dynamic_mask: torch.Tensor) -> torch.Tensor:
-        """``(B, S, 3, H, W)`` warp of each source the phase uses (phase 3: per-pixel choice)."""
+    def _per_phase(phase: int, rigid, dynamic, dynamic_mask: torch.Tensor) -> torch.Tensor:
+        """What each phase uses: the rigid entry (1), the motion-field one (2), the per-pixel choice (3)."""
         if phase == 1:
-            return torch.stack(warps["rigid"], 1).detach()
+            return rigid
         if phase == 2:
-            return torch.stack(warps["dynamic"], 1).detach()
-        rigid, moving = torch.stack(warps["rigid"], 1).detach(), torch.stack(warps["dynamic"], 1).detach()
-        return torch.where(dynamic_mask.unsqueeze(2) > 0, moving, rigid)
-
-    @staticmethod
-    def _selected_minimum(phase: int, stacked: dict, dynamic_mask: torch.Tensor) -> torch.Tensor:
-        """``min_s`` of the photometric error each phase optimises (before the auto-mask)."""
-        if phase == 1:
-            chosen = stacked["pe_rigid"]
-        elif phase == 2:
-            chosen = stacked["pe_dynamic"]
-        else:
-            chosen = torch.where(dynamic_mask > 0, stacked["pe_dynamic"], stacked["pe_rigid"])
-        return chosen.detach().amin(1, keepdim=True)
+            return dynamic
+        return torch.where(dynamic_mask > 0, dynamic, rigid)

@@ -56,9 +56,24 @@ def motion_field_src_T_tgt(
         image_size = (int(image_size[0]), int(image_size[1]))
         if tuple(residual.shape[-2:]) != image_size:
             residual = F.interpolate(residual, size=image_size, mode="bilinear", align_corners=False)
+    return compose_motion_field(residual_transforms(residual), src_T_tgt)
+
+
+def residual_transforms(residual: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``exp(ΔT(p))`` of every pixel: ``(B, 6, H, W)`` residual -> ``R_Δ (B, H, W, 3, 3)``, ``t_Δ (B, H, W, 3, 1)``.
+
+    The first half of :func:`motion_field_src_T_tgt` (no checks, no resizing), for callers that
+    compose one residual with several ego-motions.
+    """
     per_pixel = residual.permute(0, 2, 3, 1)  # (B, H, W, 6)
-    delta_rotation = so3_exp(per_pixel[..., :3])  # (B, H, W, 3, 3)
-    delta_translation = per_pixel[..., 3:].unsqueeze(-1)  # (B, H, W, 3, 1)
+    return so3_exp(per_pixel[..., :3]), per_pixel[..., 3:].unsqueeze(-1)
+
+
+def compose_motion_field(delta: tuple[torch.Tensor, torch.Tensor], src_T_tgt: torch.Tensor) -> torch.Tensor:
+    """``exp(ΔT(p)) · T`` from :func:`residual_transforms`'s ``(R_Δ, t_Δ)`` and a ``(B, 3|4, 4)`` ``T``:
+    ``R^F = R_Δ R``, ``t^F = R_Δ t + t_Δ`` (the second half of :func:`motion_field_src_T_tgt`), as
+    ``(B, H, W, 3, 4)``."""
+    delta_rotation, delta_translation = delta
     rotation = src_T_tgt[:, None, None, :3, :3]
     translation = src_T_tgt[:, None, None, :3, 3:]
     composed_rotation = delta_rotation @ rotation
