@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import copy
+import functools
+
+from ..cli import parse_size
 
 
 def _phases(text: str) -> list[int]:
@@ -13,13 +17,6 @@ def _phases(text: str) -> list[int]:
     if not phases or any(p not in (1, 2, 3) for p in phases) or phases != sorted(set(phases)):
         raise argparse.ArgumentTypeError(f"phases must be an increasing list from 1,2,3, got {text!r}")
     return phases
-
-
-def _size(text: str) -> list[int]:
-    width, separator, height = text.lower().partition("x")
-    if not separator or not width.isdigit() or not height.isdigit():
-        raise argparse.ArgumentTypeError(f"size must look like WIDTHxHEIGHT (e.g. 640x192), got {text!r}")
-    return [int(width), int(height)]
 
 
 def _positive_int(text: str) -> int:
@@ -55,7 +52,11 @@ def register(subparsers) -> None:
     parser.add_argument("--config", help="configuration: a YAML/JSON file or a preset (paper, small); default paper")
     parser.add_argument("--phases", type=_phases, help="phases to run, e.g. 1,2,3 (default from the configuration)")
     parser.add_argument("--epochs-per-phase", type=_positive_int, help="epochs of every phase")
-    parser.add_argument("--size", type=_size, help="input WIDTHxHEIGHT, multiples of 32")
+    parser.add_argument(
+        "--size",
+        type=functools.partial(parse_size, multiple=32, minimum=32),
+        help="input WIDTHxHEIGHT, multiples of 32",
+    )
     parser.add_argument("--batch-size", type=_positive_int, help="snippets per step (over all processes)")
     parser.add_argument("--max-minutes", type=_minutes, help="wall-time budget, split over the epochs")
     parser.add_argument("--resume", metavar="CKPT", help="continue from this checkpoint (same configuration)")
@@ -94,7 +95,7 @@ def overrides_from_args(args: argparse.Namespace) -> list[dict]:
     if args.phases is not None:
         overrides.append({"schedule": {"phases": args.phases}})
     if args.size is not None:
-        overrides.append({"data": {"size": args.size}})
+        overrides.append({"data": {"size": list(args.size)}})
     if args.batch_size is not None:
         overrides.append({"optim": {"batch_size": args.batch_size}})
     if args.max_minutes is not None:
@@ -115,15 +116,14 @@ def resolve_config(args: argparse.Namespace):
     """The configuration the arguments describe (preset/file, then flags, then ``--set``)."""
     from .config import apply_overrides, config_from_dict, config_to_dict, load_config
 
-    values = config_to_dict(load_config(args.config))
-    values = apply_overrides(values, overrides_from_args(args))
+    base = config_to_dict(load_config(args.config))
+    values = apply_overrides(copy.deepcopy(base), overrides_from_args(args))
     schedule = values["schedule"]
     if args.epochs_per_phase is not None:
         schedule["epochs_per_phase"] = [args.epochs_per_phase] * len(schedule["phases"])
     elif len(schedule["epochs_per_phase"]) != len(schedule["phases"]):
         # --phases chose a subset: keep each chosen phase's epochs from the configuration's plan
-        base = config_to_dict(load_config(args.config))["schedule"]
-        by_phase = dict(zip(base["phases"], base["epochs_per_phase"]))
+        by_phase = dict(zip(base["schedule"]["phases"], base["schedule"]["epochs_per_phase"]))
         schedule["epochs_per_phase"] = [by_phase.get(phase, 10) for phase in schedule["phases"]]
     return config_from_dict(values)
 

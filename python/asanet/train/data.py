@@ -9,6 +9,7 @@ uninterrupted run would see, with any number of workers and processes.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Iterator, Optional
 
 import torch
@@ -106,8 +107,6 @@ class ResumableSampler(Sampler):
 
 def held_out_split(data: DataConfig) -> tuple[list[str], list[str]]:
     """The training and validation sequence names of a data folder (see :class:`DataConfig`)."""
-    from pathlib import Path
-
     root = Path(data.root)
     folder = root / "sequences"
     if not folder.is_dir():

@@ -108,7 +108,6 @@ class DepthMotionSystem(nn.Module):
         if phase != 1 and self.pose_network != "asanet":
             raise ValueError(f"phase {phase} needs the motion field: pose_network must be 'asanet'")
         trained = PHASE_MODULES[phase]
-        self.phase = phase
         for name, part in self.parts().items():
             part.train(name in trained)
             part.requires_grad_(name in trained)
@@ -125,8 +124,9 @@ class DepthMotionSystem(nn.Module):
         with_source_depth: bool = True,
     ) -> NetworkOutputs:
         batch = target.shape[0]
-        depth_trains = phase in (1, 3)
-        with torch.set_grad_enabled(depth_trains and torch.is_grad_enabled()):
+        # DepthNet, the encoder and the ego-motion decoder train in phases 1 and 3 only.
+        rigid_trains = phase in (1, 3) and torch.is_grad_enabled()
+        with torch.set_grad_enabled(rigid_trains):
             frames = torch.cat([target, previous, following]) if with_source_depth else target
             disparities = self.depth_net(self._format(frames))
         target_disparities = [d[:batch] for d in disparities]
@@ -140,8 +140,7 @@ class DepthMotionSystem(nn.Module):
             first, second = torch.cat([target, target]), torch.cat([previous, following])
         pair = self._format(torch.cat([first, second], dim=1))
         motion_net = self.motion_net
-        static_trains = phase in (1, 3)
-        with torch.set_grad_enabled(static_trains and torch.is_grad_enabled()):
+        with torch.set_grad_enabled(rigid_trains):
             if isinstance(motion_net, MotionNet):
                 static_features, dynamic_features = motion_net.encoder(pair)
             else:

@@ -46,9 +46,9 @@ from .checkpoint import (
     save_checkpoint,
 )
 from .config import TrainConfig, config_to_dict, identity_of
-from .data import ResumableSampler, build_datasets
+from .data import ResumableSampler, build_datasets, evenly_spaced
 from .system import DepthMotionSystem, evaluate_objective, run_networks
-from .validation import headline, validate, validation_indices
+from .validation import headline, validate
 
 
 def _copy_tensors(value):
@@ -117,7 +117,7 @@ class Trainer:
 
         torch.manual_seed(config.seed)
         self.train_set, self.val_set = build_datasets(config.data, config.seed)
-        self.val_indices = validation_indices(self.val_set, config.data.val_max_snippets) if self.val_set else []
+        self.val_indices = evenly_spaced(len(self.val_set), config.data.val_max_snippets) if self.val_set else []
         self.objective = Objective(config.objective)
         model = config.model
         self.system = DepthMotionSystem(model.num_layers, model.pose_network, model.pair_order, model.channels_last)
@@ -148,6 +148,9 @@ class Trainer:
         self.epoch_step = 0  # steps done in the current epoch
         self.validations: list[dict] = []
         self.elapsed_before = 0.0
+        self.started = time.perf_counter()  # reset by run(); elapsed times count from it
+        self._writer: Optional[threading.Thread] = None  # the checkpoint being written, if any
+        self._writer_error: Optional[BaseException] = None
         if self.resume_path is not None:
             self._load(self.resume_path)
 
@@ -187,7 +190,6 @@ class Trainer:
     def _state(self) -> dict:
         return {
             "config": self.config_dict,
-            "identity": identity_of(self.config_dict),
             "models": {"system": self.system.state_dict()},
             "optimizer": self.optimizer.state_dict(),
             "scheduler": self.scheduler.state_dict(),
@@ -227,20 +229,17 @@ class Trainer:
 
     def wait_for_checkpoint(self) -> None:
         """Waits for a checkpoint being written; raises the error it met, if any."""
-        writer = getattr(self, "_writer", None)
-        if writer is not None:
-            writer.join()
+        if self._writer is not None:
+            self._writer.join()
             self._writer = None
-        error = getattr(self, "_writer_error", None)
+        error = self._writer_error
         if error is not None:
             self._writer_error = None
             raise error
 
     def _load(self, path: Path) -> None:
         state = load_checkpoint(path, map_location=self.device, required_keys=RESUME_KEYS)
-        saved_identity = state.get("identity") or identity_of(state["config"])
-        now = identity_of(self.config_dict)
-        check_same_config(saved_identity, now, path)
+        check_same_config(identity_of(state["config"]), identity_of(self.config_dict), path)
         self.system.load_state_dict(state["models"]["system"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.scheduler.load_state_dict(state["scheduler"])
@@ -352,9 +351,11 @@ class Trainer:
             self._validate("untrained", self._phase_of(self.epoch))
         last_summary = self.validations[-1] if self.validations else None
         progress_enabled = self.config.logging.progress and self.rank == 0
+        model, model_phase = None, None
         while self.epoch < self.total_epochs:
             phase = self._phase_of(self.epoch)
-            model = self.model_for(phase)
+            if phase != model_phase:  # (re)configure, and wrap in DDP, once per phase
+                model, model_phase = self.model_for(phase), phase
             deadline = None
             if budget > 0:
                 share = (self.epoch + 1 - first_epoch) / (self.total_epochs - first_epoch)

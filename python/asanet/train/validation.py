@@ -23,9 +23,6 @@ from ..losses import Objective, ObjectiveConfig
 from ..networks.depth import disp_to_depth
 from .system import DepthMotionSystem, evaluate_objective, run_networks
 
-#: Keys of a validation result that the learning benchmark and the demo report.
-HEADLINE_KEYS = ("abs_rel_static", "abs_rel_moving", "cosine_prev", "cosine_next", "dynamic_iou")
-
 
 def _to(batch: dict, device: torch.device) -> dict:
     return {key: value.to(device) if isinstance(value, torch.Tensor) else value for key, value in batch.items()}
@@ -111,14 +108,7 @@ def _validate(system, objective_config, dataset, indices, device, batch_size) ->
     return summary
 
 
-def validation_indices(dataset, limit: int) -> list[int]:
-    """Evenly spaced snippet indices (all of them when ``limit`` is 0)."""
-    from .data import evenly_spaced
-
-    return evenly_spaced(len(dataset), limit)
-
-
-__all__ = ["HEADLINE_KEYS", "validate", "validation_indices"]
+__all__ = ["headline", "validate"]
 
 
 def headline(summary: Optional[dict]) -> str:
