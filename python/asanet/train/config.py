@@ -84,10 +84,9 @@ class OptimConfig:
             ``learning_rate * lr_decay_factor`` (paper: the last 5 epochs of phase 3).
         lr_decay_factor: the factor of that drop.
         grad_clip_norm: clip the global gradient norm to this value (0 = off).
-        ego_motion_lr_factor: the ego-motion decoder learns at ``learning_rate`` times this. Its
-            output is scaled by 0.01 (Monodepth2), so an untrained network predicts
-            translations of about 1e-3 per frame; the depth then sits against its lower bound
-            until the translation has grown to the scene's scale.
+        ego_motion_lr_factor: the ego-motion decoder learns at ``learning_rate`` times this (its
+            output is scaled by 0.01, so an untrained network predicts translations of about
+            1e-3 per frame). 10 was tried on the synthetic data: no better than 1 (docs/training.md).
     """
 
     learning_rate: float = 1e-4
@@ -170,7 +169,7 @@ def _small_preset() -> dict:
     """The CPU configuration of the learning benchmark and the demo (160x64 synthetic data)."""
     return {
         "data": {"size": [160, 64], "val_max_snippets": 24, "workers": 0},
-        "optim": {"learning_rate": 2e-4, "lr_decay_epochs": 1, "ego_motion_lr_factor": 10.0},
+        "optim": {"learning_rate": 2e-4, "lr_decay_epochs": 1},
         # No auto-mask: measured, it throws away the near-identity warps of the untrained networks
         # (nothing is learned) and, switched on after 150 steps, it turned the translation cosine
         # from 1.00 to 0.87 and ended at a higher AbsRel (docs/training.md).
@@ -350,8 +349,6 @@ def load_config(source: Optional[Union[str, Path]] = None, overrides: Optional[d
                 values = yaml.safe_load(text) or {}
         except Exception as error:  # yaml.YAMLError / json.JSONDecodeError
             raise ValueError(f"{path}: not a readable configuration: {error}") from error
-        if isinstance(values, dict) and "config" in values and isinstance(values["config"], dict):
-            values = values["config"]
     if overrides:
         values = _merge(values, overrides)
     return config_from_dict(values)
