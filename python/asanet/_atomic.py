@@ -213,3 +213,14 @@ def write_npz_atomic(path: PathLike, *, compressed: bool = True, **arrays: Any) 
     buffer = io.BytesIO()
     (np.savez_compressed if compressed else np.savez)(buffer, **arrays)
     write_bytes_atomic(path, buffer.getvalue())
+
+
+def write_npy_atomic(path: PathLike, array: Any) -> None:
+    """Writes one numpy array as an ``.npy`` atomically (``np.load(path)`` reads it back)."""
+    import io
+
+    import numpy as np
+
+    buffer = io.BytesIO()
+    np.save(buffer, np.asarray(array), allow_pickle=False)
+    write_bytes_atomic(path, buffer.getvalue())

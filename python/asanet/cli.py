@@ -2,18 +2,26 @@
 
 Each area of the library contributes its subcommands through a module with a
 ``register(subparsers)`` function that adds parsers and sets ``run=<callable(args) -> int>``.
-Argument types shared by the commands (and by ``scripts/demo.py``) live here: :func:`parse_size`.
+Argument types shared by the commands live here: :func:`parse_size`, :func:`positive_int`,
+:func:`positive_number`.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import math
 import sys
 from typing import Optional, Sequence
 
 #: Modules that add subcommands, in the order they appear in ``asanet --help``.
-COMMAND_MODULES: list[str] = ["asanet.geometry.commands", "asanet.data.commands", "asanet.train.commands"]
+COMMAND_MODULES: list[str] = [
+    "asanet.demo.commands",
+    "asanet.data.commands",
+    "asanet.train.commands",
+    "asanet.eval.commands",
+    "asanet.bench",
+]
 
 #: What a command raises for a problem with its inputs (bad values, missing or unreadable files):
 #: printed as one line, exit status 1. Anything else (TypeError, AttributeError, ...) is a bug and
@@ -46,6 +54,28 @@ def parse_size(text: str, *, multiple: int = 1, minimum: int = 0) -> tuple[int, 
         rule = f"multiples of {multiple} and at least {minimum}" if multiple > 1 else f"at least {minimum}"
         raise argparse.ArgumentTypeError(f"width and height must be {rule}, got {text!r}")
     return size
+
+
+def positive_int(text: str) -> int:
+    """``"4"`` -> ``4``: a whole number ``>= 1`` (for ``argparse``'s ``type=``)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def positive_number(text: str) -> float:
+    """``"2.5"`` -> ``2.5``: a finite number ``> 0`` (for ``argparse``'s ``type=``)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,4 +1,6 @@
-"""``asanet eval-odometry``: odometry metrics of an estimated trajectory file against ground truth."""
+"""``asanet eval-odometry GT EST``: odometry metrics of an estimated trajectory file against ground truth.
+
+The command is registered with the model-based form in :mod:`asanet.eval.commands`."""
 
 from __future__ import annotations
 
@@ -13,19 +15,10 @@ from .metrics import KITTI_SEGMENT_LENGTHS, KITTI_SEGMENT_STEP, odometry_metrics
 from .trajectory_io import associate_trajectories, detect_trajectory_format, read_trajectory
 
 
-def register(subparsers: Any) -> None:
-    parser = subparsers.add_parser(
-        "eval-odometry",
-        help="KITTI segment errors, ATE and RPE of an estimated trajectory",
-        description=(
-            "Evaluates an estimated trajectory against ground truth (docs/evaluation.md): both are expressed "
-            "relative to their first frame, the estimate is aligned (Umeyama Sim(3) by default), "
-            "then KITTI devkit segment errors (t_err %, r_err deg/100 m), ATE and RPE are printed. "
-            "TUM files are associated by nearest timestamp first."
-        ),
-    )
-    parser.add_argument("gt", type=Path, help="ground-truth trajectory file (KITTI or TUM)")
-    parser.add_argument("est", type=Path, help="estimated trajectory file, same format")
+def add_file_arguments(parser: argparse.ArgumentParser) -> None:
+    """The arguments of ``asanet eval-odometry GT EST`` (registered by :mod:`asanet.eval.commands`)."""
+    parser.add_argument("gt", type=Path, nargs="?", help="ground-truth trajectory file (KITTI or TUM)")
+    parser.add_argument("est", type=Path, nargs="?", help="estimated trajectory file, same format")
     parser.add_argument("--align", choices=ALIGNMENTS, default="7dof", help="alignment of the estimate (default 7dof)")
     parser.add_argument("--format", choices=("auto", "kitti", "tum"), default="auto",
                         help="file format (default: from the count of numbers per line)")
@@ -37,10 +30,10 @@ def register(subparsers: Any) -> None:
                         help="frames between segment starts (default 10)")
     parser.add_argument("--json", type=Path, help="also write the metrics to this JSON file")
     parser.add_argument("--plot", type=Path, help="draw the aligned trajectories (top view) into this PNG")
-    parser.set_defaults(run=run)
 
 
-def run(args: argparse.Namespace) -> int:
+def run_files(args: argparse.Namespace) -> int:
+    """``asanet eval-odometry GT EST``: metrics of an estimated trajectory file."""
     gt_format = detect_trajectory_format(args.gt) if args.format == "auto" else args.format
     est_format = detect_trajectory_format(args.est) if args.format == "auto" else args.format
     if gt_format != est_format:
@@ -61,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
         title = (f"t_err {_number(metrics['t_err'], '%')}  r_err {_number(metrics['r_err'], ' deg/100m')}  "
                  f"ATE {metrics['ate']:.3f} m")
         labels = (f"ground truth ({args.gt.name})", f"estimate ({args.est.name}, {args.align})")
-        draw_top_view(args.plot, aligned.gt[:, :3, 3], aligned.est[:, :3, 3], labels=labels, title=title)
+        draw_top_view(args.plot, [aligned.gt[:, :3, 3], aligned.est[:, :3, 3]], labels=labels, title=title)
     return 0
 
 

@@ -9,8 +9,10 @@ import numpy as np
 from .._atomic import PathLike, write_png_atomic
 
 _AXIS_NAMES = ("x", "y", "z")
-_GT_COLOUR = (60, 60, 60)  # BGR
-_EST_COLOUR = (40, 90, 230)
+#: Line colours (BGR) of the trajectories, in order: dark grey for the first (the ground truth).
+_COLOURS = ((60, 60, 60), (40, 90, 230), (200, 120, 30), (60, 170, 60))
+#: How many trajectories one picture shows.
+MAX_CURVES = len(_COLOURS)
 
 
 def top_view_axes(positions: np.ndarray) -> tuple[int, int]:
@@ -25,33 +27,40 @@ def top_view_axes(positions: np.ndarray) -> tuple[int, int]:
 
 def draw_top_view(
     path: PathLike,
-    gt_positions: np.ndarray,
-    est_positions: np.ndarray,
+    positions: Sequence[np.ndarray],
     labels: Sequence[str] = ("ground truth", "estimate"),
     title: str = "",
     size: int = 800,
 ) -> None:
-    """Draws both trajectories seen from above into a PNG at ``path`` (written atomically).
+    """Draws trajectories seen from above into a PNG at ``path`` (written atomically).
+
+    The first trajectory (the ground truth, when there is one) chooses the two axes shown and is
+    marked at its start; the others should be aligned to it.
 
     Args:
         path: output image (``.png``).
-        gt_positions: ``(N, 3)`` ground-truth camera centres, metres.
-        est_positions: ``(M, 3)`` aligned estimated camera centres, metres.
-        labels: legend entries for the two curves.
+        positions: one ``(N_k, 3)`` array of camera centres (metres) per trajectory, at most
+            :data:`MAX_CURVES`, each with ``N_k >= 2``.
+        labels: a legend entry per trajectory.
         title: text drawn at the top left (e.g. the metrics).
         size: image width and height, pixels.
     """
     import cv2  # only the plot needs OpenCV
 
-    gt_positions = np.asarray(gt_positions, dtype=np.float64)
-    est_positions = np.asarray(est_positions, dtype=np.float64)
-    for name, positions in (("gt_positions", gt_positions), ("est_positions", est_positions)):
-        if positions.ndim != 2 or positions.shape[1] != 3 or positions.shape[0] < 2:
-            raise ValueError(f"{name} must have shape (N, 3) with N >= 2, got {positions.shape}")
-        if not np.isfinite(positions).all():
-            raise ValueError(f"{name} must be finite")
-    horizontal, vertical = top_view_axes(gt_positions)
-    both = np.concatenate([gt_positions, est_positions])[:, [horizontal, vertical]]
+    if isinstance(positions, np.ndarray):
+        raise TypeError("positions must be a sequence of (N, 3) arrays, one per trajectory, not one array")
+    curves = [np.asarray(curve, dtype=np.float64) for curve in positions]
+    if not 1 <= len(curves) <= MAX_CURVES:
+        raise ValueError(f"positions must hold 1 to {MAX_CURVES} trajectories, got {len(curves)}")
+    if len(labels) != len(curves):
+        raise ValueError(f"labels must have one entry per trajectory ({len(curves)}), got {len(labels)}")
+    for index, curve in enumerate(curves):
+        if curve.ndim != 2 or curve.shape[1] != 3 or curve.shape[0] < 2:
+            raise ValueError(f"positions[{index}] must have shape (N, 3) with N >= 2, got {curve.shape}")
+        if not np.isfinite(curve).all():
+            raise ValueError(f"positions[{index}] must be finite")
+    horizontal, vertical = top_view_axes(curves[0])
+    both = np.concatenate(curves)[:, [horizontal, vertical]]
     low, high = both.min(axis=0), both.max(axis=0)
     margin = 60
     metres_to_pixels = (size - 2 * margin) / max(float((high - low).max()), 1e-9)
@@ -64,13 +73,13 @@ def draw_top_view(
         return np.round(pixels).astype(np.int32).reshape(-1, 1, 2)
 
     image = np.full((size, size, 3), 255, dtype=np.uint8)
-    for positions, colour in ((gt_positions, _GT_COLOUR), (est_positions, _EST_COLOUR)):
-        cv2.polylines(image, [to_pixels(positions)], isClosed=False, color=colour, thickness=2, lineType=cv2.LINE_AA)
-    start = to_pixels(gt_positions[:1])[0, 0]
+    for curve, colour in zip(curves, _COLOURS):
+        cv2.polylines(image, [to_pixels(curve)], isClosed=False, color=colour, thickness=2, lineType=cv2.LINE_AA)
+    start = to_pixels(curves[0][:1])[0, 0]
     cv2.circle(image, (int(start[0]), int(start[1])), 6, (0, 160, 0), thickness=-1, lineType=cv2.LINE_AA)
     font = cv2.FONT_HERSHEY_SIMPLEX
-    for row, (label, colour) in enumerate(zip(labels, (_GT_COLOUR, _EST_COLOUR))):
-        y = size - 45 + 22 * row
+    for row, (label, colour) in enumerate(zip(labels, _COLOURS)):
+        y = size - 23 - 22 * (len(curves) - 1 - row)
         cv2.line(image, (20, y - 5), (50, y - 5), colour, 2, cv2.LINE_AA)
         cv2.putText(image, label, (58, y), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
     axes = f"{_AXIS_NAMES[horizontal]} right, {_AXIS_NAMES[vertical]} up (m)"

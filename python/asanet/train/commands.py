@@ -6,7 +6,7 @@ import argparse
 import copy
 import functools
 
-from ..cli import parse_size
+from ..cli import parse_size, positive_int, positive_number
 
 
 def _phases(text: str) -> list[int]:
@@ -17,26 +17,6 @@ def _phases(text: str) -> list[int]:
     if not phases or any(p not in (1, 2, 3) for p in phases) or phases != sorted(set(phases)):
         raise argparse.ArgumentTypeError(f"phases must be an increasing list from 1,2,3, got {text!r}")
     return phases
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
-
-
-def _minutes(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected minutes as a number, got {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"expected a positive number of minutes, got {text!r}")
-    return value
 
 
 def register(subparsers) -> None:
@@ -51,14 +31,14 @@ def register(subparsers) -> None:
     parser.add_argument("--data", required=True, help="data folder (sequences/NN/image_2, calib.txt, poses/)")
     parser.add_argument("--config", help="configuration: a YAML/JSON file or a preset (paper, small); default paper")
     parser.add_argument("--phases", type=_phases, help="phases to run, e.g. 1,2,3 (default from the configuration)")
-    parser.add_argument("--epochs-per-phase", type=_positive_int, help="epochs of every phase")
+    parser.add_argument("--epochs-per-phase", type=positive_int, help="epochs of every phase")
     parser.add_argument(
         "--size",
         type=functools.partial(parse_size, multiple=32, minimum=32),
         help="input WIDTHxHEIGHT, multiples of 32",
     )
-    parser.add_argument("--batch-size", type=_positive_int, help="snippets per step (over all processes)")
-    parser.add_argument("--max-minutes", type=_minutes, help="wall-time budget, split over the epochs")
+    parser.add_argument("--batch-size", type=positive_int, help="snippets per step (over all processes)")
+    parser.add_argument("--max-minutes", type=positive_number, help="wall-time budget, split over the epochs")
     parser.add_argument("--resume", metavar="CKPT", help="continue from this checkpoint (same configuration)")
     parser.add_argument("--out", help="run folder (default runs/train)")
     parser.add_argument("--device", help="cpu (default) or cuda")

@@ -1,0 +1,376 @@
+"""``asanet eval-depth``, ``eval-odometry``, ``predict``, ``odometry`` and ``export``: a trained
+checkpoint on benchmarks, on the user's own images and videos, and out to ``torch.export``."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+from typing import Optional
+
+from ..cli import positive_int, positive_number
+from .depth import DEPTH_METRIC_NAMES
+
+#: Horizontal field of view assumed for a video without intrinsics, degrees (announced as a guess).
+GUESSED_FIELD_OF_VIEW = 60.0
+
+
+def _progress(label: str, quiet: bool):
+    if quiet:
+        return None
+    from ..data.commands import ProgressLine
+
+    return ProgressLine(label, "frames")
+
+
+def _add_checkpoint(parser: argparse.ArgumentParser, required: bool = True) -> None:
+    parser.add_argument("--checkpoint", required=required, type=Path, metavar="CKPT",
+                        help="a checkpoint of `asanet train` (RUN/checkpoints/last.pt), or its run folder")
+    parser.add_argument("--device", default="cpu", help="cpu (default) or cuda")
+
+
+def _model(args: argparse.Namespace):
+    from .model import load_model
+
+    if args.device.startswith("cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
+            raise ValueError(f"--device {args.device}: torch sees no CUDA device")
+    return load_model(args.checkpoint, args.device)
+
+
+def _refuse_existing(paths, overwrite: bool) -> None:
+    """Raises FileExistsError naming the first of ``paths`` that exists, unless ``overwrite``."""
+    if overwrite:
+        return
+    for path in paths:
+        if Path(path).exists():
+            raise FileExistsError(f"{path} exists; pass --overwrite to replace it")
+
+
+def _write_json(path: Optional[Path], data: dict) -> None:
+    if path is not None:
+        from .._atomic import write_json_atomic
+
+        write_json_atomic(path, data)
+
+
+# --- eval-depth ------------------------------------------------------------------------------
+def _depth_line(name: str, result: dict) -> str:
+    metrics = result["median_scaled"]
+    cells = "  ".join(f"{key} {metrics[key]:.4f}" for key in DEPTH_METRIC_NAMES)
+    return f"{name:<8} {cells}"
+
+
+def run_eval_depth(args: argparse.Namespace) -> int:
+    data = args.data
+    if not data.is_dir():
+        raise FileNotFoundError(f"--data: folder not found: {data}")
+    model = _model(args)
+    if (data / "sequences").is_dir():
+        if args.split is not None:
+            raise ValueError(
+                "--split is for KITTI raw folders; this is a KITTI odometry-layout folder (use --sequences)"
+            )
+        from ..data import KittiOdometryDataset
+        from ..train.validation import validate
+
+        dataset = KittiOdometryDataset(data, args.sequences or None, size=model.size)
+        summary = validate(model.system, model.config.objective, dataset, range(len(dataset)), model.device)
+        if "depth" not in summary or summary["depth"]["all"]["images"] == 0:
+            raise ValueError(f"{data}: the sequences have no ground-truth depth (sequences/NN/depth/*.png)")
+        regions = {region: result for region, result in summary["depth"].items() if result["images"]}
+        result = {"layout": "odometry", "sequences": dataset.sequences, "snippets": len(dataset), **regions,
+                  "dynamic": {key: summary[f"dynamic_{key}"] for key in ("precision", "recall", "iou")}}
+    else:
+        if args.split is None:
+            raise ValueError(f"--data {data} is not in the KITTI odometry layout (no sequences/); for KITTI raw "
+                             "pass --split FILE (e.g. Monodepth2's splits/eigen/test_files.txt)")
+        if args.sequences:
+            raise ValueError("--sequences is for KITTI odometry-layout folders; KITTI raw takes --split")
+        from .kitti_depth import evaluate_kitti_depth
+
+        regions = {"all": evaluate_kitti_depth(model, data, args.split, args.gt_depth,
+                                               progress=_progress("eval-depth", args.quiet))}
+        result = {"layout": "kitti_raw", **regions}
+    print(f"depth of {model.source} on {data} (median-scaled; unscaled and scale ratios in --json)")
+    for name, region in regions.items():
+        print(_depth_line(name, region))
+    all_pixels = regions["all"]
+    print(f"unscaled abs_rel {all_pixels['unscaled']['abs_rel']:.4f}; scale ratio median "
+          f"{all_pixels['scale_ratio_median']:.3f}, std {all_pixels['scale_ratio_std']:.3f}; "
+          f"{all_pixels['images']} images")
+    if result.get("dynamic") and not math.isnan(result["dynamic"]["iou"]):
+        dynamic = result["dynamic"]
+        print(f"M_dynamic  precision {dynamic['precision']:.3f}  recall {dynamic['recall']:.3f}  "
+              f"IoU {dynamic['iou']:.3f}")
+    _write_json(args.json, {"checkpoint": model.source, "data": str(data), **result})
+    return 0
+
+
+# --- eval-odometry ---------------------------------------------------------------------------
+def run_eval_odometry(args: argparse.Namespace) -> int:
+    if args.checkpoint is None:
+        if args.gt is None or args.est is None:
+            raise ValueError("give GT and EST trajectory files, or --checkpoint CKPT --data DIR --sequences NN")
+        if args.data is not None or args.sequences:
+            raise ValueError("--data and --sequences go with --checkpoint, not with trajectory files")
+        from ..geometry.commands import run_files
+
+        return run_files(args)
+    if args.gt is not None:
+        raise ValueError("--checkpoint evaluates a model on --data; it takes no trajectory files")
+    if args.data is None or not args.sequences:
+        raise ValueError("--checkpoint needs --data DIR (KITTI odometry layout) and --sequences NN [NN ...]")
+    from ..geometry import align_trajectories, write_trajectory
+    from ..geometry.commands import format_metrics
+    from ..geometry.plot import draw_top_view
+    from .odometry import evaluate_odometry
+
+    model = _model(args)
+    results = {}
+    for sequence in args.sequences:
+        result = evaluate_odometry(model, args.data, sequence, progress=_progress(f"sequence {sequence}", args.quiet))
+        metrics = result["metrics"]
+        print(f"sequence {sequence} ({model.source}, 7-DoF aligned)")
+        print(format_metrics(metrics))
+        print(f"ATE 5-frame   {metrics['ate_5frame']:.4f} m  (std {metrics['ate_5frame_std']:.4f}; "
+              "Monodepth2's protocol)")
+        results[sequence] = metrics
+        if args.out is not None:
+            args.out.mkdir(parents=True, exist_ok=True)
+            write_trajectory(args.out / f"{sequence}.txt", result["est"], "kitti")
+            aligned = align_trajectories(result["gt"], result["est"], "7dof")
+            draw_top_view(args.out / f"{sequence}.png", [aligned.gt[:, :3, 3], aligned.est[:, :3, 3]],
+                          labels=("ground truth", "estimate (7-DoF aligned)"),
+                          title=f"sequence {sequence}: t_err {metrics['t_err']:.2f} %  ATE {metrics['ate']:.3f} m")
+    _write_json(args.json, {"checkpoint": model.source, "data": str(args.data), "sequences": results})
+    return 0
+
+
+# --- predict ---------------------------------------------------------------------------------
+def _frames_of(source: Path, max_frames: Optional[int]):
+    """``[(name, uint8 RGB (H, W, 3))]`` of an image, a folder of frames or a video file."""
+    from ..data.images import read_image
+    from ..data.video import FRAME_EXTENSIONS, decode_video
+
+    if source.is_dir():
+        paths = sorted(p for p in source.iterdir() if p.suffix.lower() in FRAME_EXTENSIONS)
+        if not paths:
+            raise ValueError(f"{source} holds no images ({', '.join(FRAME_EXTENSIONS)})")
+        paths = paths[:max_frames] if max_frames else paths
+        return [(path.stem, lambda path=path: read_image(path)) for path in paths]
+    if not source.is_file():
+        raise FileNotFoundError(f"input not found: {source}")
+    if source.suffix.lower() in FRAME_EXTENSIONS:
+        return [(source.stem, lambda: read_image(source))]
+    frames, _ = decode_video(source, None, max_frames)
+    return [(f"frame_{index:06d}", lambda frame=frame: frame) for index, frame in enumerate(frames)]
+
+
+def run_predict(args: argparse.Namespace) -> int:
+    import numpy as np
+    import torch
+
+    from .._atomic import write_npy_atomic
+    from ..data.snippets import to_tensor_image
+    from .pictures import depth_picture, write_picture
+
+    frames = _frames_of(args.input, args.max_frames)
+    targets = [(args.out / f"{name}_depth.png", args.out / f"{name}_depth.npy") for name, _ in frames]
+    _refuse_existing([path for pair in targets for path in pair], args.overwrite)
+    model = _model(args)
+    args.out.mkdir(parents=True, exist_ok=True)
+    progress = _progress("predict", args.quiet)
+    for number, ((name, load), (png, npy)) in enumerate(zip(frames, targets), start=1):
+        image = load()
+        with torch.inference_mode():
+            depth = model.depth(to_tensor_image(image)[None])[0, 0].cpu().numpy().astype(np.float32)
+        write_npy_atomic(npy, depth)
+        write_picture(png, depth_picture(depth))
+        if progress is not None:
+            progress(number, len(frames))
+    print(f"wrote depth of {len(frames)} frame(s) at their own size to {args.out} (*_depth.png magma, "
+          "*_depth.npy float32 metres up to the monocular scale)")
+    return 0
+
+
+# --- odometry --------------------------------------------------------------------------------
+def resolve_intrinsics(args: argparse.Namespace, width: int, height: int) -> tuple:
+    """``(K (3, 3), how)`` from ``--intrinsics``, ``--fx --fy --cx --cy`` or a field-of-view guess."""
+    import numpy as np
+
+    from ..data.calibration import intrinsics_from_values, read_intrinsics_file
+
+    values = (args.fx, args.fy, args.cx, args.cy)
+    if args.intrinsics is not None:
+        if any(value is not None for value in values):
+            raise ValueError("give --intrinsics FILE or --fx --fy --cx --cy, not both")
+        return read_intrinsics_file(args.intrinsics), f"from {args.intrinsics}"
+    if any(value is not None for value in values):
+        if any(value is None for value in values):
+            raise ValueError("--fx, --fy, --cx and --cy go together: give all four")
+        return intrinsics_from_values(values, "--fx/--fy/--cx/--cy"), "from --fx/--fy/--cx/--cy"
+    fov = args.fov if args.fov is not None else GUESSED_FIELD_OF_VIEW
+    focal = 0.5 * width / math.tan(math.radians(fov) / 2)
+    K = np.array([[focal, 0.0, (width - 1) / 2], [0.0, focal, (height - 1) / 2], [0.0, 0.0, 1.0]])
+    return K, f"GUESSED from a horizontal field of view of {fov:g} degrees"
+
+
+def run_odometry(args: argparse.Namespace) -> int:
+    import numpy as np
+    import torch
+
+    from .._atomic import write_json_atomic
+    from ..data.snippets import to_tensor_image
+    from ..geometry import write_trajectory
+    from ..geometry.plot import draw_top_view
+
+    frames = _frames_of(args.input, args.max_frames)
+    if len(frames) < 2:
+        raise ValueError(f"{args.input}: odometry needs at least 2 frames, got {len(frames)}")
+    trajectory_path, plot_path, info_path = (args.out / name for name in ("trajectory.txt", "trajectory.png",
+                                                                           "odometry.json"))
+    _refuse_existing([trajectory_path, plot_path, info_path], args.overwrite)
+    first = frames[0][1]()
+    height, width = first.shape[:2]
+    K, how = resolve_intrinsics(args, width, height)
+    if how.startswith("GUESSED"):
+        print(f"asanet odometry: no intrinsics given; {how}: fx = fy = {K[0, 0]:.1f} px, centre "
+              f"({K[0, 2]:.1f}, {K[1, 2]:.1f}). Pass --intrinsics or --fx/--fy/--cx/--cy if you know them.",
+              file=sys.stderr)
+    model = _model(args)
+
+    def tensors():
+        for _, load in frames:
+            yield to_tensor_image(load())
+
+    with torch.inference_mode():
+        poses = model.trajectory(tensors(), progress=_progress("odometry", args.quiet), total=len(frames))
+    args.out.mkdir(parents=True, exist_ok=True)
+    timestamps = np.arange(len(poses), dtype=np.float64) / args.fps
+    write_trajectory(trajectory_path, poses, args.format, timestamps=timestamps if args.format == "tum" else None)
+    draw_top_view(plot_path, [poses[:, :3, 3]], labels=("estimate (monocular scale)",),
+                  title=f"{args.input.name}: {len(poses)} frames")
+    write_json_atomic(info_path, {"input": str(args.input), "checkpoint": model.source, "frames": len(poses),
+                                  "format": args.format, "fps": args.fps, "intrinsics": K.tolist(),
+                                  "intrinsics_source": how, "image_size": [width, height],
+                                  "network_size": list(model.size)})
+    print(f"wrote {len(poses)} poses ({args.format}, camera-to-world, monocular scale) to {trajectory_path}, "
+          f"the top view to {plot_path}")
+    return 0
+
+
+# --- export ----------------------------------------------------------------------------------
+def run_export(args: argparse.Namespace) -> int:
+    from .export import export_model
+
+    targets = [args.out / name for name in ("depth.pt2", "vo.pt2", "export.json")]
+    _refuse_existing(targets, args.overwrite)
+    model = _model(args)
+    report = export_model(model, args.out, size=args.size)
+    for name, entry in report["programs"].items():
+        print(f"{name}: {entry['file']}  inputs {entry['inputs']}  "
+              f"max |exported - eager| {entry['max_difference']:.2e}")
+    print(f"wrote {args.out / 'export.json'}")
+    return 0
+
+
+def register(subparsers) -> None:
+    from functools import partial
+
+    from ..cli import parse_size
+    from ..geometry.commands import add_file_arguments
+
+    depth = subparsers.add_parser(
+        "eval-depth", help="depth metrics of a checkpoint: KITTI Eigen split or synthetic / odometry-layout data",
+        description=(
+            "KITTI raw (Monodepth2 layout) with --split and the ground truth of `asanet export-gt-depth`: the Eigen "
+            "protocol (Garg crop, 1e-3 < gt < 80 m, per-image median scaling, 7 metrics averaged per image). A "
+            "KITTI odometry-layout folder with depth/ (`asanet synth`): the same metrics on all, static and "
+            "moving-object pixels, and M_dynamic against the true masks (docs/evaluation.md)."
+        ),
+    )
+    _add_checkpoint(depth)
+    depth.add_argument("--data", required=True, type=Path, help="KITTI raw folder, or a KITTI odometry-layout folder")
+    depth.add_argument("--sequences", nargs="+", metavar="NN", help="odometry layout: sequences (default all)")
+    depth.add_argument("--split", type=Path, help="KITTI raw: split file, lines '<date>/<drive> <frame> l|r'")
+    depth.add_argument("--gt-depth", type=Path, help="KITTI raw: exported ground truth (default gt_depths.npz "
+                       "beside the split file)")
+    depth.add_argument("--json", type=Path, help="write every metric (median-scaled, unscaled, ratios) here")
+    depth.add_argument("--quiet", action="store_true", help="no progress line")
+    depth.set_defaults(run=run_eval_depth)
+
+    odometry_eval = subparsers.add_parser(
+        "eval-odometry", help="odometry errors: of trajectory files, or of a checkpoint on sequences",
+        description=(
+            "Either GT EST: evaluates an estimated trajectory file against ground truth (both relative to their "
+            "first frame, the estimate aligned, Umeyama Sim(3) by default; TUM files associated by timestamp). Or "
+            "--checkpoint CKPT --data DIR --sequences NN: chains the model's frame-to-frame ego-motion over each "
+            "sequence and evaluates it after 7-DoF alignment, with Monodepth2's 5-frame ATE too. Prints KITTI "
+            "segment errors (t_err %, r_err deg/100 m), ATE and RPE (docs/evaluation.md)."
+        ),
+    )
+    add_file_arguments(odometry_eval)
+    _add_checkpoint(odometry_eval, required=False)
+    odometry_eval.add_argument("--data", type=Path, help="with --checkpoint: a KITTI odometry-layout folder")
+    odometry_eval.add_argument("--sequences", nargs="+", metavar="NN", help="with --checkpoint: sequences to run")
+    odometry_eval.add_argument("--out", type=Path, help="with --checkpoint: write NN.txt (KITTI) and NN.png here")
+    odometry_eval.add_argument("--quiet", action="store_true", help="no progress line")
+    odometry_eval.set_defaults(run=run_eval_odometry)
+
+    predict = subparsers.add_parser(
+        "predict", help="depth of an image, a folder of frames or a video (colour PNG + .npy per frame)",
+        description="Runs DepthNet on every frame and writes NAME_depth.png (disparity in magma) and "
+        "NAME_depth.npy (float32 depth, metres up to the monocular scale) at the input resolution.",
+    )
+    _add_checkpoint(predict)
+    predict.add_argument("input", type=Path, help="an image, a folder of images, or a video file")
+    predict.add_argument("--out", required=True, type=Path, help="output folder")
+    predict.add_argument("--max-frames", type=positive_int, help="at most this many frames of a folder or video")
+    predict.add_argument("--overwrite", action="store_true", help="replace existing outputs")
+    predict.add_argument("--quiet", action="store_true", help="no progress line")
+    predict.set_defaults(run=run_predict)
+
+    odometry = subparsers.add_parser(
+        "odometry", help="camera trajectory of a video or a folder of frames (KITTI or TUM file + top view)",
+        description=(
+            "Chains MotionNet's frame-to-frame ego-motion into camera-to-world poses (first frame = identity, "
+            "monocular scale) and writes OUT/trajectory.txt, OUT/trajectory.png and OUT/odometry.json. The "
+            "ego-motion network itself needs no intrinsics; the camera's are recorded with the trajectory: a "
+            "file (3x3 K, or a KITTI calib), --fx --fy --cx --cy, or else a guess from --fov (announced)."
+        ),
+    )
+    _add_checkpoint(odometry)
+    odometry.add_argument("input", type=Path, help="a video file or a folder of frames (sorted by name)")
+    odometry.add_argument("--out", required=True, type=Path, help="output folder")
+    odometry.add_argument("--intrinsics", type=Path, help="intrinsics file of the original frames")
+    for name in ("fx", "fy", "cx", "cy"):
+        odometry.add_argument(f"--{name}", type=float, help=f"intrinsic {name} of the original frames, pixels")
+    odometry.add_argument("--fov", type=positive_number,
+                          help=f"horizontal field of view in degrees for the guess (default {GUESSED_FIELD_OF_VIEW:g})")
+    odometry.add_argument("--format", choices=("kitti", "tum"), default="kitti", help="trajectory file format")
+    odometry.add_argument("--fps", type=positive_number, default=10.0,
+                          help="frame rate for TUM timestamps (default 10, KITTI's)")
+    odometry.add_argument("--max-frames", type=positive_int, help="at most this many frames")
+    odometry.add_argument("--overwrite", action="store_true", help="replace existing outputs")
+    odometry.add_argument("--quiet", action="store_true", help="no progress line")
+    odometry.set_defaults(run=run_odometry)
+
+    export = subparsers.add_parser(
+        "export", help="torch.export DepthNet and the VO path of a checkpoint, checked against eager",
+        description=(
+            "Writes OUT/depth.pt2 (images (B, 3, H, W) in [0, 1] -> depth (B, 1, H, W) metres), OUT/vo.pt2 "
+            "((earlier, later) -> later_T_earlier (B, 4, 4) and the pose vector (B, 6)) and OUT/export.json; "
+            "each exported program is run against the eager networks and must agree. Load with "
+            "torch.export.load(PATH).module()."
+        ),
+    )
+    _add_checkpoint(export)
+    export.add_argument("--out", required=True, type=Path, help="output folder")
+    export.add_argument("--size", type=partial(parse_size, multiple=32, minimum=64),
+                        help="input WIDTHxHEIGHT (default: the checkpoint's training size)")
+    export.add_argument("--overwrite", action="store_true", help="replace existing outputs")
+    export.set_defaults(run=run_export)

@@ -1,0 +1,117 @@
+"""Depth evaluation of a model on KITTI raw with exported ground truth: the Eigen protocol
+(docs/evaluation.md, depth).
+
+For every line of the split (``<date>/<drive> <frame> l|r``) the image is read from the KITTI
+raw folder and resized to the network size, the predicted disparity is resized to the ground
+truth's size and inverted, and the image's metrics are computed on the Garg crop with
+``1e-3 < gt < 80``, median-scaled and unscaled, then averaged over images
+(:class:`~asanet.eval.DepthMetricAccumulator`). The ground truth is the ``.npz`` of
+``asanet export-gt-depth`` (by default ``gt_depths.npz`` beside the split file, where
+Monodepth2's ``export_gt_depth.py`` puts it).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from .._atomic import PathLike
+from .depth import DepthMetricAccumulator
+from .model import ProgressCallback, TrainedModel
+
+#: Valid ground truth and clamp range of the Eigen protocol, metres.
+EIGEN_MIN_DEPTH, EIGEN_MAX_DEPTH = 1e-3, 80.0
+
+#: The file name Monodepth2 gives the exported ground truth, beside the split file.
+GROUND_TRUTH_NAME = "gt_depths.npz"
+
+
+def _split_lines_of(path: Path) -> Optional[list[str]]:
+    with np.load(path, allow_pickle=False) as stored:
+        return [str(line) for line in stored["split_lines"]] if "split_lines" in stored.files else None
+
+
+def evaluate_kitti_depth(
+    model: TrainedModel,
+    data_root: PathLike,
+    split: PathLike,
+    gt_depth: Optional[PathLike] = None,
+    progress: Optional[ProgressCallback] = None,
+    batch_size: int = 8,
+) -> dict:
+    """The Eigen-protocol depth metrics of ``model`` on the images of a KITTI raw split.
+
+    Args:
+        model: the networks (:func:`~asanet.eval.load_model`).
+        data_root: the KITTI raw folder (Monodepth2 layout).
+        split: the split file (e.g. Monodepth2's ``splits/eigen/test_files.txt``).
+        gt_depth: the exported ground truth; default ``gt_depths.npz`` beside ``split``.
+        progress: called with ``(images done, total)``.
+        batch_size: images per network call.
+
+    Returns:
+        :meth:`DepthMetricAccumulator.result` (``median_scaled`` and ``unscaled`` metrics keyed
+        ``abs_rel``, ``sq_rel``, ``rmse``, ``rmse_log``, ``a1``, ``a2``, ``a3``, the images and
+        the median and relative spread of the scale ratios), plus ``split`` and ``gt_depth``.
+
+    Raises:
+        FileNotFoundError: a missing folder, split, ground-truth file or image (named).
+        ValueError: a malformed split, or ground truth exported from another split.
+    """
+    from ..data.ground_truth import load_ground_truth_depth
+    from ..data.images import load_resized
+    from ..data.kitti_raw import detect_extension, raw_image_path, read_split
+    from ..data.snippets import to_tensor_image
+
+    root, split = Path(data_root), Path(split)
+    if not root.is_dir():
+        raise FileNotFoundError(f"KITTI raw folder not found: {root}")
+    entries = read_split(split, root)
+    if not entries:
+        raise ValueError(f"split file {split} lists no images")
+    gt_path = Path(gt_depth) if gt_depth is not None else split.parent / GROUND_TRUTH_NAME
+    if not gt_path.is_file():
+        raise FileNotFoundError(
+            f"ground-truth depth not found: {gt_path} (write it with `asanet export-gt-depth --data-path {root} "
+            f"--split-file {split} --out {gt_path}`)"
+        )
+    ground_truth = load_ground_truth_depth(gt_path)
+    exported_lines = _split_lines_of(gt_path)
+    if len(ground_truth) != len(entries):
+        raise ValueError(f"{gt_path} holds {len(ground_truth)} depth maps but {split} lists {len(entries)} images")
+    if exported_lines is not None:
+        for number, (line, entry) in enumerate(zip(exported_lines, entries), start=1):
+            folder, frame = line.split()[:2]
+            if folder != entry.folder or int(frame) != entry.frame:
+                raise ValueError(
+                    f"{gt_path} was exported from another split: its entry {number} is {line!r}, "
+                    f"{split} line {number} is '{entry.folder} {entry.frame}'"
+                )
+    accumulator = DepthMetricAccumulator(EIGEN_MIN_DEPTH, EIGEN_MAX_DEPTH, garg_crop=True)
+    extensions: dict = {}
+    for start in range(0, len(entries), batch_size):
+        chunk = entries[start : start + batch_size]
+        images = []
+        for entry in chunk:
+            key = (entry.folder, entry.camera)
+            if key not in extensions:
+                extensions[key] = detect_extension(root, entry)
+            path = raw_image_path(root, entry.folder, entry.camera, entry.frame, extensions[key])
+            if not path.is_file():
+                raise FileNotFoundError(f"image of split line '{entry.folder} {entry.frame}' not found: {path}")
+            images.append(to_tensor_image(load_resized(path, model.size)[0]))
+        with torch.inference_mode():
+            disparity = 1.0 / model.depth(torch.stack(images))  # the scaled disparity at the network size
+        for offset, gt in enumerate(ground_truth[start : start + batch_size]):
+            resized = F.interpolate(disparity[offset : offset + 1], size=gt.shape, mode="bilinear", align_corners=False)
+            accumulator.add((1.0 / resized).cpu().numpy(), gt[None, None])
+        if progress is not None:
+            progress(min(start + batch_size, len(entries)), len(entries))
+    return {**accumulator.result(), "split": str(split), "gt_depth": str(gt_path)}
+
+
+__all__ = ["EIGEN_MAX_DEPTH", "EIGEN_MIN_DEPTH", "GROUND_TRUTH_NAME", "evaluate_kitti_depth"]
