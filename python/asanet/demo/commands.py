@@ -25,6 +25,8 @@ def register(subparsers) -> None:
     parser.add_argument("--baseline", action="store_true",
                         help="also train the Monodepth2-style baseline with the same budget, and compare")
     parser.add_argument("--frames", type=int, default=200, help="frames per synthetic sequence (default 200)")
+    parser.add_argument("--steps-per-epoch", type=int, default=0,
+                        help="cut each of the 9 epochs after this many steps (a shorter demo; default: whole epochs)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     parser.add_argument("--overwrite", action="store_true", help="run again into an --out that holds a report")
     parser.set_defaults(run=run)
@@ -34,10 +36,13 @@ def run(args: argparse.Namespace) -> int:
     from .report import headline
     from .run import DemoOptions, run_demo
 
+    if args.steps_per_epoch < 0:
+        raise ValueError(f"--steps-per-epoch must be 0 (whole epochs) or positive, got {args.steps_per_epoch}")
     if args.frames < 20:
         raise ValueError(f"--frames must be at least 20 (a held-out sequence needs snippets), got {args.frames}")
     summary = run_demo(DemoOptions(out=args.out, minutes=args.minutes, baseline=args.baseline,
-                                   overwrite=args.overwrite, frames=args.frames, progress=not args.quiet))
+                                   overwrite=args.overwrite, frames=args.frames, progress=not args.quiet,
+                                   steps_per_epoch=args.steps_per_epoch))
     print(headline(summary))
     print(f"report: {args.out / 'report.md'}")
     return 0

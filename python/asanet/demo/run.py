@@ -36,7 +36,11 @@ PICTURED_SNIPPETS = 3
 
 @dataclass(frozen=True)
 class DemoOptions:
-    """What ``asanet demo`` was asked for (see :func:`run_demo`)."""
+    """What ``asanet demo`` was asked for (see :func:`run_demo`).
+
+    ``minutes`` is each training run's wall-time budget; ``steps_per_epoch`` (0 = whole epochs)
+    cuts every epoch short, for a quick demo whose length does not depend on the machine.
+    """
 
     out: Path = Path("runs/demo")
     minutes: float = 10.0
@@ -46,6 +50,7 @@ class DemoOptions:
     data_seed: int = 0
     seed: int = 0
     progress: bool = True
+    steps_per_epoch: int = 0
 
 
 def say(message: str) -> None:
@@ -79,7 +84,7 @@ def training_config(options: DemoOptions, data: Path, baseline: bool):
     overrides: dict = {
         "data": {"root": str(data)},
         "seed": options.seed,
-        "schedule": {"max_minutes": options.minutes},
+        "schedule": {"max_minutes": options.minutes, "max_steps_per_epoch": options.steps_per_epoch},
         "logging": {"out": str(options.out / ("baseline" if baseline else "train")), "progress": options.progress},
     }
     if baseline:  # the trainer's --baseline: plain PoseNet, no geometric term, phase 1 only

@@ -12,6 +12,7 @@ beyond :data:`EXPORT_TOLERANCE` is an error. Load with ``torch.export.load(path)
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 from typing import Optional, Sequence
 
@@ -84,7 +85,8 @@ def export_model(model: TrainedModel, out: Path, size: Optional[Sequence[int]] =
     """
     out = Path(out)
     width, height = tuple(size) if size is not None else model.size
-    system = model.system.cpu().eval()
+    # A contiguous copy: channels-last weights are views that torch.export.save stores less cleanly.
+    system = copy.deepcopy(model.system).cpu().eval().to(memory_format=torch.contiguous_format)
     generator = torch.Generator().manual_seed(0)
     example = torch.rand(2, 3, height, width, generator=generator)
     check = torch.rand(3, 3, height, width, generator=generator)  # another batch size than the example's
