@@ -95,3 +95,15 @@ def test_png_and_npz_writers(tmp_path):
             np.testing.assert_array_equal(stored["depth"], image[..., 0])
             np.testing.assert_array_equal(stored["size"], [4, 2])
     assert sorted(path.name for path in tmp_path.iterdir()) == ["arrays.npz", "image.png"]
+
+
+def test_write_npy_atomic_round_trips(tmp_path):
+    import numpy as np
+
+    from asanet._atomic import write_npy_atomic
+
+    array = np.arange(6, dtype=np.float32).reshape(2, 3)
+    write_npy_atomic(tmp_path / "a.npy", array)
+    loaded = np.load(tmp_path / "a.npy", allow_pickle=False)
+    assert loaded.dtype == np.float32 and (loaded == array).all()
+    assert [p.name for p in tmp_path.iterdir()] == ["a.npy"]

@@ -12,7 +12,7 @@ def run_eval_odometry_raising(monkeypatch, error):
     def failing_run(args):
         raise error
 
-    monkeypatch.setattr(geometry_commands, "run", failing_run)
+    monkeypatch.setattr(geometry_commands, "run_files", failing_run)
     return cli.main(["eval-odometry", "gt.txt", "est.txt"])
 
 
@@ -43,3 +43,25 @@ def test_parse_size():
         cli.parse_size("320x90", multiple=32, minimum=64)
     with pytest.raises(argparse.ArgumentTypeError, match="multiples of 32 and at least 64, got '32x64'"):
         cli.parse_size("32x64", multiple=32, minimum=64)
+
+
+def test_positive_number_and_int():
+    assert cli.positive_number("2.5") == 2.5 and cli.positive_int("4") == 4
+    for text in ("0", "-1", "nan", "inf", "ten"):
+        with pytest.raises(argparse.ArgumentTypeError, match="expected a positive number"):
+            cli.positive_number(text)
+    for text in ("0", "1.5", "x"):
+        with pytest.raises(argparse.ArgumentTypeError, match="expected a positive integer"):
+            cli.positive_int(text)
+
+
+def test_every_subcommand_has_help(capsys):
+    parser = cli.build_parser()
+    commands = parser._subparsers._group_actions[0].choices
+    assert {"demo", "synth", "train", "eval-depth", "eval-odometry", "predict", "odometry", "export", "bench",
+            "export-gt-depth"} <= set(commands)
+    for name in commands:
+        with pytest.raises(SystemExit) as exit_info:
+            cli.main([name, "--help"])
+        assert exit_info.value.code == 0
+        assert f"usage: asanet {name}" in capsys.readouterr().out
