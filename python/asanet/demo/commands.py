@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from ..cli import positive_number
+from .run import DEMO_STEPS_PER_EPOCH
 
 
 def register(subparsers) -> None:
@@ -20,13 +21,14 @@ def register(subparsers) -> None:
         ),
     )
     parser.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder (default runs/demo)")
-    parser.add_argument("--minutes", type=positive_number, default=10.0,
-                        help="training budget per model, minutes (default 10)")
+    parser.add_argument("--minutes", type=positive_number,
+                        help="also cap each training run's wall time, minutes (default: no cap)")
     parser.add_argument("--baseline", action="store_true",
                         help="also train the Monodepth2-style baseline with the same budget, and compare")
     parser.add_argument("--frames", type=int, default=200, help="frames per synthetic sequence (default 200)")
-    parser.add_argument("--steps-per-epoch", type=int, default=0,
-                        help="cut each of the 9 epochs after this many steps (a shorter demo; default: whole epochs)")
+    parser.add_argument("--steps-per-epoch", type=int, default=DEMO_STEPS_PER_EPOCH,
+                        help=f"steps of each of the 9 epochs (default {DEMO_STEPS_PER_EPOCH}: about 10 minutes on 2 "
+                        "cores; 0 = whole epochs)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     parser.add_argument("--overwrite", action="store_true", help="run again into an --out that holds a report")
     parser.set_defaults(run=run)
@@ -40,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--steps-per-epoch must be 0 (whole epochs) or positive, got {args.steps_per_epoch}")
     if args.frames < 20:
         raise ValueError(f"--frames must be at least 20 (a held-out sequence needs snippets), got {args.frames}")
-    summary = run_demo(DemoOptions(out=args.out, minutes=args.minutes, baseline=args.baseline,
+    summary = run_demo(DemoOptions(out=args.out, minutes=args.minutes or 0.0, baseline=args.baseline,
                                    overwrite=args.overwrite, frames=args.frames, progress=not args.quiet,
                                    steps_per_epoch=args.steps_per_epoch))
     print(headline(summary))

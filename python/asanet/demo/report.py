@@ -73,7 +73,8 @@ def headline(summary: dict) -> str:
     before, after = summary["metrics"]["untrained"], summary["metrics"]["asanet"]
     reduction = summary["criteria"]["abs_rel_reduction"]
     return (
-        f"After {summary['training']['asanet']['wall_s'] / 60:.1f} minutes of training, held-out AbsRel went from "
+        f"After {summary['training']['asanet']['steps']} training steps "
+        f"({summary['training']['asanet']['wall_s'] / 60:.1f} min), held-out AbsRel went from "
         f"{format_value(before['abs_rel'])} to {format_value(after['abs_rel'])} ({100 * reduction:.0f} % lower), "
         f"t_err from {format_value(before['t_err'], ' %', 2)} to {format_value(after['t_err'], ' %', 2)}, and "
         f"M_dynamic overlaps the true moving objects with IoU {format_value(after['dynamic_iou'])}."
@@ -91,9 +92,10 @@ def write_report(path: Path, summary: dict) -> None:
         "",
         f"Data: {data['sequences']} synthetic sequences of {data['frames']} frames at {data['size'][0]}x"
         f"{data['size'][1]} (seed {data['seed']}); trained on the first {data['sequences'] - 1}, evaluated on the "
-        f"held-out sequence {data['held_out']} ({summary['metrics']['asanet']['snippets']} snippets). Budget "
-        f"{summary['minutes']:g} min per training run, {summary['threads']} threads; the whole demo took "
-        f"{summary['wall_s'] / 60:.1f} min.",
+        f"held-out sequence {data['held_out']} ({summary['metrics']['asanet']['snippets']} snippets). Budget per "
+        f"training run: 9 epochs of {summary['steps_per_epoch'] or 'all'} steps"
+        + (f", at most {summary['minutes']:g} min" if summary["minutes"] else "")
+        + f"; {summary['threads']} threads; the whole demo took {summary['wall_s'] / 60:.1f} min.",
         "",
         "## Metrics on the held-out sequence",
         "",

@@ -30,27 +30,30 @@ from ..eval.model import TrainedModel, load_model
 #: What the demo generates: the learning benchmark's data (docs/training.md).
 DEMO_SEQUENCES, DEMO_FRAMES, DEMO_SIZE = 3, 200, (160, 64)
 
-#: Held-out snippets drawn in ``pictures/``.
-PICTURED_SNIPPETS = 3
+#: Steps of each of the small configuration's 9 epochs: about 10 minutes on 2 cores.
+DEMO_STEPS_PER_EPOCH = 80
 
 
 @dataclass(frozen=True)
 class DemoOptions:
     """What ``asanet demo`` was asked for (see :func:`run_demo`).
 
-    ``minutes`` is each training run's wall-time budget; ``steps_per_epoch`` (0 = whole epochs)
-    cuts every epoch short, for a quick demo whose length does not depend on the machine.
+    Each training run takes the ``small`` configuration's 9 epochs of ``steps_per_epoch`` steps
+    (0 = whole epochs): a step budget, so the result does not depend on the machine's speed or
+    load. The default, 80 (720 steps with the validations), takes about 10 minutes on 2 idle
+    cores (0.8 s per step measured by the learning benchmark, docs/training.md). ``minutes``
+    (0 = none) caps each run's wall time as well.
     """
 
     out: Path = Path("runs/demo")
-    minutes: float = 10.0
+    minutes: float = 0.0
     baseline: bool = False
     overwrite: bool = False
     frames: int = DEMO_FRAMES
     data_seed: int = 0
     seed: int = 0
     progress: bool = True
-    steps_per_epoch: int = 0
+    steps_per_epoch: int = DEMO_STEPS_PER_EPOCH
 
 
 def say(message: str) -> None:
@@ -156,11 +159,15 @@ def run_demo(options: DemoOptions) -> dict:
     models = {"untrained": untrained}
     training = {}
     for name, run_config in runs:
+        budget = f"{sum(run_config.schedule.epochs_per_phase)} epochs of {options.steps_per_epoch or 'all'} steps"
+        if options.minutes:
+            budget += f", at most {options.minutes:g} min"
         say(f"training {'ASANet (phases 1, 2, 3)' if name == 'asanet' else 'the Monodepth2-style baseline'} "
-            f"for {options.minutes:g} min into {run_config.logging.out}")
+            f"({budget}) into {run_config.logging.out}")
         run_started = time.perf_counter()
         train(run_config, overwrite=True)
-        training[name] = {"wall_s": time.perf_counter() - run_started, "run": run_config.logging.out}
+        training[name] = {"wall_s": time.perf_counter() - run_started, "run": run_config.logging.out,
+                          "steps": _steps_of(Path(run_config.logging.out))}
         model = load_model(Path(run_config.logging.out))
         models[name] = model
         say(f"evaluating the trained {name} networks")
@@ -171,6 +178,7 @@ def run_demo(options: DemoOptions) -> dict:
         "data": {"folder": str(data), "sequences": DEMO_SEQUENCES, "frames": options.frames,
                  "size": list(DEMO_SIZE), "seed": options.data_seed, "held_out": sequence},
         "minutes": options.minutes,
+        "steps_per_epoch": options.steps_per_epoch,
         "training": training,
         "metrics": {name: result["metrics"] for name, result in results.items()},
         "depth": {name: result["depth"] for name, result in results.items()},
@@ -184,6 +192,14 @@ def run_demo(options: DemoOptions) -> dict:
     return summary
 
 
+def _steps_of(run: Path) -> int:
+    """The optimiser steps a finished training run took (its last validation's)."""
+    import json
+
+    validations = json.loads((run / "metrics.json").read_text()).get("validations", [])
+    return int(validations[-1]["step"]) if validations else 0
+
+
 def criteria(results: dict) -> dict:
     """The demo's claims, checked: trained AbsRel >= 40 % below the untrained one, t_err lower."""
     before, after = results["untrained"]["metrics"], results["asanet"]["metrics"]
@@ -193,4 +209,4 @@ def criteria(results: dict) -> dict:
     return {"abs_rel_reduction": reduction, "abs_rel_40_percent_lower": reduction >= 0.4, "t_err_lower": t_lower}
 
 
-__all__ = ["DEMO_FRAMES", "DEMO_SEQUENCES", "DEMO_SIZE", "DemoOptions", "evaluate", "run_demo"]
+__all__ = ["DEMO_FRAMES", "DEMO_STEPS_PER_EPOCH", "DEMO_SEQUENCES", "DEMO_SIZE", "DemoOptions", "evaluate", "run_demo"]
