@@ -7,13 +7,15 @@
 #include <torch/library.h>
 
 TORCH_LIBRARY(asanet, m) {
-  // docs/operators.md#inverse_warp. src (B,C,H,W), depth (B,1,H,W), K (3,3) or (B,3,3),
-  // src_T_tgt (B,3,4) or (B,H,W,3,4).
-  m.def("inverse_warp(Tensor src, Tensor depth, Tensor K, Tensor src_T_tgt, str padding_mode) "
-        "-> (Tensor warped, Tensor coords, Tensor z, Tensor valid)");
-  m.def("inverse_warp_backward(Tensor grad_warped, Tensor grad_coords, Tensor grad_z, "
-        "Tensor src, Tensor depth, Tensor K, Tensor src_T_tgt, str padding_mode, bool[3] output_mask) "
-        "-> (Tensor grad_src, Tensor grad_depth, Tensor grad_src_T_tgt)");
+  // docs/operators.md#inverse_warp. src: one or more parts (B,C_i,H,W) sampled together (warped: one
+  // tensor per part), depth (B,1,H,W), K (3,3) or (B,3,3), src_T_tgt (B,3,4) or (B,H,W,3,4).
+  m.def("inverse_warp(Tensor[] src, Tensor depth, Tensor K, Tensor src_T_tgt, str padding_mode) "
+        "-> (Tensor[] warped, Tensor coords, Tensor z, Tensor valid)");
+  // grad_warped: one per part, empty for zeros (as grad_coords, grad_z). output_mask: one entry per
+  // part of src, then depth, then src_T_tgt; the gradients not asked for come back empty.
+  m.def("inverse_warp_backward(Tensor[] grad_warped, Tensor grad_coords, Tensor grad_z, "
+        "Tensor[] src, Tensor depth, Tensor K, Tensor src_T_tgt, str padding_mode, bool[] output_mask) "
+        "-> (Tensor[] grad_src, Tensor grad_depth, Tensor grad_src_T_tgt)");
 
   // docs/operators.md#ssim. x, y (B,C,H,W) -> SSIM map (B,C,H,W).
   m.def("ssim(Tensor x, Tensor y) -> Tensor");

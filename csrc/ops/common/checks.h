@@ -125,7 +125,7 @@ struct NamedTensor {
 
 //! The given tensors share the first one's device (ValueError) and dtype (TypeError), and that
 //! device is the CPU (the kernels are CPU kernels).
-inline void check_same_device_and_dtype(const char* op, std::initializer_list<NamedTensor> named) {
+inline void check_same_device_and_dtype(const char* op, const std::vector<NamedTensor>& named) {
   const NamedTensor* first = nullptr;
   for (const NamedTensor& entry : named) {
     if (entry.tensor == nullptr) continue;
@@ -143,6 +143,10 @@ inline void check_same_device_and_dtype(const char* op, std::initializer_list<Na
   }
   TORCH_CHECK_VALUE(first == nullptr || first->tensor->device().is_cpu(), op, ": ", first->name,
                     " must be on the CPU (this is the CPU kernel), got device ", first->tensor->device());
+}
+
+inline void check_same_device_and_dtype(const char* op, std::initializer_list<NamedTensor> named) {
+  check_same_device_and_dtype(op, std::vector<NamedTensor>(named));
 }
 
 //! Bilinear sampling with align_corners=True and reflection padding need H, W >= 2.
@@ -217,16 +221,30 @@ inline void check_invertible_intrinsics(const char* op, const at::Tensor& K, int
   }
 }
 
-//! inverse_warp: src (B, C, H, W), depth (B, 1, H, W), K (3, 3) or (B, 3, 3) invertible,
-//! src_T_tgt (B, 3, 4) or (B, H, W, 3, 4) (the wrapper also takes 4x4 poses and passes their
-//! first three rows), of one dtype on the CPU; float32 images of at most 2^31 - 1 pixels (the
-//! float32 kernels gather with int32 tap indices, common/bilinear.h). Returns whether
-//! padding_mode is "border" (else "zeros").
-inline bool check_warp_inputs(const char* op, const at::Tensor& src, const at::Tensor& depth, const at::Tensor& K,
+//! inverse_warp: the name of part `index` of src in messages, as the wrapper names it: "src" when
+//! src is one tensor (one part), else "src[0]", "src[1]", ...
+inline std::string warp_part_name(size_t parts, size_t index) {
+  return parts == 1 ? std::string("src") : "src[" + std::to_string(index) + "]";
+}
+
+//! inverse_warp: src one or more parts (B, C_i, H, W) of one B, H, W, depth (B, 1, H, W), K (3, 3)
+//! or (B, 3, 3) invertible, src_T_tgt (B, 3, 4) or (B, H, W, 3, 4) (the wrapper also takes 4x4
+//! poses and passes their first three rows), of one dtype on the CPU; float32 images of at most
+//! 2^31 - 1 pixels (the float32 kernels gather with int32 tap indices, common/bilinear.h).
+//! Returns whether padding_mode is "border" (else "zeros").
+inline bool check_warp_inputs(const char* op, at::TensorList src, const at::Tensor& depth, const at::Tensor& K,
                               const at::Tensor& src_T_tgt, c10::string_view padding_mode) {
-  check_float_tensor(op, "src", src, {4});
-  const int64_t batch = src.size(0), height = src.size(2), width = src.size(3);
-  check_min_image_size(op, "src", src);
+  TORCH_CHECK_VALUE(!src.empty(), op,
+                    ": src must be a tensor or a non-empty sequence of tensors, got an empty sequence");
+  std::vector<std::string> names(src.size());
+  for (size_t i = 0; i < src.size(); ++i) names[i] = warp_part_name(src.size(), i);
+  check_float_tensor(op, names[0].c_str(), src[0], {4});
+  const int64_t batch = src[0].size(0), height = src[0].size(2), width = src[0].size(3);
+  check_min_image_size(op, names[0].c_str(), src[0]);
+  for (size_t i = 1; i < src.size(); ++i) {
+    check_float_tensor(op, names[i].c_str(), src[i], {4});
+    check_shape(op, names[i].c_str(), src[i], {batch, -1, height, width}, "(B, *, H, W) like src[0]");
+  }
   check_float_tensor(op, "depth", depth, {4});
   check_shape(op, "depth", depth, {batch, 1, height, width}, "(B, 1, H, W) like src");
   check_float_tensor(op, "K", K, {2, 3});
@@ -241,11 +259,14 @@ inline bool check_warp_inputs(const char* op, const at::Tensor& src, const at::T
   } else {
     check_shape(op, "src_T_tgt", src_T_tgt, {batch, height, width, 3, 4}, "(per-pixel (B, H, W, 3, 4))");
   }
-  check_same_device_and_dtype(op, {{"src", &src}, {"depth", &depth}, {"K", &K}, {"src_T_tgt", &src_T_tgt}});
+  std::vector<NamedTensor> named;
+  for (size_t i = 0; i < src.size(); ++i) named.push_back({names[i].c_str(), &src[i]});
+  named.insert(named.end(), {{"depth", &depth}, {"K", &K}, {"src_T_tgt", &src_T_tgt}});
+  check_same_device_and_dtype(op, named);
   TORCH_CHECK_VALUE(padding_mode == "border" || padding_mode == "zeros", op,
                     ": padding_mode must be one of ('border', 'zeros'), got '", std::string(padding_mode), "'");
   check_invertible_intrinsics(op, K, batch);
-  TORCH_CHECK_VALUE(src.scalar_type() != at::kFloat || height * width <= std::numeric_limits<int32_t>::max(), op,
+  TORCH_CHECK_VALUE(src[0].scalar_type() != at::kFloat || height * width <= std::numeric_limits<int32_t>::max(), op,
                     ": src must have at most ", std::numeric_limits<int32_t>::max(),
                     " pixels (H * W) in float32 (the CPU kernels index taps with int32), got ", height, "x", width,
                     "; use float64");

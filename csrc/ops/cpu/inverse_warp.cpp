@@ -5,7 +5,8 @@
 #include <ATen/ATen.h>
 #include <torch/library.h>
 
-#include <array>
+#include <string>
+#include <vector>
 
 #include "common/checks.h"
 #include "common/cpu_dispatch.h"
@@ -25,54 +26,84 @@ const cpu::WarpKernels& warp_kernels_for_this_cpu() {
   return kernels;
 }
 
-std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> inverse_warp_cpu(
-    const at::Tensor& src_in, const at::Tensor& depth_in, const at::Tensor& K_in,
-    const at::Tensor& src_T_tgt_in, c10::string_view padding_mode) {
+//! Each part of src with contiguous memory (a copy only where it is not).
+std::vector<at::Tensor> contiguous_parts(at::TensorList parts) {
+  std::vector<at::Tensor> contiguous;
+  contiguous.reserve(parts.size());
+  for (const at::Tensor& part : parts) contiguous.push_back(part.contiguous());
+  return contiguous;
+}
+
+std::tuple<std::vector<at::Tensor>, at::Tensor, at::Tensor, at::Tensor> inverse_warp_cpu(
+    at::TensorList src_in, const at::Tensor& depth_in, const at::Tensor& K_in, const at::Tensor& src_T_tgt_in,
+    c10::string_view padding_mode) {
   // Checks first: a bad (e.g. expanded, huge) input must not be copied out before it is refused.
   constexpr const char* op = "asanet.inverse_warp";
   const bool border = cpu::check_warp_inputs(op, src_in, depth_in, K_in, src_T_tgt_in, padding_mode);
-  const int64_t batch = src_in.size(0), height = src_in.size(2), width = src_in.size(3);
-  const at::Tensor src = src_in.contiguous(), depth = depth_in.contiguous();
+  const int64_t batch = src_in[0].size(0), height = src_in[0].size(2), width = src_in[0].size(3);
+  const std::vector<at::Tensor> src = contiguous_parts(src_in);
+  const at::Tensor depth = depth_in.contiguous();
   const at::Tensor K = K_in.contiguous(), src_T_tgt = src_T_tgt_in.contiguous();
-  at::Tensor warped = at::empty_like(src);
-  at::Tensor coords = at::empty({batch, 2, height, width}, src.options());
-  at::Tensor z = at::empty({batch, 1, height, width}, src.options());
-  at::Tensor valid = at::empty({batch, 1, height, width}, src.options());
+  std::vector<at::Tensor> warped;
+  for (const at::Tensor& part : src) warped.push_back(at::empty_like(part));
+  const at::TensorOptions options = src[0].options();
+  at::Tensor coords = at::empty({batch, 2, height, width}, options);
+  at::Tensor z = at::empty({batch, 1, height, width}, options);
+  at::Tensor valid = at::empty({batch, 1, height, width}, options);
   warp_kernels_for_this_cpu().forward(src, depth, camera_table(K, batch), src_T_tgt, border, warped, coords, z, valid);
   return {warped, coords, z, valid};
 }
 
-std::tuple<at::Tensor, at::Tensor, at::Tensor> inverse_warp_backward_cpu(
-    const at::Tensor& grad_warped_in, const at::Tensor& grad_coords_in, const at::Tensor& grad_z_in,
-    const at::Tensor& src_in, const at::Tensor& depth_in, const at::Tensor& K_in,
-    const at::Tensor& src_T_tgt_in, c10::string_view padding_mode, std::array<bool, 3> output_mask) {
+std::tuple<std::vector<at::Tensor>, at::Tensor, at::Tensor> inverse_warp_backward_cpu(
+    at::TensorList grad_warped_in, const at::Tensor& grad_coords_in, const at::Tensor& grad_z_in,
+    at::TensorList src_in, const at::Tensor& depth_in, const at::Tensor& K_in, const at::Tensor& src_T_tgt_in,
+    c10::string_view padding_mode, const c10::List<bool>& output_mask) {
   constexpr const char* op = "asanet.inverse_warp_backward";
   const bool border = cpu::check_warp_inputs(op, src_in, depth_in, K_in, src_T_tgt_in, padding_mode);
-  const int64_t batch = src_in.size(0), height = src_in.size(2), width = src_in.size(3);
+  const size_t parts = src_in.size();
+  const int64_t batch = src_in[0].size(0), height = src_in[0].size(2), width = src_in[0].size(3);
+  TORCH_CHECK_VALUE(grad_warped_in.size() == parts, op, ": grad_warped must hold one gradient per part of src (",
+                    parts, "), got ", grad_warped_in.size());
+  TORCH_CHECK_VALUE(output_mask.size() == parts + 2, op,
+                    ": output_mask must hold one entry per part of src, then depth and src_T_tgt (", parts + 2,
+                    "), got ", output_mask.size());
   // An empty gradient stands for zeros (an output that the loss does not use).
-  if (grad_warped_in.numel() > 0) {
-    cpu::check_gradient(op, "grad_warped", grad_warped_in, src_in.sizes(), "src", src_in, "(the shape of warped)");
+  for (size_t i = 0; i < parts; ++i) {
+    if (grad_warped_in[i].numel() > 0) {
+      const std::string name = parts == 1 ? std::string("grad_warped") : "grad_warped[" + std::to_string(i) + "]";
+      const std::string part = cpu::warp_part_name(parts, i);
+      cpu::check_gradient(op, name.c_str(), grad_warped_in[i], src_in[i].sizes(), part.c_str(), src_in[i],
+                          "(the shape of warped)");
+    }
   }
   if (grad_coords_in.numel() > 0) {
-    cpu::check_gradient(op, "grad_coords", grad_coords_in, {batch, 2, height, width}, "src", src_in,
+    cpu::check_gradient(op, "grad_coords", grad_coords_in, {batch, 2, height, width}, "src", src_in[0],
                         "(the shape of coords, (B, 2, H, W))");
   }
   if (grad_z_in.numel() > 0) {
-    cpu::check_gradient(op, "grad_z", grad_z_in, depth_in.sizes(), "src", src_in, "(the shape of z, (B, 1, H, W))");
+    cpu::check_gradient(op, "grad_z", grad_z_in, depth_in.sizes(), "src", src_in[0], "(the shape of z, (B, 1, H, W))");
   }
-  const at::Tensor src = src_in.contiguous(), depth = depth_in.contiguous();
+  const std::vector<at::Tensor> src = contiguous_parts(src_in), grad_warped = contiguous_parts(grad_warped_in);
+  const at::Tensor depth = depth_in.contiguous();
   const at::Tensor K = K_in.contiguous(), src_T_tgt = src_T_tgt_in.contiguous();
-  const at::Tensor grad_warped = grad_warped_in.contiguous(), grad_coords = grad_coords_in.contiguous();
-  const at::Tensor grad_z = grad_z_in.contiguous();
-  const auto [need_src, need_depth, need_pose] = output_mask;
-  at::Tensor grad_src = need_src ? at::empty_like(src) : at::empty({0}, src.options());
-  at::Tensor grad_depth = need_depth ? at::empty_like(depth) : at::empty({0}, src.options());
-  at::Tensor grad_pose = need_pose ? at::empty_like(src_T_tgt) : at::empty({0}, src.options());
-  if (need_src || need_depth || need_pose) {
-    // Undefined tensors tell the kernel which gradients to skip.
+  const at::Tensor grad_coords = grad_coords_in.contiguous(), grad_z = grad_z_in.contiguous();
+  const at::TensorOptions options = src[0].options();
+  const bool need_depth = output_mask.get(parts), need_pose = output_mask.get(parts + 1);
+  // Gradients not asked for come back empty; undefined tensors tell the kernel which to skip.
+  std::vector<at::Tensor> grad_src, grad_src_kernel;
+  bool need_any = need_depth || need_pose;
+  for (size_t i = 0; i < parts; ++i) {
+    const bool need_part = output_mask.get(i);
+    grad_src.push_back(need_part ? at::empty_like(src[i]) : at::empty({0}, options));
+    grad_src_kernel.push_back(need_part ? grad_src.back() : at::Tensor());
+    need_any = need_any || need_part;
+  }
+  at::Tensor grad_depth = need_depth ? at::empty_like(depth) : at::empty({0}, options);
+  at::Tensor grad_pose = need_pose ? at::empty_like(src_T_tgt) : at::empty({0}, options);
+  if (need_any) {
     warp_kernels_for_this_cpu().backward(grad_warped, grad_coords, grad_z, src, depth, camera_table(K, batch),
-                                         src_T_tgt, border, need_src ? grad_src : at::Tensor(),
-                                         need_depth ? grad_depth : at::Tensor(), need_pose ? grad_pose : at::Tensor());
+                                         src_T_tgt, border, grad_src_kernel, need_depth ? grad_depth : at::Tensor(),
+                                         need_pose ? grad_pose : at::Tensor());
   }
   return {grad_src, grad_depth, grad_pose};
 }

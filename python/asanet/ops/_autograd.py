@@ -1,6 +1,7 @@
 """Autograd and fake-kernel helpers shared by the two-input operators (ssim, photometric_error,
 geometric_error): their backward ops all take ``(grad, first, second, *constants, output_mask)``
-and return the two input gradients, empty where ``output_mask`` did not ask for them."""
+and return the two input gradients, empty where ``output_mask`` did not ask for them.
+:func:`empty_gradients` also makes the fake gradients of ``inverse_warp_backward``."""
 
 from __future__ import annotations
 

@@ -12,7 +12,7 @@ definition (:func:`check_dynamic_inputs`).
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import Optional, Sequence, Union
 
 import torch
 import torch.nn.functional as F
@@ -39,7 +39,7 @@ def pixel_grid(height: int, width: int, dtype: torch.dtype, device: torch.device
 
 
 def inverse_warp(
-    src: torch.Tensor,
+    src: Union[torch.Tensor, Sequence[torch.Tensor]],
     depth: torch.Tensor,
     K: torch.Tensor,
     src_T_tgt: torch.Tensor,
@@ -48,16 +48,23 @@ def inverse_warp(
     """Warps ``src`` into the target view with target depth and a global or per-pixel pose.
 
     Args:
-        src: ``(B, C, H, W)`` source image (any channel count).
+        src: ``(B, C, H, W)`` source image (any channel count), or a sequence of ``(B, C_i, H, W)``
+            tensors (concatenated along the channels, sampled, and split again).
         depth: ``(B, 1, H, W)`` target-view depth (camera z, metres).
         K: ``(B, 3, 3)`` or ``(3, 3)`` intrinsics in pixels.
         src_T_tgt: ``(B, 3, 4)`` / ``(B, 4, 4)`` global or ``(B, H, W, 3, 4)`` per-pixel pose.
         padding_mode: ``"border"`` or ``"zeros"``.
 
     Returns:
-        :class:`WarpResult` ``(warped, coords, z, valid)``. Points behind the camera get
-        ``z = MIN_SOURCE_Z`` and coordinates divided by that clamped depth (finite, ``valid = 0``).
+        :class:`WarpResult` ``(warped, coords, z, valid)``; ``warped`` is a tuple matching ``src``
+        when that is a sequence. Points behind the camera get ``z = MIN_SOURCE_Z`` and
+        coordinates divided by that clamped depth (finite, ``valid = 0``).
     """
+    if not isinstance(src, torch.Tensor):
+        parts = list(src)
+        result = inverse_warp(parts[0] if len(parts) == 1 else torch.cat(parts, 1), depth, K, src_T_tgt, padding_mode)
+        warped = result.warped.split([part.shape[1] for part in parts], dim=1)
+        return result._replace(warped=tuple(warped))
     batch, _, height, width = src.shape
     K = K.expand(batch, 3, 3) if K.dim() == 2 else K
     pixels = pixel_grid(height, width, src.dtype, src.device)  # (3, N)

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from typing import Sequence, Union
+
 import torch
 
 from . import reference
+from ._autograd import empty_gradients
 from ._validation import (
     check_float_tensor,
     check_min_image_size,
@@ -21,7 +24,7 @@ MAX_FLOAT32_PIXELS = 2**31 - 1
 
 
 def inverse_warp(
-    src: torch.Tensor,
+    src: Union[torch.Tensor, Sequence[torch.Tensor]],
     depth: torch.Tensor,
     K: torch.Tensor,
     src_T_tgt: torch.Tensor,
@@ -34,8 +37,10 @@ def inverse_warp(
     ``(u', v')`` with pixel centres at integer coordinates (``align_corners=True``).
 
     Args:
-        src: ``(B, C, H, W)`` source frame (or any stack of per-pixel channels, ``C >= 1``;
-            ``[image, source depth]`` as ``C = 4`` warps both in one pass).
+        src: ``(B, C, H, W)`` source frame (or any stack of per-pixel channels, ``C >= 1``), or a
+            sequence (list or tuple) of ``(B, C_i, H, W)`` tensors of one ``B, H, W``, e.g.
+            ``(image, source_depth)``: sampled together in one pass, without copying them into one
+            tensor, and the backward computes the gradient of only the parts that need one.
         depth: ``(B, 1, H, W)`` depth of the target view (camera z, not ray length).
         K: ``(B, 3, 3)`` or ``(3, 3)`` intrinsics in pixels; a constant (no gradient).
         src_T_tgt: global ``(B, 3, 4)`` / ``(B, 4, 4)`` or per-pixel ``(B, H, W, 3, 4)`` /
@@ -44,9 +49,11 @@ def inverse_warp(
             ``"zeros"`` reads taps outside the image as 0 (SC-SfMLearner).
 
     Returns:
-        :class:`~asanet.ops.types.WarpResult` ``(warped (B,C,H,W), coords (B,2,H,W),
-        z (B,1,H,W), valid (B,1,H,W))``. Gradients flow to ``src``, ``depth`` and
-        ``src_T_tgt`` from ``warped``, ``coords`` and ``z``.
+        :class:`~asanet.ops.types.WarpResult` ``(warped, coords (B,2,H,W), z (B,1,H,W),
+        valid (B,1,H,W))``; ``warped`` is ``(B, C, H, W)`` for a tensor ``src`` and a tuple of
+        ``(B, C_i, H, W)``, one per part, for a sequence. Gradients flow to ``src``, ``depth``
+        and ``src_T_tgt`` from ``warped``, ``coords`` and ``z``. In messages the parts of a
+        sequence are named ``src[i]`` (``src`` when it holds one tensor).
 
     Example:
         >>> src = torch.rand(1, 3, 4, 6); depth = torch.full((1, 1, 4, 6), 5.0)
@@ -54,11 +61,19 @@ def inverse_warp(
         >>> identity = torch.eye(4).unsqueeze(0)
         >>> torch.allclose(inverse_warp(src, depth, K, identity).warped, src, atol=1e-6)
         True
+        >>> image, sampled_depth = inverse_warp((src, depth), depth, K, identity).warped
+        >>> tuple(sampled_depth.shape)
+        (1, 1, 4, 6)
     """
     op = "asanet.inverse_warp"
-    check_float_tensor(op, "src", src, (4,))
-    batch, _, height, width = src.shape
-    check_min_image_size(op, "src", src)
+    parts = _parts(op, src)
+    names = [part_name(len(parts), index) for index in range(len(parts))]
+    check_float_tensor(op, names[0], parts[0], (4,))
+    batch, _, height, width = parts[0].shape
+    check_min_image_size(op, names[0], parts[0])
+    for name, part in zip(names[1:], parts[1:]):
+        check_float_tensor(op, name, part, (4,))
+        check_shape(op, name, part, (batch, None, height, width), "(B, *, H, W) like src[0]")
     check_float_tensor(op, "depth", depth, (4,))
     check_shape(op, "depth", depth, (batch, 1, height, width), "(B, 1, H, W) like src")
     check_float_tensor(op, "K", K, (2, 3))
@@ -71,7 +86,7 @@ def inverse_warp(
         rows = 4 if src_T_tgt.shape[-2] == 4 else 3
         check_shape(op, "src_T_tgt", src_T_tgt, (batch, height, width, rows, 4),
                     "(per-pixel (B, H, W, 3, 4) or (B, H, W, 4, 4))")
-    check_same_device_and_dtype(op, [("src", src), ("depth", depth), ("K", K), ("src_T_tgt", src_T_tgt)])
+    check_same_device_and_dtype(op, [*zip(names, parts), ("depth", depth), ("K", K), ("src_T_tgt", src_T_tgt)])
     if padding_mode not in PADDING_MODES:
         raise ValueError(f"{op}: padding_mode must be one of {PADDING_MODES}, got {padding_mode!r}")
     K = K.expand(batch, 3, 3) if K.dim() == 2 else K
@@ -80,39 +95,56 @@ def inverse_warp(
         if not bool((determinant.abs() > 1e-12).all()):
             raise ValueError(f"{op}: K must be invertible, got determinant(s) {determinant.tolist()}")
     pose = src_T_tgt[..., :3, :]
-    if not uses_native_kernel(src):
-        return reference.inverse_warp(src, depth, K, pose, padding_mode)
-    if src.dtype == torch.float32 and height * width > MAX_FLOAT32_PIXELS:
+    if not uses_native_kernel(parts[0]):
+        return reference.inverse_warp(src if isinstance(src, torch.Tensor) else tuple(parts), depth, K, pose,
+                                      padding_mode)
+    if parts[0].dtype == torch.float32 and height * width > MAX_FLOAT32_PIXELS:
         raise ValueError(
             f"{op}: src must have at most {MAX_FLOAT32_PIXELS} pixels (H * W) in float32 (the CPU kernels index "
             f"taps with int32), got {height}x{width}; use float64"
         )
-    return WarpResult(*torch.ops.asanet.inverse_warp(src, depth, K.detach(), pose, padding_mode))
+    warped, coords, z, valid = torch.ops.asanet.inverse_warp(parts, depth, K.detach(), pose, padding_mode)
+    return WarpResult(warped[0] if isinstance(src, torch.Tensor) else tuple(warped), coords, z, valid)
+
+
+def part_name(parts: int, index: int) -> str:
+    """The name of part ``index`` of ``src`` in messages (as the C++ op names it): ``src`` when
+    ``src`` is one tensor (one part), else ``src[0]``, ``src[1]``, ..."""
+    return "src" if parts == 1 else f"src[{index}]"
+
+
+def _parts(op: str, src: object) -> list:
+    """``src`` as a list of parts: ``[src]`` for a tensor (or anything else, which the tensor
+    checks then refuse by name), the items of a list or tuple."""
+    if not isinstance(src, (list, tuple)):
+        return [src]
+    if not src:
+        raise ValueError(f"{op}: src must be a tensor or a non-empty sequence of tensors, got an empty sequence")
+    return list(src)
 
 
 @torch.library.register_fake("asanet::inverse_warp")
 def _inverse_warp_fake(src, depth, K, src_T_tgt, padding_mode):
-    batch, _, height, width = src.shape
+    batch, _, height, width = src[0].shape
     return (
-        torch.empty_like(src, memory_format=torch.contiguous_format),
-        src.new_empty((batch, 2, height, width)),
-        src.new_empty((batch, 1, height, width)),
-        src.new_empty((batch, 1, height, width)),
+        [torch.empty_like(part, memory_format=torch.contiguous_format) for part in src],
+        depth.new_empty((batch, 2, height, width)),
+        depth.new_empty((batch, 1, height, width)),
+        depth.new_empty((batch, 1, height, width)),
     )
 
 
 @torch.library.register_fake("asanet::inverse_warp_backward")
 def _inverse_warp_backward_fake(grad_warped, grad_coords, grad_z, src, depth, K, src_T_tgt, padding_mode, output_mask):
     # Gradients not asked for by output_mask come back empty, as from the kernel.
-    return tuple(
-        torch.empty_like(tensor, memory_format=torch.contiguous_format) if needed else tensor.new_empty((0,))
-        for tensor, needed in zip((src, depth, src_T_tgt), output_mask)
-    )
+    grad_src = empty_gradients(src, output_mask[: len(src)])
+    grad_depth, grad_pose = empty_gradients((depth, src_T_tgt), output_mask[len(src):])
+    return list(grad_src), grad_depth, grad_pose
 
 
 def _setup_context(ctx, inputs, output):
     src, depth, K, src_T_tgt, padding_mode = inputs
-    ctx.save_for_backward(src, depth, K, src_T_tgt)
+    ctx.save_for_backward(*src, depth, K, src_T_tgt)
     ctx.padding_mode = padding_mode
     ctx.mark_non_differentiable(output[3])
     # Outputs the loss does not use (often coords, z) get None instead of a zero-filled tensor.
@@ -120,20 +152,22 @@ def _setup_context(ctx, inputs, output):
 
 
 def _backward(ctx, grad_warped, grad_coords, grad_z, _grad_valid):
-    src, depth, K, src_T_tgt = ctx.saved_tensors
-    output_mask = [ctx.needs_input_grad[0], ctx.needs_input_grad[1], ctx.needs_input_grad[3]]
-    unused = src.new_empty((0,))  # the kernel reads an empty gradient as zeros
+    *src, depth, K, src_T_tgt = ctx.saved_tensors
+    needs_src, needs_depth, _, needs_pose, _ = ctx.needs_input_grad
+    # One entry per part, then depth and pose: a part that needs no gradient costs nothing.
+    output_mask = [*needs_src, needs_depth, needs_pose]
+    unused = depth.new_empty((0,))  # the kernel reads an empty gradient as zeros
     grad_src, grad_depth, grad_pose = torch.ops.asanet.inverse_warp_backward(
-        unused if grad_warped is None else grad_warped,
+        [unused if grad is None else grad for grad in grad_warped],
         unused if grad_coords is None else grad_coords,
         unused if grad_z is None else grad_z,
         src, depth, K, src_T_tgt, ctx.padding_mode, output_mask,
     )
     return (
-        grad_src if output_mask[0] else None,
-        grad_depth if output_mask[1] else None,
+        [grad if needed else None for grad, needed in zip(grad_src, needs_src)],
+        grad_depth if needs_depth else None,
         None,
-        grad_pose if output_mask[2] else None,
+        grad_pose if needs_pose else None,
         None,
     )
 

@@ -64,9 +64,52 @@ struct Shape {
   int64_t plane() const { return height * width; }
 };
 
-Shape shape_of(const at::Tensor& src, const at::Tensor& src_T_tgt) {
-  return {src.size(0), src.size(1), src.size(2), src.size(3), src_T_tgt.dim() == 5};
+//! The shape of the image that src's parts make together: their channels one after the other.
+Shape shape_of(at::TensorList src, const at::Tensor& src_T_tgt) {
+  int64_t channels = 0;
+  for (const at::Tensor& part : src) channels += part.size(1);
+  return {src[0].size(0), channels, src[0].size(2), src[0].size(3), src_T_tgt.dim() == 5};
 }
+
+// The channel planes of the image made of src's parts (or of the matching parts of an output or
+// a gradient): channel c of batch element b starts at first[c] + b * batch_stride[c]; nullptr for
+// the channels of a part that is not given (undefined or empty: not needed, or zeros).
+template <typename T>
+struct ChannelPlanes {
+  std::vector<T*> first;
+  std::vector<int64_t> batch_stride;
+
+  //! `tensors` holds one (B, C_i, H, W) tensor per part of `src` (or an undefined/empty one).
+  ChannelPlanes(at::TensorList tensors, at::TensorList src) {
+    using scalar_t = std::remove_const_t<T>;
+    for (size_t i = 0; i < src.size(); ++i) {
+      const int64_t channels = src[i].size(1), plane = src[i].size(2) * src[i].size(3);
+      const bool given = tensors[i].defined() && tensors[i].numel() > 0;
+      T* data = nullptr;
+      if (given) {
+        if constexpr (std::is_const_v<T>) {
+          data = tensors[i].const_data_ptr<scalar_t>();
+        } else {
+          data = tensors[i].mutable_data_ptr<scalar_t>();
+        }
+      }
+      for (int64_t c = 0; c < channels; ++c) {
+        first.push_back(given ? data + c * plane : nullptr);
+        batch_stride.push_back(channels * plane);
+      }
+    }
+  }
+  int64_t channels() const { return static_cast<int64_t>(first.size()); }
+  bool any() const {
+    return std::any_of(first.begin(), first.end(), [](T* plane) { return plane != nullptr; });
+  }
+  //! Writes the planes of batch element b, offset by `offset` values (e.g. to a row), into
+  //! `planes` (channels() entries).
+  void of_batch(int64_t b, int64_t offset, std::vector<T*>& planes) const {
+    planes.resize(first.size());
+    for (size_t c = 0; c < first.size(); ++c) planes[c] = first[c] ? first[c] + b * batch_stride[c] + offset : nullptr;
+  }
+};
 
 // K^-1 (u, v, 1) = step * u + base(v) along a row.
 template <typename scalar_t>
@@ -124,7 +167,8 @@ void project_row(bool per_pixel_pose, const Camera<scalar_t>& camera, const RowR
   }
 }
 
-// One source image (or its gradient) in groups of four channels, pixel-major ((H + 5) x (W + 5)
+// One source image (or its gradient) in groups of four channels (whichever parts of src they
+// come from), pixel-major ((H + 5) x (W + 5)
 // x 4 per group), zero-padded by 2 pixels before and 3 after each row and column. The two
 // horizontal taps of a row are then 8 adjacent values, and a tap outside the image reads or
 // writes the padding: every saturated tap (in [-2, size + 2]) has a cell, the padding of an
@@ -153,36 +197,36 @@ class PixelMajorCells {
   }
   int64_t row_step() const { return padded_width_ * kGroup; }
 
-  //! Fills the cells inside the image from a planar (C, H, W) image (the padding stays 0): in
-  //! registers for float with AVX2 (the only build that reads taps from cells), else one by one.
-  void load_planar(const scalar_t* image) {
-    const int64_t plane = height_ * width_;
+  //! Fills the cells inside the image from its channel planes (H, W each; the padding stays 0):
+  //! in registers for float with AVX2 (the only build that reads taps from cells), else one by one.
+  void load_planar(const scalar_t* const* planes) {
     for (int64_t group = 0; group * kGroup < channels_; ++group) {
       const int64_t in_group = std::min(kGroup, channels_ - group * kGroup);
       for (int64_t y = 0; y < height_; ++y) {
         scalar_t* row = cell(group, 0, y);
-        const scalar_t* in_row = image + group * kGroup * plane + y * width_;
+        const scalar_t* in_rows[kGroup] = {};
+        for (int64_t j = 0; j < in_group; ++j) in_rows[j] = planes[group * kGroup + j] + y * width_;
         int64_t x = 0;
 #if defined(CPU_CAPABILITY_AVX2)
         if constexpr (std::is_same_v<scalar_t, float>) {
-          for (; x + 8 <= width_; x += 8) interleave_eight_pixels(in_row + x, plane, in_group, row + x * kGroup);
+          for (; x + 8 <= width_; x += 8) interleave_eight_pixels(in_rows, x, in_group, row + x * kGroup);
         }
 #endif
         for (; x < width_; ++x) {
-          for (int64_t j = 0; j < kGroup; ++j) row[x * kGroup + j] = j < in_group ? in_row[j * plane + x] : scalar_t(0);
+          for (int64_t j = 0; j < kGroup; ++j) row[x * kGroup + j] = j < in_group ? in_rows[j][x] : scalar_t(0);
         }
       }
     }
   }
 
-  //! Writes the cells inside the image into a planar (C, H, W) tensor (the gradient).
-  void store_planar(scalar_t* out) {
-    const int64_t plane = height_ * width_;
+  //! Writes the cells inside the image into its channel planes (H, W each: the gradient).
+  void store_planar(scalar_t* const* planes) {
     for (int64_t group = 0; group * kGroup < channels_; ++group) {
       const int64_t in_group = std::min(kGroup, channels_ - group * kGroup);
       for (int64_t y = 0; y < height_; ++y) {
         const scalar_t* row = cell(group, 0, y);
-        scalar_t* out_row = out + group * kGroup * plane + y * width_;
+        scalar_t* out_rows[kGroup] = {};
+        for (int64_t j = 0; j < in_group; ++j) out_rows[j] = planes[group * kGroup + j] + y * width_;
         int64_t x = 0;
         for (; x + 8 <= width_; x += 8) {
           // Rows of 8 values starting at each of 8 pixels (overlapping, ld = 4): the first
@@ -190,10 +234,10 @@ class PixelMajorCells {
           // row reads pixel x + 8, at worst a padding cell).
           scalar_t block[8][8];
           at::vec::transpose_mxn<scalar_t, 8, 8>(row + x * kGroup, kGroup, &block[0][0], 8);
-          for (int64_t j = 0; j < in_group; ++j) std::copy(block[j], block[j] + 8, out_row + j * plane + x);
+          for (int64_t j = 0; j < in_group; ++j) std::copy(block[j], block[j] + 8, out_rows[j] + x);
         }
         for (; x < width_; ++x) {
-          for (int64_t j = 0; j < in_group; ++j) out_row[j * plane + x] = row[x * kGroup + j];
+          for (int64_t j = 0; j < in_group; ++j) out_rows[j][x] = row[x * kGroup + j];
         }
       }
     }
@@ -201,14 +245,14 @@ class PixelMajorCells {
 
  private:
 #if defined(CPU_CAPABILITY_AVX2)
-  //! The cells of 8 pixels from `channels` (1 to 4) planes `plane` values apart, missing
-  //! channels 0: a 4 x 8 -> 8 x 4 transpose in registers, written as four rows of 8 values.
-  static void interleave_eight_pixels(const float* in, int64_t plane, int64_t channels, float* out) {
+  //! The cells of the 8 pixels from x of `channels` (1 to 4) rows, missing channels 0: a
+  //! 4 x 8 -> 8 x 4 transpose in registers, written as four rows of 8 values.
+  static void interleave_eight_pixels(const float* const* rows, int64_t x, int64_t channels, float* out) {
     const __m256 zero = _mm256_setzero_ps();
-    const __m256 c0 = _mm256_loadu_ps(in);
-    const __m256 c1 = channels > 1 ? _mm256_loadu_ps(in + plane) : zero;
-    const __m256 c2 = channels > 2 ? _mm256_loadu_ps(in + 2 * plane) : zero;
-    const __m256 c3 = channels > 3 ? _mm256_loadu_ps(in + 3 * plane) : zero;
+    const __m256 c0 = _mm256_loadu_ps(rows[0] + x);
+    const __m256 c1 = channels > 1 ? _mm256_loadu_ps(rows[1] + x) : zero;
+    const __m256 c2 = channels > 2 ? _mm256_loadu_ps(rows[2] + x) : zero;
+    const __m256 c3 = channels > 3 ? _mm256_loadu_ps(rows[3] + x) : zero;
     // Pixel pairs (p, p + 4) per 128-bit lane: t0 = p0 p1 | p4 p5 of channels 0, 1 ...
     const __m256 t0 = _mm256_unpacklo_ps(c0, c1), t1 = _mm256_unpackhi_ps(c0, c1);
     const __m256 t2 = _mm256_unpacklo_ps(c2, c3), t3 = _mm256_unpackhi_ps(c2, c3);
@@ -307,7 +351,7 @@ inline void load_cell_taps(const PixelMajorCells<float>& image, int64_t group, c
 // the image when there is one (float with AVX2), else gathered from the planar image: both read
 // the same values, so every result is bitwise the same either way.
 template <typename scalar_t>
-void load_group_taps(const scalar_t* image, const PixelMajorCells<scalar_t>* image_cells, const Shape& s,
+void load_group_taps(const scalar_t* const* image, const PixelMajorCells<scalar_t>* image_cells, const Shape& s,
                      const RowTaps<scalar_t>& taps, const VectorTaps<scalar_t>& t, int64_t u, int64_t group,
                      at::vec::Vectorized<scalar_t> (&values)[4][4]) {
   constexpr int64_t kGroup = PixelMajorCells<scalar_t>::kGroup;
@@ -320,20 +364,20 @@ void load_group_taps(const scalar_t* image, const PixelMajorCells<scalar_t>* ima
   }
 #endif
   for (int64_t j = 0; j < std::min(kGroup, s.channels - group * kGroup); ++j) {
-    const scalar_t* channel = image + (group * kGroup + j) * s.plane();
+    const scalar_t* channel = image[group * kGroup + j];
     for (int k = 0; k < 4; ++k) values[k][j] = t.sample(channel, k);
   }
 }
 
 // Samples one row of target pixels from all channels of one source image, a vector of pixels
 // at a time (common/bilinear.h: taps outside the image read 0, non-finite samples give NaN; the
-// taps come from load_group_taps).
+// taps come from load_group_taps). `image`: the image's channel planes; `out`: the row of each
+// output channel.
 template <typename scalar_t>
-void sample_row(const scalar_t* image, const PixelMajorCells<scalar_t>* image_cells, const Shape& s,
-                const RowTaps<scalar_t>& taps, scalar_t* out) {
+void sample_row(const scalar_t* const* image, const PixelMajorCells<scalar_t>* image_cells, const Shape& s,
+                const RowTaps<scalar_t>& taps, scalar_t* const* out) {
   using Vec = at::vec::Vectorized<scalar_t>;
   constexpr int64_t kGroup = PixelMajorCells<scalar_t>::kGroup;
-  const int64_t plane = s.plane();
   const Vec nan(std::numeric_limits<scalar_t>::quiet_NaN());
   for (int64_t u = 0; u < s.width; u += Vec::size()) {
     const int count = static_cast<int>(std::min<int64_t>(Vec::size(), s.width - u));
@@ -343,22 +387,22 @@ void sample_row(const scalar_t* image, const PixelMajorCells<scalar_t>* image_ce
       load_group_taps(image, image_cells, s, taps, t, u, group, v);
       for (int64_t j = 0; j < std::min(kGroup, s.channels - group * kGroup); ++j) {
         const Vec value = t.weight[0] * v[0][j] + t.weight[1] * v[1][j] + t.weight[2] * v[2][j] + t.weight[3] * v[3][j];
-        Vec::blendv(nan, value, t.finite).store(out + (group * kGroup + j) * plane + u, count);
+        Vec::blendv(nan, value, t.finite).store(out[group * kGroup + j] + u, count);
       }
     }
   }
 }
 
 template <typename scalar_t>
-void forward_kernel(const at::Tensor& src, const at::Tensor& depth, const at::Tensor& camera,
-                    const at::Tensor& src_T_tgt, bool border, const at::Tensor& warped, const at::Tensor& coords,
+void forward_kernel(at::TensorList src, const at::Tensor& depth, const at::Tensor& camera,
+                    const at::Tensor& src_T_tgt, bool border, at::TensorList warped, const at::Tensor& coords,
                     const at::Tensor& z_out, const at::Tensor& valid) {
   const Shape s = shape_of(src, src_T_tgt);
   const auto cameras = load_cameras<scalar_t>(camera);
-  const scalar_t* src_ptr = src.const_data_ptr<scalar_t>();
+  const ChannelPlanes<const scalar_t> src_planes(src, src);
+  const ChannelPlanes<scalar_t> warped_planes(warped, src);
   const scalar_t* depth_ptr = depth.const_data_ptr<scalar_t>();
   const scalar_t* pose_ptr = src_T_tgt.const_data_ptr<scalar_t>();
-  scalar_t* warped_ptr = warped.mutable_data_ptr<scalar_t>();
   scalar_t* coords_ptr = coords.mutable_data_ptr<scalar_t>();
   scalar_t* z_ptr = z_out.mutable_data_ptr<scalar_t>();
   scalar_t* valid_ptr = valid.mutable_data_ptr<scalar_t>();
@@ -366,9 +410,11 @@ void forward_kernel(const at::Tensor& src, const at::Tensor& depth, const at::Te
   const scalar_t max_u = static_cast<scalar_t>(s.width - 1), max_v = static_cast<scalar_t>(s.height - 1);
   const scalar_t min_depth = static_cast<scalar_t>(kMinDepth);
 
-  // Projects, then samples, row v of batch element b.
-  const auto warp_row = [&](int64_t b, int64_t v, const PixelMajorCells<scalar_t>* image_cells,
-                            RowTaps<scalar_t>& row_taps, std::vector<scalar_t>& z_unclamped) {
+  // Projects, then samples, row v of batch element b (`image`: its channel planes; `out`: buffer
+  // for the rows of the output channels).
+  const auto warp_row = [&](int64_t b, int64_t v, const scalar_t* const* image,
+                            const PixelMajorCells<scalar_t>* image_cells, RowTaps<scalar_t>& row_taps,
+                            std::vector<scalar_t>& z_unclamped, std::vector<scalar_t*>& out) {
       const int64_t first = v * s.width;
       const scalar_t* pose = s.per_pixel_pose ? pose_ptr + (b * plane + first) * 12 : pose_ptr + b * 12;
       scalar_t* u_src = coords_ptr + (b * 2) * plane + first;
@@ -382,8 +428,8 @@ void forward_kernel(const at::Tensor& src, const at::Tensor& depth, const at::Te
                                              (v_src[u] >= 0) & (v_src[u] <= max_v));
       }
       compute_row_taps(u_src, v_src, s.width, s.width, s.height, border, row_taps);
-      sample_row(src_ptr + b * s.channels * plane, image_cells, s, row_taps,
-                 warped_ptr + b * s.channels * plane + first);
+      warped_planes.of_batch(b, first, out);
+      sample_row(image, image_cells, s, row_taps, out.data());
   };
   // With a pixel-major copy of each image (float, AVX2), one task per batch element when there
   // are enough of them to keep every thread busy; else one per row, gathering the taps.
@@ -392,9 +438,12 @@ void forward_kernel(const at::Tensor& src, const at::Tensor& depth, const at::Te
       std::vector<scalar_t> z_unclamped(s.width);
       RowTaps<scalar_t> row_taps(s.width);
       PixelMajorCells<scalar_t> image_cells(s.channels, s.height, s.width);
+      std::vector<const scalar_t*> image;
+      std::vector<scalar_t*> out;
       for (int64_t b = batch_begin; b < batch_end; ++b) {
-        image_cells.load_planar(src_ptr + b * s.channels * plane);
-        for (int64_t v = 0; v < s.height; ++v) warp_row(b, v, &image_cells, row_taps, z_unclamped);
+        src_planes.of_batch(b, 0, image);
+        image_cells.load_planar(image.data());
+        for (int64_t v = 0; v < s.height; ++v) warp_row(b, v, image.data(), &image_cells, row_taps, z_unclamped, out);
       }
     });
     return;
@@ -402,7 +451,13 @@ void forward_kernel(const at::Tensor& src, const at::Tensor& depth, const at::Te
   at::parallel_for(0, s.batch * s.height, 1, [&](int64_t row_begin, int64_t row_end) {
     std::vector<scalar_t> z_unclamped(s.width);
     RowTaps<scalar_t> row_taps(s.width);
-    for (int64_t row = row_begin; row < row_end; ++row) warp_row(row / s.height, row % s.height, nullptr, row_taps, z_unclamped);
+    std::vector<const scalar_t*> image;
+    std::vector<scalar_t*> out;
+    for (int64_t row = row_begin; row < row_end; ++row) {
+      const int64_t b = row / s.height;
+      src_planes.of_batch(b, 0, image);
+      warp_row(b, row % s.height, image.data(), nullptr, row_taps, z_unclamped, out);
+    }
   });
 }
 
@@ -410,46 +465,51 @@ void forward_kernel(const at::Tensor& src, const at::Tensor& depth, const at::Te
 // asked for) and writes d(loss)/d(u', v') from the bilinear sample into grad_u / grad_v. The
 // taps of a vector of pixels are gathered at once; the scatter goes lane by lane (lanes may hit
 // the same source pixel), in a fixed order, so the result does not depend on the thread count.
+// `image`: the image's channel planes; `grad_rows`: the row of grad_warped of each channel
+// (nullptr: zeros); `grad_image`: the gradient of the channels `grad_channels` (in that order).
 template <typename scalar_t>
-void sample_row_backward(const scalar_t* image, const PixelMajorCells<scalar_t>* image_cells, const scalar_t* grad_row,
-                         PixelMajorCells<scalar_t>* grad_image, const Shape& s, const RowTaps<scalar_t>& taps,
+void sample_row_backward(const scalar_t* const* image, const PixelMajorCells<scalar_t>* image_cells,
+                         const scalar_t* const* grad_rows, PixelMajorCells<scalar_t>* grad_image,
+                         const std::vector<int64_t>& grad_channels, const Shape& s, const RowTaps<scalar_t>& taps,
                          bool need_geometry, scalar_t* grad_u, scalar_t* grad_v) {
   using Vec = at::vec::Vectorized<scalar_t>;
   constexpr int64_t kLanes = Vec::size();
   constexpr int64_t kGroup = PixelMajorCells<scalar_t>::kGroup;
-  const int64_t plane = s.plane(), width = s.width;
+  const int64_t width = s.width, grad_count = static_cast<int64_t>(grad_channels.size());
   const Vec zero(scalar_t(0)), one(scalar_t(1)), nan(std::numeric_limits<scalar_t>::quiet_NaN());
 
   for (int64_t u = 0; u < width; u += kLanes) {
     const int count = static_cast<int>(std::min<int64_t>(kLanes, width - u));
     const VectorTaps<scalar_t> t(taps, u, width, s.height);
     Vec gu(zero), gv(zero);
-    for (int64_t group = 0; group * kGroup < s.channels; ++group) {
-      const int64_t in_group = std::min(kGroup, s.channels - group * kGroup);
+    for (int64_t group = 0; need_geometry && group * kGroup < s.channels; ++group) {
+      Vec v[4][4];  // [tap][channel of the group]
+      load_group_taps(image, image_cells, s, taps, t, u, group, v);
+      for (int64_t j = 0; j < std::min(kGroup, s.channels - group * kGroup); ++j) {
+        const scalar_t* grad_row = grad_rows[group * kGroup + j];
+        if (grad_row == nullptr) continue;
+        const Vec grad = Vec::loadu(grad_row + u, count);
+        gu = gu + grad * ((v[1][j] - v[0][j]) * (one - t.wy) + (v[3][j] - v[2][j]) * t.wy);
+        gv = gv + grad * ((v[2][j] - v[0][j]) * (one - t.wx) + (v[3][j] - v[1][j]) * t.wx);
+      }
+    }
+    for (int64_t group = 0; grad_image && group * kGroup < grad_count; ++group) {
+      const int64_t in_group = std::min(kGroup, grad_count - group * kGroup);
       scalar_t top[8][kLanes], bottom[8][kLanes];
-      Vec v[4][4];  // [tap][channel of the group], for the geometry
-      if (need_geometry) load_group_taps(image, image_cells, s, taps, t, u, group, v);
-      if (grad_image && in_group < kGroup) {
+      if (in_group < kGroup) {
         std::fill(&top[0][0], &top[0][0] + 8 * kLanes, scalar_t(0));
         std::fill(&bottom[0][0], &bottom[0][0] + 8 * kLanes, scalar_t(0));
       }
       for (int64_t j = 0; j < in_group; ++j) {
-        const int64_t c = group * kGroup + j;
-        const Vec grad = Vec::loadu(grad_row + c * plane + u, count);
-        if (grad_image) {
-          // Non-finite samples scatter nothing; outside taps go to the padding.
-          const Vec kept = Vec::blendv(zero, grad, t.finite);
-          (kept * t.weight[0]).store(top[j]);
-          (kept * t.weight[1]).store(top[kGroup + j]);
-          (kept * t.weight[2]).store(bottom[j]);
-          (kept * t.weight[3]).store(bottom[kGroup + j]);
-        }
-        if (need_geometry) {
-          gu = gu + grad * ((v[1][j] - v[0][j]) * (one - t.wy) + (v[3][j] - v[2][j]) * t.wy);
-          gv = gv + grad * ((v[2][j] - v[0][j]) * (one - t.wx) + (v[3][j] - v[1][j]) * t.wx);
-        }
+        const scalar_t* grad_row = grad_rows[grad_channels[group * kGroup + j]];
+        // Non-finite samples scatter nothing; outside taps go to the padding.
+        const Vec kept = grad_row ? Vec::blendv(zero, Vec::loadu(grad_row + u, count), t.finite) : zero;
+        (kept * t.weight[0]).store(top[j]);
+        (kept * t.weight[1]).store(top[kGroup + j]);
+        (kept * t.weight[2]).store(bottom[j]);
+        (kept * t.weight[3]).store(bottom[kGroup + j]);
       }
-      if (grad_image) scatter_group<scalar_t, kLanes>(*grad_image, group, taps, u, count, top, bottom);
+      scatter_group<scalar_t, kLanes>(*grad_image, group, taps, u, count, top, bottom);
     }
     Vec::blendv(nan, gu * Vec::loadu(&taps.dx[u]), t.finite).store(grad_u + u, count);
     Vec::blendv(nan, gv * Vec::loadu(&taps.dy[u]), t.finite).store(grad_v + u, count);
@@ -519,26 +579,30 @@ int64_t chain_rule_row_global_pose(const Camera<scalar_t>& camera, const RowRays
 }
 
 template <typename scalar_t>
-void backward_kernel(const at::Tensor& grad_warped, const at::Tensor& grad_coords, const at::Tensor& grad_z,
-                     const at::Tensor& src, const at::Tensor& depth, const at::Tensor& camera,
-                     const at::Tensor& src_T_tgt, bool border, const at::Tensor& grad_src,
+void backward_kernel(at::TensorList grad_warped, const at::Tensor& grad_coords, const at::Tensor& grad_z,
+                     at::TensorList src, const at::Tensor& depth, const at::Tensor& camera,
+                     const at::Tensor& src_T_tgt, bool border, at::TensorList grad_src,
                      const at::Tensor& grad_depth, const at::Tensor& grad_pose) {
   const Shape s = shape_of(src, src_T_tgt);
   const auto cameras = load_cameras<scalar_t>(camera);
   const int64_t plane = s.plane();
-  const scalar_t* src_ptr = src.const_data_ptr<scalar_t>();
+  const ChannelPlanes<const scalar_t> src_planes(src, src), grad_warped_planes(grad_warped, src);
+  const ChannelPlanes<scalar_t> grad_src_planes(grad_src, src);
   const scalar_t* depth_ptr = depth.const_data_ptr<scalar_t>();
   const scalar_t* pose_ptr = src_T_tgt.const_data_ptr<scalar_t>();
   // Empty output gradients are zeros: their terms are skipped.
-  const bool has_grad_warped = grad_warped.numel() > 0, has_grad_coords = grad_coords.numel() > 0;
+  const bool has_grad_warped = grad_warped_planes.any(), has_grad_coords = grad_coords.numel() > 0;
   const bool has_grad_z = grad_z.numel() > 0;
-  const scalar_t* gw_ptr = has_grad_warped ? grad_warped.const_data_ptr<scalar_t>() : nullptr;
+  // The channels whose gradient is asked for (the channels of the parts with a defined grad_src).
+  std::vector<int64_t> grad_channels;
+  for (int64_t c = 0; c < s.channels; ++c) {
+    if (grad_src_planes.first[c] != nullptr) grad_channels.push_back(c);
+  }
   const scalar_t* gc_ptr = has_grad_coords ? grad_coords.const_data_ptr<scalar_t>() : nullptr;
   const scalar_t* gz_ptr = has_grad_z ? grad_z.const_data_ptr<scalar_t>() : nullptr;
-  const bool need_src = grad_src.defined(), need_depth = grad_depth.defined(), need_pose = grad_pose.defined();
+  const bool need_src = !grad_channels.empty(), need_depth = grad_depth.defined(), need_pose = grad_pose.defined();
   const bool need_geometry = need_depth || need_pose;
   const bool global_pose = need_pose && !s.per_pixel_pose;
-  scalar_t* grad_src_ptr = need_src ? grad_src.mutable_data_ptr<scalar_t>() : nullptr;
   scalar_t* grad_depth_ptr = need_depth ? grad_depth.mutable_data_ptr<scalar_t>() : nullptr;
   scalar_t* grad_pose_ptr = need_pose ? grad_pose.mutable_data_ptr<scalar_t>() : nullptr;
   const scalar_t min_depth = static_cast<scalar_t>(kMinDepth);
@@ -554,16 +618,16 @@ void backward_kernel(const at::Tensor& grad_warped, const at::Tensor& grad_coord
     scalar_t* grad_v = grad_u + s.width;
     RowTaps<scalar_t> row_taps(s.width);
     std::optional<PixelMajorCells<scalar_t>> grad_cells, image_cells;
-    if (need_src) grad_cells.emplace(s.channels, s.height, s.width);
+    if (need_src) grad_cells.emplace(static_cast<int64_t>(grad_channels.size()), s.height, s.width);
     const bool read_cells = uses_cell_taps<scalar_t>() && need_geometry && has_grad_warped;
     if (read_cells) image_cells.emplace(s.channels, s.height, s.width);
+    std::vector<const scalar_t*> image, grad_rows;
+    std::vector<scalar_t*> grad_image_out, grad_out;
     for (int64_t b = batch_begin; b < batch_end; ++b) {
       const Camera<scalar_t>& cam = cameras[b];
-      const scalar_t* image = src_ptr + b * s.channels * plane;
-      const scalar_t* grad_image = has_grad_warped ? gw_ptr + b * s.channels * plane : nullptr;
-      scalar_t* grad_image_out = need_src ? grad_src_ptr + b * s.channels * plane : nullptr;
+      src_planes.of_batch(b, 0, image);
       if (need_src) grad_cells->clear();
-      if (read_cells) image_cells->load_planar(image);
+      if (read_cells) image_cells->load_planar(image.data());
       for (int64_t v = 0; v < s.height; ++v) {
         const int64_t first = v * s.width;
         const RowRays<scalar_t> rays(cam, v);
@@ -578,8 +642,10 @@ void backward_kernel(const at::Tensor& grad_warped, const at::Tensor& grad_coord
           std::fill(grad_v, grad_v + s.width, scalar_t(0));
         }
         if (has_grad_warped) {
-          sample_row_backward(image, read_cells ? &*image_cells : nullptr, grad_image + first,
-                              need_src ? &*grad_cells : nullptr, s, row_taps, need_geometry, grad_u, grad_v);
+          grad_warped_planes.of_batch(b, first, grad_rows);
+          sample_row_backward(image.data(), read_cells ? &*image_cells : nullptr, grad_rows.data(),
+                              need_src ? &*grad_cells : nullptr, grad_channels, s, row_taps, need_geometry, grad_u,
+                              grad_v);
         }
         if (!need_geometry) continue;
 
@@ -643,7 +709,12 @@ void backward_kernel(const at::Tensor& grad_warped, const at::Tensor& grad_coord
         }
         for (; u < s.width; ++u) pixel(u);
       }
-      if (need_src) grad_cells->store_planar(grad_image_out);
+      if (need_src) {
+        grad_src_planes.of_batch(b, 0, grad_image_out);
+        grad_out.clear();
+        for (const int64_t c : grad_channels) grad_out.push_back(grad_image_out[c]);
+        grad_cells->store_planar(grad_out.data());
+      }
     }
   });
 
@@ -659,19 +730,19 @@ void backward_kernel(const at::Tensor& grad_warped, const at::Tensor& grad_coord
   }
 }
 
-void warp_forward(const at::Tensor& src, const at::Tensor& depth, const at::Tensor& camera,
-                  const at::Tensor& src_T_tgt, bool border, const at::Tensor& warped, const at::Tensor& coords,
+void warp_forward(at::TensorList src, const at::Tensor& depth, const at::Tensor& camera,
+                  const at::Tensor& src_T_tgt, bool border, at::TensorList warped, const at::Tensor& coords,
                   const at::Tensor& z, const at::Tensor& valid) {
-  AT_DISPATCH_FLOATING_TYPES(src.scalar_type(), "asanet::inverse_warp", [&] {
+  AT_DISPATCH_FLOATING_TYPES(depth.scalar_type(), "asanet::inverse_warp", [&] {
     forward_kernel<scalar_t>(src, depth, camera, src_T_tgt, border, warped, coords, z, valid);
   });
 }
 
-void warp_backward(const at::Tensor& grad_warped, const at::Tensor& grad_coords, const at::Tensor& grad_z,
-                   const at::Tensor& src, const at::Tensor& depth, const at::Tensor& camera,
-                   const at::Tensor& src_T_tgt, bool border, const at::Tensor& grad_src,
+void warp_backward(at::TensorList grad_warped, const at::Tensor& grad_coords, const at::Tensor& grad_z,
+                   at::TensorList src, const at::Tensor& depth, const at::Tensor& camera,
+                   const at::Tensor& src_T_tgt, bool border, at::TensorList grad_src,
                    const at::Tensor& grad_depth, const at::Tensor& grad_src_T_tgt) {
-  AT_DISPATCH_FLOATING_TYPES(src.scalar_type(), "asanet::inverse_warp_backward", [&] {
+  AT_DISPATCH_FLOATING_TYPES(depth.scalar_type(), "asanet::inverse_warp_backward", [&] {
     backward_kernel<scalar_t>(grad_warped, grad_coords, grad_z, src, depth, camera, src_T_tgt, border, grad_src,
                               grad_depth, grad_src_T_tgt);
   });

@@ -3,11 +3,13 @@
 // outputs and picks the copy for this CPU (common/cpu_dispatch.h).
 //
 // All tensors are contiguous CPU tensors of one floating dtype:
-//   src (B, C, H, W), depth (B, 1, H, W), src_T_tgt (B, 3, 4) or (B, H, W, 3, 4);
+//   src: one or more parts (B, C_i, H, W), sampled together as the channels of one image;
+//   depth (B, 1, H, W), src_T_tgt (B, 3, 4) or (B, H, W, 3, 4);
 //   camera: (B, 18) float64, per batch element K (row-major 3x3) then K^-1.
-// forward  -> warped (B, C, H, W), coords (B, 2, H, W), z (B, 1, H, W), valid (B, 1, H, W).
-// backward <- grad_warped, grad_coords, grad_z (shapes of the outputs, or empty for zeros);
-//          -> grad_src, grad_depth, grad_src_T_tgt (shapes of the inputs), each only if defined.
+// forward  -> warped: one (B, C_i, H, W) per part, coords (B, 2, H, W), z (B, 1, H, W), valid (B, 1, H, W).
+// backward <- grad_warped (one per part), grad_coords, grad_z (shapes of the outputs, or empty for zeros);
+//          -> grad_src (one per part), grad_depth, grad_src_T_tgt (shapes of the inputs), each only
+//             if defined.
 #pragma once
 
 #include <ATen/core/Tensor.h>
@@ -15,13 +17,13 @@
 namespace asanet::cpu {
 
 struct WarpKernels {
-  void (*forward)(const at::Tensor& src, const at::Tensor& depth, const at::Tensor& camera,
-                  const at::Tensor& src_T_tgt, bool border, const at::Tensor& warped,
-                  const at::Tensor& coords, const at::Tensor& z, const at::Tensor& valid);
-  void (*backward)(const at::Tensor& grad_warped, const at::Tensor& grad_coords, const at::Tensor& grad_z,
-                   const at::Tensor& src, const at::Tensor& depth, const at::Tensor& camera,
-                   const at::Tensor& src_T_tgt, bool border, const at::Tensor& grad_src,
-                   const at::Tensor& grad_depth, const at::Tensor& grad_src_T_tgt);
+  void (*forward)(at::TensorList src, const at::Tensor& depth, const at::Tensor& camera, const at::Tensor& src_T_tgt,
+                  bool border, at::TensorList warped, const at::Tensor& coords, const at::Tensor& z,
+                  const at::Tensor& valid);
+  void (*backward)(at::TensorList grad_warped, const at::Tensor& grad_coords, const at::Tensor& grad_z,
+                   at::TensorList src, const at::Tensor& depth, const at::Tensor& camera, const at::Tensor& src_T_tgt,
+                   bool border, at::TensorList grad_src, const at::Tensor& grad_depth,
+                   const at::Tensor& grad_src_T_tgt);
 };
 
 namespace DEFAULT {
