@@ -147,9 +147,10 @@ def error_inputs(dtype, present, shape=(2, 2, 5, 7), seed=0):
 class SampleInput:
     """One call of an operator's public function: ``ops.<op>(*args)``.
 
-    ``requires_grad`` lists the positions of the tensors that get gradients: the reference test
-    compares those gradients, gradcheck differentiates them, opcheck sees them requiring grad (a
-    mix of grad and no-grad inputs across the samples).
+    ``requires_grad`` lists the positions of the tensors that get gradients: an argument's index,
+    or ``(index, part)`` for a part of a sequence argument (inverse_warp's ``src``). The reference
+    test compares those gradients, gradcheck differentiates them, opcheck sees them requiring grad
+    (a mix of grad and no-grad inputs across the samples).
     """
 
     name: str
@@ -162,10 +163,30 @@ class SampleInput:
 
     def leaves(self) -> tuple:
         """The arguments, with fresh leaves requiring grad at the positions of ``requires_grad``."""
+
+        def leaf(tensor, position):
+            return tensor.detach().clone().requires_grad_() if position in self.requires_grad else tensor
+
         return tuple(
-            arg.detach().clone().requires_grad_() if index in self.requires_grad else arg
+            tuple(leaf(part, (index, p)) for p, part in enumerate(arg)) if isinstance(arg, tuple) else leaf(arg, index)
             for index, arg in enumerate(self.args)
         )
+
+
+def at_position(arguments: Sequence, position):
+    """The tensor at ``position`` (an index, or ``(index, part)``) of a sample's arguments."""
+    return arguments[position] if isinstance(position, int) else arguments[position[0]][position[1]]
+
+
+def replaced_at(arguments: Sequence, positions: Sequence, tensors: Sequence) -> tuple:
+    """``arguments`` with ``tensors`` at ``positions`` (see :class:`SampleInput`)."""
+    arguments = [list(arg) if isinstance(arg, tuple) else arg for arg in arguments]
+    for position, tensor in zip(positions, tensors):
+        if isinstance(position, int):
+            arguments[position] = tensor
+        else:
+            arguments[position[0]][position[1]] = tensor
+    return tuple(tuple(arg) if isinstance(arg, list) else arg for arg in arguments)
 
 
 def sample_inputs(op: str, dtype: torch.dtype = torch.float64, device="cpu") -> list[SampleInput]:
@@ -190,10 +211,21 @@ def sample_inputs(op: str, dtype: torch.dtype = torch.float64, device="cpu") -> 
             ("global", "zeros", 3, 7, 9, (0, 1, 3)),
             ("per_pixel", "border", 3, 7, 9, ()),
         ]
+        # src as a sequence of parts (channel counts), with gradients for some parts ((0, part)):
+        # the training step's (image, source depth) with only the depth's, three parts with the
+        # middle one's gradient not asked for, and parts none of which needs one.
+        cases += [
+            ("global", "border", (3, 1), 5, 6, ((0, 1), 1, 3)),
+            ("per_pixel", "zeros", (2, 1, 3), 5, 6, ((0, 0), (0, 2), 3)),
+            ("homogeneous", "zeros", (1, 4), 7, 9, (1, 3)),
+        ]
         for pose_kind, padding_mode, channels, height, width, requires_grad in cases:
-            inputs = warp_inputs(dtype, pose_kind, channels=channels, height=height, width=width)
+            parts = channels if isinstance(channels, tuple) else (channels,)
+            inputs = warp_inputs(dtype, pose_kind, channels=sum(parts), height=height, width=width)
             src, depth, K, pose = on_device(*inputs)
-            name = f"{pose_kind}-{padding_mode}-{channels}x{height}x{width}"
+            if isinstance(channels, tuple):
+                src = tuple(src.split(parts, dim=1))
+            name = f"{pose_kind}-{padding_mode}-{'+'.join(map(str, parts))}x{height}x{width}"
             samples.append(SampleInput(name, (src, depth, K, pose, padding_mode), requires_grad))
     elif op in ("ssim", "photometric_error"):
         grad_patterns = [(0, 1), (0,), (1,)]
@@ -255,8 +287,9 @@ def registered_op_arguments(op: str, args: tuple) -> tuple:
     """The arguments of ``torch.ops.asanet.<op>``, as the public function hands them over."""
     if op == "inverse_warp":
         src, depth, K, pose, padding_mode = args
-        K = K.expand(src.shape[0], 3, 3) if K.dim() == 2 else K
-        return src, depth, K, pose[..., :3, :], padding_mode
+        parts = list(src) if isinstance(src, tuple) else [src]
+        K = K.expand(depth.shape[0], 3, 3) if K.dim() == 2 else K
+        return parts, depth, K, pose[..., :3, :], padding_mode
     if op == "auto_select":
         *errors, eta = args
         identity = errors[1].detach() if errors[1] is not None else None
@@ -267,14 +300,17 @@ def registered_op_arguments(op: str, args: tuple) -> tuple:
 def differentiable_outputs(op: str, result) -> list[torch.Tensor]:
     """The outputs that carry gradients (the warp's coordinates scaled down: behind the camera they are huge)."""
     if op == "inverse_warp":
-        return [result.warped, result.coords * 1e-3, result.z]
+        warped = list(result.warped) if isinstance(result.warped, tuple) else [result.warped]
+        return [*warped, result.coords * 1e-3, result.z]
     if op == "auto_select":
         return [output for output in (result.pe, result.ge) if output is not None]
     return [result]
 
 
 def all_outputs(result) -> list[Optional[torch.Tensor]]:
-    return list(result) if isinstance(result, tuple) else [result]
+    """Every output, the parts of a tuple output (inverse_warp's ``warped``) one by one."""
+    outputs = list(result) if isinstance(result, tuple) else [result]
+    return [part for output in outputs for part in (output if isinstance(output, tuple) else (output,))]
 
 
 def forward_and_gradients(op: str, function: Callable, sample: SampleInput, seed: int = 1) -> list:
@@ -284,7 +320,7 @@ def forward_and_gradients(op: str, function: Callable, sample: SampleInput, seed
     arguments = reference_arguments(op, leaves) if function is getattr(reference, op) else leaves
     result = function(*arguments)
     outputs = [None if output is None else output.detach() for output in all_outputs(result)]
-    inputs = [leaves[index] for index in sample.requires_grad]
+    inputs = [at_position(leaves, position) for position in sample.requires_grad]
     if not inputs:
         return outputs
     generator = torch.Generator().manual_seed(seed)
@@ -303,12 +339,10 @@ def differentiable_function(op: str, sample: SampleInput) -> tuple[Callable, tup
     leaves = sample.leaves()
 
     def function(*differentiable):
-        arguments = list(leaves)
-        for index, tensor in zip(sample.requires_grad, differentiable):
-            arguments[index] = tensor
+        arguments = replaced_at(leaves, sample.requires_grad, differentiable)
         return tuple(differentiable_outputs(op, getattr(ops, op)(*arguments)))
 
-    return function, tuple(leaves[index] for index in sample.requires_grad)
+    return function, tuple(at_position(leaves, position) for position in sample.requires_grad)
 
 
 @contextlib.contextmanager
@@ -373,20 +407,21 @@ def assert_all_bitwise_equal(results: list) -> None:
 
 def view_synthesis_objective(
     implementation, source, source_depth, target, target_depth, K, src_T_tgt, *,
-    sources=1, padding_mode="border", ssim_weight=0.0,
+    sources=1, padding_mode="border", ssim_weight=0.0, separate_depth=False,
 ):
     """One scale of the view-synthesis loss through every fused operator (docs/operators.md,
     putting them together), with ``implementation`` ``asanet.ops`` or ``asanet.ops.reference``.
 
     The pairs are stacked along the batch, ``sources`` per target (pair ``b * sources + s``):
-    warp of ``[source, source depth]`` (C = 4) into the target, photometric error of the warped
-    and of the unwarped (identity) source, geometric error ``|z - D'| / (z + D')``, auto-select
-    over the sources, ``L_pe + 0.1 L_ge`` (plus ``ssim_weight`` times the mean SSIM).
+    warp of ``[source, source depth]`` (C = 4; with ``separate_depth`` the sequence
+    ``(source, source depth)``, as the training objective warps them) into the target,
+    photometric error of the warped and of the unwarped (identity) source, geometric error
+    ``|z - D'| / (z + D')``, auto-select over the sources, ``L_pe + 0.1 L_ge`` (plus
+    ``ssim_weight`` times the mean SSIM).
     """
-    warped, _, z, _ = implementation.inverse_warp(
-        torch.cat([source, source_depth], 1), target_depth, K, src_T_tgt, padding_mode
-    )
-    image, interpolated_depth = warped.split([3, 1], dim=1)
+    src = (source, source_depth) if separate_depth else torch.cat([source, source_depth], 1)
+    warped, _, z, _ = implementation.inverse_warp(src, target_depth, K, src_T_tgt, padding_mode)
+    image, interpolated_depth = warped if separate_depth else warped.split([3, 1], dim=1)
     pe_rigid = implementation.photometric_error(image, target)
     with torch.no_grad():
         pe_identity = implementation.photometric_error(source, target)

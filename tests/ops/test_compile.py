@@ -2,6 +2,7 @@
 
 import functools
 
+import pytest
 import torch
 import torch._functorch.config
 import torch._inductor.config
@@ -10,7 +11,10 @@ from asanet import ops
 from op_testing import intrinsics, random_pose, view_synthesis_objective
 
 
-def test_compiled_objective_matches_eager():
+@pytest.mark.parametrize("separate_depth", [False, True], ids=["concatenated", "parts"])
+def test_compiled_objective_matches_eager(separate_depth):
+    """Both forms of the warp's src: [image, source depth] as one tensor, and as two parts, the
+    image without gradient (the training objective's)."""
     torch._dynamo.reset()
     generator = torch.Generator().manual_seed(0)
     height, width = 12, 16
@@ -21,12 +25,18 @@ def test_compiled_objective_matches_eager():
     src_T_tgt = random_pose((2,), torch.float64, generator=generator)
     target = torch.rand(2, 3, height, width, dtype=torch.float64, generator=generator)
     # Every operator, ssim too, with the zeros padding.
-    objective = functools.partial(view_synthesis_objective, ops, padding_mode="zeros", ssim_weight=0.01)
+    objective = functools.partial(
+        view_synthesis_objective, ops, padding_mode="zeros", ssim_weight=0.01, separate_depth=separate_depth
+    )
+
+    # As in training, the parts form's image needs no gradient (its backward then skips it).
+    requires_grad = (not separate_depth, True, True, True)
 
     def run(function):
-        leaves = [t.clone().requires_grad_() for t in (source, source_depth, target_depth, src_T_tgt)]
+        leaves = [t.clone().requires_grad_(r) for t, r in zip((source, source_depth, target_depth, src_T_tgt),
+                                                              requires_grad)]
         loss = function(leaves[0], leaves[1], target, leaves[2], K, leaves[3])
-        return [loss, *torch.autograd.grad(loss, leaves)]
+        return [loss, *torch.autograd.grad(loss, [leaf for leaf in leaves if leaf.requires_grad])]
 
     compiled = torch.compile(objective, fullgraph=True, backend="inductor")
     # No on-disk compile caches: a cached graph from an older build of the ops (another schema)

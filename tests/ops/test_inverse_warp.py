@@ -222,7 +222,7 @@ def test_too_many_float32_pixels_are_rejected():
     with pytest.raises(ValueError, match="src must have at most 2147483647 pixels"):
         ops.inverse_warp(huge, huge, K, torch.eye(4).expand(1, 4, 4))
     with pytest.raises(ValueError, match="asanet.inverse_warp: src must have at most 2147483647 pixels"):  # the op too
-        torch.ops.asanet.inverse_warp(huge, huge, K.expand(1, 3, 3), torch.eye(4)[:3].expand(1, 3, 4), "border")
+        torch.ops.asanet.inverse_warp([huge], huge, K.expand(1, 3, 3), torch.eye(4)[:3].expand(1, 3, 4), "border")
 
 
 def test_mixed_devices_are_rejected():
@@ -258,10 +258,149 @@ def test_opcheck_backward(pose_kind):
     for output_mask in ([True, True, True], [False, True, False]):
         torch.library.opcheck(
             torch.ops.asanet.inverse_warp_backward.default,
-            (*grads, src, depth, K.expand(2, 3, 3), pose, "zeros", output_mask),
+            ([grads[0]], grads[1], grads[2], [src], depth, K.expand(2, 3, 3), pose, "zeros", output_mask),
         )
     # Empty output gradients stand for zeros.
     torch.library.opcheck(
         torch.ops.asanet.inverse_warp_backward.default,
-        (grads[0], empty, empty, src, depth, K.expand(2, 3, 3), pose, "border", [True, True, True]),
+        ([grads[0]], empty, empty, [src], depth, K.expand(2, 3, 3), pose, "border", [True, True, True]),
     )
+    # Parts of src: a gradient for some of them, an unused output of one of them.
+    parts = list(src.split([2, 1], dim=1))
+    for output_mask in ([False, True, True, True], [True, False, False, True], [False, False, True, False]):
+        torch.library.opcheck(
+            torch.ops.asanet.inverse_warp_backward.default,
+            ([grads[0][:, :2], empty], grads[1], grads[2], parts, depth, K.expand(2, 3, 3), pose, "zeros",
+             output_mask),
+        )
+
+
+# -- src as a sequence of parts -------------------------------------------------------------------
+
+
+def warp_both_forms(dtype, pose_kind, padding_mode, split, part_grads, depth_grad=True, pose_grad=True, **shape):
+    """Outputs and gradients of the one-tensor form and of the same channels split into parts
+    (``split``: channel counts), with gradients for the parts flagged in ``part_grads``."""
+    src, depth, K, pose = warp_inputs(dtype, pose_kind, channels=sum(split), **shape)
+    weights = torch.randn(src.shape, dtype=dtype, generator=torch.Generator().manual_seed(3))
+
+    def run(as_parts):
+        depth_leaf = depth.clone().requires_grad_(depth_grad)
+        pose_leaf = pose.clone().requires_grad_(pose_grad)
+        if as_parts:
+            parts = [part.clone().requires_grad_(g) for part, g in zip(src.split(split, dim=1), part_grads)]
+            warped, coords, z, valid = ops.inverse_warp(parts, depth_leaf, K, pose_leaf, padding_mode)
+            assert isinstance(warped, tuple) and len(warped) == len(split)
+            warped = torch.cat(warped, 1)
+            leaves = [*parts, depth_leaf, pose_leaf]
+        else:
+            source = src.clone().requires_grad_()
+            warped, coords, z, valid = ops.inverse_warp(source, depth_leaf, K, pose_leaf, padding_mode)
+            leaves = [source, depth_leaf, pose_leaf]
+        loss = (warped * weights).sum() + z.sum() + 1e-3 * coords.sum()
+        wanted = [leaf for leaf in leaves if leaf.requires_grad]
+        gradients = dict(zip([id(leaf) for leaf in wanted], torch.autograd.grad(loss, wanted)))
+        found = [gradients.get(id(leaf)) for leaf in leaves]
+        if not as_parts:  # the one tensor's gradient, split like the parts
+            found = [*found[0].split(split, dim=1), *found[1:]]
+        return [warped.detach(), coords, z, valid, *found]
+
+    return run(False), run(True)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("pose_kind, padding_mode", [("global", "border"), ("per_pixel", "zeros")])
+@pytest.mark.parametrize("split, part_grads", [
+    ((3, 1), (False, True)),           # the training step: image without gradient, source depth with
+    ((3, 1), (True, True)),
+    ((1, 1, 1, 1), (True, False, True, False)),
+    ((2, 5), (True, True)),            # parts across the kernels' groups of four channels
+    ((4, 1, 4), (False, True, True)),
+    ((5,), (True,)),                   # a list of one tensor
+])
+def test_parts_match_the_single_tensor_bitwise(dtype, pose_kind, padding_mode, split, part_grads):
+    """Sampling the parts of a sequence is sampling the channels of one tensor: outputs and the
+    gradients of the parts that ask for one are the single-tensor form's, bit for bit; the other
+    parts get none."""
+    single, parts = warp_both_forms(dtype, pose_kind, padding_mode, split, part_grads, height=13, width=37)
+    assert len(single) == len(parts) == 4 + len(split) + 2  # outputs, part gradients, depth and pose gradients
+    for index, (expected, got) in enumerate(zip(single, parts)):
+        if 4 <= index < 4 + len(split) and not part_grads[index - 4]:
+            assert got is None, index
+        else:
+            assert torch.equal(got, expected), index
+
+
+@pytest.mark.parametrize("pose_kind", ["global", "per_pixel"])
+def test_parts_are_bitwise_deterministic_across_thread_counts(pose_kind):
+    def run():
+        _, parts = warp_both_forms(torch.float32, pose_kind, "border", (3, 1), (False, True), batch=3, height=24,
+                                   width=45)
+        return [tensor for tensor in parts if tensor is not None]
+
+    assert_all_bitwise_equal(results_for_thread_counts(run))
+
+
+def test_parts_without_gradients_get_none_from_the_backward_op():
+    """The backward op returns empty gradients for the parts (and inputs) not asked for, and
+    computes nothing for src when no part is asked for."""
+    src, depth, K, pose = warp_inputs(torch.float64, height=5, width=6)
+    image, source_depth = src[:, :2].contiguous(), src[:, 2:].contiguous()
+    warped, coords, z, _ = torch.ops.asanet.inverse_warp([image, source_depth], depth, K.expand(2, 3, 3), pose,
+                                                         "border")
+    grads = [torch.ones_like(part) for part in warped]
+    arguments = (grads, coords, z, [image, source_depth], depth, K.expand(2, 3, 3), pose, "border")
+    (grad_image, grad_depth_part), grad_depth, grad_pose = torch.ops.asanet.inverse_warp_backward(
+        *arguments, [False, True, True, False])
+    assert grad_image.numel() == 0 and grad_pose.numel() == 0
+    assert grad_depth_part.shape == source_depth.shape and grad_depth.shape == depth.shape
+    (grad_image, grad_depth_part), grad_depth, grad_pose = torch.ops.asanet.inverse_warp_backward(
+        *arguments, [False, False, True, True])
+    assert grad_image.numel() == 0 and grad_depth_part.numel() == 0 and grad_pose.shape == pose.shape
+
+
+@pytest.mark.reference
+def test_parts_match_the_reference():
+    src, depth, K, pose = warp_inputs(torch.float64, "per_pixel", channels=4, height=9, width=14)
+    parts = src.split([3, 1], dim=1)
+
+    def run(function):
+        leaves = [parts[0], parts[1].clone().requires_grad_(), depth.clone().requires_grad_(),
+                  pose.clone().requires_grad_()]
+        (image, sampled), coords, z, _ = function(tuple(leaves[:2]), leaves[2], K, leaves[3][..., :3, :], "zeros")
+        loss = (image * image).sum() + (sampled * z).sum() + 1e-3 * coords.sum()
+        return [image.detach(), sampled.detach(), *torch.autograd.grad(loss, leaves[1:])]
+
+    for native, expected in zip(run(ops.inverse_warp), run(reference.inverse_warp)):
+        assert_close(native, expected, torch.float64, relative_to=expected, rtol=TOLERANCE[torch.float64])
+
+
+def test_sequence_form_returns_a_tuple_like_the_input():
+    src, depth, K, pose = warp_inputs(torch.float32, height=5, width=6)
+    assert isinstance(ops.inverse_warp(src, depth, K, pose).warped, torch.Tensor)
+    for container in (list, tuple):
+        warped = ops.inverse_warp(container([src, depth]), depth, K, pose).warped
+        assert isinstance(warped, tuple) and [w.shape[1] for w in warped] == [3, 1]
+        (only,) = ops.inverse_warp(container([src]), depth, K, pose).warped
+        assert torch.equal(only, ops.inverse_warp(src, depth, K, pose).warped)
+
+
+@pytest.mark.parametrize(
+    "src, error, pattern",
+    [
+        ([], ValueError, "asanet.inverse_warp: src must be a tensor or a non-empty sequence of tensors, got an empty"),
+        ((torch.rand(2, 3, 4, 6), torch.rand(2, 1, 4, 5)), ValueError,
+         r"asanet.inverse_warp: src\[1\] must have shape \(2, \*, 4, 6\) \(B, \*, H, W\) like src\[0\]"),
+        ((torch.rand(2, 3, 4, 6), torch.rand(2, 1, 4, 6).double()), TypeError,
+         r"src\[1\] has dtype torch.float64 but src\[0\] has torch.float32"),
+        ([torch.rand(2, 3, 4, 6), 1.0], TypeError, r"src\[1\] must be a torch.Tensor, got float"),
+        ([torch.rand(2, 3, 4, 6), torch.rand(2, 4, 6)], ValueError, r"src\[1\] must have 4 dimensions"),
+        ([torch.rand(2, 3, 1, 6), torch.rand(2, 1, 1, 6)], ValueError, r"src\[0\] must be at least 2x2"),
+        ([torch.zeros(2, 3, 1, 6)], ValueError, r"asanet.inverse_warp: src must be at least 2x2"),
+    ],
+)
+def test_bad_parts_are_rejected(src, error, pattern):
+    arguments = good_inputs()
+    arguments["src"] = src
+    with pytest.raises(error, match=pattern):
+        ops.inverse_warp(**arguments)

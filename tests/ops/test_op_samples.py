@@ -21,14 +21,16 @@ from op_testing import (
 
 OPS = ("inverse_warp", "ssim", "photometric_error", "geometric_error", "auto_select")
 CASES = [(op, name) for op in OPS for name in sample_names(op)]
-#: The sample each op is compiled on: non-contiguous inputs, per-pixel poses, every error given.
-COMPILE_SAMPLES = {
-    "inverse_warp": "per_pixel-zeros-4x5x6",
-    "ssim": "channels_last-2x3x7x9",
-    "photometric_error": "channels_last-2x3x7x9",
-    "geometric_error": "sliced-2x1x7x9",
-    "auto_select": "pe_rigid+pe_identity+pe_dynamic+ge_rigid+ge_dynamic",
-}
+#: The samples each op is compiled on: non-contiguous inputs, per-pixel poses, src as parts,
+#: every error given.
+COMPILE_SAMPLES = [
+    ("inverse_warp", "per_pixel-zeros-4x5x6"),
+    ("inverse_warp", "per_pixel-zeros-2+1+3x5x6"),
+    ("ssim", "channels_last-2x3x7x9"),
+    ("photometric_error", "channels_last-2x3x7x9"),
+    ("geometric_error", "sliced-2x1x7x9"),
+    ("auto_select", "pe_rigid+pe_identity+pe_dynamic+ge_rigid+ge_dynamic"),
+]
 IDS = [f"{op}-{name}" for op, name in CASES]
 
 
@@ -67,12 +69,12 @@ def test_gradcheck(op, name, device):
         assert torch.autograd.gradcheck(function, inputs)
 
 
-@pytest.mark.parametrize("op", OPS)
-def test_torch_compile_matches_eager(op):
-    """fullgraph tracing through the fake kernels and the registered autograd, on a sample of each op
+@pytest.mark.parametrize("op, name", COMPILE_SAMPLES)
+def test_torch_compile_matches_eager(op, name):
+    """fullgraph tracing through the fake kernels and the registered autograd, on samples of each op
     (aot_eager: inductor adds a C++ compile of its own; test_compile.py runs it on the objective)."""
     torch._dynamo.reset()
-    sample = sample_named(op, COMPILE_SAMPLES[op], torch.float32)
+    sample = sample_named(op, name, torch.float32)
     function, inputs = differentiable_function(op, sample)
 
     def loss(*tensors):

@@ -27,7 +27,8 @@ POSE = torch.eye(4)[:3].expand(2, 3, 4)
 
 
 def warp_arguments(**change):
-    arguments = dict(src=image(2, 3, 4, 6), depth=image(2, 1, 4, 6) + 1, K=K, src_T_tgt=POSE, padding_mode="border")
+    """The op takes src as a list of parts (one here: named "src" in messages, as the wrapper names a tensor)."""
+    arguments = dict(src=[image(2, 3, 4, 6)], depth=image(2, 1, 4, 6) + 1, K=K, src_T_tgt=POSE, padding_mode="border")
     arguments.update(change)
     return arguments
 
@@ -66,8 +67,24 @@ SHARED_CASES = [
      "asanet.geometric_error: interpolated_depth must have shape (2, 1, 4, 5)"),
     (ops.geometric_error, raw.geometric_error, (image(1, 1, 4, 5, dtype=torch.float64), image(1, 1, 4, 5)), TypeError,
      "asanet.geometric_error: interpolated_depth has dtype torch.float32"),
-    (ops.inverse_warp, raw.inverse_warp, tuple(warp_arguments(src=image(2, 3, 1, 6)).values()), ValueError,
+    (ops.inverse_warp, raw.inverse_warp, tuple(warp_arguments(src=[image(2, 3, 1, 6)]).values()), ValueError,
      "asanet.inverse_warp: src must be at least 2x2"),
+    (ops.inverse_warp, raw.inverse_warp, tuple(warp_arguments(src=[]).values()), ValueError,
+     "asanet.inverse_warp: src must be a tensor or a non-empty sequence of tensors, got an empty sequence"),
+    (ops.inverse_warp, raw.inverse_warp, tuple(warp_arguments(src=[image(2, 3, 4, 6), image(2, 1, 4, 5)]).values()),
+     ValueError, "asanet.inverse_warp: src[1] must have shape (2, *, 4, 6) (B, *, H, W) like src[0]"),
+    (ops.inverse_warp, raw.inverse_warp, tuple(warp_arguments(src=[image(2, 3, 4, 6), image(2, 1, 4)]).values()),
+     ValueError, "asanet.inverse_warp: src[1] must have 4 dimensions"),
+    (ops.inverse_warp, raw.inverse_warp, tuple(warp_arguments(src=[image(2, 3, 4, 6), image(2, 0, 4, 6)]).values()),
+     ValueError, "asanet.inverse_warp: src[1] must not be empty"),
+    (ops.inverse_warp, raw.inverse_warp, tuple(warp_arguments(src=[image(2, 3, 1, 6), image(2, 1, 1, 6)]).values()),
+     ValueError, "asanet.inverse_warp: src[0] must be at least 2x2"),
+    (ops.inverse_warp, raw.inverse_warp,
+     tuple(warp_arguments(src=[image(2, 3, 4, 6), image(2, 1, 4, 6, dtype=torch.float64)]).values()), TypeError,
+     "asanet.inverse_warp: src[1] has dtype torch.float64 but src[0] has torch.float32"),
+    (ops.inverse_warp, raw.inverse_warp,
+     tuple(warp_arguments(src=[image(2, 3, 4, 6), image(2, 1, 4, 6)], depth=image(2, 1, 4, 6).double()).values()),
+     TypeError, "asanet.inverse_warp: depth has dtype torch.float64 but src[0] has torch.float32"),
     (ops.inverse_warp, raw.inverse_warp, tuple(warp_arguments(depth=image(2, 1, 4, 5)).values()), ValueError,
      "asanet.inverse_warp: depth must have shape (2, 1, 4, 6)"),
     (ops.inverse_warp, raw.inverse_warp, tuple(warp_arguments(depth=image(2, 1, 4, 6, dtype=torch.float64)).values()),
@@ -154,13 +171,25 @@ RAW_ONLY_CASES = [
     (raw.inverse_warp, tuple(warp_arguments(src_T_tgt=torch.eye(4).expand(2, 4, 4)).values()), ValueError,
      "asanet.inverse_warp: src_T_tgt must have shape (2, 3, 4)"),
     (raw.inverse_warp_backward,
-     (image(2, 3, 4, 6), torch.rand(0), torch.rand(0)) + tuple(warp_arguments(K=torch.zeros(3, 3)).values())
+     ([image(2, 3, 4, 6)], torch.rand(0), torch.rand(0)) + tuple(warp_arguments(K=torch.zeros(3, 3)).values())
      + ([True, True, True],), ValueError, "asanet.inverse_warp_backward: K must be invertible"),
     (raw.inverse_warp_backward,
-     (image(2, 3, 4, 5), torch.rand(0), torch.rand(0)) + tuple(warp_arguments().values()) + ([True, True, True],),
+     ([image(2, 3, 4, 5)], torch.rand(0), torch.rand(0)) + tuple(warp_arguments().values()) + ([True, True, True],),
      ValueError, "asanet.inverse_warp_backward: grad_warped must have shape (2, 3, 4, 6)"),
     (raw.inverse_warp_backward,
-     (torch.rand(0), image(2, 2, 4, 6, dtype=torch.float64), torch.rand(0)) + tuple(warp_arguments().values())
+     ([torch.rand(0), image(2, 2, 4, 6)], torch.rand(0), torch.rand(0))
+     + tuple(warp_arguments(src=[image(2, 3, 4, 6), image(2, 1, 4, 6)]).values()) + ([True, True, True, True],),
+     ValueError, "asanet.inverse_warp_backward: grad_warped[1] must have shape (2, 1, 4, 6)"),
+    (raw.inverse_warp_backward,
+     ([torch.rand(0), torch.rand(0)], torch.rand(0), torch.rand(0)) + tuple(warp_arguments().values())
+     + ([True, True, True],), ValueError,
+     "asanet.inverse_warp_backward: grad_warped must hold one gradient per part of src (1), got 2"),
+    (raw.inverse_warp_backward,
+     ([torch.rand(0)], torch.rand(0), torch.rand(0)) + tuple(warp_arguments().values()) + ([True, True],),
+     ValueError, "asanet.inverse_warp_backward: output_mask must hold one entry per part of src, then depth and "
+     "src_T_tgt (3), got 2"),
+    (raw.inverse_warp_backward,
+     ([torch.rand(0)], image(2, 2, 4, 6, dtype=torch.float64), torch.rand(0)) + tuple(warp_arguments().values())
      + ([True, True, True],), TypeError, "asanet.inverse_warp_backward: grad_coords has dtype torch.float64"),
     (raw.ssim_backward, (image(1, 3, 4, 4), image(1, 3, 4, 5), image(1, 3, 4, 5), [True, True]), ValueError,
      "asanet.ssim_backward: grad must have shape (1, 3, 4, 5)"),
