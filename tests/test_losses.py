@@ -332,3 +332,29 @@ def test_objective_on_the_reference_operators_matches_the_fused_ones(phase):
 def test_objective_refuses_operators_without_the_four_ops():
     with pytest.raises(TypeError, match="operators must provide inverse_warp"):
         Objective(operators=object())
+
+
+@pytest.mark.parametrize("phase", [1, 3])
+def test_objective_warps_image_and_source_depth_as_parts_with_no_image_gradient(phase):
+    """The source image (data) and its depth go to one warp as two parts, not concatenated, so
+    the backward scatters a gradient into the depth alone."""
+    inputs = make_inputs(scales=2, seed=4, requires_grad=True)
+    calls = []
+
+    class Recording:
+        def __getattr__(self, name):
+            return getattr(ops, name)
+
+        def inverse_warp(self, src, *arguments):
+            calls.append(src)
+            return ops.inverse_warp(src, *arguments)
+
+    result = Objective(ObjectiveConfig(num_scales=2), operators=Recording())(
+        phase, *inputs[:6], inputs[6] if phase > 1 else None
+    )
+    result.loss.backward()
+    view_synthesis = [src for src in calls if isinstance(src, tuple)]
+    assert len(view_synthesis) == 2 * 2 * (2 if phase == 3 else 1)  # scales x sources x kinds
+    for image, source_depth in view_synthesis:
+        assert image.shape[1] == 3 and source_depth.shape[1] == 1
+        assert not image.requires_grad and source_depth.requires_grad

@@ -9,7 +9,8 @@ one home):
   sources and auto-mask (eq. 3-4, :func:`asanet.ops.auto_select`);
 - geometric error ``ge`` (eq. 5-6, :func:`asanet.ops.geometric_error`) between the target depth
   seen from the source camera and the source depth sampled at the warped pixels; warping
-  ``[I_s, D_s]`` as one 4-channel tensor gives both samples in one pass;
+  ``(I_s, D_s)`` as the two parts of one :func:`asanet.ops.inverse_warp` gives both samples in one
+  pass, without concatenating them, and its backward computes no gradient for the image (data);
 - first-order edge-aware disparity smoothness ``L_ds`` (eq. 7, :func:`disparity_smoothness`);
 - second-order motion-field smoothness ``L_fs`` (eq. 8, :func:`motion_field_smoothness`) on
   the flow of the motion-field warp (eq. 9);
@@ -331,7 +332,7 @@ class Objective:
                     source_depth = disp_to_depth(
                         _upsample(source_disparities[index][scale], size), config.min_depth, config.max_depth
                     )
-                    sampled = torch.cat([source, source_depth], 1)
+                    sampled = (source, source_depth)  # one pass; only the depth gets a gradient
                 else:
                     sampled = source
                 kinds = []
@@ -351,11 +352,11 @@ class Objective:
                     smoothness.append(motion_field_smoothness(pixel_flow(flow_warp.coords), depth.detach()))
                 for kind, pose in kinds:
                     warp = operators.inverse_warp(sampled, depth, K, pose, config.padding_mode)
-                    image = warp.warped[:, :3]
+                    image, interpolated_depth = warp.warped if self.uses_geometric else (warp.warped, None)
                     warps[kind].append(image)
                     errors[f"pe_{kind}"].append(operators.photometric_error(image, target, config.ssim_weight))
                     if self.uses_geometric:
-                        errors[f"ge_{kind}"].append(operators.geometric_error(warp.z, warp.warped[:, 3:4]))
+                        errors[f"ge_{kind}"].append(operators.geometric_error(warp.z, interpolated_depth))
             stacked = {key: torch.cat(value, 1) if value else None for key, value in errors.items()}
             if phase == 1:
                 selection = operators.auto_select(stacked["pe_rigid"], pe_identity, ge_rigid=stacked["ge_rigid"])
