@@ -9,6 +9,10 @@ which the compile test runs too): warp of [image, source depth] (C = 4) with a g
 photometric error of the warped and of the unwarped (identity) sources, the geometric error
 |z - D'| / (z + D') (paper eq. 5), auto-select, then the backward pass. The benchmark runs from a
 source checkout (it imports that file).
+The "(train)" rows are shaped as a training step uses them, at 640x192 and at 160x64 (the demo
+size, where per-call overheads show): the image is data (no gradient), the source depth, the
+target depth and the pose get gradients, and the warp takes (image, source depth) as two parts
+(asanet.losses.Objective); the reference concatenates them, as a PyTorch user would.
 Timings run on a steady-state heap (measure.use_steady_state_heap), peak memory afterwards
 (median over three calls of the resident-memory high-water mark).
 Each line prints the median time of the native op and of the reference, measured in alternation
@@ -38,22 +42,24 @@ from measure import (  # noqa: E402
 )
 
 BATCH, SOURCES, HEIGHT, WIDTH = 4, 2, 192, 640
+#: (height, width) of the training-shaped rows: the training size and the demo size.
+TRAINING_SIZES = ((192, 640), (64, 160))
 view_synthesis_objective = import_test_helper("tests/ops/op_testing.py").view_synthesis_objective
 
 
-def make_inputs(generator: torch.Generator) -> dict:
+def make_inputs(generator: torch.Generator, height: int = HEIGHT, width: int = WIDTH) -> dict:
     pairs = BATCH * SOURCES
-    K = torch.tensor([[0.58 * WIDTH, 0, 0.5 * WIDTH - 0.5], [0, 1.92 * HEIGHT, 0.5 * HEIGHT - 0.5], [0, 0, 1]])
+    K = torch.tensor([[0.58 * width, 0, 0.5 * width - 0.5], [0, 1.92 * height, 0.5 * height - 0.5], [0, 0, 1]])
     rotation = so3_exp(0.01 * torch.randn(pairs, 3, generator=generator))
     translation = torch.tensor([0.02, 0.01, 1.0]) * torch.randn(pairs, 3, generator=generator)
     return {
-        "target": torch.rand(pairs, 3, HEIGHT, WIDTH, generator=generator),
-        "sources": torch.rand(pairs, 3, HEIGHT, WIDTH, generator=generator),
-        "source_depth": 1 + 30 * torch.rand(pairs, 1, HEIGHT, WIDTH, generator=generator),
-        "target_depth": 1 + 30 * torch.rand(pairs, 1, HEIGHT, WIDTH, generator=generator),
+        "target": torch.rand(pairs, 3, height, width, generator=generator),
+        "sources": torch.rand(pairs, 3, height, width, generator=generator),
+        "source_depth": 1 + 30 * torch.rand(pairs, 1, height, width, generator=generator),
+        "target_depth": 1 + 30 * torch.rand(pairs, 1, height, width, generator=generator),
         "K": K,
         "src_T_tgt": torch.cat([rotation, translation[:, :, None]], 2),
-        "errors": [torch.rand(BATCH, SOURCES, HEIGHT, WIDTH, generator=generator) for _ in range(3)],
+        "errors": [torch.rand(BATCH, SOURCES, height, width, generator=generator) for _ in range(3)],
     }
 
 
@@ -62,15 +68,36 @@ def fresh_leaf(tensor: torch.Tensor, requires_grad: bool) -> torch.Tensor:
     return tensor.detach().requires_grad_(requires_grad)
 
 
-def photometric_path(implementation, inputs: dict, backward: bool) -> torch.Tensor:
+def photometric_path(implementation, inputs: dict, backward: bool, training: bool = False) -> torch.Tensor:
+    """The view-synthesis objective; ``training``: shaped as a training step (see the module docstring)."""
     loss = view_synthesis_objective(
-        implementation, fresh_leaf(inputs["sources"], backward), inputs["source_depth"], inputs["target"],
+        implementation, fresh_leaf(inputs["sources"], backward and not training),
+        fresh_leaf(inputs["source_depth"], backward and training), inputs["target"],
         fresh_leaf(inputs["target_depth"], backward), inputs["K"], fresh_leaf(inputs["src_T_tgt"], backward),
-        sources=SOURCES,
+        sources=SOURCES, separate_depth=training,
     )
     if backward:
         loss.backward()
     return loss
+
+
+def training_cases(inputs: dict):
+    """(name, function(implementation, backward)) of the training-shaped computations."""
+
+    def warp(implementation, backward):
+        src = (inputs["sources"], fresh_leaf(inputs["source_depth"], backward))
+        depth = fresh_leaf(inputs["target_depth"], backward)
+        pose = fresh_leaf(inputs["src_T_tgt"], backward)
+        (image, sampled_depth), coords, z, _ = implementation.inverse_warp(src, depth, inputs["K"], pose)
+        if backward:
+            (image.sum() + sampled_depth.sum() + z.sum()).backward()
+        return image
+
+    return [
+        ("inverse_warp (train)", warp),
+        ("photometric path (train)",
+         lambda implementation, backward: photometric_path(implementation, inputs, backward, training=True)),
+    ]
 
 
 def cases(inputs: dict):
@@ -137,19 +164,24 @@ def main() -> int:
         parser.error("--repeats must be at least 1")
     torch.set_num_threads(args.threads)
     use_steady_state_heap()
-    inputs = make_inputs(torch.Generator().manual_seed(0))
-    results = []
-    runs = []
-    selected = cases(inputs)
+    selected = []  # (size, name, function)
+    for height, width in TRAINING_SIZES:
+        inputs = make_inputs(torch.Generator().manual_seed(0), height, width)
+        if (height, width) == (HEIGHT, WIDTH):
+            selected += [((height, width), name, function) for name, function in cases(inputs)]
+        selected += [((height, width), name, function) for name, function in training_cases(inputs)]
     if args.only:
-        known = [name for name, _ in selected]
+        known = sorted({name for _, name, _ in selected})
         unknown = sorted(set(args.only) - set(known))
         if unknown:
             parser.error(f"--only: unknown computation(s) {unknown}; choose from {known}")
-        selected = [(name, function) for name, function in selected if name in args.only]
-    for name, function in selected:
+        selected = [case for case in selected if case[1] in args.only]
+    results = []
+    runs = []
+    for (height, width), name, function in selected:
         for backward in (False, True):
-            row = {"computation": name, "pass": "forward+backward" if backward else "forward"}
+            row = {"computation": name, "size": f"{width}x{height}",
+                   "pass": "forward+backward" if backward else "forward"}
             variants = {}
             for label, implementation in (("native", ops), ("reference", reference)):
                 def run(function=function, implementation=implementation, backward=backward):
@@ -164,8 +196,8 @@ def main() -> int:
     for row, label, run in runs:
         row[label]["peak_bytes"] = median_peak_memory_bytes(run)
 
-    print(f"B={BATCH} S={SOURCES} {WIDTH}x{HEIGHT} float32, {args.threads} threads, median of {args.repeats}")
-    header = (f"{'computation':<18} {'pass':<16} {'native ms':>10} {'reference ms':>13} {'speed-up':>9} "
+    print(f"B={BATCH} S={SOURCES} float32, {args.threads} threads, median of {args.repeats}")
+    header = (f"{'computation':<26} {'size':<8} {'pass':<16} {'native ms':>10} {'reference ms':>13} {'speed-up':>9} "
               f"{'native MB':>10} {'reference MB':>13} {'memory':>7}")
     print(header)
     print("-" * len(header))
@@ -174,13 +206,14 @@ def main() -> int:
         row["memory_ratio"] = peaks[0] / peaks[1] if None not in peaks and peaks[1] else None
         memory = "n/a" if row["memory_ratio"] is None else f"{row['memory_ratio']:.2f}"
         print(
-            f"{row['computation']:<18} {row['pass']:<16} {1e3 * row['native']['median_s']:>10.1f} "
+            f"{row['computation']:<26} {row['size']:<8} {row['pass']:<16} {1e3 * row['native']['median_s']:>10.1f} "
             f"{1e3 * row['reference']['median_s']:>13.1f} {row['speedup']:>8.1f}x "
             f"{(peaks[0] or 0) / 2**20:>10.1f} {(peaks[1] or 0) / 2**20:>13.1f} {memory:>7}"
         )
     if args.json:
         write_json_atomically(args.json, {
-            "shape": {"batch": BATCH, "sources": SOURCES, "height": HEIGHT, "width": WIDTH, "dtype": "float32"},
+            "shape": {"batch": BATCH, "sources": SOURCES, "dtype": "float32",
+                      "sizes": [f"{width}x{height}" for height, width in TRAINING_SIZES]},
             "threads": args.threads,
             "torch": torch.__version__,
             "machine": platform.processor() or platform.machine(),
