@@ -404,3 +404,28 @@ def test_bad_parts_are_rejected(src, error, pattern):
     arguments["src"] = src
     with pytest.raises(error, match=pattern):
         ops.inverse_warp(**arguments)
+
+
+def test_backward_reads_strided_and_broadcast_gradients_as_their_contiguous_copies():
+    """Gradients are read in place where their rows are contiguous (a channel slice), one value
+    broadcast everywhere (the gradient of a sum) as one row: bitwise the same as contiguous."""
+    src, depth, K, pose = warp_inputs(torch.float32, channels=4, height=9, width=21)
+    parts = [src[:, :3].contiguous(), src[:, 3:].contiguous()]
+    K = K.expand(2, 3, 3)
+    warped, coords, z, _ = torch.ops.asanet.inverse_warp(parts, depth, K, pose, "border")
+    wide = torch.randn(2, 6, 9, 21)
+    layouts = [
+        ([wide[:, 1:4], wide[:, 5:6]], wide[:, 2:4], wide[:, 4:5]),  # channel slices
+        ([torch.tensor(0.5).expand_as(warped[0]), torch.tensor(-2.0).expand_as(warped[1])],
+         torch.tensor(0.25).expand_as(coords), torch.tensor(1.5).expand_as(z)),  # broadcast values
+        ([wide[:, :3].transpose(2, 3).contiguous().transpose(2, 3), wide[:, 3:4]], wide[:, :2], wide[:, 5:]),
+    ]
+    for grad_warped, grad_coords, grad_z in layouts:
+        def backward(gw, gc, gz):
+            return torch.ops.asanet.inverse_warp_backward(gw, gc, gz, parts, depth, K, pose, "border",
+                                                          [True, True, True, True])
+
+        got = backward(grad_warped, grad_coords, grad_z)
+        expected = backward([g.contiguous() for g in grad_warped], grad_coords.contiguous(), grad_z.contiguous())
+        for a, b in zip([*got[0], *got[1:]], [*expected[0], *expected[1:]]):
+            assert torch.equal(a, b)

@@ -5,6 +5,7 @@
 #include <ATen/ATen.h>
 #include <torch/library.h>
 
+#include <algorithm>
 #include <string>
 #include <vector>
 
@@ -32,6 +33,27 @@ std::vector<at::Tensor> contiguous_parts(at::TensorList parts) {
   contiguous.reserve(parts.size());
   for (const at::Tensor& part : parts) contiguous.push_back(part.contiguous());
   return contiguous;
+}
+
+//! A (B, C, H, W) gradient as the backward kernel reads it: in place where its rows are
+//! contiguous (any batch, channel and row strides: a channel slice, a gradient expanded over
+//! rows); one value broadcast over everything (the gradient of a sum or a mean) as one row of
+//! that value with zero strides; else a contiguous copy. Empty stays empty (zeros).
+at::Tensor with_readable_rows(const at::Tensor& grad) {
+  if (grad.numel() == 0 || grad.stride(3) == 1) return grad;
+  const auto strides = grad.strides();
+  if (std::all_of(strides.begin(), strides.end(), [](int64_t stride) { return stride == 0; })) {
+    const at::Tensor row = grad.as_strided({1}, {1}).expand({grad.size(3)}).contiguous();
+    return row.as_strided(grad.sizes(), {0, 0, 0, 1});
+  }
+  return grad.contiguous();
+}
+
+std::vector<at::Tensor> with_readable_rows(at::TensorList grads) {
+  std::vector<at::Tensor> readable;
+  readable.reserve(grads.size());
+  for (const at::Tensor& grad : grads) readable.push_back(with_readable_rows(grad));
+  return readable;
 }
 
 std::tuple<std::vector<at::Tensor>, at::Tensor, at::Tensor, at::Tensor> inverse_warp_cpu(
@@ -83,10 +105,10 @@ std::tuple<std::vector<at::Tensor>, at::Tensor, at::Tensor> inverse_warp_backwar
   if (grad_z_in.numel() > 0) {
     cpu::check_gradient(op, "grad_z", grad_z_in, depth_in.sizes(), "src", src_in[0], "(the shape of z, (B, 1, H, W))");
   }
-  const std::vector<at::Tensor> src = contiguous_parts(src_in), grad_warped = contiguous_parts(grad_warped_in);
+  const std::vector<at::Tensor> src = contiguous_parts(src_in), grad_warped = with_readable_rows(grad_warped_in);
   const at::Tensor depth = depth_in.contiguous();
   const at::Tensor K = K_in.contiguous(), src_T_tgt = src_T_tgt_in.contiguous();
-  const at::Tensor grad_coords = grad_coords_in.contiguous(), grad_z = grad_z_in.contiguous();
+  const at::Tensor grad_coords = with_readable_rows(grad_coords_in), grad_z = with_readable_rows(grad_z_in);
   const at::TensorOptions options = src[0].options();
   const bool need_depth = output_mask.get(parts), need_pose = output_mask.get(parts + 1);
   // Gradients not asked for come back empty; undefined tensors tell the kernel which to skip.

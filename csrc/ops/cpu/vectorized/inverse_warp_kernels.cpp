@@ -71,43 +71,59 @@ Shape shape_of(at::TensorList src, const at::Tensor& src_T_tgt) {
   return {src[0].size(0), channels, src[0].size(2), src[0].size(3), src_T_tgt.dim() == 5};
 }
 
+//! The channel count of each part of src.
+std::vector<int64_t> part_channels(at::TensorList src) {
+  std::vector<int64_t> channels;
+  for (const at::Tensor& part : src) channels.push_back(part.size(1));
+  return channels;
+}
+
 // The channel planes of the image made of src's parts (or of the matching parts of an output or
-// a gradient): channel c of batch element b starts at first[c] + b * batch_stride[c]; nullptr for
-// the channels of a part that is not given (undefined or empty: not needed, or zeros).
+// a gradient), each part (B, C_i, H, W) with contiguous rows: row v of channel c of batch element
+// b starts at first[c] + b * batch_stride[c] + v * row_stride[c] (the strides of its part: a
+// channel slice, or a gradient broadcast over rows, is read in place); nullptr for the channels
+// of a part that is not given (undefined or empty: not needed, or zeros).
 template <typename T>
 struct ChannelPlanes {
   std::vector<T*> first;
-  std::vector<int64_t> batch_stride;
+  std::vector<int64_t> batch_stride, row_stride;
 
-  //! `tensors` holds one (B, C_i, H, W) tensor per part of `src` (or an undefined/empty one).
-  ChannelPlanes(at::TensorList tensors, at::TensorList src) {
+  //! `tensors` holds one tensor per part, of channels[i] channels (or an undefined/empty one).
+  ChannelPlanes(at::TensorList tensors, const std::vector<int64_t>& channels) {
     using scalar_t = std::remove_const_t<T>;
-    for (size_t i = 0; i < src.size(); ++i) {
-      const int64_t channels = src[i].size(1), plane = src[i].size(2) * src[i].size(3);
-      const bool given = tensors[i].defined() && tensors[i].numel() > 0;
+    for (size_t i = 0; i < channels.size(); ++i) {
+      const at::Tensor& part = tensors[i];
+      const bool given = part.defined() && part.numel() > 0;
       T* data = nullptr;
       if (given) {
         if constexpr (std::is_const_v<T>) {
-          data = tensors[i].const_data_ptr<scalar_t>();
+          data = part.const_data_ptr<scalar_t>();
         } else {
-          data = tensors[i].mutable_data_ptr<scalar_t>();
+          data = part.mutable_data_ptr<scalar_t>();
         }
       }
-      for (int64_t c = 0; c < channels; ++c) {
-        first.push_back(given ? data + c * plane : nullptr);
-        batch_stride.push_back(channels * plane);
+      for (int64_t c = 0; c < channels[i]; ++c) {
+        first.push_back(given ? data + c * part.stride(1) : nullptr);
+        batch_stride.push_back(given ? part.stride(0) : 0);
+        row_stride.push_back(given ? part.stride(2) : 0);
       }
     }
   }
+  ChannelPlanes(at::TensorList tensors, at::TensorList src) : ChannelPlanes(tensors, part_channels(src)) {}
+
   int64_t channels() const { return static_cast<int64_t>(first.size()); }
   bool any() const {
     return std::any_of(first.begin(), first.end(), [](T* plane) { return plane != nullptr; });
   }
-  //! Writes the planes of batch element b, offset by `offset` values (e.g. to a row), into
-  //! `planes` (channels() entries).
-  void of_batch(int64_t b, int64_t offset, std::vector<T*>& planes) const {
-    planes.resize(first.size());
-    for (size_t c = 0; c < first.size(); ++c) planes[c] = first[c] ? first[c] + b * batch_stride[c] + offset : nullptr;
+  //! Row v of channel c of batch element b (nullptr where not given).
+  T* row(int64_t b, int64_t c, int64_t v) const {
+    return first[c] ? first[c] + b * batch_stride[c] + v * row_stride[c] : nullptr;
+  }
+  //! Writes row v of every channel of batch element b into `rows` (channels() entries); row 0
+  //! of a contiguous part is its plane.
+  void of_row(int64_t b, int64_t v, std::vector<T*>& rows) const {
+    rows.resize(first.size());
+    for (size_t c = 0; c < first.size(); ++c) rows[c] = row(b, static_cast<int64_t>(c), v);
   }
 };
 
@@ -272,6 +288,33 @@ class PixelMajorCells {
   std::vector<scalar_t> cells_;
 };
 
+// The gradient of one channel alone (a group of four would carry three channels of zeros),
+// planar and padded like PixelMajorCells: a tap outside the image (saturated into [-2, size + 2])
+// writes into the padding, which is dropped. Its scatter is one scalar update per tap.
+template <typename scalar_t>
+class PaddedPlane {
+ public:
+  static constexpr int64_t kPadBefore = PixelMajorCells<scalar_t>::kPadBefore;
+  static constexpr int64_t kPadAfter = PixelMajorCells<scalar_t>::kPadAfter;
+
+  PaddedPlane(int64_t height, int64_t width)
+      : height_(height), width_(width), padded_width_(width + kPadBefore + kPadAfter),
+        values_((height + kPadBefore + kPadAfter) * padded_width_) {}
+
+  void clear() { std::fill(values_.begin(), values_.end(), scalar_t(0)); }
+  //! The value of pixel (x, y) (may lie in the padding).
+  scalar_t* at(int64_t x, int64_t y) { return values_.data() + (y + kPadBefore) * padded_width_ + x + kPadBefore; }
+  int64_t row_step() const { return padded_width_; }
+  //! Writes the values inside the image into an (H, W) plane.
+  void store_planar(scalar_t* out) {
+    for (int64_t y = 0; y < height_; ++y) std::copy(at(0, y), at(0, y) + width_, out + y * width_);
+  }
+
+ private:
+  int64_t height_, width_, padded_width_;
+  std::vector<scalar_t> values_;
+};
+
 // cell[0..3] += values[0..3] as one 4-wide vector operation (GCC/Clang vector extension: the
 // compiler's auto-vectoriser did not always see it through the lane loops).
 typedef float FloatCell __attribute__((vector_size(4 * sizeof(float))));
@@ -309,6 +352,25 @@ void scatter_group(PixelMajorCells<scalar_t>& gradient, int64_t group, const Row
   for (int lane = 0; lane < count; ++lane) {
     add_cell(cells[lane] + 4, top_lanes[lane] + 4);
     add_cell(cells[lane] + down + 4, bottom_lanes[lane] + 4);
+  }
+}
+
+// scatter_group for one channel alone: the contributions of its vector of pixels to the taps
+// 00, 01, 10, 11 (weights[tap][lane]), added in the same order as scatter_group adds them (left
+// taps of every lane, then right taps), so the sums are bitwise those of a group of four.
+template <typename scalar_t, int64_t kLanes>
+void scatter_channel(PaddedPlane<scalar_t>& gradient, const RowTaps<scalar_t>& taps, int64_t u, int count,
+                     const scalar_t (&weights)[4][kLanes]) {
+  const int64_t down = gradient.row_step();
+  scalar_t* cells[kLanes];
+  for (int lane = 0; lane < count; ++lane) cells[lane] = gradient.at(taps.x0[u + lane], taps.y0[u + lane]);
+  for (int lane = 0; lane < count; ++lane) {
+    cells[lane][0] += weights[0][lane];
+    cells[lane][down] += weights[2][lane];
+  }
+  for (int lane = 0; lane < count; ++lane) {
+    cells[lane][1] += weights[1][lane];
+    cells[lane][down + 1] += weights[3][lane];
   }
 }
 
@@ -428,7 +490,7 @@ void forward_kernel(at::TensorList src, const at::Tensor& depth, const at::Tenso
                                              (v_src[u] >= 0) & (v_src[u] <= max_v));
       }
       compute_row_taps(u_src, v_src, s.width, s.width, s.height, border, row_taps);
-      warped_planes.of_batch(b, first, out);
+      warped_planes.of_row(b, v, out);
       sample_row(image, image_cells, s, row_taps, out.data());
   };
   // With a pixel-major copy of each image (float, AVX2), one task per batch element when there
@@ -441,7 +503,7 @@ void forward_kernel(at::TensorList src, const at::Tensor& depth, const at::Tenso
       std::vector<const scalar_t*> image;
       std::vector<scalar_t*> out;
       for (int64_t b = batch_begin; b < batch_end; ++b) {
-        src_planes.of_batch(b, 0, image);
+        src_planes.of_row(b, 0, image);
         image_cells.load_planar(image.data());
         for (int64_t v = 0; v < s.height; ++v) warp_row(b, v, image.data(), &image_cells, row_taps, z_unclamped, out);
       }
@@ -455,7 +517,7 @@ void forward_kernel(at::TensorList src, const at::Tensor& depth, const at::Tenso
     std::vector<scalar_t*> out;
     for (int64_t row = row_begin; row < row_end; ++row) {
       const int64_t b = row / s.height;
-      src_planes.of_batch(b, 0, image);
+      src_planes.of_row(b, 0, image);
       warp_row(b, row % s.height, image.data(), nullptr, row_taps, z_unclamped, out);
     }
   });
@@ -466,16 +528,18 @@ void forward_kernel(at::TensorList src, const at::Tensor& depth, const at::Tenso
 // taps of a vector of pixels are gathered at once; the scatter goes lane by lane (lanes may hit
 // the same source pixel), in a fixed order, so the result does not depend on the thread count.
 // `image`: the image's channel planes; `grad_rows`: the row of grad_warped of each channel
-// (nullptr: zeros); `grad_image`: the gradient of the channels `grad_channels` (in that order).
+// (nullptr: zeros); the gradient of the channels `grad_channels` goes, in that order, into
+// `grad_image` (groups of four) and, for a last channel alone, `grad_last`.
 template <typename scalar_t>
 void sample_row_backward(const scalar_t* const* image, const PixelMajorCells<scalar_t>* image_cells,
                          const scalar_t* const* grad_rows, PixelMajorCells<scalar_t>* grad_image,
-                         const std::vector<int64_t>& grad_channels, const Shape& s, const RowTaps<scalar_t>& taps,
-                         bool need_geometry, scalar_t* grad_u, scalar_t* grad_v) {
+                         PaddedPlane<scalar_t>* grad_last, const std::vector<int64_t>& grad_channels, const Shape& s,
+                         const RowTaps<scalar_t>& taps, bool need_geometry, scalar_t* grad_u, scalar_t* grad_v) {
   using Vec = at::vec::Vectorized<scalar_t>;
   constexpr int64_t kLanes = Vec::size();
   constexpr int64_t kGroup = PixelMajorCells<scalar_t>::kGroup;
-  const int64_t width = s.width, grad_count = static_cast<int64_t>(grad_channels.size());
+  const int64_t width = s.width;
+  const int64_t grad_count = static_cast<int64_t>(grad_channels.size()) - (grad_last ? 1 : 0);
   const Vec zero(scalar_t(0)), one(scalar_t(1)), nan(std::numeric_limits<scalar_t>::quiet_NaN());
 
   for (int64_t u = 0; u < width; u += kLanes) {
@@ -510,6 +574,13 @@ void sample_row_backward(const scalar_t* const* image, const PixelMajorCells<sca
         (kept * t.weight[3]).store(bottom[kGroup + j]);
       }
       scatter_group<scalar_t, kLanes>(*grad_image, group, taps, u, count, top, bottom);
+    }
+    if (grad_last) {
+      const scalar_t* grad_row = grad_rows[grad_channels.back()];
+      const Vec kept = grad_row ? Vec::blendv(zero, Vec::loadu(grad_row + u, count), t.finite) : zero;
+      scalar_t weights[4][kLanes];
+      for (int k = 0; k < 4; ++k) (kept * t.weight[k]).store(weights[k]);
+      scatter_channel<scalar_t, kLanes>(*grad_last, taps, u, count, weights);
     }
     Vec::blendv(nan, gu * Vec::loadu(&taps.dx[u]), t.finite).store(grad_u + u, count);
     Vec::blendv(nan, gv * Vec::loadu(&taps.dy[u]), t.finite).store(grad_v + u, count);
@@ -591,15 +662,14 @@ void backward_kernel(at::TensorList grad_warped, const at::Tensor& grad_coords, 
   const scalar_t* depth_ptr = depth.const_data_ptr<scalar_t>();
   const scalar_t* pose_ptr = src_T_tgt.const_data_ptr<scalar_t>();
   // Empty output gradients are zeros: their terms are skipped.
-  const bool has_grad_warped = grad_warped_planes.any(), has_grad_coords = grad_coords.numel() > 0;
-  const bool has_grad_z = grad_z.numel() > 0;
+  // grad_coords as two planes, grad_z as one (rows read in place, as grad_warped's).
+  const ChannelPlanes<const scalar_t> grad_coords_planes({grad_coords}, {2}), grad_z_planes({grad_z}, {1});
+  const bool has_grad_warped = grad_warped_planes.any(), has_grad_coords = grad_coords_planes.any();
   // The channels whose gradient is asked for (the channels of the parts with a defined grad_src).
   std::vector<int64_t> grad_channels;
   for (int64_t c = 0; c < s.channels; ++c) {
     if (grad_src_planes.first[c] != nullptr) grad_channels.push_back(c);
   }
-  const scalar_t* gc_ptr = has_grad_coords ? grad_coords.const_data_ptr<scalar_t>() : nullptr;
-  const scalar_t* gz_ptr = has_grad_z ? grad_z.const_data_ptr<scalar_t>() : nullptr;
   const bool need_src = !grad_channels.empty(), need_depth = grad_depth.defined(), need_pose = grad_pose.defined();
   const bool need_geometry = need_depth || need_pose;
   const bool global_pose = need_pose && !s.per_pixel_pose;
@@ -617,16 +687,23 @@ void backward_kernel(at::TensorList grad_warped, const at::Tensor& grad_coords, 
     scalar_t* grad_u = z_unclamped + s.width;
     scalar_t* grad_v = grad_u + s.width;
     RowTaps<scalar_t> row_taps(s.width);
+    // Groups of four channels pixel-major, and a last channel alone planar (its group would be
+    // three quarters zeros).
     std::optional<PixelMajorCells<scalar_t>> grad_cells, image_cells;
-    if (need_src) grad_cells.emplace(static_cast<int64_t>(grad_channels.size()), s.height, s.width);
+    std::optional<PaddedPlane<scalar_t>> grad_last;
+    const int64_t grouped = static_cast<int64_t>(grad_channels.size()) -
+                            (grad_channels.size() % PixelMajorCells<scalar_t>::kGroup == 1 ? 1 : 0);
+    if (grouped > 0) grad_cells.emplace(grouped, s.height, s.width);
+    if (grouped < static_cast<int64_t>(grad_channels.size())) grad_last.emplace(s.height, s.width);
     const bool read_cells = uses_cell_taps<scalar_t>() && need_geometry && has_grad_warped;
     if (read_cells) image_cells.emplace(s.channels, s.height, s.width);
     std::vector<const scalar_t*> image, grad_rows;
     std::vector<scalar_t*> grad_image_out, grad_out;
     for (int64_t b = batch_begin; b < batch_end; ++b) {
       const Camera<scalar_t>& cam = cameras[b];
-      src_planes.of_batch(b, 0, image);
-      if (need_src) grad_cells->clear();
+      src_planes.of_row(b, 0, image);
+      if (grad_cells) grad_cells->clear();
+      if (grad_last) grad_last->clear();
       if (read_cells) image_cells->load_planar(image.data());
       for (int64_t v = 0; v < s.height; ++v) {
         const int64_t first = v * s.width;
@@ -642,10 +719,10 @@ void backward_kernel(at::TensorList grad_warped, const at::Tensor& grad_coords, 
           std::fill(grad_v, grad_v + s.width, scalar_t(0));
         }
         if (has_grad_warped) {
-          grad_warped_planes.of_batch(b, first, grad_rows);
+          grad_warped_planes.of_row(b, v, grad_rows);
           sample_row_backward(image.data(), read_cells ? &*image_cells : nullptr, grad_rows.data(),
-                              need_src ? &*grad_cells : nullptr, grad_channels, s, row_taps, need_geometry, grad_u,
-                              grad_v);
+                              grad_cells ? &*grad_cells : nullptr, grad_last ? &*grad_last : nullptr, grad_channels, s,
+                              row_taps, need_geometry, grad_u, grad_v);
         }
         if (!need_geometry) continue;
 
@@ -653,14 +730,14 @@ void backward_kernel(at::TensorList grad_warped, const at::Tensor& grad_coords, 
         // (u', v') = P_xy / z with P = K X', z = max(X'_z, 1e-3), X' = R X + t, X = depth K^-1 p.
         const scalar_t* k = cam.k;
         if (has_grad_coords) {
-          const scalar_t* gc_u = gc_ptr + (b * 2) * plane + first;
-          const scalar_t* gc_v = gc_ptr + (b * 2 + 1) * plane + first;
+          const scalar_t* gc_u = grad_coords_planes.row(b, 0, v);
+          const scalar_t* gc_v = grad_coords_planes.row(b, 1, v);
           for (int64_t u = 0; u < s.width; ++u) {
             grad_u[u] += gc_u[u];
             grad_v[u] += gc_v[u];
           }
         }
-        const scalar_t* gz_row = has_grad_z ? gz_ptr + b * plane + first : nullptr;
+        const scalar_t* gz_row = grad_z_planes.row(b, 0, v);
         double* row_sum = global_pose ? row_sums.data() + (b * s.height + v) * 12 : nullptr;
         const auto pixel = [&](int64_t u) {
           const scalar_t gu = grad_u[u], gv = grad_v[u];
@@ -710,10 +787,11 @@ void backward_kernel(at::TensorList grad_warped, const at::Tensor& grad_coords, 
         for (; u < s.width; ++u) pixel(u);
       }
       if (need_src) {
-        grad_src_planes.of_batch(b, 0, grad_image_out);
+        grad_src_planes.of_row(b, 0, grad_image_out);
         grad_out.clear();
         for (const int64_t c : grad_channels) grad_out.push_back(grad_image_out[c]);
-        grad_cells->store_planar(grad_out.data());
+        if (grad_cells) grad_cells->store_planar(grad_out.data());
+        if (grad_last) grad_last->store_planar(grad_out.back());
       }
     }
   });

@@ -2,12 +2,13 @@
 // capability like ssim_kernels.h; csrc/ops/cpu/inverse_warp.cpp checks the inputs, allocates the
 // outputs and picks the copy for this CPU (common/cpu_dispatch.h).
 //
-// All tensors are contiguous CPU tensors of one floating dtype:
+// All tensors are CPU tensors of one floating dtype, contiguous but for the output gradients:
 //   src: one or more parts (B, C_i, H, W), sampled together as the channels of one image;
 //   depth (B, 1, H, W), src_T_tgt (B, 3, 4) or (B, H, W, 3, 4);
 //   camera: (B, 18) float64, per batch element K (row-major 3x3) then K^-1.
 // forward  -> warped: one (B, C_i, H, W) per part, coords (B, 2, H, W), z (B, 1, H, W), valid (B, 1, H, W).
-// backward <- grad_warped (one per part), grad_coords, grad_z (shapes of the outputs, or empty for zeros);
+// backward <- grad_warped (one per part), grad_coords, grad_z (shapes of the outputs, or empty for zeros;
+//             rows contiguous, any other strides);
 //          -> grad_src (one per part), grad_depth, grad_src_T_tgt (shapes of the inputs), each only
 //             if defined.
 #pragma once
