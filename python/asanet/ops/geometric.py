@@ -14,8 +14,9 @@ def geometric_error(z: torch.Tensor, interpolated_depth: torch.Tensor) -> torch.
     """SC-SfMLearner's geometric consistency error ``|z - D'| / (z + D')`` (paper eq. 5).
 
     ``z`` is the target depth seen from the source camera (``inverse_warp(...).z``) and ``D'``
-    the source depth sampled at the warped coordinates: warping ``[image, source depth]`` as one
-    4-channel tensor gives it as ``warped[:, 3:4]``, which is read in place (no copy).
+    the source depth sampled at the warped coordinates: warping ``(image, source depth)`` as
+    parts gives it as the second part of ``warped``; of a 4-channel ``[image, source depth]`` it
+    is ``warped[:, 3:4]``, which is read in place (no copy).
     The error lies in ``[0, 1]`` for positive depths.
 
     Args:
