@@ -81,6 +81,9 @@ SHARED_CASES = [
     (ops.inverse_warp, raw.inverse_warp,
      tuple(warp_arguments(K=torch.stack([torch.eye(3), torch.diag(torch.tensor([1.0, 2.0, 0.0]))])).values()),
      ValueError, "asanet.inverse_warp: K must be invertible, got determinant(s) [1.0, 0.0]"),
+    (ops.inverse_warp, raw.inverse_warp,
+     tuple(warp_arguments(K=torch.tensor([[float("inf"), 0, 3.0], [0, 5.0, 2.0], [0, 0, 1]])).values()),
+     ValueError, "asanet.inverse_warp: K must hold finite values (no NaN or infinity)"),
     (ops.inverse_warp, raw.inverse_warp, tuple(warp_arguments(src_T_tgt=torch.eye(4)[:3]).values()), ValueError,
      "asanet.inverse_warp: src_T_tgt must have 3 or 5 dimensions"),
     (ops.inverse_warp, raw.inverse_warp, tuple(warp_arguments(padding_mode="reflection").values()), ValueError,
@@ -191,3 +194,12 @@ def test_raw_op_raises_value_and_type_errors(op, arguments, error, start):
     with pytest.raises(error) as raised:
         op(*arguments)
     assert str(raised.value).startswith(start), str(raised.value)
+
+
+def test_a_singular_K_with_large_entries_is_refused_by_the_wrapper_and_the_raw_op():
+    """Its determinant's round-off (LU in the wrapper, cofactors in C++) exceeds 1e-12; relative to
+    the product of the row lengths it is tiny, so both refuse it (they may print other round-offs)."""
+    K = torch.tensor([[270.3, 2.1, 13.7], [0, 190.0, 4.4], [270.3, 2.1, 13.7]])
+    for function in (ops.inverse_warp, raw.inverse_warp):
+        with pytest.raises(ValueError, match=r"asanet.inverse_warp: K must be invertible, got determinant\(s\)"):
+            function(*warp_arguments(K=K).values())

@@ -197,18 +197,27 @@ inline void check_depth_pair(const char* op, const at::Tensor& z, const at::Tens
   check_same_device_and_dtype(op, {{"z", &z}, {"interpolated_depth", &interpolated_depth}});
 }
 
-//! inverse_warp: every K of the batch invertible, |det K| > 1e-12, as the wrapper checks it (here
+//! inverse_warp: every K of the batch finite and invertible, as the wrapper checks it: |det K| >
+//! 1e-12, absolutely and relative to Hadamard's bound (the product of K's row lengths), so that a
+//! singular K with large entries, whose determinant's round-off exceeds 1e-12, is refused too (here
 //! by the 3x3 cofactor formula, cheaper than at::linalg_det for a few matrices).
 inline void check_invertible_intrinsics(const char* op, const at::Tensor& K, int64_t batch) {
   const at::Tensor matrices = K.to(at::kDouble).contiguous();
   const double* m = matrices.const_data_ptr<double>();
   const int64_t count = matrices.numel() / 9;
+  for (int64_t i = 0; i < 9 * count; ++i) {
+    TORCH_CHECK_VALUE(std::isfinite(m[i]), op, ": K must hold finite values (no NaN or infinity)");
+  }
   std::vector<double> determinants(count);
   bool invertible = true;
   for (int64_t i = 0; i < count; ++i, m += 9) {
     determinants[i] =
         m[0] * (m[4] * m[8] - m[5] * m[7]) - m[1] * (m[3] * m[8] - m[5] * m[6]) + m[2] * (m[3] * m[7] - m[4] * m[6]);
-    invertible = invertible && std::abs(determinants[i]) > 1e-12;
+    const double hadamard = std::sqrt(m[0] * m[0] + m[1] * m[1] + m[2] * m[2]) *
+                            std::sqrt(m[3] * m[3] + m[4] * m[4] + m[5] * m[5]) *
+                            std::sqrt(m[6] * m[6] + m[7] * m[7] + m[8] * m[8]);
+    const double magnitude = std::abs(determinants[i]);
+    invertible = invertible && magnitude > 1e-12 && magnitude > 1e-12 * hadamard;
   }
   if (!invertible) {
     // A (3, 3) K stands for all B matrices: list its determinant B times, as the wrapper does.

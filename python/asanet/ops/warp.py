@@ -76,8 +76,14 @@ def inverse_warp(
         raise ValueError(f"{op}: padding_mode must be one of {PADDING_MODES}, got {padding_mode!r}")
     K = K.expand(batch, 3, 3) if K.dim() == 2 else K
     if values_checkable():
-        determinant = torch.linalg.det(K.detach().double())
-        if not bool((determinant.abs() > 1e-12).all()):
+        intrinsics = K.detach().double()
+        if not bool(torch.isfinite(intrinsics).all()):
+            raise ValueError(f"{op}: K must hold finite values (no NaN or infinity)")
+        determinant = torch.linalg.det(intrinsics)
+        # Also relative to Hadamard's bound (the product of the row lengths): a singular K with
+        # large entries has a determinant round-off above 1e-12.
+        magnitude, hadamard = determinant.abs(), intrinsics.norm(dim=-1).prod(-1)
+        if not bool(((magnitude > 1e-12) & (magnitude > 1e-12 * hadamard)).all()):
             raise ValueError(f"{op}: K must be invertible, got determinant(s) {determinant.tolist()}")
     pose = src_T_tgt[..., :3, :]
     if not uses_native_kernel(src):
