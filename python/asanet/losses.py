@@ -186,6 +186,7 @@ def motion_field_smoothness(flow: torch.Tensor, depth: torch.Tensor) -> torch.Te
 
 def pixel_flow(coords: torch.Tensor) -> torch.Tensor:
     """Optical flow ``coords - (u, v)`` of a warp (``(B, 2, H, W)``, pixels, integer centres)."""
+    _check_map("coords", coords, 2)
     _, _, height, width = coords.shape
     grid = ops.reference.pixel_grid(height, width, coords.dtype, coords.device)  # rows u, v, 1
     return coords - grid[:2].reshape(2, height, width)
