@@ -219,7 +219,7 @@ def save_checkpoint(path: PathLike, state: dict, *, check_finite: bool = True) -
         CheckpointError: no ``"config"``, or non-finite model weights.
         TypeError: ``state`` is not a dict, ``config`` holds a non-JSON value, or a value
             ``torch.load(weights_only=True)`` could not read back (the message names it).
-        OSError: writing failed (``errno.ENOSPC`` for a full disk).
+        OSError: writing failed (``errno.ENOSPC`` for a full disk), naming ``path``.
     """
     path = Path(path)
     if not isinstance(state, dict):
@@ -257,6 +257,13 @@ def save_checkpoint(path: PathLike, state: dict, *, check_finite: bool = True) -
                 if recorder.error is not None and recorder.error is not error:
                     raise recorder.error from error
                 raise
+    except OSError as error:
+        if error.filename is not None:
+            raise
+        # A failed write names no file ("[Errno 28] No space left on device"): name the checkpoint.
+        if error.errno is None:
+            raise OSError(f"{path}: {error}") from error
+        raise OSError(error.errno, error.strerror, str(path)) from error
     finally:
         if crc_was_off:
             torch.serialization.set_crc32_options(False)
