@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Iterator, Optional
+from typing import Callable, Iterable, Iterator, Optional
 
 import torch
 from torch.utils.data import Dataset, Sampler
@@ -144,3 +144,44 @@ def evenly_spaced(count: int, limit: int) -> list[int]:
     if limit <= 0 or limit >= count:
         return list(range(count))
     return [round(i * (count - 1) / (limit - 1)) for i in range(limit)] if limit > 1 else [count // 2]
+
+
+def _worker_error(error: BaseException) -> Optional[str]:
+    """The one-line message a sample raised in a DataLoader worker, or None for other errors.
+
+    torch re-raises it in the main process with the worker's traceback pasted into the message
+    (``Caught ValueError in DataLoader worker process 0.\nOriginal Traceback ...\nValueError: ...``).
+    """
+    text = str(error)
+    if "\nOriginal Traceback" not in text:
+        return None
+    last = [line for line in text.splitlines() if line.strip()][-1]
+    return last.partition(": ")[2] or last
+
+
+def loaded_batches(loader: Iterable, where: Callable[[], str]) -> Iterator:
+    """The batches of a DataLoader, with its failures as the one-line errors the command prints.
+
+    An error a sample raised in a worker process is raised again as itself (e.g. the ValueError
+    naming a damaged image), without the worker's traceback; a worker process that died (killed,
+    out of memory) becomes a ``ChildProcessError`` starting with ``where()`` (the step).
+    """
+    iterator = iter(loader)
+    while True:
+        try:
+            batch = next(iterator)
+        except StopIteration:
+            return
+        except Exception as error:
+            original = _worker_error(error)
+            if original is not None:
+                try:
+                    replacement = type(error)(original)
+                except Exception:
+                    raise error from None
+                raise replacement from error
+            if isinstance(error, RuntimeError) and "DataLoader worker (pid" in str(error):
+                first_line = str(error).splitlines()[0]
+                raise ChildProcessError(f"{where()}: a data-loading worker process died ({first_line})") from error
+            raise
+        yield batch

@@ -46,7 +46,7 @@ from .checkpoint import (
     save_checkpoint,
 )
 from .config import TrainConfig, config_to_dict, identity_of
-from .data import ResumableSampler, build_datasets, evenly_spaced
+from .data import ResumableSampler, build_datasets, evenly_spaced, loaded_batches
 from .system import DepthMotionSystem, evaluate_objective, run_networks
 from .validation import headline, validate
 
@@ -153,17 +153,28 @@ class Trainer:
         self._writer_error: Optional[BaseException] = None
         if self.resume_path is not None:
             self._load(self.resume_path)
+        # Only now, with the data, the networks and the checkpoint accepted, is the folder
+        # written: a run refused for a bad input changes no file there.
+        self._write_folder()
 
     # --- files -----------------------------------------------------------------------------
     def _prepare_folder(self, overwrite: bool) -> None:
+        """Refuses a folder that already holds a run (unless resuming or ``overwrite``); writes nothing."""
         if self.rank != 0:
             return
+        if not str(self.config.logging.out).strip():
+            raise RunFolderError("logging.out is empty: pass --out DIR, the run folder")
         existing = checkpoint_path(self.out)
         if self.resume_path is None and existing.exists() and not overwrite:
             raise RunFolderError(
                 f"{self.out} already holds a run ({existing}); pass --resume {existing} to "
                 "continue it, another --out, or --overwrite to start again there"
             )
+
+    def _write_folder(self) -> None:
+        """Creates the run folder with ``config.yaml`` (and an empty ``log.jsonl`` for a new run)."""
+        if self.rank != 0:
+            return
         try:
             self.out.mkdir(parents=True, exist_ok=True)
         except OSError as error:
@@ -295,6 +306,10 @@ class Trainer:
         return self.system
 
     # --- one step --------------------------------------------------------------------------
+    def _where_next(self) -> str:
+        """The step about to run, as errors name it: ``step 3 (phase 1, epoch 2)``."""
+        return f"step {self.step + 1} (phase {self._phase_of(self.epoch)}, epoch {self.epoch + 1})"
+
     def compute_gradients(self, model, batch: dict, phase: int):
         """Forward and backward of one batch (gradients averaged over processes by DDP).
 
@@ -386,7 +401,7 @@ class Trainer:
             window_start, window_steps = time.perf_counter(), 0
             data_started = time.perf_counter()
             stopped_by_budget = False
-            for batch in loader:
+            for batch in loaded_batches(loader, self._where_next):
                 if self.epoch_step >= steps:
                     break
                 data_time = time.perf_counter() - data_started
@@ -420,6 +435,8 @@ class Trainer:
                     self.save()
                 if deadline is not None and time.perf_counter() >= deadline:
                     stopped_by_budget = True
+                    break
+                if self.epoch_step >= steps:  # (max_steps_per_epoch) before loading a batch not used
                     break
                 data_started = time.perf_counter()
             if bar is not None:
