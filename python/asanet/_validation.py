@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import math
 import numbers
+import os
+from pathlib import Path
 from typing import Any, Iterable, Optional, Sequence, Union
 
 #: A shape pattern: sizes to match exactly, ``None`` (printed ``*``) or a name such as ``"H"``
@@ -211,3 +213,19 @@ def check_real(
     if not within:
         raise ValueError(f"{name} must be {expected}, got {value!r}")
     return number
+
+
+def read_text(path: Union[str, os.PathLike], what: str = "file") -> str:
+    """The text of ``path`` as UTF-8 (the one way the package reads its text inputs).
+
+    Raises:
+        ValueError: ``path`` is not UTF-8 text (a binary file, say), naming it; Python's own
+            ``UnicodeDecodeError`` names neither the file nor what was expected.
+        OSError: ``path`` cannot be read (FileNotFoundError, IsADirectoryError, ...).
+    """
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except UnicodeDecodeError as error:
+        raise ValueError(
+            f"{path}: not a text {what} (UTF-8 expected; byte {error.start} is {error.object[error.start]:#04x})"
+        ) from None

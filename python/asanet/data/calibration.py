@@ -18,6 +18,7 @@ from typing import Sequence
 import numpy as np
 
 from .._atomic import PathLike
+from .._validation import read_text
 
 
 def read_calibration_file(path: PathLike) -> dict[str, np.ndarray]:
@@ -26,7 +27,7 @@ def read_calibration_file(path: PathLike) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise FileNotFoundError(f"calibration file not found: {path}")
     values: dict[str, np.ndarray] = {}
-    for line in path.read_text().splitlines():
+    for line in read_text(path, "calibration file").splitlines():
         key, separator, rest = line.partition(":")
         if not separator:
             continue
@@ -115,7 +116,7 @@ def read_intrinsics_file(path: PathLike) -> np.ndarray:
         if key in calibration:
             return intrinsics_from_values(calibration[key], f"{path} ('{key}:')")
     try:
-        numbers = [float(token) for token in path.read_text().split()]
+        numbers = [float(token) for token in read_text(path, "intrinsics file").split()]
     except ValueError:
         raise ValueError(
             f"{path}: expected 'fx fy cx cy', a 3x3 K, a 3x4 P, or a line 'K:', 'P2:' or 'P_rect_02:'"

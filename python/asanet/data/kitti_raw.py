@@ -20,6 +20,7 @@ from typing import Iterable, Optional, Sequence, Union
 import numpy as np
 
 from .._atomic import PathLike
+from .._validation import read_text
 from .calibration import raw_projection
 from .images import Size, resize_sparse_depth
 from .snippets import SnippetDataset, SnippetRecord, check_stride, to_tensor_map
@@ -54,7 +55,7 @@ def read_split(split: Union[PathLike, Sequence[str]], root: Optional[PathLike] =
         source = Path(split)
         if not source.is_file():
             raise FileNotFoundError(f"split file not found: {source}")
-        lines: Iterable[str] = source.read_text().splitlines()
+        lines: Iterable[str] = read_text(source, "split file").splitlines()
         name = str(source)
     else:
         lines, name = list(split), "split lines"

@@ -17,6 +17,7 @@ import numpy as np
 
 from .._atomic import PathLike, write_text_atomic
 from .._native import load_geometry_library
+from .._validation import read_text
 from ._arrays import ArrayLike, poses_batch, to_float64
 
 native = load_geometry_library()
@@ -44,26 +45,25 @@ def _check_format(format: str) -> int:
 def _parse_rows(path: Path, numbers_per_line: int, format: str) -> tuple[np.ndarray, list[int]]:
     rows: list[list[float]] = []
     line_numbers: list[int] = []
-    with open(path, "r", encoding="utf-8") as file:
-        for line_number, line in enumerate(file, start=1):
-            text = line.strip()
-            if not text or text.startswith("#"):
-                continue
-            fields = text.split()
-            if len(fields) != numbers_per_line:
-                raise ValueError(
-                    f"{path}:{line_number}: expected {numbers_per_line} numbers per line for the "
-                    f"{format} format, got {len(fields)}"
-                )
-            try:
-                values = [float(field) for field in fields]
-            except ValueError:
-                bad = next(field for field in fields if not _is_number(field))
-                raise ValueError(f"{path}:{line_number}: {bad!r} is not a number") from None
-            if not all(np.isfinite(values)):
-                raise ValueError(f"{path}:{line_number}: the line holds NaN or infinity")
-            rows.append(values)
-            line_numbers.append(line_number)
+    for line_number, line in enumerate(read_text(path, "trajectory file").split("\n"), start=1):
+        text = line.strip()
+        if not text or text.startswith("#"):
+            continue
+        fields = text.split()
+        if len(fields) != numbers_per_line:
+            raise ValueError(
+                f"{path}:{line_number}: expected {numbers_per_line} numbers per line for the "
+                f"{format} format, got {len(fields)}"
+            )
+        try:
+            values = [float(field) for field in fields]
+        except ValueError:
+            bad = next(field for field in fields if not _is_number(field))
+            raise ValueError(f"{path}:{line_number}: {bad!r} is not a number") from None
+        if not all(np.isfinite(values)):
+            raise ValueError(f"{path}:{line_number}: the line holds NaN or infinity")
+        rows.append(values)
+        line_numbers.append(line_number)
     if not rows:
         raise ValueError(f"{path}: the file holds no poses")
     return np.asarray(rows, dtype=np.float64), line_numbers
@@ -169,18 +169,17 @@ def write_trajectory(
 def detect_trajectory_format(path: PathLike) -> str:
     """``"kitti"`` or ``"tum"`` from the count of numbers on the first pose line of ``path``."""
     path = Path(path)
-    with open(path, "r", encoding="utf-8") as file:
-        for line_number, line in enumerate(file, start=1):
-            text = line.strip()
-            if not text or text.startswith("#"):
-                continue
-            count = len(text.split())
-            for format, numbers in TRAJECTORY_FORMATS.items():
-                if count == numbers:
-                    return format
-            raise ValueError(
-                f"{path}:{line_number}: {count} numbers on the line; expected 12 (kitti) or 8 (tum)"
-            )
+    for line_number, line in enumerate(read_text(path, "trajectory file").split("\n"), start=1):
+        text = line.strip()
+        if not text or text.startswith("#"):
+            continue
+        count = len(text.split())
+        for format, numbers in TRAJECTORY_FORMATS.items():
+            if count == numbers:
+                return format
+        raise ValueError(
+            f"{path}:{line_number}: {count} numbers on the line; expected 12 (kitti) or 8 (tum)"
+        )
     raise ValueError(f"{path}: the file holds no poses")
 
 

@@ -146,7 +146,16 @@ def read_torchvision_resnet(
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise FileNotFoundError(f"path must name a torchvision checkpoint file, {path!r} does not exist")
-    state_dict = torch.load(path, map_location="cpu", weights_only=True)
+    try:
+        state_dict = torch.load(path, map_location="cpu", weights_only=True)
+    except (PermissionError, IsADirectoryError, MemoryError):
+        raise
+    except Exception as error:  # pickle.UnpicklingError, RuntimeError (not a zip), EOFError, ...
+        reason = (str(error).strip().splitlines() or [""])[0][:200]
+        raise ValueError(
+            f"{path!r} is not a readable torch checkpoint (torch.save of a ResNet state dict): "
+            f"{type(error).__name__}: {reason}"
+        ) from error
     if not isinstance(state_dict, Mapping) or not all(isinstance(v, torch.Tensor) for v in state_dict.values()):
         raise ValueError(f"{path!r} must hold a state dict (names to tensors) of a torchvision ResNet")
     state_dict = {name: tensor for name, tensor in state_dict.items() if not name.startswith("fc.")}

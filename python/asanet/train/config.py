@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional, Union
 
+from .._validation import read_text
 from ..losses import PHASES, ObjectiveConfig
 
 
@@ -339,7 +340,7 @@ def load_config(source: Optional[Union[str, Path]] = None, overrides: Optional[d
         path = Path(source)
         if not path.is_file():
             raise FileNotFoundError(f"configuration file not found: {path} (or a preset: {', '.join(PRESETS)})")
-        text = path.read_text(encoding="utf-8")
+        text = read_text(path, "configuration file")
         try:
             if path.suffix.lower() == ".json":
                 values = json.loads(text)
@@ -348,10 +349,18 @@ def load_config(source: Optional[Union[str, Path]] = None, overrides: Optional[d
 
                 values = yaml.safe_load(text) or {}
         except Exception as error:  # yaml.YAMLError / json.JSONDecodeError
-            raise ValueError(f"{path}: not a readable configuration: {error}") from error
+            raise ValueError(f"{path}: not a readable configuration: {_one_line(error)}") from error
     if overrides:
         values = _merge(values, overrides)
     return config_from_dict(values)
+
+
+def _one_line(error: Exception) -> str:
+    """A parser's error in one line: YAML's own message spans several (the line, a caret)."""
+    mark, problem = getattr(error, "problem_mark", None), getattr(error, "problem", None)
+    if mark is not None and problem:
+        return f"{problem} at line {mark.line + 1}, column {mark.column + 1}"
+    return " ".join(str(error).split())
 
 
 def parse_override(text: str) -> dict:
@@ -364,7 +373,7 @@ def parse_override(text: str) -> dict:
     try:
         value = yaml.safe_load(raw)
     except yaml.YAMLError as error:
-        raise ValueError(f"override {text!r}: value is not readable: {error}") from error
+        raise ValueError(f"override {text!r}: value is not readable: {_one_line(error)}") from error
     if isinstance(value, str):  # YAML 1.1 reads 1e-4 (no dot) as a string; a user means the number
         try:
             value = float(value) if any(c in value.lower() for c in ".e") else int(value)
