@@ -2,7 +2,8 @@
 
 Each area of the library contributes its subcommands through a module with a
 ``register(subparsers)`` function that adds parsers and sets ``run=<callable(args) -> int>``.
-Argument types shared by the commands (and by ``scripts/demo.py``) live here: :func:`parse_size`.
+Argument types shared by the commands (and by ``scripts/demo.py``) live here: :func:`parse_size`,
+:func:`parse_path`.
 """
 
 from __future__ import annotations
@@ -46,6 +47,20 @@ def parse_size(text: str, *, multiple: int = 1, minimum: int = 0) -> tuple[int, 
         rule = f"multiples of {multiple} and at least {minimum}" if multiple > 1 else f"at least {minimum}"
         raise argparse.ArgumentTypeError(f"width and height must be {rule}, got {text!r}")
     return size
+
+
+def parse_path(text: str) -> str:
+    """A file or folder given on a command line: any text but an empty one.
+
+    For ``argparse``'s ``type=``: an empty path (``--out ""``, an unset shell variable) would
+    otherwise mean the current folder, where a command would then read or write.
+
+    Raises:
+        argparse.ArgumentTypeError: ``text`` is empty or only spaces.
+    """
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"a path must not be empty, got {text!r}")
+    return text
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..cli import parse_size
+from ..cli import parse_path, parse_size
 
 
 class ProgressLine:
@@ -59,7 +59,7 @@ def register(subparsers) -> None:
         "synth", help="generate synthetic dynamic driving scenes (KITTI odometry layout, exact ground truth)",
         description="Ray-casts dynamic street scenes with exact depth, camera poses and moving-object masks.",
     )
-    synth.add_argument("--out", required=True, help="output folder")
+    synth.add_argument("--out", required=True, type=parse_path, help="output folder")
     synth.add_argument("--sequences", type=int, default=4, help="number of sequences (default 4)")
     synth.add_argument("--frames", type=int, default=200, help="frames per sequence (default 200)")
     synth.add_argument("--size", type=parse_size, default=(640, 192), help="WIDTHxHEIGHT (default 640x192)")
@@ -76,8 +76,9 @@ def register(subparsers) -> None:
             "Projects the Velodyne scans of a split into camera 2 (docs/evaluation.md, depth) and writes them once."
         ),
     )
-    export.add_argument("--data-path", required=True, help="KITTI raw folder (Monodepth2 layout)")
-    export.add_argument("--split-file", required=True, help="split file, lines '<date>/<drive> <frame> l|r'")
-    export.add_argument("--out", required=True, help="output .npz file")
+    export.add_argument("--data-path", required=True, type=parse_path, help="KITTI raw folder (Monodepth2 layout)")
+    export.add_argument("--split-file", required=True, type=parse_path,
+                        help="split file, lines '<date>/<drive> <frame> l|r'")
+    export.add_argument("--out", required=True, type=parse_path, help="output .npz file")
     export.add_argument("--overwrite", action="store_true", help="export again if --out exists")
     export.set_defaults(run=run_export_gt_depth)

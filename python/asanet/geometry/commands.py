@@ -8,9 +8,14 @@ from pathlib import Path
 from typing import Any
 
 from .._atomic import write_json_atomic
+from ..cli import parse_path
 from .alignment import ALIGNMENTS, align_trajectories
 from .metrics import KITTI_SEGMENT_LENGTHS, KITTI_SEGMENT_STEP, odometry_metrics
 from .trajectory_io import associate_trajectories, detect_trajectory_format, read_trajectory
+
+
+def _path(text: str) -> Path:
+    return Path(parse_path(text))
 
 
 def register(subparsers: Any) -> None:
@@ -24,8 +29,8 @@ def register(subparsers: Any) -> None:
             "TUM files are associated by nearest timestamp first."
         ),
     )
-    parser.add_argument("gt", type=Path, help="ground-truth trajectory file (KITTI or TUM)")
-    parser.add_argument("est", type=Path, help="estimated trajectory file, same format")
+    parser.add_argument("gt", type=_path, help="ground-truth trajectory file (KITTI or TUM)")
+    parser.add_argument("est", type=_path, help="estimated trajectory file, same format")
     parser.add_argument("--align", choices=ALIGNMENTS, default="7dof", help="alignment of the estimate (default 7dof)")
     parser.add_argument("--format", choices=("auto", "kitti", "tum"), default="auto",
                         help="file format (default: from the count of numbers per line)")
@@ -35,8 +40,8 @@ def register(subparsers: Any) -> None:
                         help="segment lengths in metres (default: KITTI's 100 ... 800)")
     parser.add_argument("--step", type=int, default=KITTI_SEGMENT_STEP,
                         help="frames between segment starts (default 10)")
-    parser.add_argument("--json", type=Path, help="also write the metrics to this JSON file")
-    parser.add_argument("--plot", type=Path, help="draw the aligned trajectories (top view) into this PNG")
+    parser.add_argument("--json", type=_path, help="also write the metrics to this JSON file")
+    parser.add_argument("--plot", type=_path, help="draw the aligned trajectories (top view) into this PNG")
     parser.set_defaults(run=run)
 
 

@@ -6,7 +6,7 @@ import argparse
 import copy
 import functools
 
-from ..cli import parse_size
+from ..cli import parse_path, parse_size
 
 
 def _phases(text: str) -> list[int]:
@@ -48,8 +48,10 @@ def register(subparsers) -> None:
         "metrics.json and checkpoints/last.pt into --out. Several processes: "
         "`torchrun --nproc_per_node N -m asanet.cli train ...`.",
     )
-    parser.add_argument("--data", required=True, help="data folder (sequences/NN/image_2, calib.txt, poses/)")
-    parser.add_argument("--config", help="configuration: a YAML/JSON file or a preset (paper, small); default paper")
+    parser.add_argument("--data", required=True, type=parse_path,
+                        help="data folder (sequences/NN/image_2, calib.txt, poses/)")
+    parser.add_argument("--config", type=parse_path,
+                        help="configuration: a YAML/JSON file or a preset (paper, small); default paper")
     parser.add_argument("--phases", type=_phases, help="phases to run, e.g. 1,2,3 (default from the configuration)")
     parser.add_argument("--epochs-per-phase", type=_positive_int, help="epochs of every phase")
     parser.add_argument(
@@ -59,10 +61,12 @@ def register(subparsers) -> None:
     )
     parser.add_argument("--batch-size", type=_positive_int, help="snippets per step (over all processes)")
     parser.add_argument("--max-minutes", type=_minutes, help="wall-time budget, split over the epochs")
-    parser.add_argument("--resume", metavar="CKPT", help="continue from this checkpoint (same configuration)")
-    parser.add_argument("--out", help="run folder (default runs/train)")
+    parser.add_argument("--resume", metavar="CKPT", type=parse_path,
+                        help="continue from this checkpoint (same configuration)")
+    parser.add_argument("--out", type=parse_path, help="run folder (default runs/train)")
     parser.add_argument("--device", help="cpu (default) or cuda")
-    parser.add_argument("--pretrained", metavar="PATH", help="local torchvision ResNet checkpoint for the encoders")
+    parser.add_argument("--pretrained", metavar="PATH", type=parse_path,
+                        help="local torchvision ResNet checkpoint for the encoders")
     parser.add_argument(
         "--baseline",
         action="store_true",
