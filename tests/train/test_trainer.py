@@ -1,41 +1,26 @@
-"""The three-phase trainer: freezing, optimiser state, resume after SIGKILL, DDP, NaN, budgets."""
+"""The three-phase trainer: freezing, optimiser state, refused resumes, DDP, budgets (faults: test_faults.py)."""
 
 import json
 import os
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 import torch
 
-import asanet
 from asanet.train.checkpoint import CheckpointError, checkpoint_path, load_checkpoint
 from asanet.train.config import load_config
-from asanet.train.trainer import Trainer, TrainingDiverged, train
+from asanet.train.trainer import Trainer, train
+from train_testing import (
+    cli_arguments,
+    run_cli,
+    state_of,
+    subprocess_environment,
+    tiny_config,
+)
 
-#: Where this process imported asanet from (the source tree or the installed package): the
-#: subprocesses below import the same one.
-PYTHON_DIR = Path(asanet.__file__).resolve().parents[1]
 HERE = Path(__file__).resolve().parent
-
-
-def tiny_config(data, out, **sections):
-    values = {
-        "data": {"root": str(data), "size": [64, 64], "val_max_snippets": 2, "augment": True},
-        "optim": {"batch_size": 2, "learning_rate": 1e-4},
-        "schedule": {"phases": [1, 2, 3], "epochs_per_phase": [1, 1, 1], "max_steps_per_epoch": 2},
-        "logging": {"out": str(out), "progress": False, "validate": False, "checkpoint_every": 0},
-    }
-    for section, update in sections.items():
-        values.setdefault(section, {}).update(update)
-    return load_config(None, values)
-
-
-def state_of(module):
-    return {name: tensor.detach().clone() for name, tensor in module.state_dict().items()}
 
 
 def test_phase_two_changes_only_the_motion_field_decoder(tiny_data, tmp_path):
@@ -106,87 +91,6 @@ def test_partial_last_batch_and_learning_rate_drop(tiny_data, tmp_path):
     assert trainer.optimizer.param_groups[0]["lr"] == pytest.approx(1e-5)
 
 
-def run_cli(*args, timeout=300):
-    environment = dict(os.environ, PYTHONPATH=str(PYTHON_DIR) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    return subprocess.run(
-        [sys.executable, "-m", "asanet.cli", "train", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        env=environment,
-    )
-
-
-def cli_arguments(data, out, steps_per_epoch=4, checkpoint_every=2):
-    return [
-        "--data",
-        str(data),
-        "--size",
-        "64x64",
-        "--batch-size",
-        "2",
-        "--quiet",
-        "--out",
-        str(out),
-        "--phases",
-        "1,3",
-        "--set",
-        "schedule.epochs_per_phase=[1,1]",
-        "--set",
-        f"schedule.max_steps_per_epoch={steps_per_epoch}",
-        "--set",
-        f"logging.checkpoint_every={checkpoint_every}",
-        "--set",
-        "logging.log_every=1",
-        "--set",
-        "logging.validate=false",
-        "--set",
-        "data.val_max_snippets=2",
-    ]
-
-
-def final_weights(out):
-    return load_checkpoint(checkpoint_path(out))["models"]["system"]
-
-
-def test_sigkill_mid_epoch_then_resume_gives_bitwise_the_same_weights(tiny_data, tmp_path):
-    straight = tmp_path / "straight"
-    result = run_cli(*cli_arguments(tiny_data, straight))
-    assert result.returncode == 0, result.stderr[-2000:]
-
-    killed = tmp_path / "killed"
-    environment = dict(os.environ, PYTHONPATH=str(PYTHON_DIR) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    process = subprocess.Popen(
-        [sys.executable, "-m", "asanet.cli", "train", *cli_arguments(tiny_data, killed)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        env=environment,
-    )
-    log = killed / "log.jsonl"
-    deadline = time.time() + 240
-    try:
-        while time.time() < deadline:  # kill in the first epoch, after its third step and a checkpoint
-            steps = (
-                [json.loads(line).get("step", 0) for line in log.read_text().splitlines() if line]
-                if log.is_file()
-                else []
-            )
-            if checkpoint_path(killed).is_file() and max(steps, default=0) >= 3:
-                break
-            time.sleep(0.02)
-        process.send_signal(signal.SIGKILL)
-    finally:
-        process.wait(timeout=60)
-    state = load_checkpoint(checkpoint_path(killed))
-    assert 2 <= state["step"] < 8, state["step"]  # not the end of the run
-    resumed = run_cli(*cli_arguments(tiny_data, killed), "--resume", str(checkpoint_path(killed)))
-    assert resumed.returncode == 0, resumed.stderr[-2000:]
-    expected, got = final_weights(straight), final_weights(killed)
-    assert expected.keys() == got.keys()
-    for name in expected:
-        assert torch.equal(expected[name], got[name]), name
-
-
 def test_resume_refuses_a_corrupt_truncated_or_foreign_checkpoint(tiny_data, tmp_path):
     out = tmp_path / "run"
     assert run_cli(*cli_arguments(tiny_data, out, steps_per_epoch=1, checkpoint_every=0)).returncode == 0
@@ -204,31 +108,6 @@ def test_resume_refuses_a_corrupt_truncated_or_foreign_checkpoint(tiny_data, tmp
     other = run_cli(*cli_arguments(tiny_data, out, 1, 0), "--set", "optim.learning_rate=0.5", "--resume", str(good))
     assert other.returncode == 1 and "learning_rate" in other.stderr
     assert good.read_bytes() == good_bytes, "a refused resume must not touch the good checkpoint"
-
-
-def test_nan_in_a_batch_stops_naming_the_step_and_keeps_the_last_good_checkpoint(tiny_data, tmp_path, monkeypatch):
-    out = tmp_path / "run"
-    config = tiny_config(tiny_data, out, schedule={"phases": [1], "epochs_per_phase": [2]})
-    trainer = Trainer(config)
-    dataset = trainer.train_set
-    original = type(dataset).__getitem__
-    calls = {"count": 0}
-
-    def poisoned(self, index):
-        sample = original(self, index)
-        calls["count"] += 1
-        if calls["count"] > 4:  # the second epoch (2 steps of 2 snippets each before)
-            sample["image"] = torch.full_like(sample["image"], float("nan"))
-        return sample
-
-    monkeypatch.setattr(type(dataset), "__getitem__", poisoned)
-    with pytest.raises(TrainingDiverged, match=r"step 3 \(phase 1, epoch 2\).*photometric"):
-        trainer.run()
-    trainer.wait_for_checkpoint()
-    state = load_checkpoint(checkpoint_path(out))
-    assert state["step"] == 2 and state["epoch"] == 1
-    for tensor in state["models"]["system"].values():
-        assert torch.isfinite(tensor.float()).all()
 
 
 def test_time_budget_ends_with_a_validation_and_a_checkpoint(tiny_data, tmp_path):
@@ -249,9 +128,7 @@ def test_time_budget_ends_with_a_validation_and_a_checkpoint(tiny_data, tmp_path
 
 @pytest.mark.skipif(not torch.distributed.is_available(), reason="torch.distributed is not available")
 def test_two_process_torchrun_averages_the_same_gradients_as_one_process(tiny_data, tmp_path):
-    environment = dict(
-        os.environ, PYTHONPATH=str(PYTHON_DIR) + os.pathsep + os.environ.get("PYTHONPATH", ""), OMP_NUM_THREADS="1"
-    )
+    environment = subprocess_environment(OMP_NUM_THREADS="1")
     script = HERE / "ddp_gradients.py"
     single = tmp_path / "single.pt"
     result = subprocess.run(
@@ -315,7 +192,7 @@ def test_configuration_files_overrides_and_errors(tmp_path):
 
 
 def test_cli_help_and_bad_options():
-    environment = dict(os.environ, PYTHONPATH=str(PYTHON_DIR) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    environment = subprocess_environment()
     helped = subprocess.run(
         [sys.executable, "-m", "asanet.cli", "train", "--help"],
         capture_output=True,
