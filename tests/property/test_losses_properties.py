@@ -77,7 +77,9 @@ def smoothness_case(draw, min_side=1):
 def test_disparity_smoothness_is_eq7_in_any_layout_non_negative_and_scale_invariant(case, data):
     dtype, batch, height, width = case
     disparity = data.draw(maps(batch, 1, height, width, dtype, kinds=("unit", "constant", "binary")))
-    disparity = in_layout(disparity.contiguous() * 0.98 + 0.01, data.draw(st.sampled_from(LAYOUTS)))  # sigmoid range
+    disparity = disparity.contiguous() * 0.98 + 0.01  # DepthNet's sigmoid range
+    layout = data.draw(st.sampled_from(LAYOUTS))
+    disparity = in_layout(expandable(disparity) if layout == "expanded" else disparity, layout)
     image = data.draw(maps(batch, 3, height, width, dtype))
     native_inputs = leaves(disparity, image)
     reference_inputs = leaves(disparity.contiguous(), image.contiguous())
@@ -215,7 +217,7 @@ def test_objective_on_the_fused_operators_equals_the_objective_on_the_references
     dtype = inputs["dtype"]
     native, native_grads = evaluate(ops, inputs)
     expected, expected_grads = evaluate(ops.reference, inputs)
-    assert bool(torch.isfinite(native.loss)) and float(native.loss) >= 0
+    assert bool(torch.isfinite(native.loss)) and float(native.loss.detach()) >= 0
     tolerance = 100 * TOLERANCE[dtype]
     torch.testing.assert_close(native.loss, expected.loss, rtol=tolerance, atol=tolerance)
     assert native.terms.keys() == expected.terms.keys()

@@ -1,4 +1,4 @@
-"""scripts/leak_check.py: a short run of the leak check (resident memory flat over 300 forward+backward
+"""scripts/leak_check.py: a short run of the leak check (resident memory flat over 200 forward+backward
 calls of every fused operator), and proof that the check notices a leak of one output per call.
 
 The full check (10,000 calls per operator) is ``scripts/leak_check.py`` itself.
@@ -10,9 +10,9 @@ from pathlib import Path
 import pytest
 
 SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "leak_check.py"
-#: 32x48 inputs: the smallest output (geometric_error's, 12 KiB) leaked 300 times is 3.5 MiB.
+#: 32x48 inputs: the smallest output (geometric_error's, 12 KiB) leaked 200 times is 2.3 MiB.
 SIZE = (32, 48)
-CALLS, WARMUP, BOUND_MIB = 300, 50, 2.0
+CALLS, WARMUP, BOUND_MIB = 200, 30, 1.5
 
 
 @pytest.fixture(scope="module")
