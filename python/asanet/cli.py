@@ -2,8 +2,8 @@
 
 Each area of the library contributes its subcommands through a module with a
 ``register(subparsers)`` function that adds parsers and sets ``run=<callable(args) -> int>``.
-Argument types shared by the commands live here: :func:`parse_size`, :func:`positive_int`,
-:func:`positive_number`.
+Argument types shared by the commands live here: :func:`parse_size`, :func:`parse_path`,
+:func:`positive_int`, :func:`positive_number`.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ import argparse
 import importlib
 import math
 import sys
+from pathlib import Path
 from typing import Optional, Sequence
 
 #: Modules that add subcommands, in the order they appear in ``asanet --help``.
@@ -76,6 +77,25 @@ def positive_number(text: str) -> float:
     if not (value > 0 and math.isfinite(value)):
         raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
     return value
+
+
+def parse_path(text: str) -> str:
+    """A file or folder given on a command line: any text but an empty one.
+
+    For ``argparse``'s ``type=``: an empty path (``--out ""``, an unset shell variable) would
+    otherwise mean the current folder, where a command would then read or write.
+
+    Raises:
+        argparse.ArgumentTypeError: ``text`` is empty or only spaces.
+    """
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"a path must not be empty, got {text!r}")
+    return text
+
+
+def path_argument(text: str) -> Path:
+    """:func:`parse_path` as a :class:`~pathlib.Path` (for ``argparse``'s ``type=``)."""
+    return Path(parse_path(text))
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..cli import positive_number
+from ..cli import path_argument, positive_number
 from .run import DEMO_STEPS_PER_EPOCH
 
 
@@ -20,7 +20,8 @@ def register(subparsers) -> None:
             "the true moving objects. Writes OUT/report.md, OUT/metrics.json and OUT/pictures/."
         ),
     )
-    parser.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder (default runs/demo)")
+    parser.add_argument("--out", type=path_argument, default=Path("runs/demo"),
+                        help="output folder (default runs/demo)")
     parser.add_argument("--minutes", type=positive_number,
                         help="also cap each training run's wall time, minutes (default: no cap)")
     parser.add_argument("--baseline", action="store_true",

@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 from typing import Optional
 
-from ..cli import positive_int, positive_number
+from ..cli import path_argument, positive_int, positive_number
 from .depth import DEPTH_METRIC_NAMES
 
 #: Horizontal field of view assumed for a video without intrinsics, degrees (announced as a guess).
@@ -25,7 +25,7 @@ def _progress(label: str, quiet: bool):
 
 
 def _add_checkpoint(parser: argparse.ArgumentParser, required: bool = True) -> None:
-    parser.add_argument("--checkpoint", required=required, type=Path, metavar="CKPT",
+    parser.add_argument("--checkpoint", required=required, type=path_argument, metavar="CKPT",
                         help="a checkpoint of `asanet train` (RUN/checkpoints/last.pt), or its run folder")
     parser.add_argument("--device", default="cpu", help="cpu (default) or cuda")
 
@@ -294,12 +294,13 @@ def register(subparsers) -> None:
         ),
     )
     _add_checkpoint(depth)
-    depth.add_argument("--data", required=True, type=Path, help="KITTI raw folder, or a KITTI odometry-layout folder")
+    depth.add_argument("--data", required=True, type=path_argument,
+                       help="KITTI raw folder, or a KITTI odometry-layout folder")
     depth.add_argument("--sequences", nargs="+", metavar="NN", help="odometry layout: sequences (default all)")
-    depth.add_argument("--split", type=Path, help="KITTI raw: split file, lines '<date>/<drive> <frame> l|r'")
-    depth.add_argument("--gt-depth", type=Path, help="KITTI raw: exported ground truth (default gt_depths.npz "
+    depth.add_argument("--split", type=path_argument, help="KITTI raw: split file, lines '<date>/<drive> <frame> l|r'")
+    depth.add_argument("--gt-depth", type=path_argument, help="KITTI raw: exported ground truth (default gt_depths.npz "
                        "beside the split file)")
-    depth.add_argument("--json", type=Path, help="write every metric (median-scaled, unscaled, ratios) here")
+    depth.add_argument("--json", type=path_argument, help="write every metric (median-scaled, unscaled, ratios) here")
     depth.add_argument("--quiet", action="store_true", help="no progress line")
     depth.set_defaults(run=run_eval_depth)
 
@@ -315,9 +316,10 @@ def register(subparsers) -> None:
     )
     add_file_arguments(odometry_eval)
     _add_checkpoint(odometry_eval, required=False)
-    odometry_eval.add_argument("--data", type=Path, help="with --checkpoint: a KITTI odometry-layout folder")
+    odometry_eval.add_argument("--data", type=path_argument, help="with --checkpoint: a KITTI odometry-layout folder")
     odometry_eval.add_argument("--sequences", nargs="+", metavar="NN", help="with --checkpoint: sequences to run")
-    odometry_eval.add_argument("--out", type=Path, help="with --checkpoint: write NN.txt (KITTI) and NN.png here")
+    odometry_eval.add_argument("--out", type=path_argument,
+                               help="with --checkpoint: write NN.txt (KITTI) and NN.png here")
     odometry_eval.add_argument("--quiet", action="store_true", help="no progress line")
     odometry_eval.set_defaults(run=run_eval_odometry)
 
@@ -327,8 +329,8 @@ def register(subparsers) -> None:
         "NAME_depth.npy (float32 depth, metres up to the monocular scale) at the input resolution.",
     )
     _add_checkpoint(predict)
-    predict.add_argument("input", type=Path, help="an image, a folder of images, or a video file")
-    predict.add_argument("--out", required=True, type=Path, help="output folder")
+    predict.add_argument("input", type=path_argument, help="an image, a folder of images, or a video file")
+    predict.add_argument("--out", required=True, type=path_argument, help="output folder")
     predict.add_argument("--max-frames", type=positive_int, help="at most this many frames of a folder or video")
     predict.add_argument("--overwrite", action="store_true", help="replace existing outputs")
     predict.add_argument("--quiet", action="store_true", help="no progress line")
@@ -344,9 +346,9 @@ def register(subparsers) -> None:
         ),
     )
     _add_checkpoint(odometry)
-    odometry.add_argument("input", type=Path, help="a video file or a folder of frames (sorted by name)")
-    odometry.add_argument("--out", required=True, type=Path, help="output folder")
-    odometry.add_argument("--intrinsics", type=Path, help="intrinsics file of the original frames")
+    odometry.add_argument("input", type=path_argument, help="a video file or a folder of frames (sorted by name)")
+    odometry.add_argument("--out", required=True, type=path_argument, help="output folder")
+    odometry.add_argument("--intrinsics", type=path_argument, help="intrinsics file of the original frames")
     for name in ("fx", "fy", "cx", "cy"):
         odometry.add_argument(f"--{name}", type=float, help=f"intrinsic {name} of the original frames, pixels")
     odometry.add_argument("--fov", type=positive_number,
@@ -369,7 +371,7 @@ def register(subparsers) -> None:
         ),
     )
     _add_checkpoint(export)
-    export.add_argument("--out", required=True, type=Path, help="output folder")
+    export.add_argument("--out", required=True, type=path_argument, help="output folder")
     export.add_argument("--size", type=partial(parse_size, multiple=32, minimum=64),
                         help="input WIDTHxHEIGHT (default: the checkpoint's training size)")
     export.add_argument("--overwrite", action="store_true", help="replace existing outputs")

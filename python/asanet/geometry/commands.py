@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import argparse
 import math
-from pathlib import Path
 from typing import Any
 
 from .._atomic import write_json_atomic
+from ..cli import path_argument
 from .alignment import ALIGNMENTS, align_trajectories
 from .metrics import KITTI_SEGMENT_LENGTHS, KITTI_SEGMENT_STEP, odometry_metrics
 from .trajectory_io import associate_trajectories, detect_trajectory_format, read_trajectory
@@ -17,8 +17,8 @@ from .trajectory_io import associate_trajectories, detect_trajectory_format, rea
 
 def add_file_arguments(parser: argparse.ArgumentParser) -> None:
     """The arguments of ``asanet eval-odometry GT EST`` (registered by :mod:`asanet.eval.commands`)."""
-    parser.add_argument("gt", type=Path, nargs="?", help="ground-truth trajectory file (KITTI or TUM)")
-    parser.add_argument("est", type=Path, nargs="?", help="estimated trajectory file, same format")
+    parser.add_argument("gt", type=path_argument, nargs="?", help="ground-truth trajectory file (KITTI or TUM)")
+    parser.add_argument("est", type=path_argument, nargs="?", help="estimated trajectory file, same format")
     parser.add_argument("--align", choices=ALIGNMENTS, default="7dof", help="alignment of the estimate (default 7dof)")
     parser.add_argument("--format", choices=("auto", "kitti", "tum"), default="auto",
                         help="file format (default: from the count of numbers per line)")
@@ -28,8 +28,8 @@ def add_file_arguments(parser: argparse.ArgumentParser) -> None:
                         help="segment lengths in metres (default: KITTI's 100 ... 800)")
     parser.add_argument("--step", type=int, default=KITTI_SEGMENT_STEP,
                         help="frames between segment starts (default 10)")
-    parser.add_argument("--json", type=Path, help="also write the metrics to this JSON file")
-    parser.add_argument("--plot", type=Path, help="draw the aligned trajectories (top view) into this PNG")
+    parser.add_argument("--json", type=path_argument, help="also write the metrics to this JSON file")
+    parser.add_argument("--plot", type=path_argument, help="draw the aligned trajectories (top view) into this PNG")
 
 
 def run_files(args: argparse.Namespace) -> int:
