@@ -68,12 +68,16 @@ def run_eval_depth(args: argparse.Namespace) -> int:
     data = args.data
     if not data.is_dir():
         raise FileNotFoundError(f"--data: folder not found: {data}")
+    odometry_layout = (data / "sequences").is_dir()
+    if odometry_layout and args.split is not None:
+        raise ValueError("--split is for KITTI raw folders; this is a KITTI odometry-layout folder (use --sequences)")
+    if not odometry_layout and args.split is None:
+        raise ValueError(f"--data {data} is not in the KITTI odometry layout (no sequences/); for KITTI raw "
+                         "pass --split FILE (e.g. Monodepth2's splits/eigen/test_files.txt)")
+    if not odometry_layout and args.sequences:
+        raise ValueError("--sequences is for KITTI odometry-layout folders; KITTI raw takes --split")
     model = _model(args)
-    if (data / "sequences").is_dir():
-        if args.split is not None:
-            raise ValueError(
-                "--split is for KITTI raw folders; this is a KITTI odometry-layout folder (use --sequences)"
-            )
+    if odometry_layout:
         from ..data import KittiOdometryDataset
         from ..train.validation import validate
 
@@ -85,11 +89,6 @@ def run_eval_depth(args: argparse.Namespace) -> int:
         result = {"layout": "odometry", "sequences": dataset.sequences, "snippets": len(dataset), **regions,
                   "dynamic": {key: summary[f"dynamic_{key}"] for key in ("precision", "recall", "iou")}}
     else:
-        if args.split is None:
-            raise ValueError(f"--data {data} is not in the KITTI odometry layout (no sequences/); for KITTI raw "
-                             "pass --split FILE (e.g. Monodepth2's splits/eigen/test_files.txt)")
-        if args.sequences:
-            raise ValueError("--sequences is for KITTI odometry-layout folders; KITTI raw takes --split")
         from .kitti_depth import evaluate_kitti_depth
 
         regions = {"all": evaluate_kitti_depth(model, data, args.split, args.gt_depth,
