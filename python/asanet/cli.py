@@ -57,26 +57,24 @@ def parse_size(text: str, *, multiple: int = 1, minimum: int = 0) -> tuple[int, 
     return size
 
 
+def _positive(text: str, convert, noun: str):
+    try:
+        value = convert(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive {noun}, got {text!r}") from None
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"expected a positive {noun}, got {text!r}")
+    return value
+
+
 def positive_int(text: str) -> int:
     """``"4"`` -> ``4``: a whole number ``>= 1`` (for ``argparse``'s ``type=``)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
+    return _positive(text, int, "integer")
 
 
 def positive_number(text: str) -> float:
     """``"2.5"`` -> ``2.5``: a finite number ``> 0`` (for ``argparse``'s ``type=``)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not (value > 0 and math.isfinite(value)):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return value
+    return _positive(text, float, "number")
 
 
 def parse_path(text: str) -> str:

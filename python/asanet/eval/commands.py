@@ -30,6 +30,16 @@ def _add_checkpoint(parser: argparse.ArgumentParser, required: bool = True) -> N
     parser.add_argument("--device", default="cpu", help="cpu (default) or cuda")
 
 
+def _add_frames_in_and_out(parser: argparse.ArgumentParser, what: str) -> None:
+    """The arguments of the commands that run a checkpoint over the user's frames."""
+    _add_checkpoint(parser)
+    parser.add_argument("input", type=path_argument, help=what)
+    parser.add_argument("--out", required=True, type=path_argument, help="output folder")
+    parser.add_argument("--max-frames", type=positive_int, help="at most this many frames of a folder or video")
+    parser.add_argument("--overwrite", action="store_true", help="replace existing outputs")
+    parser.add_argument("--quiet", action="store_true", help="no progress line")
+
+
 def _model(args: argparse.Namespace):
     from .model import load_model
 
@@ -327,12 +337,7 @@ def register(subparsers) -> None:
         description="Runs DepthNet on every frame and writes NAME_depth.png (disparity in magma) and "
         "NAME_depth.npy (float32 depth, metres up to the monocular scale) at the input resolution.",
     )
-    _add_checkpoint(predict)
-    predict.add_argument("input", type=path_argument, help="an image, a folder of images, or a video file")
-    predict.add_argument("--out", required=True, type=path_argument, help="output folder")
-    predict.add_argument("--max-frames", type=positive_int, help="at most this many frames of a folder or video")
-    predict.add_argument("--overwrite", action="store_true", help="replace existing outputs")
-    predict.add_argument("--quiet", action="store_true", help="no progress line")
+    _add_frames_in_and_out(predict, "an image, a folder of images, or a video file")
     predict.set_defaults(run=run_predict)
 
     odometry = subparsers.add_parser(
@@ -344,9 +349,7 @@ def register(subparsers) -> None:
             "file (3x3 K, or a KITTI calib), --fx --fy --cx --cy, or else a guess from --fov (announced)."
         ),
     )
-    _add_checkpoint(odometry)
-    odometry.add_argument("input", type=path_argument, help="a video file or a folder of frames (sorted by name)")
-    odometry.add_argument("--out", required=True, type=path_argument, help="output folder")
+    _add_frames_in_and_out(odometry, "a video file or a folder of frames (sorted by name)")
     odometry.add_argument("--intrinsics", type=path_argument, help="intrinsics file of the original frames")
     for name in ("fx", "fy", "cx", "cy"):
         odometry.add_argument(f"--{name}", type=float, help=f"intrinsic {name} of the original frames, pixels")
@@ -355,9 +358,6 @@ def register(subparsers) -> None:
     odometry.add_argument("--format", choices=("kitti", "tum"), default="kitti", help="trajectory file format")
     odometry.add_argument("--fps", type=positive_number, default=10.0,
                           help="frame rate for TUM timestamps (default 10, KITTI's)")
-    odometry.add_argument("--max-frames", type=positive_int, help="at most this many frames")
-    odometry.add_argument("--overwrite", action="store_true", help="replace existing outputs")
-    odometry.add_argument("--quiet", action="store_true", help="no progress line")
     odometry.set_defaults(run=run_odometry)
 
     export = subparsers.add_parser(
