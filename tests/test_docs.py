@@ -73,3 +73,18 @@ def test_the_example_of_the_operators_runs():
         exec(compile(block, "docs/operators.md", "exec"), namespace)
         assert namespace["loss"].ndim == 0
         assert namespace["target_depth"].grad is not None and namespace["src_T_tgt"].grad is not None
+
+
+def test_the_examples_of_the_readme_run(capsys):
+    pytest.importorskip("asanet.ops")
+    blocks = re.findall(r"```python\n(.*?)```", (ROOT / "README.md").read_text(), flags=re.S)
+    assert len(blocks) >= 2
+    namespaces = []
+    for block in blocks:
+        namespace: dict = {}
+        exec(compile(block, "README.md", "exec"), namespace)
+        namespaces.append(namespace)
+    objective = next(ns for ns in namespaces if "objective" in ns)
+    assert objective["result"].loss.ndim == 0
+    assert all(p.grad is not None for p in objective["depth_net"].parameters() if p.requires_grad)
+    assert "photometric" in capsys.readouterr().out

@@ -95,7 +95,8 @@ def write_report(path: Path, summary: dict) -> None:
         f"held-out sequence {data['held_out']} ({summary['metrics']['asanet']['snippets']} snippets). Budget per "
         f"training run: 9 epochs of {summary['steps_per_epoch'] or 'all'} steps"
         + (f", at most {summary['minutes']:g} min" if summary["minutes"] else "")
-        + f"; {summary['threads']} threads; the whole demo took {summary['wall_s'] / 60:.1f} min.",
+        + f"; {summary['threads']} thread{'s' if summary['threads'] != 1 else ''}; the whole demo took "
+        f"{summary['wall_s'] / 60:.1f} min.",
         "",
         "## Metrics on the held-out sequence",
         "",
