@@ -11,6 +11,7 @@ import errno
 import json
 import os
 import random
+import re
 import shutil
 import signal
 import subprocess
@@ -181,21 +182,33 @@ def size_limited_folder(tmp_path, straight_in_process, monkeypatch):
     yield folder, "ENOSPC injected into the checkpoint writes", lambda: saves.update(full=False)
 
 
+def interrupted_then_resumed(config, error, fault: str, straight: dict, repair, steps_lost: int) -> BaseException:
+    """Runs ``config`` until it raises ``error`` with a one-line message; the checkpoint of step 2
+    (the first epoch's end) must be kept, complete and finite; after ``repair()`` the run resumed
+    from it must end with bitwise the weights of the uninterrupted run ``straight``. Returns the error."""
+    with pytest.raises(error) as caught:
+        train(config)
+    message = str(caught.value)
+    assert "\n" not in message and "Traceback" not in message, message
+    out = Path(config.logging.out)
+    kept = load_checkpoint(checkpoint_path(out))
+    assert kept["step"] == 2 and not stale_temporaries(out)
+    assert all(bool(torch.isfinite(t.float()).all()) for t in kept["models"]["system"].values())
+    report(fault, error=type(caught.value).__name__, checkpoint_step=2, steps_lost=steps_lost)
+    repair()
+    train(config, resume=checkpoint_path(out))
+    assert_same_weights(straight, final_weights(out))
+    return caught.value
+
+
 def test_full_disk_while_checkpointing_names_the_file_and_keeps_the_good_checkpoint(
     tiny_data, straight_in_process, size_limited_folder
 ):
     folder, mechanism, make_room = size_limited_folder
     out = folder / "run"
-    config = in_process_config(tiny_data, out)
-    with pytest.raises(OSError) as caught:
-        train(config)
-    assert caught.value.errno == errno.ENOSPC and str(checkpoint_path(out)) in str(caught.value), str(caught.value)
-    kept = load_checkpoint(checkpoint_path(out))
-    assert kept["step"] == 2 and not stale_temporaries(out)
-    report(f"full disk ({mechanism})", failed_saving_step=4, checkpoint_step=kept["step"], steps_lost=2)
-    make_room()
-    train(config, resume=checkpoint_path(out))
-    assert_same_weights(straight_in_process[0], final_weights(out))
+    error = interrupted_then_resumed(in_process_config(tiny_data, out), OSError, f"full disk ({mechanism})",
+                                     straight_in_process[0], make_room, steps_lost=2)  # the save of step 4 failed
+    assert error.errno == errno.ENOSPC and str(checkpoint_path(out)) in str(error), str(error)
 
 
 def damage(path: Path, how: str) -> None:
@@ -220,39 +233,29 @@ def test_a_damaged_image_names_the_file_in_one_line_and_resume_continues(
                 damage(image, "truncated" if index % 2 else "garbage")
         return values
 
+    def repair():
+        monkeypatch.undo()
+        shutil.rmtree(data)
+        shutil.copytree(tiny_data, data)
+
     monkeypatch.setattr(Trainer, "train_step", damaging_step)
-    out = tmp_path / "run"
-    config = in_process_config(data, out, workers=1)
-    with pytest.raises(ValueError) as caught:
-        train(config)
-    message = str(caught.value)
-    assert "\n" not in message and "Traceback" not in message, message
-    assert any(str(image) in message for image in images), message
-    kept = load_checkpoint(checkpoint_path(out))
-    assert kept["step"] == 2
-    report("truncated and garbage images (a worker reads them)", failed_at_step=3, checkpoint_step=2, steps_lost=0)
-    monkeypatch.setattr(Trainer, "train_step", original_step)
-    shutil.rmtree(data)
-    shutil.copytree(tiny_data, data)
-    train(config, resume=checkpoint_path(out))
-    assert_same_weights(straight_in_process[0], final_weights(out))
+    config = in_process_config(data, tmp_path / "run", workers=1)
+    error = interrupted_then_resumed(config, ValueError, "truncated and garbage images (read by a worker)",
+                                     straight_in_process[0], repair, steps_lost=0)
+    assert any(str(image) in str(error) for image in images), str(error)
 
 
 def test_nan_at_a_random_step_names_it_and_resume_from_the_kept_checkpoint_continues(
     tiny_data, straight_in_process, tmp_path, monkeypatch
 ):
-    out = tmp_path / "run"
-    config = in_process_config(tiny_data, out)
+    """The poisoned samples are counted: this also holds the trainer to loading no batch beyond
+    ``max_steps_per_epoch``."""
     poisoned_step = random.Random(FAULT_SEED).randint(3, 4)  # in epoch 2, after the checkpoint of step 2
     poison_samples(monkeypatch, EpochIndexedSnippets, after=2 * (poisoned_step - 1))
-    with pytest.raises(TrainingDiverged, match=rf"step {poisoned_step} \(phase 1, epoch 2\).*photometric"):
-        train(config)
-    kept = load_checkpoint(checkpoint_path(out))
-    assert kept["step"] == 2 and all(bool(torch.isfinite(t.float()).all()) for t in kept["models"]["system"].values())
-    report("NaN in a batch", failed_at_step=poisoned_step, checkpoint_step=2, steps_lost=poisoned_step - 1 - 2)
-    monkeypatch.undo()
-    train(config, resume=checkpoint_path(out))
-    assert_same_weights(straight_in_process[0], final_weights(out))
+    error = interrupted_then_resumed(in_process_config(tiny_data, tmp_path / "run"), TrainingDiverged,
+                                     f"NaN in the batch of step {poisoned_step}", straight_in_process[0],
+                                     monkeypatch.undo, steps_lost=poisoned_step - 1 - 2)
+    assert re.search(rf"step {poisoned_step} \(phase 1, epoch 2\).*photometric", str(error)), str(error)
 
 
 def test_a_dying_data_worker_names_the_step_and_resume_continues(tiny_data, straight_in_process, tmp_path,
@@ -265,15 +268,7 @@ def test_a_dying_data_worker_names_the_step_and_resume_continues(tiny_data, stra
         return original(self, encoded)
 
     monkeypatch.setattr(EpochIndexedSnippets, "__getitem__", dying)
-    out = tmp_path / "run"
-    config = in_process_config(tiny_data, out, workers=1)
-    with pytest.raises(ChildProcessError) as caught:
-        train(config)
-    message = str(caught.value)
-    assert "step 3 (phase 1, epoch 2)" in message and "\n" not in message, message
-    kept = load_checkpoint(checkpoint_path(out))
-    assert kept["step"] == 2
-    report("data worker SIGKILLed", failed_at_step=3, checkpoint_step=2, steps_lost=0)
-    monkeypatch.undo()
-    train(config, resume=checkpoint_path(out))
-    assert_same_weights(straight_in_process[0], final_weights(out))
+    config = in_process_config(tiny_data, tmp_path / "run", workers=1)
+    error = interrupted_then_resumed(config, ChildProcessError, "data worker SIGKILLed", straight_in_process[0],
+                                     monkeypatch.undo, steps_lost=0)
+    assert "step 3 (phase 1, epoch 2)" in str(error), str(error)
