@@ -11,6 +11,11 @@ endif()
 # ASANET_INPLACE=ON (scripts/dev_build.sh) builds the modules for python/asanet/ so the source
 # tree runs with PYTHONPATH=python; wheels (pip install) use the install() rules below.
 option(ASANET_INPLACE "Write the native modules into python/asanet/" OFF)
+# ASANET_SANITIZE=ON (scripts/sanitize.sh) builds both modules with AddressSanitizer and
+# UndefinedBehaviorSanitizer, float-to-int overflow included (any report aborts); a Python without
+# them needs libasan preloaded.
+option(ASANET_SANITIZE "Build the native modules with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
+set(ASANET_SANITIZER_FLAGS -fsanitize=address,undefined,float-cast-overflow -fno-sanitize-recover=all -fno-omit-frame-pointer -g)
 
 find_package(Python 3.10 REQUIRED COMPONENTS Interpreter Development.Module)
 
@@ -104,6 +109,13 @@ endif()
 set(ASANET_NATIVE_TARGETS _C)
 if(TARGET _geometry)
   list(APPEND ASANET_NATIVE_TARGETS _geometry)
+endif()
+
+if(ASANET_SANITIZE)
+  foreach(_target ${ASANET_NATIVE_TARGETS})
+    target_compile_options(${_target} PRIVATE ${ASANET_SANITIZER_FLAGS})
+    target_link_options(${_target} PRIVATE -fsanitize=address,undefined,float-cast-overflow)
+  endforeach()
 endif()
 
 # The torch version the ops were built against; checked at import (asanet/_native.py).

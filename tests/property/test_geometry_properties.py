@@ -176,7 +176,8 @@ def test_odometry_errors_vanish_for_a_similarity_of_the_ground_truth(gt, similar
     assume(singular[1] > 1e-3 * singular[0])
     metrics = geometry.odometry_metrics(gt, est, align=align, lengths=[2, 5, 10], step=1)
     extent = max(1.0, float(np.abs(gt[:, :3, 3]).max()))
-    assert metrics["ate"] <= 1e-6 * extent and metrics["rpe_trans"] <= 1e-6 * extent and metrics["rpe_rot"] <= 1e-6
+    # Rotation angles come from acos(clamp((trace - 1) / 2)), which resolves only sqrt(2 eps) rad (1e-6 deg) near 0.
+    assert metrics["ate"] <= 1e-6 * extent and metrics["rpe_trans"] <= 1e-6 * extent and metrics["rpe_rot"] <= 1e-5
     for key in ("t_err", "r_err"):
         assert math.isnan(metrics[key]) == (metrics["segments"] == 0)
         assert metrics["segments"] == 0 or abs(metrics[key]) <= 1e-4

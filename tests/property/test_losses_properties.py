@@ -139,13 +139,15 @@ def test_smoothness_terms_refuse_bad_arguments_naming_them(case, name, data):
         "coords": torch.rand(batch, 2, height, width, dtype=dtype),
     }
     value = good[name]
-    bad = data.draw(st.sampled_from([
+    candidates = [
         value[0], value.tolist(), value.to(torch.int32), value[:, :, :, None],
         torch.rand(batch, value.shape[1] + 2, height, width, dtype=dtype),
-        torch.rand(batch + 1, value.shape[1], height, width, dtype=dtype),
-        torch.rand(batch, value.shape[1], height + 1, width, dtype=dtype),
         None, "image.png",
-    ]))
+    ]
+    if name != "coords":  # another batch or size than the other argument's (coords has no other)
+        candidates += [torch.rand(batch + 1, value.shape[1], height, width, dtype=dtype),
+                       torch.rand(batch, value.shape[1], height + 1, width, dtype=dtype)]
+    bad = data.draw(st.sampled_from(candidates))
     arguments = dict(good, **{name: bad})
     if name == "image" and isinstance(bad, torch.Tensor) and bad.dim() == 4 and bad.shape[0] == batch \
             and bad.shape[-2:] == (height, width):
