@@ -17,7 +17,7 @@ python="${PYTHON:-$root/.venv/bin/python}"
 build_dir="${ASANET_SANITIZE_DIR:-$root/build/sanitize}"
 compiler="${CXX:-c++}"  # CMake's default compiler unless CXX says otherwise (GCC or Clang)
 
-echo "[sanitize] building with -fsanitize=address,undefined in $build_dir"
+echo "[sanitize] building with -fsanitize=address,undefined,float-cast-overflow in $build_dir"
 cmake -S "$root" -B "$build_dir" -DASANET_INPLACE=ON -DASANET_SANITIZE=ON -DCMAKE_BUILD_TYPE=RelWithDebInfo \
   -DPython_EXECUTABLE="$python" >/dev/null
 cmake --build "$build_dir" -j "${ASANET_BUILD_JOBS:-2}" --target _C _geometry
