@@ -232,21 +232,6 @@ def assert_refused(function, *args, names: Sequence[str], **kwargs) -> BaseExcep
     return caught.value
 
 
-def assert_close_to_reference(actual: torch.Tensor, expected: torch.Tensor, dtype, scale: float = 1.0) -> None:
-    """Absolute and relative tolerance :data:`TOLERANCE` per dtype, the absolute one times ``scale``;
-    NaN must match NaN."""
-    tolerance = TOLERANCE[dtype]
-    torch.testing.assert_close(actual, expected, atol=tolerance * scale, rtol=tolerance, equal_nan=True)
-
-
-def assert_gradients_close(actual: Sequence[torch.Tensor], expected: Sequence[torch.Tensor], dtype) -> None:
-    """Gradients within :data:`GRADIENT_TOLERANCE` of the largest magnitude of each expected one."""
-    tolerance = GRADIENT_TOLERANCE[dtype]
-    for index, (got, want) in enumerate(zip(actual, expected)):
-        scale = max(1.0, float(want.abs().max()))
-        torch.testing.assert_close(got, want, atol=tolerance * scale, rtol=tolerance, msg=f"gradient {index}")
-
-
 def assert_as_accurate_as_reference(actual: torch.Tensor, expected: torch.Tensor, exact: torch.Tensor, dtype,
                                     atol: float, rtol: float) -> None:
     """Each entry is within ``atol + rtol |expected|`` of the reference's, or at most twice as far
@@ -292,8 +277,10 @@ def compare_with_reference(function, reference_function, inputs: Sequence[torch.
     want = grads([expected], reference_inputs)
     exact_grads = grads([exact], exact_inputs)
     tolerance = GRADIENT_TOLERANCE[dtype]
+    # One scale for all inputs' gradients: where one of them is huge (|z - D'| / (z + D') at z + D'
+    # near 0), round-off of that size reaches the others too.
+    scale = max([1.0] + [float(e.abs().max()) for e in exact_grads])
     for g, w, e in zip(got, want, exact_grads):
-        scale = max(1.0, float(e.abs().max()))
         assert_as_accurate_as_reference(g, w, e, dtype, tolerance * scale + slack * scale, tolerance)
 
 

@@ -35,7 +35,6 @@ from property_strategies import (
     POSE_KINDS,
     SEEDS,
     TOLERANCE,
-    assert_close_to_reference,
     assert_refused,
     compare_with_reference,
     domain_values,
@@ -103,7 +102,9 @@ def test_ssim_and_photometric_error_are_non_finite_exactly_where_a_window_holds_
         expected = getattr(reference, function.__name__)(x, y)
         reach = window_reach(bad, across_channels).expand_as(native)
         assert torch.equal(~torch.isfinite(native), reach), function.__name__
-        assert_close_to_reference(native[~reach], expected[~reach], dtype)
+        slack = ssim_rounding([x, y], dtype)  # (the finite values; flat windows round off as in the reference)
+        torch.testing.assert_close(native[~reach], expected[~reach], atol=TOLERANCE[dtype] + slack,
+                                   rtol=TOLERANCE[dtype])
 
 
 @given(image_pairs(), st.one_of(
