@@ -284,25 +284,44 @@ def near_a_decision(coords: torch.Tensor, z: torch.Tensor, height: int, width: i
     return edge(u, width - 1) | edge(v, height - 1) | ((z - 1e-3).abs() <= slack * 1e-3)
 
 
-def assert_warp_matches(native, expected, src, dtype, where=None) -> None:
-    """z and coords to a relative tolerance, valid exactly away from decisions, warped within what the
-    difference of the coordinates can explain (bilinear sampling moves at most 2 max|src| per pixel)."""
+def coordinate_magnitude(depth, K, pose, z) -> torch.Tensor:
+    """``(B, 1, H, W)``: the size of the terms that sum to ``(u', v')``, ``|K| (|R| |K^-1| |p| |D| + |t|) / z``
+    (their round-off is what the coordinates carry: large behind the camera, where z is clamped)."""
+    batch, _, height, width = depth.shape
+    K = K.double().expand(batch, 3, 3)
+    pixels = reference.pixel_grid(height, width, torch.float64, depth.device).abs()
+    backprojected = (torch.linalg.inv(K).abs() @ pixels) * depth.double().abs().reshape(batch, 1, -1)  # (B, 3, N)
+    pose = pose.double()[..., :3, :].abs()
+    if pose.dim() == 3:
+        moved = pose[:, :, :3] @ backprojected + pose[:, :, 3:]
+    else:
+        per_pixel = pose.reshape(batch, height * width, 3, 4)
+        moved = torch.einsum("bnij,bjn->bin", per_pixel[..., :3], backprojected) + per_pixel[..., 3].transpose(1, 2)
+    projected = (K.abs() @ moved)[:, :2].amax(1, keepdim=True)
+    return projected.reshape(batch, 1, height, width) / z.double()
+
+
+def assert_warp_matches(native, expected, src, dtype, magnitude, where=None) -> None:
+    """z to a relative tolerance, coords relative to the ``magnitude`` of their terms, valid exactly
+    away from decisions, warped within what the difference of the coordinates can explain
+    (bilinear sampling moves at most 2 max|src| per pixel)."""
     height, width = src.shape[-2:]
     where = torch.ones_like(expected.z, dtype=torch.bool) if where is None else where
     relative = 100 * TOLERANCE[dtype]
     z_scale = float(expected.z[where].abs().max()) if where.any() else 1.0
     torch.testing.assert_close(native.z[where], expected.z[where], rtol=relative, atol=relative * z_scale)
-    coords_where = where.expand_as(expected.coords)
-    torch.testing.assert_close(native.coords[coords_where], expected.coords[coords_where], rtol=relative,
-                               atol=relative)
+    coordinate_error = (native.coords - expected.coords).double().abs().amax(1, keepdim=True)
+    allowed = relative * (1 + magnitude)
+    off = where & ~(coordinate_error <= allowed)
+    assert not bool(off.any()), f"coords off by {float(coordinate_error[off].max())} where {int(off.sum())} pixels"
     ambiguous = near_a_decision(expected.coords, expected.z, height, width, dtype)
     settled = where & ~ambiguous
     assert torch.equal(native.valid[settled], expected.valid[settled])
     assert bool(((native.valid == 0) | (native.valid == 1)).all())
-    magnitude = max(1.0, float(src[torch.isfinite(src)].abs().max()) if torch.isfinite(src).any() else 1.0)
+    brightest = max(1.0, float(src[torch.isfinite(src)].abs().max()) if torch.isfinite(src).any() else 1.0)
     coordinate_error = (native.coords - expected.coords).abs().sum(1, keepdim=True)
     coordinate_error = coordinate_error + TOLERANCE[dtype] * expected.coords.abs().sum(1, keepdim=True)
-    bound = magnitude * (TOLERANCE[dtype] + 2 * coordinate_error)
+    bound = brightest * (TOLERANCE[dtype] + 2 * coordinate_error)
     difference = (native.warped - expected.warped).abs()
     finite = where.expand_as(difference) & torch.isfinite(expected.warped)
     excess = (difference - bound.expand_as(difference))[finite]
@@ -325,7 +344,7 @@ def test_inverse_warp_matches_the_reference_for_any_layout_camera_and_pose(case)
     assert [tuple(t.shape) for t in native] == shapes and all(t.dtype == dtype for t in native)
     assert all(bool(torch.isfinite(t).all()) for t in native)  # finite inputs, finite outputs
     assert bool((native.z >= 1e-3).all())
-    assert_warp_matches(native, expected, src, dtype)
+    assert_warp_matches(native, expected, src, dtype, coordinate_magnitude(depth, K, pose, expected.z))
 
 
 @given(warp_cases(pose_kinds=GENERIC_POSE_KINDS))
@@ -367,9 +386,21 @@ def test_inverse_warp_with_non_finite_inputs_is_non_finite_only_where_they_reach
     assert bool(torch.isnan(native.warped[(~geometry_finite).expand_as(native.warped)]).all())
     finite_src = src.clone()
     finite_src[~torch.isfinite(finite_src)] = 0
-    assert_warp_matches(native, expected, finite_src, dtype, where=geometry_finite)
-    if which == "src":  # NaN exactly where the reference's bilinear taps read one
-        assert torch.equal(torch.isfinite(native.warped), torch.isfinite(expected.warped))
+    magnitude = coordinate_magnitude(depth.nan_to_num(0, 0, 0), K, pose.nan_to_num(0, 0, 0), expected.z.nan_to_num(1))
+    compared = geometry_finite
+    if which == "src":
+        # Off pixel centres, non-finite exactly where the reference's bilinear taps read a non-finite
+        # value. On a centre (the identity pose) the kernel reads that pixel alone, while grid_sample's
+        # normalised coordinates land a rounding error off it and weigh a neighbour in as well.
+        # (border padding clamps the coordinates onto the edge pixels' centres first)
+        height, width = src.shape[-2:]
+        limits = torch.tensor([width - 1, height - 1], dtype=expected.coords.dtype).view(1, 2, 1, 1)
+        sampled = torch.minimum(expected.coords.clamp(min=0), limits) if padding_mode == "border" else expected.coords
+        fraction = (sampled - sampled.round()).abs().amin(1, keepdim=True)
+        compared = geometry_finite & (fraction > 1e-3)
+        mask = compared.expand_as(native.warped)
+        assert torch.equal(torch.isfinite(native.warped[mask]), torch.isfinite(expected.warped[mask]))
+    assert_warp_matches(native, expected, finite_src, dtype, magnitude, where=compared)
 
 
 @given(warp_cases(), st.sampled_from(["singular", "nan", "inf", "rank"]))
