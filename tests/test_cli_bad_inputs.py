@@ -134,8 +134,9 @@ ROWS = [
     Row("demo", "wrong-typed", "frames", ("--out", "new", "--frames", "5"), "--frames"),
     # bench [NAME] [ARGS]
     Row("bench", "missing", "benchmark", ("{missing}",), "{missing}", status=2),
-    Row("bench", "unreadable", "trajectories-folder", ("geometry", "--trajectories", "{missing}"), "geometry"),
-    Row("bench", "empty", "trajectories-folder", ("geometry", "--trajectories", "{folder}"), "geometry"),
+    Row("bench", "unreadable", "benchmarks-is-a-file", ("--benchmarks", "{binary}", "ops"), "{binary}"),
+    Row("bench", "empty", "benchmarks-folder", ("--benchmarks", "{folder}", "ops"), "{folder}"),
+    Row("bench", "empty", "benchmarks-path", ("--benchmarks", "", "ops"), "--benchmarks", status=2),
     Row("bench", "wrong-typed", "arguments-for-all", ("all", "--repeats", "1"), "'all'"),
     # synth --out DIR
     Row("synth", "missing", "out-option", SYNTH, "--out", status=2),

@@ -16,6 +16,8 @@ import sys
 from pathlib import Path
 from typing import Optional
 
+from .cli import path_argument
+
 #: Benchmark names and their scripts; ``all`` runs every one but ``learning`` (a 10-minute run).
 BENCHMARKS = {
     "ops": "bench_ops.py",
@@ -61,11 +63,20 @@ def run_benchmark(folder: Path, name: str, arguments: list[str]) -> int:
     return subprocess.run([sys.executable, str(script), *arguments], cwd=folder.parent, env=environment).returncode
 
 
+def check_benchmarks(folder: Path) -> Path:
+    """``folder`` if it holds the benchmark scripts; else FileNotFoundError naming it."""
+    if not folder.is_dir():
+        raise FileNotFoundError(f"--benchmarks: not a folder: {folder}")
+    if not (folder / BENCHMARKS["ops"]).is_file():
+        raise FileNotFoundError(f"--benchmarks: {folder} holds no {BENCHMARKS['ops']} (the repository's benchmarks/)")
+    return folder
+
+
 def run(args: argparse.Namespace) -> int:
-    folder = find_benchmarks()
-    names = list(QUICK) if args.name == "all" else [args.name]
     if args.name == "all" and args.arguments:
         raise ValueError("arguments after the name go to one benchmark; name it instead of 'all'")
+    folder = check_benchmarks(args.benchmarks) if args.benchmarks is not None else find_benchmarks()
+    names = list(QUICK) if args.name == "all" else [args.name]
     failed = [name for name in names if run_benchmark(folder, name, list(args.arguments)) != 0]
     if failed:
         raise ValueError(f"benchmark(s) failed: {', '.join(failed)} (their output is above)")
@@ -82,6 +93,8 @@ def register(subparsers) -> None:
             "all but learning. Arguments after NAME go to that benchmark (e.g. `asanet bench ops --repeats 3`)."
         ),
     )
+    parser.add_argument("--benchmarks", type=path_argument, metavar="DIR",
+                        help="the repository's benchmarks/ folder (default: found from here or the package)")
     parser.add_argument("name", nargs="?", default="all", choices=[*BENCHMARKS, "all"], help="which (default all)")
     parser.add_argument("arguments", nargs=argparse.REMAINDER, help="passed to the benchmark")
     parser.set_defaults(run=run)
