@@ -67,11 +67,9 @@ def ensure_data(folder: Path, frames: int, seed: int, progress: bool) -> Path:
 
     config = SyntheticConfig(sequences=DEMO_SEQUENCES, frames=frames, width=DEMO_SIZE[0], height=DEMO_SIZE[1],
                              seed=seed)
-    last = folder / "sequences" / f"{DEMO_SEQUENCES - 1:02d}"
-    complete = (folder / "poses" / f"{DEMO_SEQUENCES - 1:02d}.txt").is_file() and (
-        len(list((last / "image_2").glob("*.png"))) == frames if (last / "image_2").is_dir() else False
-    )
-    if complete:
+    last = f"{DEMO_SEQUENCES - 1:02d}"  # its frames are rendered last: all there, the set is complete
+    frames_there = len(list(folder.glob(f"sequences/{last}/image_2/*.png")))
+    if (folder / "poses" / f"{last}.txt").is_file() and frames_there == frames:
         say(f"reusing the synthetic sequences in {folder}")
         return folder
     say(f"writing {DEMO_SEQUENCES} synthetic sequences of {frames} frames at {DEMO_SIZE[0]}x{DEMO_SIZE[1]} "
@@ -165,9 +163,9 @@ def run_demo(options: DemoOptions) -> dict:
         say(f"training {'ASANet (phases 1, 2, 3)' if name == 'asanet' else 'the Monodepth2-style baseline'} "
             f"({budget}) into {run_config.logging.out}")
         run_started = time.perf_counter()
-        train(run_config, overwrite=True)
+        last_validation = train(run_config, overwrite=True)
         training[name] = {"wall_s": time.perf_counter() - run_started, "run": run_config.logging.out,
-                          "steps": _steps_of(Path(run_config.logging.out))}
+                          "steps": int(last_validation.get("step", 0))}
         model = load_model(Path(run_config.logging.out))
         models[name] = model
         say(f"evaluating the trained {name} networks")
@@ -192,20 +190,12 @@ def run_demo(options: DemoOptions) -> dict:
     return summary
 
 
-def _steps_of(run: Path) -> int:
-    """The optimiser steps a finished training run took (its last validation's)."""
-    import json
-
-    validations = json.loads((run / "metrics.json").read_text()).get("validations", [])
-    return int(validations[-1]["step"]) if validations else 0
-
-
 def criteria(results: dict) -> dict:
     """The demo's claims, checked: trained AbsRel >= 40 % below the untrained one, t_err lower."""
     before, after = results["untrained"]["metrics"], results["asanet"]["metrics"]
     reduction = 1.0 - after["abs_rel"] / before["abs_rel"]
-    t_lower = after["t_err"] < before["t_err"] if math.isfinite(after["t_err"]) and math.isfinite(before["t_err"]) \
-        else None
+    comparable = math.isfinite(after["t_err"]) and math.isfinite(before["t_err"])
+    t_lower = after["t_err"] < before["t_err"] if comparable else None
     return {"abs_rel_reduction": reduction, "abs_rel_40_percent_lower": reduction >= 0.4, "t_err_lower": t_lower}
 
 
