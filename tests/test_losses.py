@@ -201,6 +201,14 @@ def direct_phase_loss(phase, config, target, sources, K, target_disparities, sou
         pe_min, ge_min = pe.min(1, keepdim=True).values, ge.min(1, keepdim=True).values
         auto_mask = (pe_min < identity.min(1, keepdim=True).values).to(pe.dtype)  # eq. 3
         scale_loss = (auto_mask * pe_min).mean() + config.geometric_weight * (auto_mask * ge_min).mean()
+        if phase in (1, 3) and not config.auto_mask_ego_motion:  # dropped pixels train the ego-motion
+            rigid = [
+                reference.photometric_error(
+                    reference.inverse_warp(source, depth.detach(), K, poses[index][..., :3, :]).warped, target
+                )
+                for index, source in enumerate(sources)
+            ]
+            scale_loss = scale_loss + ((1 - auto_mask) * torch.cat(rigid, 1).min(1, keepdim=True).values).mean()
         if phase in (1, 3):
             disparity = target_disparities[scale]
             image = F.interpolate(target, size=disparity.shape[-2:], mode="area")
@@ -245,6 +253,46 @@ def test_objective_gradient_matches_the_direct_equations():
             assert got is None or float(got.abs().max()) == 0
         else:
             torch.testing.assert_close(got, expected, rtol=1e-7, atol=1e-10)
+
+
+@pytest.mark.parametrize("phase", [1, 2, 3])
+def test_objective_with_dropped_pixels_training_the_ego_motion_matches_the_equations(phase):
+    config = ObjectiveConfig(num_scales=2, auto_mask_ego_motion=False)
+    inputs = make_inputs(scales=2, seed=20 + phase, requires_grad=True)
+    target, sources, K, target_disparities, source_disparities, poses, residuals = inputs
+    residuals = residuals if phase > 1 else None
+    result = Objective(config)(phase, target, sources, K, target_disparities, source_disparities, poses, residuals)
+    assert 0 < float(result.auto_mask.mean()) < 1, "the test needs pixels the auto-mask drops"
+    torch.testing.assert_close(result.loss, direct_phase_loss(phase, config, *inputs), rtol=1e-9, atol=1e-12)
+    leaves = [*target_disparities, *poses]
+    got = torch.autograd.grad(result.loss, leaves, allow_unused=True)
+    expected = torch.autograd.grad(direct_phase_loss(phase, config, *inputs), leaves, allow_unused=True)
+    for value, reference in zip(got, expected):
+        if reference is None:
+            assert value is None or float(value.abs().max()) == 0
+        else:
+            torch.testing.assert_close(value, reference, rtol=1e-7, atol=1e-10)
+
+
+def test_dropped_pixels_train_the_ego_motion_but_not_the_depth():
+    """Phase 1 without the geometric term and smoothness: the depth gets the auto-masked gradient,
+    the ego-motion the gradient of every pixel (the objective without the auto-mask)."""
+    target, sources, K, target_disparities, _, poses, _ = make_inputs(scales=1, seed=4, requires_grad=True)
+    plain = dict(num_scales=1, geometric_weight=0.0, disparity_smoothness_weight=0.0)
+
+    def gradients(**config):
+        result = Objective(ObjectiveConfig(**plain, **config))(1, target, sources, K, target_disparities, None, poses)
+        return result, torch.autograd.grad(result.loss, [*target_disparities, *poses])
+
+    spared, (depth_spared, *pose_spared) = gradients(auto_mask_ego_motion=False)
+    masked, (depth_masked, *pose_masked) = gradients()
+    unmasked, (_, *pose_unmasked) = gradients(auto_mask=False)
+    assert 0 < float(masked.auto_mask.mean()) < 1
+    torch.testing.assert_close(depth_spared, depth_masked, rtol=1e-12, atol=1e-15)
+    for got, expected, other in zip(pose_spared, pose_unmasked, pose_masked):
+        torch.testing.assert_close(got, expected, rtol=1e-9, atol=1e-12)
+        assert not torch.allclose(got, other, rtol=1e-3, atol=0)
+    torch.testing.assert_close(spared.loss, unmasked.loss, rtol=1e-12, atol=1e-15)
 
 
 @pytest.mark.parametrize("ssim_weight", [0.0, 0.85])

@@ -60,6 +60,12 @@ class ObjectiveConfig:
         ssim_weight: ``α`` of the photometric error (eq. 2).
         auto_mask: use Monodepth2's auto-mask (pixels the unwarped source explains better are
             dropped). :meth:`Objective.__call__` can switch it off per step (warm-up).
+        auto_mask_ego_motion: whether the pixels the auto-mask drops are dropped for the ego-motion
+            too (Monodepth2, the paper). False: they still train the ego-motion (not the depth)
+            through their rigid photometric error with the depth detached, added to the
+            ``photometric`` term. Measured on the synthetic data: with the pixels dropped for the
+            ego-motion too, its rotation drifts (pixels a rotation error moves are explained better
+            by the unwarped source, so they drop out and nothing corrects it; docs/training.md).
         padding_mode: ``"border"`` (Monodepth2) or ``"zeros"`` sampling outside the source.
         min_depth, max_depth: range of the disparity-to-depth map, metres.
     """
@@ -71,6 +77,7 @@ class ObjectiveConfig:
     num_scales: int = 4
     ssim_weight: float = 0.85
     auto_mask: bool = True
+    auto_mask_ego_motion: bool = True
     padding_mode: str = "border"
     min_depth: float = MIN_DEPTH
     max_depth: float = MAX_DEPTH
@@ -373,6 +380,10 @@ class Objective:
                     config.eta,
                 )
             totals["photometric"] = totals["photometric"] + selection.pe.mean()
+            if rigid and use_auto_mask and not config.auto_mask_ego_motion:
+                totals["photometric"] = totals["photometric"] + self._dropped_pixels_ego_motion_error(
+                    target, sources, K, depth, src_T_tgt, selection.auto_mask
+                )
             if self.uses_geometric:
                 totals["geometric"] = totals["geometric"] + selection.ge.mean()
             if rigid and config.disparity_smoothness_weight > 0:
@@ -410,6 +421,17 @@ class Objective:
             loss = loss + weight * term
         result.loss = loss
         return result
+
+    def _dropped_pixels_ego_motion_error(self, target, sources, K, depth, src_T_tgt, auto_mask) -> torch.Tensor:
+        """``mean((1 - M_auto) min_s pe(I_t, I_s<T_s, D detached>))``: the pixels the auto-mask dropped
+        train the ego-motion, not the depth (``auto_mask_ego_motion=False``)."""
+        config, operators = self.config, self.ops
+        errors = []
+        for source, pose in zip(sources, src_T_tgt):
+            warp = operators.inverse_warp(source, depth.detach(), K, pose, config.padding_mode)
+            errors.append(operators.photometric_error(warp.warped, target, config.ssim_weight))
+        dropped = 1.0 - auto_mask.detach().to(target.dtype)
+        return (dropped * torch.cat(errors, 1).amin(1, keepdim=True)).mean()
 
     @staticmethod
     def _per_phase(phase: int, rigid, dynamic, dynamic_mask: torch.Tensor) -> torch.Tensor:

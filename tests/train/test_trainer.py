@@ -53,6 +53,22 @@ def test_optimiser_state_is_kept_across_phases(tiny_data, tmp_path):
     assert steps[depth] == 4 and steps[field] == 4
 
 
+def test_auto_mask_applies_only_in_its_phases_and_after_the_warm_up(tiny_data, tmp_path):
+    out = tmp_path / "run"
+    config = tiny_config(
+        tiny_data,
+        out,
+        objective={"auto_mask": True},
+        schedule={"auto_mask_phases": [2, 3], "auto_mask_warmup_steps": 5},
+        logging={"log_every": 1},
+    )
+    train(config)
+    steps = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
+    used = {record["step"]: (record["phase"], record["auto_mask"]) for record in steps if "auto_mask" in record}
+    # Phase 1: steps 1-2 (off: not its phase); phase 2: 3-4 (off: warm-up); phase 3: 5 (off), 6 (on).
+    assert used == {1: (1, False), 2: (1, False), 3: (2, False), 4: (2, False), 5: (3, False), 6: (3, True)}
+
+
 def test_run_writes_its_folder_and_validates_before_the_first_step(tiny_data, tmp_path):
     out = tmp_path / "run"
     config = tiny_config(
@@ -181,6 +197,8 @@ def test_configuration_files_overrides_and_errors(tmp_path):
         load_config(None, {"optim": {"learnin_rate": 1}})
     with pytest.raises(ValueError, match="epochs_per_phase"):
         load_config(None, {"schedule": {"phases": [1, 2]}})
+    with pytest.raises(ValueError, match="schedule.auto_mask_phases"):
+        load_config(None, {"schedule": {"auto_mask_phases": [0, 4]}})
     with pytest.raises(ValueError, match="pose_network 'resnet'"):
         load_config(None, {"model": {"pose_network": "resnet"}})
     with pytest.raises(FileNotFoundError):

@@ -109,6 +109,8 @@ class ScheduleConfig:
         max_steps_per_epoch: cut each epoch after this many steps (0 = a whole pass).
         auto_mask_warmup_steps: the first this many steps of the run train without the auto-mask:
             untrained networks warp almost by the identity, which the auto-mask would discard.
+        auto_mask_phases: the phases whose steps apply the auto-mask (when ``objective.auto_mask``
+            is on and the warm-up is over); the paper's: all.
         max_minutes: wall-time budget of the whole run (0 = none), split over the epochs in
             proportion; the run ends with a validation and a checkpoint.
     """
@@ -117,6 +119,7 @@ class ScheduleConfig:
     epochs_per_phase: list = field(default_factory=lambda: [10, 10, 10])
     max_steps_per_epoch: int = 0
     auto_mask_warmup_steps: int = 0
+    auto_mask_phases: list = field(default_factory=lambda: [1, 2, 3])
     max_minutes: float = 0.0
 
 
@@ -237,6 +240,9 @@ def validate_config(config: TrainConfig) -> None:
         _check_int("schedule.epochs_per_phase", epochs, 1)
     _check_int("schedule.max_steps_per_epoch", schedule.max_steps_per_epoch, 0)
     _check_int("schedule.auto_mask_warmup_steps", schedule.auto_mask_warmup_steps, 0)
+    masked = schedule.auto_mask_phases
+    if not isinstance(masked, (list, tuple)) or any(isinstance(p, bool) or p not in PHASES for p in masked):
+        raise ValueError(f"schedule.auto_mask_phases must be a list of phases out of [1, 2, 3], got {masked!r}")
     if not isinstance(schedule.max_minutes, (int, float)) or schedule.max_minutes < 0:
         raise ValueError(f"schedule.max_minutes must be >= 0, got {schedule.max_minutes!r}")
     _check_int("logging.log_every", logging.log_every, 1)
@@ -257,18 +263,21 @@ def config_to_dict(config: TrainConfig) -> dict:
 
 
 def identity_of(config_dict: dict) -> dict:
-    """The part of a configuration that a resumed run must share with its checkpoint."""
+    """The part of a configuration that a resumed run must share with its checkpoint.
+
+    A key an older checkpoint's configuration lacks is left out of its identity, so the
+    comparison names it as a difference instead of failing on it.
+    """
     data, schedule = config_dict["data"], config_dict["schedule"]
+    data_keys = ("train_sequences", "val_sequences", "size", "stride", "augment")
+    schedule_keys = ("phases", "epochs_per_phase", "max_steps_per_epoch", "auto_mask_warmup_steps", "auto_mask_phases")
     return {
         "model": config_dict["model"],
         "objective": config_dict["objective"],
         "optim": config_dict["optim"],
         "seed": config_dict["seed"],
-        "data": {key: data[key] for key in ("train_sequences", "val_sequences", "size", "stride", "augment")},
-        "schedule": {
-            key: schedule[key]
-            for key in ("phases", "epochs_per_phase", "max_steps_per_epoch", "auto_mask_warmup_steps")
-        },
+        "data": {key: data[key] for key in data_keys if key in data},
+        "schedule": {key: schedule[key] for key in schedule_keys if key in schedule},
     }
 
 

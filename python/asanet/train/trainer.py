@@ -318,7 +318,12 @@ class Trainer:
         the loss or a gradient is not finite.
         """
         batch = {key: value.to(self.device, non_blocking=True) for key, value in batch.items()}
-        use_auto_mask = self.config.objective.auto_mask and self.step >= self.config.schedule.auto_mask_warmup_steps
+        schedule = self.config.schedule
+        use_auto_mask = (
+            self.config.objective.auto_mask
+            and self.step >= schedule.auto_mask_warmup_steps
+            and phase in schedule.auto_mask_phases
+        )
         outputs = run_networks(model, batch, phase, with_source_depth=self.objective.uses_geometric)
         result = evaluate_objective(self.objective, phase, batch, outputs, auto_mask=use_auto_mask)
         where = f"step {self.step + 1} (phase {phase}, epoch {self.epoch + 1})"
