@@ -170,15 +170,20 @@ _SECTIONS = {
 
 
 def _small_preset() -> dict:
-    """The CPU configuration of the learning benchmark and the demo (160x64 synthetic data)."""
+    """The CPU configuration of the learning benchmark and the demo (160x64 synthetic data).
+
+    Each choice measured on the demo's data against the one before (docs/training.md): the
+    auto-mask from phase 2 on only (from the first step it throws away the near-identity warps
+    of the untrained networks and nothing is learned), sparing the ego-motion (with the pixels it
+    drops dropped for the ego-motion too, the rotation drifts: t_err 6 % -> 39 %); all of phase 3
+    at the decayed learning rate (at 2e-4 the depth got worse in phase 3); ten times the paper's
+    disparity smoothness.
+    """
     return {
         "data": {"size": [160, 64], "val_max_snippets": 24, "workers": 0},
-        "optim": {"learning_rate": 2e-4, "lr_decay_epochs": 1},
-        # No auto-mask: measured, it throws away the near-identity warps of the untrained networks
-        # (nothing is learned) and, switched on after 150 steps, it turned the translation cosine
-        # from 1.00 to 0.87 and ended at a higher AbsRel (docs/training.md).
-        "objective": {"auto_mask": False},
-        "schedule": {"phases": [1, 2, 3], "epochs_per_phase": [5, 1, 3]},
+        "optim": {"learning_rate": 2e-4, "lr_decay_epochs": 3},
+        "objective": {"auto_mask": True, "auto_mask_ego_motion": False, "disparity_smoothness_weight": 1e-2},
+        "schedule": {"phases": [1, 2, 3], "epochs_per_phase": [5, 1, 3], "auto_mask_phases": [2, 3]},
         "logging": {"log_every": 10, "checkpoint_every": 0},
     }
 
