@@ -113,12 +113,17 @@ def test_pixel_flow_is_zero_for_the_identity_warp():
         dict(padding_mode="wrap"),
         dict(min_depth=10, max_depth=1),
         dict(ssim_weight=1.5),
+        dict(auto_mask="no"),
+        dict(auto_mask_ego_motion=1),
     ],
 )
 def test_objective_config_refuses_out_of_range_values(bad):
     name = next(iter(bad))
     with pytest.raises(ValueError, match=name.split("_")[0]):
         ObjectiveConfig(**bad)
+    if name.startswith("auto_mask"):
+        with pytest.raises(ValueError, match=f"^{name} must be true or false"):
+            ObjectiveConfig(**bad)
 
 
 # --- the whole objective against a direct composition of the reference operators ------------------

@@ -91,6 +91,9 @@ class ObjectiveConfig:
         check_real("ssim_weight", self.ssim_weight, 0, 1)
         if self.padding_mode not in ("border", "zeros"):
             raise ValueError(f"padding_mode must be 'border' or 'zeros', got {self.padding_mode!r}")
+        for name in ("auto_mask", "auto_mask_ego_motion"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
         if not 0.0 < self.min_depth < self.max_depth:
             raise ValueError(f"need 0 < min_depth < max_depth, got {self.min_depth}, {self.max_depth}")
 

@@ -189,6 +189,7 @@ def objective_inputs(draw):
     residuals = [[0.01 * torch.randn(batch, 6, -(-height // 2**s), -(-width // 2**s), dtype=dtype,
                                      generator=generator) for s in range(scales)] for _ in range(sources)]
     config = ObjectiveConfig(num_scales=scales, auto_mask=draw(st.booleans()),
+                             auto_mask_ego_motion=draw(st.booleans()),
                              padding_mode=draw(st.sampled_from(["border", "zeros"])),
                              geometric_weight=draw(st.sampled_from([0.0, 0.1])))
     return dict(dtype=dtype, phase=phase, config=config, target=target, sources=images, K=K,

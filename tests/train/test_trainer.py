@@ -209,6 +209,17 @@ def test_configuration_files_overrides_and_errors(tmp_path):
         load_config(broken)
 
 
+def test_a_checkpoint_from_before_a_configuration_key_is_refused_naming_the_key(tmp_path):
+    from asanet.train.checkpoint import check_same_config
+    from asanet.train.config import config_to_dict, identity_of
+
+    now = config_to_dict(load_config("small"))
+    older = json.loads(json.dumps(now))
+    del older["schedule"]["auto_mask_phases"]
+    with pytest.raises(CheckpointError, match="schedule.auto_mask_phases"):
+        check_same_config(identity_of(older), identity_of(now), tmp_path / "old.pt")
+
+
 def test_cli_help_and_bad_options():
     environment = subprocess_environment()
     helped = subprocess.run(
