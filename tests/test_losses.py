@@ -168,8 +168,6 @@ def make_inputs(batch=2, scales=2, seed=0, dtype=torch.float64, requires_grad=Fa
 
 def direct_phase_loss(phase, config, target, sources, K, target_disparities, source_disparities, poses, residuals):
     """Eq. 14-16 written out with the pure-PyTorch references (no asanet.losses code)."""
-    from asanet.networks import motion_field_src_T_tgt
-
     reference = ops.reference
     size = (HEIGHT, WIDTH)
     total = 0.0
@@ -184,8 +182,9 @@ def direct_phase_loss(phase, config, target, sources, K, target_disparities, sou
             sampled = torch.cat([source, source_depth], 1)
             kinds = {"rigid": poses[index]}
             if phase > 1:
-                kinds["dynamic"] = motion_field_src_T_tgt(residuals[index][scale], poses[index], size)
-                flow_pose = motion_field_src_T_tgt(residuals[index][scale], poses[index].detach(), size)
+                residual = up(residuals[index][scale])
+                kinds["dynamic"] = reference.motion_field_pose(residual, poses[index][:, :3])
+                flow_pose = reference.motion_field_pose(residual, poses[index][:, :3].detach())
                 coords = reference.inverse_warp(depth.detach(), depth.detach(), K, flow_pose[..., :3, :]).coords
                 smooth_f.append(motion_field_smoothness(pixel_flow(coords), depth.detach()))
             for kind, pose in kinds.items():

@@ -33,6 +33,12 @@ TORCH_LIBRARY(asanet, m) {
   m.def("geometric_error_backward(Tensor grad, Tensor z, Tensor interpolated_depth, bool[2] output_mask) "
         "-> (Tensor grad_z, Tensor grad_interpolated_depth)");
 
+  // docs/operators.md#motion_field_pose, paper §3.3. residual (B,6,H,W) (rotation vector, then
+  // translation), src_T_tgt (B,3,4) or (B,4,4) -> per-pixel exp(residual) · src_T_tgt (B,H,W,3,4).
+  m.def("motion_field_pose(Tensor residual, Tensor src_T_tgt) -> Tensor");
+  m.def("motion_field_pose_backward(Tensor grad, Tensor residual, Tensor src_T_tgt, bool[2] output_mask) "
+        "-> (Tensor grad_residual, Tensor grad_src_T_tgt)");
+
   // docs/operators.md#auto_select. All error inputs (B,S,H,W). Without ge inputs, ge and ge_index
   // come back empty (numel 0), and so does dynamic_mask without pe_dynamic (it would be all zeros).
   // route (B,1,H,W) int32 encodes what the backward needs per pixel (selected sources, auto-mask,

@@ -37,7 +37,6 @@ import torch.nn.functional as F
 from . import ops
 from ._validation import check_integer, check_real, check_shape, check_tensor
 from .networks.depth import MAX_DEPTH, MIN_DEPTH, disp_to_depth
-from .networks.pose import compose_motion_field, residual_transforms
 
 #: Phases of the schedule (paper §3.4): 1 rigid, 2 motion field only, 3 auto-selecting.
 PHASES = (1, 2, 3)
@@ -222,8 +221,8 @@ class Objective:
 
     Args:
         config: an :class:`ObjectiveConfig`.
-        operators: the module whose ``inverse_warp``, ``photometric_error``, ``geometric_error``
-            and ``auto_select`` compute the terms: :mod:`asanet.ops` (default, the fused kernels)
+        operators: the module whose ``inverse_warp``, ``photometric_error``, ``geometric_error``,
+            ``auto_select`` and ``motion_field_pose`` compute the terms: :mod:`asanet.ops` (default, the fused kernels)
             or :mod:`asanet.ops.reference` (the pure-PyTorch definitions, e.g. to check or to
             time against).
 
@@ -253,7 +252,7 @@ class Objective:
     def __init__(self, config: Optional[ObjectiveConfig] = None, operators=None) -> None:
         self.config = config if config is not None else ObjectiveConfig()
         self.ops = operators if operators is not None else ops
-        for name in ("inverse_warp", "photometric_error", "geometric_error", "auto_select"):
+        for name in ("inverse_warp", "photometric_error", "geometric_error", "auto_select", "motion_field_pose"):
             if not callable(getattr(self.ops, name, None)):
                 raise TypeError(f"operators must provide {name} (like asanet.ops), got {self.ops!r}")
         if not isinstance(self.config, ObjectiveConfig):
@@ -350,13 +349,11 @@ class Objective:
                 if rigid:
                     kinds.append(("rigid", src_T_tgt[index]))
                 if dynamic:
-                    # exp(ΔT) once per source and scale, composed with T for the warp and, because
-                    # L_fs trains Θ_ASA and Θ_F only (eq. 16), with a detached T for the flow.
+                    # exp(ΔT) · T for the warp and, because L_fs trains Θ_ASA and Θ_F only
+                    # (eq. 16), with a detached T for the flow.
                     residual = _upsample(motion_residuals[index][scale], size)
-                    delta = residual_transforms(residual)
-                    per_pixel = compose_motion_field(delta, src_T_tgt[index])
-                    kinds.append(("dynamic", per_pixel))
-                    flow_pose = compose_motion_field(delta, src_T_tgt[index].detach())
+                    kinds.append(("dynamic", operators.motion_field_pose(residual, src_T_tgt[index])))
+                    flow_pose = operators.motion_field_pose(residual, src_T_tgt[index].detach())
                     flow_warp = operators.inverse_warp(
                         depth.detach(), depth.detach(), K, flow_pose, config.padding_mode
                     )

@@ -128,6 +128,27 @@ def depth_pair(shape, dtype, layout="contiguous", seed=0):
     return z, sampled
 
 
+def motion_field_inputs(dtype, shape, rotation_scale, layout="contiguous", homogeneous=False, seed=0):
+    """A motion-field residual ``(B, 6, H, W)`` (rotation vectors of about ``rotation_scale``
+    radians, translations of about 0.3 m) in ``layout``, and a ``(B, 3, 4)`` / ``(B, 4, 4)`` ego-motion."""
+    generator = torch.Generator().manual_seed(seed)
+    batch, _, height, width = shape
+    scales = torch.tensor([rotation_scale] * 3 + [0.3] * 3, dtype=dtype).view(1, 6, 1, 1)
+    if layout == "channels_last":
+        residual = torch.randn(batch, height, width, 6, dtype=dtype, generator=generator).permute(0, 3, 1, 2) * scales
+        residual = residual.contiguous(memory_format=torch.channels_last)
+    elif layout == "sliced":
+        big = torch.randn(batch, 7, height, 2 * width + 1, dtype=dtype, generator=generator)
+        big[:, 1:] *= scales
+        residual = big[:, 1:, :, 1::2]  # strided, offset storage
+    else:
+        residual = torch.randn(shape, dtype=dtype, generator=generator) * scales
+    pose = random_pose((batch,), dtype, rotation_scale=0.1, translation_scale=0.5, generator=generator)
+    if homogeneous:
+        pose = torch.cat([pose, torch.tensor([0, 0, 0, 1], dtype=dtype).expand(batch, 1, 4)], dim=1)
+    return residual, pose
+
+
 def error_inputs(dtype, present, shape=(2, 2, 5, 7), seed=0):
     """auto_select's five inputs (None where ``present`` is 0); the dynamic test fires on about half."""
     generator = torch.Generator().manual_seed(seed)
@@ -191,7 +212,7 @@ def replaced_at(arguments: Sequence, positions: Sequence, tensors: Sequence) -> 
 
 def sample_inputs(op: str, dtype: torch.dtype = torch.float64, device="cpu") -> list[SampleInput]:
     """The sample calls of ``op`` (``"inverse_warp"``, ``"ssim"``, ``"photometric_error"``,
-    ``"geometric_error"``, ``"auto_select"``), in ``dtype`` on ``device``.
+    ``"geometric_error"``, ``"auto_select"``, ``"motion_field_pose"``), in ``dtype`` on ``device``.
 
     Small inputs (so gradcheck stays fast) that together reach the kernels' special cases: image
     borders, vector tails, non-contiguous layouts, channel slices, points behind the camera and
@@ -246,6 +267,18 @@ def sample_inputs(op: str, dtype: torch.dtype = torch.float64, device="cpu") -> 
         for index, (shape, layout) in enumerate((s, layout) for s in shapes for layout in layouts):
             z, sampled = on_device(*depth_pair(shape, dtype, layout, seed=index))
             samples.append(SampleInput(f"{layout}-{'x'.join(map(str, shape))}", (z, sampled), grad_patterns[index % 4]))
+    elif op == "motion_field_pose":
+        cases = [  # shape, rotation scale (rad), layout, 4x4 ego-motion, inputs with gradients
+            ((1, 6, 1, 1), 0.0, "contiguous", False, (0, 1)),  # a zero residual: T itself
+            ((2, 6, 3, 5), 1e-4, "contiguous", True, (0, 1)),  # all below the Taylor threshold
+            ((1, 6, 4, 19), 0.3, "channels_last", False, (0,)),  # vector tails
+            ((2, 6, 2, 9), 2.0, "sliced", True, (1,)),  # beyond π too
+            ((1, 6, 5, 7), 0.05, "contiguous", False, ()),
+        ]
+        for index, (shape, scale, layout, homogeneous, requires_grad) in enumerate(cases):
+            residual, pose = on_device(*motion_field_inputs(dtype, shape, scale, layout, homogeneous, seed=index))
+            name = f"{layout}-{'4x4' if homogeneous else '3x4'}-rotation{scale}-{'x'.join(map(str, shape))}"
+            samples.append(SampleInput(name, (residual, pose), requires_grad))
     elif op == "auto_select":
         for index, present in enumerate(AUTO_SELECT_COMBINATIONS):
             inputs = on_device(*error_inputs(dtype, present, seed=index))
@@ -280,6 +313,9 @@ def reference_arguments(op: str, args: tuple) -> tuple:
     if op == "inverse_warp":
         src, depth, K, pose, padding_mode = args
         return src, depth, K, pose[..., :3, :], padding_mode
+    if op == "motion_field_pose":
+        residual, pose = args
+        return residual, pose[:, :3, :]
     return args
 
 

@@ -19,7 +19,7 @@ from op_testing import (
     threads,
 )
 
-OPS = ("inverse_warp", "ssim", "photometric_error", "geometric_error", "auto_select")
+OPS = ("inverse_warp", "ssim", "photometric_error", "geometric_error", "auto_select", "motion_field_pose")
 CASES = [(op, name) for op in OPS for name in sample_names(op)]
 #: The samples each op is compiled on: non-contiguous inputs, per-pixel poses, src as parts,
 #: every error given.
@@ -30,6 +30,7 @@ COMPILE_SAMPLES = [
     ("photometric_error", "channels_last-2x3x7x9"),
     ("geometric_error", "sliced-2x1x7x9"),
     ("auto_select", "pe_rigid+pe_identity+pe_dynamic+ge_rigid+ge_dynamic"),
+    ("motion_field_pose", "channels_last-3x4-rotation0.3-1x6x4x19"),
 ]
 IDS = [f"{op}-{name}" for op, name in CASES]
 

@@ -6,7 +6,7 @@
 // the argument, what was expected and what was given. The kernels trust inputs that passed.
 //
 // The checks of each op are here too (check_image_pair, check_depth_pair, check_warp_inputs,
-// check_auto_select_inputs, ...), with with_contiguous_rows, the one input preparation that
+// check_auto_select_inputs, check_motion_field_pose_inputs, ...), with with_contiguous_rows, the one input preparation that
 // several ops share; the op files only check, allocate and call the kernels.
 #pragma once
 
@@ -199,6 +199,17 @@ inline void check_depth_pair(const char* op, const at::Tensor& z, const at::Tens
   check_float_tensor(op, "interpolated_depth", interpolated_depth, {4});
   check_shape(op, "interpolated_depth", interpolated_depth, z.sizes(), "(the shape of z)");
   check_same_device_and_dtype(op, {{"z", &z}, {"interpolated_depth", &interpolated_depth}});
+}
+
+//! motion_field_pose: residual (B, 6, H, W) and src_T_tgt (B, 3, 4) or (B, 4, 4) of one dtype on
+//! the CPU.
+inline void check_motion_field_pose_inputs(const char* op, const at::Tensor& residual, const at::Tensor& src_T_tgt) {
+  check_float_tensor(op, "residual", residual, {4});
+  check_shape(op, "residual", residual, {-1, 6, -1, -1}, "((B, 6, H, W) rotation vectors, then translations)");
+  check_float_tensor(op, "src_T_tgt", src_T_tgt, {3});
+  check_shape(op, "src_T_tgt", src_T_tgt, {residual.size(0), src_T_tgt.size(1) == 4 ? 4 : 3, 4},
+              "((B, 3, 4) or (B, 4, 4) of residual's batch)");
+  check_same_device_and_dtype(op, {{"residual", &residual}, {"src_T_tgt", &src_T_tgt}});
 }
 
 //! inverse_warp: every K of the batch finite and invertible, as the wrapper checks it: |det K| >

@@ -11,8 +11,8 @@ from typing import Optional, Sequence
 import torch
 import torch.nn.functional as F
 
+from .. import ops
 from .._validation import check_same_device_and_dtype, check_tensor, describe
-from ..geometry._torch_poses import so3_exp
 
 
 def motion_field_src_T_tgt(
@@ -25,8 +25,8 @@ def motion_field_src_T_tgt(
     The residual is upsampled bilinearly to ``image_size`` first when its resolution differs
     (``align_corners=False``, as Monodepth2 upsamples its outputs and as the resize rule of docs/conventions.md
     for intrinsics assumes), then each pixel's 6-vector is exponentiated and composed on the left
-    of the ego-motion: ``R^F = R_Δ R``, ``t^F = R_Δ t + t_Δ``. A zero residual gives the
-    ego-motion at every pixel, exactly.
+    of the ego-motion: ``R^F = R_Δ R``, ``t^F = R_Δ t + t_Δ`` (:func:`asanet.ops.motion_field_pose`,
+    one fused pass). A zero residual gives the ego-motion at every pixel, exactly.
 
     Args:
         residual: ``(B, 6, h, w)`` motion-field residual from :class:`MotionNet` (any scale).
@@ -56,26 +56,4 @@ def motion_field_src_T_tgt(
         image_size = (int(image_size[0]), int(image_size[1]))
         if tuple(residual.shape[-2:]) != image_size:
             residual = F.interpolate(residual, size=image_size, mode="bilinear", align_corners=False)
-    return compose_motion_field(residual_transforms(residual), src_T_tgt)
-
-
-def residual_transforms(residual: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """``exp(ΔT(p))`` of every pixel: ``(B, 6, H, W)`` residual -> ``R_Δ (B, H, W, 3, 3)``, ``t_Δ (B, H, W, 3, 1)``.
-
-    The first half of :func:`motion_field_src_T_tgt` (no checks, no resizing), for callers that
-    compose one residual with several ego-motions.
-    """
-    per_pixel = residual.permute(0, 2, 3, 1)  # (B, H, W, 6)
-    return so3_exp(per_pixel[..., :3]), per_pixel[..., 3:].unsqueeze(-1)
-
-
-def compose_motion_field(delta: tuple[torch.Tensor, torch.Tensor], src_T_tgt: torch.Tensor) -> torch.Tensor:
-    """``exp(ΔT(p)) · T`` from :func:`residual_transforms`'s ``(R_Δ, t_Δ)`` and a ``(B, 3|4, 4)`` ``T``:
-    ``R^F = R_Δ R``, ``t^F = R_Δ t + t_Δ`` (the second half of :func:`motion_field_src_T_tgt`), as
-    ``(B, H, W, 3, 4)``."""
-    delta_rotation, delta_translation = delta
-    rotation = src_T_tgt[:, None, None, :3, :3]
-    translation = src_T_tgt[:, None, None, :3, 3:]
-    composed_rotation = delta_rotation @ rotation
-    composed_translation = delta_rotation @ translation + delta_translation
-    return torch.cat([composed_rotation, composed_translation], dim=-1)
+    return ops.motion_field_pose(residual, src_T_tgt)

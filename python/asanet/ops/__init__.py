@@ -1,7 +1,8 @@
 """Fused operators of the view-synthesis objective (docs/operators.md).
 
-``inverse_warp``, ``ssim``, ``photometric_error`` and ``auto_select``, and the
-geometric error of paper eq. 5 (``geometric_error``) are torch custom ops
+``inverse_warp``, ``ssim``, ``photometric_error`` and ``auto_select``, the
+geometric error of paper eq. 5 (``geometric_error``) and the per-pixel poses of the motion field
+(``motion_field_pose``) are torch custom ops
 (``torch.ops.asanet.*``) with C++/ATen CPU kernels and hand-written backward passes; they work
 under ``torch.compile(fullgraph=True)``. On devices without a native kernel (CUDA) they run the
 pure-PyTorch definitions in :mod:`asanet.ops.reference`.
@@ -13,6 +14,7 @@ load_ops_library()
 
 from . import reference  # noqa: E402
 from .geometric import geometric_error  # noqa: E402
+from .motion_field import motion_field_pose  # noqa: E402
 from .photometric import photometric_error  # noqa: E402
 from .selection import auto_select  # noqa: E402
 from .ssim import ssim  # noqa: E402
@@ -25,6 +27,7 @@ __all__ = [
     "auto_select",
     "geometric_error",
     "inverse_warp",
+    "motion_field_pose",
     "photometric_error",
     "reference",
     "ssim",

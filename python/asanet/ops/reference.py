@@ -17,6 +17,7 @@ from typing import Optional, Sequence, Union
 import torch
 import torch.nn.functional as F
 
+from ..geometry._torch_poses import so3_exp
 from .types import AutoSelection, WarpResult
 
 #: Lower clamp of ``z``, the depth of a warped point in the source camera: points behind (or on)
@@ -124,6 +125,21 @@ def photometric_error(pred: torch.Tensor, target: torch.Tensor, alpha: float = 0
 def geometric_error(z: torch.Tensor, interpolated_depth: torch.Tensor) -> torch.Tensor:
     """SC-SfMLearner's depth inconsistency ``|z - D'| / (z + D')`` (paper eq. 5), ``(B, 1, H, W)``."""
     return (z - interpolated_depth).abs() / (z + interpolated_depth)
+
+
+def motion_field_pose(residual: torch.Tensor, src_T_tgt: torch.Tensor) -> torch.Tensor:
+    """Per-pixel poses of the motion field ``exp(ΔT(p)) · T`` (docs/operators.md, motion_field_pose).
+
+    ``residual (B, 6, H, W)`` holds ``(r, t_Δ)`` per pixel, ``src_T_tgt (B, 3, 4)`` the ego-motion;
+    ``R_Δ = exp([r]x)`` (Rodrigues, :func:`asanet.geometry.pose_vector_to_matrix`), ``R^F = R_Δ R``,
+    ``t^F = R_Δ t + t_Δ``. Returns ``(B, H, W, 3, 4)``.
+    """
+    per_pixel = residual.permute(0, 2, 3, 1)  # (B, H, W, 6)
+    delta_rotation = so3_exp(per_pixel[..., :3])
+    delta_translation = per_pixel[..., 3:].unsqueeze(-1)
+    rotation = src_T_tgt[:, None, None, :3, :3]
+    translation = src_T_tgt[:, None, None, :3, 3:]
+    return torch.cat([delta_rotation @ rotation, delta_rotation @ translation + delta_translation], dim=-1)
 
 
 def check_dynamic_inputs(
