@@ -16,10 +16,26 @@
 namespace asanet {
 namespace {
 
-// K and K^-1 per batch element as (B, 18) float64 (K^-1 computed in double precision).
+// K and K^-1 per batch element as (B, 18) float64: K^-1 in double precision as the adjugate over
+// the determinant (check_warp_inputs has refused a singular K), a few dozen flops in place of a
+// batched LU factorisation and its dispatch (about 100 us a call at the demo size).
 at::Tensor camera_table(const at::Tensor& K, int64_t batch) {
   const at::Tensor k = K.to(at::kDouble).expand({batch, 3, 3}).contiguous();
-  return at::cat({k.reshape({batch, 9}), at::linalg_inv(k).reshape({batch, 9})}, 1).contiguous();
+  at::Tensor table = at::empty({batch, 18}, k.options());
+  const double* m = k.const_data_ptr<double>();
+  double* out = table.mutable_data_ptr<double>();
+  for (int64_t b = 0; b < batch; ++b, m += 9, out += 18) {
+    const double cofactors[9] = {m[4] * m[8] - m[5] * m[7], m[5] * m[6] - m[3] * m[8], m[3] * m[7] - m[4] * m[6],
+                                 m[2] * m[7] - m[1] * m[8], m[0] * m[8] - m[2] * m[6], m[1] * m[6] - m[0] * m[7],
+                                 m[1] * m[5] - m[2] * m[4], m[2] * m[3] - m[0] * m[5], m[0] * m[4] - m[1] * m[3]};
+    const double determinant = m[0] * cofactors[0] + m[1] * cofactors[1] + m[2] * cofactors[2];
+    for (int i = 0; i < 9; ++i) out[i] = m[i];
+    // K^-1[i][j] = cofactor[j][i] / det.
+    for (int i = 0; i < 3; ++i) {
+      for (int j = 0; j < 3; ++j) out[9 + 3 * i + j] = cofactors[3 * j + i] / determinant;
+    }
+  }
+  return table;
 }
 
 const cpu::WarpKernels& warp_kernels_for_this_cpu() {

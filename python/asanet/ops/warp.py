@@ -90,18 +90,10 @@ def inverse_warp(
     if padding_mode not in PADDING_MODES:
         raise ValueError(f"{op}: padding_mode must be one of {PADDING_MODES}, got {padding_mode!r}")
     K = K.expand(batch, 3, 3) if K.dim() == 2 else K
-    if values_checkable():
-        intrinsics = K.detach().double()
-        if not bool(torch.isfinite(intrinsics).all()):
-            raise ValueError(f"{op}: K must hold finite values (no NaN or infinity)")
-        determinant = torch.linalg.det(intrinsics)
-        # Also relative to Hadamard's bound (the product of the row lengths): a singular K with
-        # large entries has a determinant round-off above 1e-12.
-        magnitude, hadamard = determinant.abs(), intrinsics.norm(dim=-1).prod(-1)
-        if not bool(((magnitude > 1e-12) & (magnitude > 1e-12 * hadamard)).all()):
-            raise ValueError(f"{op}: K must be invertible, got determinant(s) {determinant.tolist()}")
     pose = src_T_tgt[..., :3, :]
     if not uses_native_kernel(parts[0]):
+        if values_checkable():
+            _check_intrinsics_values(op, K)
         return reference.inverse_warp(src if isinstance(src, torch.Tensor) else tuple(parts), depth, K, pose,
                                       padding_mode)
     if parts[0].dtype == torch.float32 and height * width > MAX_FLOAT32_PIXELS:
@@ -111,6 +103,20 @@ def inverse_warp(
         )
     warped, coords, z, valid = torch.ops.asanet.inverse_warp(parts, depth, K.detach(), pose, padding_mode)
     return WarpResult(warped[0] if isinstance(src, torch.Tensor) else tuple(warped), coords, z, valid)
+
+
+def _check_intrinsics_values(op: str, K: torch.Tensor) -> None:
+    """Every ``K`` of the batch finite and invertible (the reference path's check; the CPU op runs
+    the same check in C++, with the same messages, ``csrc/ops/common/checks.h``)."""
+    intrinsics = K.detach().double()
+    if not bool(torch.isfinite(intrinsics).all()):
+        raise ValueError(f"{op}: K must hold finite values (no NaN or infinity)")
+    determinant = torch.linalg.det(intrinsics)
+    # Also relative to Hadamard's bound (the product of the row lengths): a singular K with
+    # large entries has a determinant round-off above 1e-12.
+    magnitude, hadamard = determinant.abs(), intrinsics.norm(dim=-1).prod(-1)
+    if not bool(((magnitude > 1e-12) & (magnitude > 1e-12 * hadamard)).all()):
+        raise ValueError(f"{op}: K must be invertible, got determinant(s) {determinant.tolist()}")
 
 
 def part_name(parts: int, index: int) -> str:
