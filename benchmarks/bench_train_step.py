@@ -10,8 +10,10 @@ For each size (160x64, the demo size, and 640x192, the paper's), batch 4, 3 fram
 - ``networks``: DepthNet on 3B frames and MotionNet on 2B pairs, forward and backward alone;
 - ``phase-1 step`` against ``plain phase-1 loop``: the trainer's phase-1 step (one DepthNet
   batch of 3B, one MotionNet batch of 2B without the motion-field decoder, channels-last, fused
-  ops) against what one writes by hand over the same networks (a DepthNet call per frame, a
-  MotionNet call per pair, contiguous tensors, the reference ops).
+  ops, fused Adam) against what one writes by hand over the same networks (a DepthNet call per
+  frame, a MotionNet call per pair, contiguous tensors, the reference ops, ``torch.optim.Adam``);
+  ``phase-1 step bf16`` is the trainer's step with ``model.precision: bfloat16`` (the networks
+  under bfloat16 autocast; fast where the CPU has AMX or AVX-512 BF16).
 
 Peak memory of the steps is the resident-set high-water mark of one call (benchmarks/measure.py).
 
@@ -30,7 +32,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from asanet import ops  # noqa: E402
 from asanet.losses import Objective, ObjectiveConfig  # noqa: E402
+from asanet.train.config import OptimConfig  # noqa: E402
 from asanet.train.system import DepthMotionSystem, evaluate_objective, run_networks  # noqa: E402
+from asanet.train.trainer import adam_optimizer  # noqa: E402
 from measure import (  # noqa: E402
     enable_memory_measurement,
     interleaved_median_seconds,
@@ -52,12 +56,19 @@ def make_batch(width: int, height: int, seed: int = 0) -> dict:
 
 
 class StepCase:
-    """A system, its optimiser and an objective with one set of operators."""
+    """A system, its optimiser and an objective with one set of operators.
 
-    def __init__(self, operators, channels_last: bool = True) -> None:
+    ``plain``: what one writes by hand (contiguous tensors, ``torch.optim.Adam`` with its
+    defaults) instead of the trainer's (channels-last, :func:`asanet.train.trainer.adam_optimizer`).
+    """
+
+    def __init__(self, operators, plain: bool = False, precision: str = "float32") -> None:
         torch.manual_seed(0)
-        self.system = DepthMotionSystem(channels_last=channels_last)
-        self.optimizer = torch.optim.Adam(self.system.parameters(), lr=1e-6)
+        self.system = DepthMotionSystem(channels_last=not plain, precision=precision)
+        if plain:
+            self.optimizer = torch.optim.Adam(self.system.parameters(), lr=1e-6)
+        else:
+            self.optimizer = adam_optimizer(self.system, OptimConfig(learning_rate=1e-6))
         self.objective = Objective(ObjectiveConfig(), operators=operators)
 
     def step(self, batch: dict, phase: int) -> None:
@@ -127,7 +138,8 @@ def plain_phase_one_step(case: StepCase, batch: dict) -> None:
 def measure_size(width: int, height: int, repeats: int) -> tuple[list[dict], tuple]:
     batch = make_batch(width, height)
     native, reference = StepCase(ops), StepCase(ops.reference)
-    plain = StepCase(ops.reference, channels_last=False)
+    plain = StepCase(ops.reference, plain=True)
+    mixed = StepCase(ops, precision="bfloat16")
     outputs = fixed_outputs(native, batch)
     timings = interleaved_median_seconds(
         {
@@ -137,6 +149,7 @@ def measure_size(width: int, height: int, repeats: int) -> tuple[list[dict], tup
             "loss (reference)": lambda: loss_only(reference.objective, batch, outputs),
             "networks": lambda: networks_only(native, batch),
             "phase-1 step": lambda: native.step(batch, 1),
+            "phase-1 step bf16": lambda: mixed.step(batch, 1),
             "plain phase-1 loop": lambda: plain_phase_one_step(plain, batch),
         },
         repeats=repeats,
@@ -178,11 +191,12 @@ def main() -> int:
         loss_speedup = by_case["loss (reference)"] / by_case["loss (native)"]
         share = by_case["loss (native)"] / by_case["step (native)"]
         plain_speedup = by_case["plain phase-1 loop"] / by_case["phase-1 step"]
+        mixed_speedup = by_case["plain phase-1 loop"] / by_case["phase-1 step bf16"]
         step_speedup = by_case["step (reference)"] / by_case["step (native)"]
         line = (
             f"{text}: loss part {loss_speedup:.1f}x faster native (target 5x), {100 * share:.0f} % of the native "
             f"step (target <= 15 %); phase-3 step {step_speedup:.2f}x; phase-1 step {plain_speedup:.2f}x the plain "
-            "loop (target 2x)"
+            f"loop (target 2x), {mixed_speedup:.2f}x with model.precision bfloat16"
         )
         if text in memory and None not in memory[text].values():
             peaks = memory[text]

@@ -203,6 +203,7 @@ def load_model(checkpoint: Union[str, os.PathLike], device: Union[str, torch.dev
     except (TypeError, ValueError) as error:
         raise CheckpointError(f"{path}: its configuration is not valid here: {error}") from error
     model = config.model
+    # Float32 whatever model.precision the run trained with: evaluation and inference stay exact.
     system = DepthMotionSystem(model.num_layers, model.pose_network, model.pair_order, model.channels_last)
     models = state["models"]
     if not isinstance(models, dict) or "system" not in models:

@@ -63,6 +63,12 @@ class ModelConfig:
             pairs are forward motions (Monodepth2); ``"target_first"`` stacks ``(I_t, I_s)``.
             The motion field is defined on the target's pixels either way.
         channels_last: run the networks in channels-last memory format (faster on CPUs).
+        precision: ``"float32"``, or ``"bfloat16"``: mixed precision, the networks' forward and
+            backward under ``torch.autocast(bfloat16)`` while the weights, Adam's state and the
+            objective stay float32. A 160x64 step in about two thirds of the float32 time on a
+            CPU with AMX (measured; CPUs without AMX or AVX-512 BF16 have no fast bfloat16
+            convolutions). Training only: evaluation and inference run in float32. Its learning
+            curve: docs/training.md.
     """
 
     num_layers: int = 18
@@ -70,6 +76,11 @@ class ModelConfig:
     pretrained: str = ""
     pair_order: str = "temporal"
     channels_last: bool = True
+    precision: str = "float32"
+
+
+#: The values of :attr:`ModelConfig.precision`.
+PRECISIONS = ("float32", "bfloat16")
 
 
 @dataclass
@@ -213,6 +224,8 @@ def validate_config(config: TrainConfig) -> None:
         raise ValueError(f"model.pose_network must be 'asanet' or 'resnet', got {model.pose_network!r}")
     if model.pair_order not in ("temporal", "target_first"):
         raise ValueError(f"model.pair_order must be 'temporal' or 'target_first', got {model.pair_order!r}")
+    if model.precision not in PRECISIONS:
+        raise ValueError(f"model.precision must be one of {PRECISIONS}, got {model.precision!r}")
     if not isinstance(optim.learning_rate, (int, float)) or not optim.learning_rate > 0:
         raise ValueError(f"optim.learning_rate must be a positive number, got {optim.learning_rate!r}")
     if len(optim.betas) != 2 or not all(isinstance(b, (int, float)) and 0 <= b < 1 for b in optim.betas):

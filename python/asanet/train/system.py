@@ -63,6 +63,9 @@ class DepthMotionSystem(nn.Module):
         pose_network: ``"asanet"`` or ``"resnet"``.
         pair_order: ``"temporal"`` or ``"target_first"`` (see :class:`~asanet.train.config.ModelConfig`).
         channels_last: feed the networks channels-last images (and keep their weights so).
+        precision: ``"float32"``, or ``"bfloat16"``: the networks run under
+            ``torch.autocast(bfloat16)`` (mixed precision; the weights stay float32) and their
+            outputs come back as float32, as the objective and the pose algebra take them.
 
     Shapes:
         forward: ``target, previous, following (B, 3, H, W)`` (the augmented frames the
@@ -75,8 +78,11 @@ class DepthMotionSystem(nn.Module):
         pose_network: str = "asanet",
         pair_order: str = "temporal",
         channels_last: bool = True,
+        precision: str = "float32",
     ) -> None:
         super().__init__()
+        if precision not in ("float32", "bfloat16"):
+            raise ValueError(f"precision must be 'float32' or 'bfloat16', got {precision!r}")
         if pose_network not in ("asanet", "resnet"):
             raise ValueError(f"pose_network must be 'asanet' or 'resnet', got {pose_network!r}")
         if pair_order not in ("temporal", "target_first"):
@@ -84,6 +90,7 @@ class DepthMotionSystem(nn.Module):
         self.pose_network = pose_network
         self.pair_order = pair_order
         self.channels_last = bool(channels_last)
+        self.precision = precision
         self.depth_net = DepthNet(num_layers)
         self.motion_net = MotionNet(num_layers) if pose_network == "asanet" else PoseNet(num_layers)
         if self.channels_last:
@@ -115,6 +122,10 @@ class DepthMotionSystem(nn.Module):
     def _format(self, images: torch.Tensor) -> torch.Tensor:
         return images.contiguous(memory_format=torch.channels_last) if self.channels_last else images
 
+    def _networks_precision(self, device: torch.device) -> torch.autocast:
+        """The autocast context the networks run in (a no-op for float32)."""
+        return torch.autocast(device.type, dtype=torch.bfloat16, enabled=self.precision == "bfloat16")
+
     def forward(
         self,
         target: torch.Tensor,
@@ -126,9 +137,10 @@ class DepthMotionSystem(nn.Module):
         batch = target.shape[0]
         # DepthNet, the encoder and the ego-motion decoder train in phases 1 and 3 only.
         rigid_trains = phase in (1, 3) and torch.is_grad_enabled()
-        with torch.set_grad_enabled(rigid_trains):
+        with torch.set_grad_enabled(rigid_trains), self._networks_precision(target.device):
             frames = torch.cat([target, previous, following]) if with_source_depth else target
             disparities = self.depth_net(self._format(frames))
+        disparities = [_from_bfloat16(d) for d in disparities]
         target_disparities = [d[:batch] for d in disparities]
         source_disparities = None
         if with_source_depth:
@@ -140,19 +152,21 @@ class DepthMotionSystem(nn.Module):
             first, second = torch.cat([target, target]), torch.cat([previous, following])
         pair = self._format(torch.cat([first, second], dim=1))
         motion_net = self.motion_net
-        with torch.set_grad_enabled(rigid_trains):
+        with torch.set_grad_enabled(rigid_trains), self._networks_precision(target.device):
             if isinstance(motion_net, MotionNet):
                 static_features, dynamic_features = motion_net.encoder(pair)
             else:
                 static_features, dynamic_features = motion_net.encoder(pair), None
             pose_vector = motion_net.ego_motion_decoder(static_features[-1])
+        pose_vector = _from_bfloat16(pose_vector)
         matrices = pose_vector_to_matrix(pose_vector)
         previous_T_target = matrices[:batch]
         if self.pair_order == "temporal":  # the first pair predicted t_T_{t-1}; the warp takes {t-1}_T_t
             previous_T_target = invert_pose(previous_T_target)
         residuals = None
         if phase in (2, 3):
-            raw = motion_net.motion_field_decoder(dynamic_features)
+            with self._networks_precision(target.device):
+                raw = [_from_bfloat16(r) for r in motion_net.motion_field_decoder(dynamic_features)]
             residuals = [[r[:batch] for r in raw], [r[batch:] for r in raw]]
         return NetworkOutputs(
             target_disparities=target_disparities,
@@ -161,6 +175,12 @@ class DepthMotionSystem(nn.Module):
             pose_vectors=[pose_vector[:batch], pose_vector[batch:]],
             motion_residuals=residuals,
         )
+
+
+def _from_bfloat16(tensor: torch.Tensor) -> torch.Tensor:
+    """A network output of mixed precision as float32; any other dtype (float32, a float64 test
+    run) as it is."""
+    return tensor.float() if tensor.dtype == torch.bfloat16 else tensor
 
 
 def run_networks(

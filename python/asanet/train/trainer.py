@@ -45,7 +45,7 @@ from .checkpoint import (
     restore_rng_state,
     save_checkpoint,
 )
-from .config import TrainConfig, config_to_dict, identity_of
+from .config import OptimConfig, TrainConfig, config_to_dict, identity_of
 from .data import ResumableSampler, build_datasets, evenly_spaced, loaded_batches
 from .system import DepthMotionSystem, evaluate_objective, run_networks
 from .validation import headline, validate
@@ -60,6 +60,35 @@ def _copy_tensors(value):
     if isinstance(value, (list, tuple)):
         return type(value)(_copy_tensors(item) for item in value)
     return value
+
+
+def adam_optimizer(system: DepthMotionSystem, optim: OptimConfig) -> torch.optim.Adam:
+    """The run's Adam: every parameter at ``optim.learning_rate``, the ego-motion decoder at that
+    times ``optim.ego_motion_lr_factor``. PyTorch's fused implementation (one pass over each
+    tensor instead of about ten elementwise passes: Adam is bound by memory traffic, about 30 M
+    parameters here; 53 against 80-95 ms a step on 2 cores at 160x64, benchmarks/bench_train_step.py)."""
+    ego_motion = list(system.motion_net.ego_motion_decoder.parameters())
+    ego_ids = {id(p) for p in ego_motion}
+    groups = [
+        {"params": [p for p in system.parameters() if id(p) not in ego_ids]},
+        {"params": ego_motion, "lr": optim.learning_rate * optim.ego_motion_lr_factor},
+    ]
+    optimizer = torch.optim.Adam(groups, lr=optim.learning_rate, betas=tuple(optim.betas), fused=True)
+    optimizer.register_step_pre_hook(_gradients_in_parameter_layout)
+    return optimizer
+
+
+def _gradients_in_parameter_layout(optimizer: torch.optim.Optimizer, args, kwargs) -> None:
+    """Before each step: every gradient in its parameter's memory layout. The fused CPU Adam of
+    torch 2.13 reads a gradient in its parameter's memory order, so a gradient with other strides
+    (a contiguous gradient of a channels-last weight, set by hand) would be applied scrambled
+    (measured: tests/train/test_precision.py). Autograd already gives gradients their parameter's
+    layout; any other is copied into it here."""
+    for group in optimizer.param_groups:
+        for parameter in group["params"]:
+            gradient = parameter.grad
+            if gradient is not None and gradient.stride() != parameter.stride():
+                parameter.grad = torch.empty_like(parameter).copy_(gradient)
 
 
 class TrainingDiverged(ValueError):
@@ -120,19 +149,15 @@ class Trainer:
         self.val_indices = evenly_spaced(len(self.val_set), config.data.val_max_snippets) if self.val_set else []
         self.objective = Objective(config.objective)
         model = config.model
-        self.system = DepthMotionSystem(model.num_layers, model.pose_network, model.pair_order, model.channels_last)
+        self.system = DepthMotionSystem(
+            model.num_layers, model.pose_network, model.pair_order, model.channels_last, model.precision
+        )
         if model.pretrained:
             self.system.depth_net.load_pretrained(model.pretrained)
             self.system.motion_net.load_pretrained(model.pretrained)
         self.system.to(self.device)
         optim = config.optim
-        ego_motion = list(self.system.motion_net.ego_motion_decoder.parameters())
-        ego_ids = {id(p) for p in ego_motion}
-        groups = [
-            {"params": [p for p in self.system.parameters() if id(p) not in ego_ids]},
-            {"params": ego_motion, "lr": optim.learning_rate * optim.ego_motion_lr_factor},
-        ]
-        self.optimizer = torch.optim.Adam(groups, lr=optim.learning_rate, betas=tuple(optim.betas))
+        self.optimizer = adam_optimizer(self.system, optim)
         schedule = config.schedule
         self.plan = list(zip(schedule.phases, schedule.epochs_per_phase))
         self.total_epochs = sum(schedule.epochs_per_phase)
