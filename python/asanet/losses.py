@@ -209,6 +209,16 @@ def _upsample(tensor: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
     return F.interpolate(tensor, size=size, mode="bilinear", align_corners=False)
 
 
+def _upsample_each(tensors: Sequence[torch.Tensor], size: tuple[int, int], batch: int) -> list[torch.Tensor]:
+    """:func:`_upsample` of each ``(B, C, h, w)`` tensor (one shape), as one call on their
+    concatenation when there is anything to resize."""
+    if tuple(tensors[0].shape[-2:]) == size:
+        return list(tensors)
+    if len(tensors) == 1:
+        return [_upsample(tensors[0], size)]
+    return list(_upsample(torch.cat(list(tensors)), size).split(batch))
+
+
 def _downsample(image: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
     """Area resize of an image to a decoder scale (an average over each 2^s x 2^s cell)."""
     if tuple(image.shape[-2:]) == size:
@@ -332,17 +342,24 @@ class Objective:
                 )
         totals = {name: target.new_zeros(()) for name in TERM_NAMES}
         result = ObjectiveResult(loss=target.new_zeros(()), used_auto_mask=use_auto_mask)
+        batch = target.shape[0]
         for scale in range(config.num_scales):
-            depth = disp_to_depth(_upsample(target_disparities[scale], size), config.min_depth, config.max_depth)
+            # The target's and the sources' disparities (and the sources' residuals) of this scale
+            # go through one upsampling and one disparity-to-depth each: per-image operations, so
+            # the values are those of one call per image, at a fraction of the calls.
+            disparities = [target_disparities[scale]]
+            if self.uses_geometric:
+                disparities += [per_scale[scale] for per_scale in source_disparities]
+            depths = _upsample_each(disparities, size, batch)
+            depths = [disp_to_depth(d, config.min_depth, config.max_depth) for d in depths]
+            depth = depths[0]
+            residuals = _upsample_each([per[scale] for per in motion_residuals], size, batch) if dynamic else None
             warps = {"rigid": [], "dynamic": []}
             errors = {key: [] for key in ("pe_rigid", "ge_rigid", "pe_dynamic", "ge_dynamic")}
             smoothness = []
             for index, source in enumerate(sources):
                 if self.uses_geometric:
-                    source_depth = disp_to_depth(
-                        _upsample(source_disparities[index][scale], size), config.min_depth, config.max_depth
-                    )
-                    sampled = (source, source_depth)  # one pass; only the depth gets a gradient
+                    sampled = (source, depths[1 + index])  # one pass; only the depth gets a gradient
                 else:
                     sampled = source
                 kinds = []
@@ -351,7 +368,7 @@ class Objective:
                 if dynamic:
                     # exp(ΔT) · T for the warp and, because L_fs trains Θ_ASA and Θ_F only
                     # (eq. 16), with a detached T for the flow.
-                    residual = _upsample(motion_residuals[index][scale], size)
+                    residual = residuals[index]
                     kinds.append(("dynamic", operators.motion_field_pose(residual, src_T_tgt[index])))
                     flow_pose = operators.motion_field_pose(residual, src_T_tgt[index].detach())
                     flow_warp = operators.inverse_warp(
