@@ -209,14 +209,12 @@ def _upsample(tensor: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
     return F.interpolate(tensor, size=size, mode="bilinear", align_corners=False)
 
 
-def _upsample_each(tensors: Sequence[torch.Tensor], size: tuple[int, int], batch: int) -> list[torch.Tensor]:
+def _upsample_each(tensors: Sequence[torch.Tensor], size: tuple[int, int]) -> list[torch.Tensor]:
     """:func:`_upsample` of each ``(B, C, h, w)`` tensor (one shape), as one call on their
-    concatenation when there is anything to resize."""
-    if tuple(tensors[0].shape[-2:]) == size:
-        return list(tensors)
-    if len(tensors) == 1:
-        return [_upsample(tensors[0], size)]
-    return list(_upsample(torch.cat(list(tensors)), size).split(batch))
+    concatenation when there is anything to resize (bitwise the values of one call each)."""
+    if tuple(tensors[0].shape[-2:]) == size or len(tensors) == 1:
+        return [_upsample(tensor, size) for tensor in tensors]
+    return list(_upsample(torch.cat(list(tensors)), size).split(tensors[0].shape[0]))
 
 
 def _downsample(image: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
@@ -342,18 +340,15 @@ class Objective:
                 )
         totals = {name: target.new_zeros(()) for name in TERM_NAMES}
         result = ObjectiveResult(loss=target.new_zeros(()), used_auto_mask=use_auto_mask)
-        batch = target.shape[0]
         for scale in range(config.num_scales):
             # The target's and the sources' disparities (and the sources' residuals) of this scale
-            # go through one upsampling and one disparity-to-depth each: per-image operations, so
-            # the values are those of one call per image, at a fraction of the calls.
+            # are upsampled in one call (a per-image operation: the values of one call each).
             disparities = [target_disparities[scale]]
             if self.uses_geometric:
                 disparities += [per_scale[scale] for per_scale in source_disparities]
-            depths = _upsample_each(disparities, size, batch)
-            depths = [disp_to_depth(d, config.min_depth, config.max_depth) for d in depths]
+            depths = [disp_to_depth(d, config.min_depth, config.max_depth) for d in _upsample_each(disparities, size)]
             depth = depths[0]
-            residuals = _upsample_each([per[scale] for per in motion_residuals], size, batch) if dynamic else None
+            residuals = _upsample_each([per[scale] for per in motion_residuals], size) if dynamic else None
             warps = {"rigid": [], "dynamic": []}
             errors = {key: [] for key in ("pe_rigid", "ge_rigid", "pe_dynamic", "ge_dynamic")}
             smoothness = []

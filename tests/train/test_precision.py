@@ -81,5 +81,5 @@ def test_bfloat16_training_step_reaches_every_trained_part_and_keeps_float32_wei
 def test_unknown_precision_is_refused_by_name(tiny_data, tmp_path):
     with pytest.raises(ValueError, match="model.precision must be one of"):
         Trainer(tiny_config(tiny_data, tmp_path / "run", model={"precision": "float16"}))
-    with pytest.raises(ValueError, match="precision must be 'float32' or 'bfloat16', got 'half'"):
+    with pytest.raises(ValueError, match=r"precision must be one of \('float32', 'bfloat16'\), got 'half'"):
         DepthMotionSystem(precision="half")

@@ -26,6 +26,7 @@ from torch import nn
 
 from ..geometry import invert_pose, pose_vector_to_matrix
 from ..networks import DepthNet, MotionNet, PoseNet
+from .config import PRECISIONS
 
 #: The trainable parts, by name, and the modules each phase trains.
 PHASE_MODULES = {
@@ -81,8 +82,8 @@ class DepthMotionSystem(nn.Module):
         precision: str = "float32",
     ) -> None:
         super().__init__()
-        if precision not in ("float32", "bfloat16"):
-            raise ValueError(f"precision must be 'float32' or 'bfloat16', got {precision!r}")
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
         if pose_network not in ("asanet", "resnet"):
             raise ValueError(f"pose_network must be 'asanet' or 'resnet', got {pose_network!r}")
         if pair_order not in ("temporal", "target_first"):

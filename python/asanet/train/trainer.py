@@ -66,7 +66,7 @@ def adam_optimizer(system: DepthMotionSystem, optim: OptimConfig) -> torch.optim
     """The run's Adam: every parameter at ``optim.learning_rate``, the ego-motion decoder at that
     times ``optim.ego_motion_lr_factor``. PyTorch's fused implementation (one pass over each
     tensor instead of about ten elementwise passes: Adam is bound by memory traffic, about 30 M
-    parameters here; 53 against 80-95 ms a step on 2 cores at 160x64, benchmarks/bench_train_step.py)."""
+    parameters here: 52-54 against 80-96 ms a step on 2 cores)."""
     ego_motion = list(system.motion_net.ego_motion_decoder.parameters())
     ego_ids = {id(p) for p in ego_motion}
     groups = [
