@@ -13,7 +13,8 @@ For each size (160x64, the demo size, and 640x192, the paper's), batch 4, 3 fram
   ops, fused Adam) against what one writes by hand over the same networks (a DepthNet call per
   frame, a MotionNet call per pair, contiguous tensors, the reference ops, ``torch.optim.Adam``);
   ``phase-1 step bf16`` is the trainer's step with ``model.precision: bfloat16`` (the networks
-  under bfloat16 autocast; fast where the CPU has AMX or AVX-512 BF16).
+  under bfloat16 autocast; fast where the CPU has AMX or AVX-512 BF16). The summary names the
+  one the ``small`` configuration runs here (its ``model.precision: auto``).
 
 Peak memory of the steps is the resident-set high-water mark of one call (benchmarks/measure.py).
 
@@ -32,8 +33,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from asanet import ops  # noqa: E402
 from asanet.losses import Objective, ObjectiveConfig  # noqa: E402
-from asanet.train.config import OptimConfig  # noqa: E402
-from asanet.train.system import DepthMotionSystem, evaluate_objective, run_networks  # noqa: E402
+from asanet.train.config import OptimConfig, load_config  # noqa: E402
+from asanet.train.system import DepthMotionSystem, evaluate_objective, resolve_precision, run_networks  # noqa: E402
 from asanet.train.trainer import adam_optimizer  # noqa: E402
 from measure import (  # noqa: E402
     enable_memory_measurement,
@@ -186,17 +187,21 @@ def main() -> int:
     for row in results:
         print(f"{row['size']:>8}  {row['case']:<20} {row['median_s']:9.3f} {row['min_s']:7.3f} {row['max_s']:7.3f}")
     print()
+    small_precision = resolve_precision(load_config("small").model.precision, torch.device("cpu"))
+    small_case = {"float32": "phase-1 step", "bfloat16": "phase-1 step bf16"}[small_precision]
     for text in args.sizes:
         by_case = {row["case"]: row["median_s"] for row in results if row["size"] == text}
         loss_speedup = by_case["loss (reference)"] / by_case["loss (native)"]
         share = by_case["loss (native)"] / by_case["step (native)"]
         plain_speedup = by_case["plain phase-1 loop"] / by_case["phase-1 step"]
         mixed_speedup = by_case["plain phase-1 loop"] / by_case["phase-1 step bf16"]
+        small_speedup = by_case["plain phase-1 loop"] / by_case[small_case]
         step_speedup = by_case["step (reference)"] / by_case["step (native)"]
         line = (
             f"{text}: loss part {loss_speedup:.1f}x faster native (target 5x), {100 * share:.0f} % of the native "
             f"step (target <= 15 %); phase-3 step {step_speedup:.2f}x; phase-1 step {plain_speedup:.2f}x the plain "
-            f"loop (target 2x), {mixed_speedup:.2f}x with model.precision bfloat16"
+            f"loop float32, {mixed_speedup:.2f}x bfloat16; the small configuration's (precision auto: "
+            f"{small_precision} on this CPU) {small_speedup:.2f}x (target 2x)"
         )
         if text in memory and None not in memory[text].values():
             peaks = memory[text]

@@ -1,10 +1,14 @@
-"""The training step's numerics: fused Adam, and model.precision "bfloat16" (mixed precision)."""
+"""The training step's numerics: fused Adam, and model.precision "bfloat16" (mixed precision)
+and "auto" (bfloat16 where the device computes it natively)."""
 
 import pytest
 import torch
+import yaml
 
-from asanet.train.config import OptimConfig
-from asanet.train.system import DepthMotionSystem
+from asanet.train import system as system_module
+from asanet.train.checkpoint import CheckpointError, checkpoint_path
+from asanet.train.config import OptimConfig, load_config
+from asanet.train.system import DepthMotionSystem, has_native_bfloat16, resolve_precision
 from asanet.train.trainer import Trainer, adam_optimizer
 from train_testing import tiny_config
 
@@ -79,7 +83,48 @@ def test_bfloat16_training_step_reaches_every_trained_part_and_keeps_float32_wei
 
 
 def test_unknown_precision_is_refused_by_name(tiny_data, tmp_path):
-    with pytest.raises(ValueError, match="model.precision must be one of"):
+    with pytest.raises(ValueError, match=r"model.precision must be one of \('float32', 'bfloat16', 'auto'\)"):
         Trainer(tiny_config(tiny_data, tmp_path / "run", model={"precision": "float16"}))
     with pytest.raises(ValueError, match=r"precision must be one of \('float32', 'bfloat16'\), got 'half'"):
         DepthMotionSystem(precision="half")
+
+
+@pytest.mark.parametrize("native", [False, True])
+def test_auto_precision_is_bfloat16_exactly_where_the_cpu_computes_it_natively(monkeypatch, native):
+    for probe in ("_is_amx_tile_supported", "_is_avx512_bf16_supported"):
+        monkeypatch.setattr(torch.cpu, probe, lambda: native, raising=False)
+    assert has_native_bfloat16(torch.device("cpu")) is native
+    assert resolve_precision("auto", torch.device("cpu")) == ("bfloat16" if native else "float32")
+    for given in ("float32", "bfloat16"):
+        assert resolve_precision(given, torch.device("cpu")) == given
+    assert load_config("small").model.precision == "auto"
+    assert load_config(None).model.precision == "float32"  # the paper's set-up stays float32
+
+
+def test_without_cuda_auto_resolves_to_float32_for_a_cuda_device(monkeypatch):
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert resolve_precision("auto", torch.device("cuda")) == "float32"
+
+
+def test_an_auto_run_saves_the_precision_it_ran_and_resumes_only_where_it_resolves_alike(
+    tiny_data, tmp_path, monkeypatch
+):
+    def cpu_has_native_bfloat16(native):
+        monkeypatch.setattr(system_module, "has_native_bfloat16", lambda device: native)
+
+    out = tmp_path / "run"
+    config = tiny_config(tiny_data, out, model={"precision": "auto"}, schedule={"phases": [1], "epochs_per_phase": [2]},
+                         logging={"checkpoint_every": 2})
+    cpu_has_native_bfloat16(False)
+    trainer = Trainer(config)
+    assert trainer.system.precision == "float32" and trainer.config.model.precision == "float32"
+    assert config.model.precision == "auto"  # the caller's configuration is left as given
+    trainer.run()
+    saved = yaml.safe_load((out / "config.yaml").read_text())
+    assert saved["model"]["precision"] == "float32"
+    # The same "auto" configuration resumes where it resolves the same way ...
+    Trainer(config, resume=checkpoint_path(out))
+    # ... and is refused, naming the key, where it would switch to bfloat16 mid-run.
+    cpu_has_native_bfloat16(True)
+    with pytest.raises(CheckpointError, match="model.precision"):
+        Trainer(config, resume=checkpoint_path(out))

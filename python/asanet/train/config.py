@@ -63,12 +63,15 @@ class ModelConfig:
             pairs are forward motions (Monodepth2); ``"target_first"`` stacks ``(I_t, I_s)``.
             The motion field is defined on the target's pixels either way.
         channels_last: run the networks in channels-last memory format (faster on CPUs).
-        precision: ``"float32"``, or ``"bfloat16"``: mixed precision, the networks' forward and
+        precision: ``"float32"``, ``"bfloat16"``: mixed precision, the networks' forward and
             backward under ``torch.autocast(bfloat16)`` while the weights, Adam's state and the
             objective stay float32. A 160x64 step in about two thirds of the float32 time on a
             CPU with AMX (measured; CPUs without AMX or AVX-512 BF16 have no fast bfloat16
-            convolutions). Training only: evaluation and inference run in float32. Its learning
-            curve: docs/training.md.
+            convolutions), or ``"auto"`` (the ``small`` preset): ``"bfloat16"`` where the
+            training device computes it natively, else ``"float32"``
+            (:func:`asanet.train.system.resolve_precision`; the run saves the resolved value).
+            Training only: evaluation and inference run in float32. Its learning curve:
+            docs/training.md.
     """
 
     num_layers: int = 18
@@ -80,7 +83,7 @@ class ModelConfig:
 
 
 #: The values of :attr:`ModelConfig.precision`.
-PRECISIONS = ("float32", "bfloat16")
+PRECISIONS = ("float32", "bfloat16", "auto")
 
 
 @dataclass
@@ -188,10 +191,12 @@ def _small_preset() -> dict:
     of the untrained networks and nothing is learned), sparing the ego-motion (with the pixels it
     drops dropped for the ego-motion too, the rotation drifts: t_err 6 % -> 39 %); all of phase 3
     at the decayed learning rate (at 2e-4 the depth got worse in phase 3); ten times the paper's
-    disparity smoothness.
+    disparity smoothness; mixed precision where the CPU computes bfloat16 natively (the same
+    learning in about two thirds of the time).
     """
     return {
         "data": {"size": [160, 64], "val_max_snippets": 24, "workers": 0},
+        "model": {"precision": "auto"},
         "optim": {"learning_rate": 2e-4, "lr_decay_epochs": 3},
         "objective": {"auto_mask": True, "auto_mask_ego_motion": False, "disparity_smoothness_weight": 1e-2},
         "schedule": {"phases": [1, 2, 3], "epochs_per_phase": [5, 1, 3], "auto_mask_phases": [2, 3]},

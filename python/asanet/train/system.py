@@ -26,7 +26,9 @@ from torch import nn
 
 from ..geometry import invert_pose, pose_vector_to_matrix
 from ..networks import DepthNet, MotionNet, PoseNet
-from .config import PRECISIONS
+
+#: The precisions :class:`DepthMotionSystem` runs in (a configuration's ``"auto"`` resolves to one).
+NETWORK_PRECISIONS = ("float32", "bfloat16")
 
 #: The trainable parts, by name, and the modules each phase trains.
 PHASE_MODULES = {
@@ -56,6 +58,32 @@ class NetworkOutputs:
     motion_residuals: Optional[list]
 
 
+def has_native_bfloat16(device: torch.device) -> bool:
+    """Whether ``device`` runs bfloat16 convolutions natively: a CUDA GPU that supports bfloat16,
+    or a CPU with AMX or AVX-512 BF16 instructions (oneDNN's fast bfloat16 kernels; on other
+    CPUs bfloat16 is emulated and no faster than float32)."""
+    device = torch.device(device)
+    if device.type == "cuda":
+        return torch.cuda.is_available() and torch.cuda.is_bf16_supported()
+    if device.type != "cpu":
+        return False
+    probes = ("_is_amx_tile_supported", "_is_avx512_bf16_supported")  # torch.cpu's, private
+    return any(getattr(torch.cpu, name, lambda: False)() for name in probes)
+
+
+def resolve_precision(precision: str, device: torch.device) -> str:
+    """The networks' precision for ``model.precision`` on ``device``: ``"auto"`` is
+    ``"bfloat16"`` where :func:`has_native_bfloat16`, else ``"float32"``; the others as given.
+
+    Example:
+        >>> resolve_precision("float32", torch.device("cpu"))
+        'float32'
+    """
+    if precision == "auto":
+        return "bfloat16" if has_native_bfloat16(device) else "float32"
+    return precision
+
+
 class DepthMotionSystem(nn.Module):
     """DepthNet + MotionNet (``pose_network="asanet"``) or + PoseNet (``"resnet"``).
 
@@ -82,8 +110,8 @@ class DepthMotionSystem(nn.Module):
         precision: str = "float32",
     ) -> None:
         super().__init__()
-        if precision not in PRECISIONS:
-            raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+        if precision not in NETWORK_PRECISIONS:
+            raise ValueError(f"precision must be one of {NETWORK_PRECISIONS}, got {precision!r}")
         if pose_network not in ("asanet", "resnet"):
             raise ValueError(f"pose_network must be 'asanet' or 'resnet', got {pose_network!r}")
         if pair_order not in ("temporal", "target_first"):

@@ -21,6 +21,7 @@ rank 0 alone writes files. BatchNorm statistics are per process (as with plain D
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -47,7 +48,7 @@ from .checkpoint import (
 )
 from .config import OptimConfig, TrainConfig, config_to_dict, identity_of
 from .data import ResumableSampler, build_datasets, evenly_spaced, loaded_batches
-from .system import DepthMotionSystem, evaluate_objective, run_networks
+from .system import DepthMotionSystem, evaluate_objective, resolve_precision, run_networks
 from .validation import headline, validate
 
 
@@ -127,6 +128,11 @@ class Trainer:
             raise TypeError(f"config must be a TrainConfig, got {type(config).__name__}")
         if not config.data.root:
             raise ValueError("data.root is not set: pass --data DIR (a folder in the KITTI odometry layout)")
+        # model.precision "auto" becomes what runs here, so the saved configuration (and a
+        # resume's comparison with it) names the precision the run trained in.
+        precision = resolve_precision(config.model.precision, torch.device(config.device))
+        if precision != config.model.precision:
+            config = dataclasses.replace(config, model=dataclasses.replace(config.model, precision=precision))
         self.config = config
         self.config_dict = config_to_dict(config)
         self.rank, self.world_size = _distributed_context(config.device)
