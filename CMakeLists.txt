@@ -52,7 +52,7 @@ target_compile_options(_C PRIVATE -O3 -Wall -Wno-unused-parameter)
 # source and chosen at run time (see csrc/ops/common/cpu_dispatch.h); a few also for AVX-512.
 file(GLOB ASANET_OPS_AVX2_SOURCES CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/csrc/ops/cpu/vectorized/*.cpp")
 # Kernels also built for the AVX-512 capability (chosen when ATen's own capability is AVX512).
-set(ASANET_OPS_AVX512_KERNELS auto_select_kernels inverse_warp_kernels)
+set(ASANET_OPS_AVX512_KERNELS auto_select_kernels inverse_warp_kernels ssim_kernels)
 if(ASANET_OPS_AVX2_SOURCES AND CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
   foreach(_src ${ASANET_OPS_AVX2_SOURCES})
     get_filename_component(_name "${_src}" NAME_WE)
@@ -69,7 +69,8 @@ if(ASANET_OPS_AVX2_SOURCES AND CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
       COMPILE_DEFINITIONS "CPU_CAPABILITY=DEFAULT")
     # auto_select is bound by memory writes: with AVX-512 every vector store fills a whole
     # 64-byte cache line, which the CPU can then claim without reading it first. inverse_warp
-    # handles 16 pixels a step (its taps read from pixel-major cells, no gathers).
+    # handles 16 pixels a step (its taps read from pixel-major cells, no gathers). The SSIM and
+    # photometric-error kernels run 16 columns a step (their row tails overlap, never scalar).
     if(_name IN_LIST ASANET_OPS_AVX512_KERNELS)
       set(_avx512 "${CMAKE_CURRENT_BINARY_DIR}/avx2/${_name}.AVX512.cpp")
       file(WRITE "${_avx512}" "#include \"${_src}\"\n")

@@ -43,7 +43,7 @@ constexpr int64_t reflect_index(int64_t index, int64_t size) {
 
 // ---------------------------------------------------------------------------------------------
 // Scalar / vector uniformity: the window formulas are written once as templates over T, which
-// is either the scalar type (image borders, row tails) or at::vec::Vectorized of it (interior).
+// is either the scalar type (image borders, rows shorter than a vector) or at::vec::Vectorized of it (interior).
 // ---------------------------------------------------------------------------------------------
 template <typename T>
 struct ScalarOf {
@@ -124,18 +124,22 @@ inline at::vec::Vectorized<S> absolute(const at::vec::Vectorized<S>& value) {
   return value.abs();
 }
 
-//! Calls body(j, Lane<Vectorized<S>>{}) for full vector chunks of [begin, end), then
-//! body(j, Lane<S>{}) for the remaining columns one by one.
+//! Calls body(j, Lane<Vectorized<S>>{}) for vector chunks that cover [begin, end), or, for a
+//! range shorter than one vector, body(j, Lane<S>{}) column by column. Where the range is not a
+//! whole number of vectors the last chunk ends at `end` and overlaps the one before it: the
+//! bodies store values computed from their inputs alone (none reads back what it stores), so a
+//! column computed twice is written twice with the same value, and no row tail goes scalar.
 template <typename S, typename Body>
 inline void for_each_column(int64_t begin, int64_t end, Body&& body) {
   using Vec = at::vec::Vectorized<S>;
+  constexpr int64_t kLanes = Vec::size();
+  if (end - begin < kLanes) {
+    for (int64_t j = begin; j < end; ++j) body(j, Lane<S>{});
+    return;
+  }
   int64_t j = begin;
-  for (; j + Vec::size() <= end; j += Vec::size()) {
-    body(j, Lane<Vec>{});
-  }
-  for (; j < end; ++j) {
-    body(j, Lane<S>{});
-  }
+  for (; j + kLanes <= end; j += kLanes) body(j, Lane<Vec>{});
+  if (j < end) body(end - kLanes, Lane<Vec>{});
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -172,28 +176,47 @@ inline void column_sums(const S* x, const S* y, int64_t height, int64_t width, i
   });
 }
 
-//! Horizontal part: for every column j of a row, calls
-//! fn(j, sum_x, sum_y, sum_xx, sum_yy, sum_xy) with the full 3x3 window sums, as scalars at the
-//! two border columns and the row tail, as Vectorized chunks in between.
-template <typename S, typename Fn>
-inline void for_each_window(const ColumnSums<S>& sums, int64_t width, Fn&& fn) {
-  using Vec = at::vec::Vectorized<S>;
-  auto scalar_window = [&](int64_t j) {
+//! The five 3x3 window sums of one column (lane-typed: T is S or Vectorized<S>).
+template <typename T>
+struct WindowSums {
+  T x, y, xx, yy, xy;
+};
+
+//! Horizontal part at column j: the 3-tap sums of the five column-sum rows, with reflection at
+//! the two border columns (scalar T only there; a vector T needs 1 <= j, j + lanes <= width - 1).
+template <typename T, typename S>
+inline WindowSums<T> window_sums(const ColumnSums<S>& sums, int64_t j, int64_t width) {
+  if constexpr (std::is_same_v<T, S>) {
     const int64_t left = reflect_index(j - 1, width), right = reflect_index(j + 1, width);
     auto taps = [&](const S* row) { return S((row[left] + row[j]) + row[right]); };
-    fn(j, taps(sums.x), taps(sums.y), taps(sums.xx), taps(sums.yy), taps(sums.xy));
-  };
-  scalar_window(0);
-  int64_t j = 1;
-  for (; j + Vec::size() <= width - 1; j += Vec::size()) {
-    auto taps = [&](const S* row) {
-      return Vec((Vec::loadu(row + j - 1) + Vec::loadu(row + j)) + Vec::loadu(row + j + 1));
-    };
-    fn(j, taps(sums.x), taps(sums.y), taps(sums.xx), taps(sums.yy), taps(sums.xy));
+    return {taps(sums.x), taps(sums.y), taps(sums.xx), taps(sums.yy), taps(sums.xy)};
+  } else {
+    auto taps = [&](const S* row) { return T((T::loadu(row + j - 1) + T::loadu(row + j)) + T::loadu(row + j + 1)); };
+    return {taps(sums.x), taps(sums.y), taps(sums.xx), taps(sums.yy), taps(sums.xy)};
   }
-  for (; j < width; ++j) {
-    scalar_window(j);
-  }
+}
+
+//! The columns of a row for the horizontal part: body(j, Lane<S>{}) at the two border columns,
+//! body(j, Lane<Vectorized<S>>{}) over the interior 1 .. width-2 (for_each_column: its last
+//! chunk may overlap the one before it, so the body must only store values computed from its
+//! inputs).
+template <typename S, typename Body>
+inline void for_each_window_column(int64_t width, Body&& body) {
+  body(int64_t{0}, Lane<S>{});
+  for_each_column<S>(1, width - 1, body);
+  if (width > 1) body(width - 1, Lane<S>{});
+}
+
+//! Horizontal part: for every column j of a row, calls
+//! fn(j, sum_x, sum_y, sum_xx, sum_yy, sum_xy) with the full 3x3 window sums, as scalars at the
+//! two border columns, as Vectorized chunks in between (see for_each_window_column).
+template <typename S, typename Fn>
+inline void for_each_window(const ColumnSums<S>& sums, int64_t width, Fn&& fn) {
+  for_each_window_column<S>(width, [&](int64_t j, auto lane) {
+    using T = typename decltype(lane)::type;
+    const WindowSums<T> w = window_sums<T>(sums, j, width);
+    fn(j, w.x, w.y, w.xx, w.yy, w.xy);
+  });
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -276,17 +299,22 @@ inline void adjoint_row(const S* gradient, int64_t width, S* out) {
     out[j] = value;
   };
   const int64_t interior_begin = std::min<int64_t>(2, width);
+  const int64_t interior_end = std::max<int64_t>(interior_begin, width - 2);
   for (int64_t j = 0; j < interior_begin; ++j) {
     scalar_tap(j);
   }
-  // Interior columns 2 .. width-3 have unit weights on both sides.
-  int64_t j = interior_begin;
-  for (; j + Vec::size() <= width - 2; j += Vec::size()) {
-    const Vec value =
-        (Vec::loadu(gradient + j - 1) + Vec::loadu(gradient + j)) + Vec::loadu(gradient + j + 1);
-    value.store(out + j);
-  }
-  for (; j < width; ++j) {
+  // Interior columns 2 .. width-3 have unit weights on both sides (pure stores: for_each_column
+  // may compute a column twice).
+  for_each_column<S>(interior_begin, interior_end, [&](int64_t j, auto lane) {
+    using T = typename decltype(lane)::type;
+    if constexpr (std::is_same_v<T, S>) {
+      scalar_tap(j);
+    } else {
+      const Vec value = (Vec::loadu(gradient + j - 1) + Vec::loadu(gradient + j)) + Vec::loadu(gradient + j + 1);
+      value.store(out + j);
+    }
+  });
+  for (int64_t j = interior_end; j < width; ++j) {
     scalar_tap(j);
   }
 }

@@ -1,5 +1,5 @@
 // CPU kernels of asanet::ssim and asanet::ssim_backward (docs/operators.md#ssim), and the run-time
-// choice between the generic and the AVX2 build of the SSIM kernels
+// choice between the generic, the AVX2 and the AVX-512 build of the SSIM kernels
 // (cpu/vectorized/ssim_kernels.cpp).
 //
 // The checks (common/checks.h, shared with photometric_error.cpp) are those of the Python wrapper
@@ -45,7 +45,7 @@ std::tuple<at::Tensor, at::Tensor> ssim_backward_cpu(const at::Tensor& grad, con
 }  // namespace
 
 const SsimKernels& ssim_kernels_for_this_cpu() {
-  static const SsimKernels kernels = choose_kernels(ASANET_KERNEL_BUILDS(ssim_kernels));
+  static const SsimKernels kernels = choose_kernels(ASANET_KERNEL_BUILDS_WITH_AVX512(ssim_kernels));
   return kernels;
 }
 

@@ -3,7 +3,7 @@
 // at::vec::Vectorized.
 //
 // Built once per CPU capability (see ssim_kernels.h); everything here lives in the namespace
-// named by CPU_CAPABILITY so that the generic and the AVX2 copies do not clash.
+// named by CPU_CAPABILITY so that the generic, AVX2 and AVX-512 copies do not clash.
 //
 // Parallel work is split into "units", one output row of one image plane; at::parallel_for hands
 // each thread a contiguous range of units. Every output value is a fixed function of the input
@@ -196,7 +196,7 @@ void ssim_backward_impl(const S* grad, const S* x, const S* y, S* grad_x, S* gra
 // photometric_error (paper eq. 3):
 //   pe = alpha mean_c clamp((1 - SSIM_c) / 2, 0, 1) + (1 - alpha) mean_c |pred_c - target_c|.
 // One pass: per output row, the channels are visited in order and both channel sums accumulate
-// in two per-thread rows of W values; no SSIM map is written. The backward is fused the same way:
+// in per-thread rows of W values; no SSIM map is written. The backward is fused the same way:
 // the SSIM gradient of each window is formed from the recomputed window on the fly, and the L1
 // term is added while each gradient pixel is stored.
 // ---------------------------------------------------------------------------------------------
@@ -217,25 +217,33 @@ void photometric_error_forward_impl(const S* pred, PlaneStrides pred_strides, co
   const int64_t plane_size = height * width;
   at::parallel_for(0, batch * height, rows_per_task(width), [&](int64_t begin, int64_t end) {
     ColumnSumRows<S> scratch(width);
-    std::vector<S> accumulators(2 * width);
-    S* ssim_sum = accumulators.data();
-    S* l1_sum = accumulators.data() + width;
+    // Two pairs of rows (SSIM and L1 sums), one written per channel while the other is read: the
+    // window loop stores only values computed from its inputs (see for_each_column).
+    std::vector<S> accumulators(4 * width);
     for_each_plane_run(begin, end, height, [&](int64_t image, int64_t row_begin, int64_t row_end) {
       for (int64_t row = row_begin; row < row_end; ++row) {
         for (int64_t channel = 0; channel < channels; ++channel) {
           const S* pred_plane = pred + pred_strides.of(image, channel);
           const S* target_plane = target + target_strides.of(image, channel);
+          const S* pred_row = pred_plane + row * width;
+          const S* target_row = target_plane + row * width;
           const bool first = channel == 0;
+          const S* ssim_before = accumulators.data() + 2 * ((channel + 1) % 2) * width;
+          const S* l1_before = ssim_before + width;
+          S* ssim_sum = accumulators.data() + 2 * (channel % 2) * width;
+          S* l1_sum = ssim_sum + width;
           column_sums(pred_plane, target_plane, height, width, row, scratch.sums);
           for_each_window(scratch.sums, width, [&](int64_t j, auto sx, auto sy, auto sxx, auto syy, auto sxy) {
             using T = decltype(sx);
             const T half(S(0.5)), one(S(1));
             const T ssim_error = clamp_unit_interval(T((one - ssim_value(ssim_terms(sx, sy, sxx, syy, sxy))) * half));
-            const T difference = absolute(T(load<T>(pred_plane + row * width + j) - load<T>(target_plane + row * width + j)));
-            store(ssim_sum + j, first ? ssim_error : T(load<T>(ssim_sum + j) + ssim_error));
-            store(l1_sum + j, first ? difference : T(load<T>(l1_sum + j) + difference));
+            const T difference = absolute(T(load<T>(pred_row + j) - load<T>(target_row + j)));
+            store(ssim_sum + j, first ? ssim_error : T(load<T>(ssim_before + j) + ssim_error));
+            store(l1_sum + j, first ? difference : T(load<T>(l1_before + j) + difference));
           });
         }
+        const S* ssim_sum = accumulators.data() + 2 * ((channels - 1) % 2) * width;
+        const S* l1_sum = ssim_sum + width;
         S* error_row = error + image * plane_size + row * width;
         for_each_column<S>(0, width, [&](int64_t j, auto lane) {
           using T = typename decltype(lane)::type;

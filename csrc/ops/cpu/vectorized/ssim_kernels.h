@@ -2,7 +2,8 @@
 // docs/operators.md#photometric_error).
 //
 // ssim_kernels.cpp is compiled once per CPU capability (CMakeLists.txt: a generic copy with
-// CPU_CAPABILITY=DEFAULT and, on x86-64, an AVX2 + FMA copy with CPU_CAPABILITY=AVX2); each copy
+// CPU_CAPABILITY=DEFAULT and, on x86-64, an AVX2 + FMA copy with CPU_CAPABILITY=AVX2 and an
+// AVX-512 copy with CPU_CAPABILITY=AVX512); each copy
 // defines these functions in its own namespace. csrc/ops/cpu/ssim.cpp picks one at run time
 // (ssim_kernels_for_this_cpu) and the op wrappers call through it.
 //
@@ -51,11 +52,18 @@ namespace AVX2 {
 ASANET_DECLARE_SSIM_KERNELS
 }  // namespace AVX2
 #endif
+#ifdef ASANET_HAVE_AVX512_UNIT
+namespace AVX512 {
+ASANET_DECLARE_SSIM_KERNELS
+}  // namespace AVX512
+#endif
 
 #undef ASANET_DECLARE_SSIM_KERNELS
 
-//! The kernels for this CPU: the AVX2 copy when it was built, the CPU has AVX2 and FMA, and
-//! ATen's capability (which honours ATEN_CPU_CAPABILITY=default) allows it; else the generic one.
+//! The kernels for this CPU (common/cpu_dispatch.h: choose_kernels): the AVX-512 copy where it
+//! was built, the CPU runs it and ATen's capability is AVX512; else the AVX2 copy where the CPU
+//! has AVX2 and FMA and ATen's capability allows it (ATEN_CPU_CAPABILITY=avx2 / default pick
+//! the AVX2 / the generic copy); else the generic one.
 //! Defined in csrc/ops/cpu/ssim.cpp (a translation unit built without AVX2 flags).
 const SsimKernels& ssim_kernels_for_this_cpu();
 
