@@ -507,9 +507,10 @@ void load_group_taps(const scalar_t* const* image, const PixelMajorCells<scalar_
     }
   }
 #endif
+  const GatherTaps<scalar_t> gather(taps, u, s.width, s.height, t.finite);
   for (int64_t j = 0; j < std::min(kGroup, s.channels - group * kGroup); ++j) {
     const scalar_t* channel = image[group * kGroup + j];
-    for (int k = 0; k < 4; ++k) values[k][j] = t.sample(channel, k);
+    for (int k = 0; k < 4; ++k) values[k][j] = gather.sample(channel, k);
   }
 }
 
@@ -525,7 +526,7 @@ void sample_row(const scalar_t* const* image, const PixelMajorCells<scalar_t>* i
   const Vec nan(std::numeric_limits<scalar_t>::quiet_NaN());
   for (int64_t u = 0; u < s.width; u += Vec::size()) {
     const int count = static_cast<int>(std::min<int64_t>(Vec::size(), s.width - u));
-    const VectorTaps<scalar_t> t(taps, u, s.width, s.height);
+    const VectorTaps<scalar_t> t(taps, u);
     for (int64_t group = 0; group * kGroup < s.channels; ++group) {
       Vec v[4][4];  // [tap][channel of the group]
       load_group_taps(image, image_cells, s, taps, t, u, group, v);
@@ -626,7 +627,7 @@ void sample_row_backward(const scalar_t* const* image, const PixelMajorCells<sca
 
   for (int64_t u = 0; u < width; u += kLanes) {
     const int count = static_cast<int>(std::min<int64_t>(kLanes, width - u));
-    const VectorTaps<scalar_t> t(taps, u, width, s.height);
+    const VectorTaps<scalar_t> t(taps, u);
     Vec gu(zero), gv(zero);
     for (int64_t group = 0; need_geometry && group * kGroup < s.channels; ++group) {
       Vec v[4][4];  // [tap][channel of the group]
