@@ -411,6 +411,24 @@ def gradients(function, first, second, grad_output):
     return output.detach(), grad_first, grad_second
 
 
+#: (B, C, H, W) of rows wide enough that the SSIM backward runs them in several column strips
+#: (csrc/ops/common/ssim_window.h, strip_count: two strips of 265, four of 257-258 columns).
+WIDE_ROW_SHAPES = [(2, 3, 5, 530), (1, 2, 4, 1031)]
+
+
+def assert_matches_reference_on_wide_rows(native_function, reference_function, shape, dtype):
+    """Output and both gradients of the kernel against the reference on rows of several strips:
+    a wrong halo between strips shows at the seams."""
+    first, second = image_pair(shape, dtype, seed=11)
+    output_shape = native_function(first, second).shape
+    grad_output = torch.randn(output_shape, dtype=dtype, generator=torch.Generator().manual_seed(12))
+    native = gradients(native_function, first, second, grad_output)
+    expected = gradients(reference_function, first, second, grad_output)
+    for got, want in zip(native, expected):
+        assert_close(got, want, dtype, relative_to=want)
+    assert_one_input_gradients_unchanged(native_function, first, second, grad_output)
+
+
 def assert_one_input_gradients_unchanged(function, first, second, grad_output):
     """The gradient of one input alone is bitwise the one computed together with the other's."""
     _, both_first, both_second = gradients(function, first, second, grad_output)

@@ -10,6 +10,8 @@ from asanet.ops import reference
 from op_testing import (
     assert_all_bitwise_equal,
     assert_close,
+    WIDE_ROW_SHAPES,
+    assert_matches_reference_on_wide_rows,
     assert_one_input_gradients_unchanged,
     gradients,
     image_pair,
@@ -137,3 +139,10 @@ def test_channel_slices_are_read_in_place(dtype):
     expected = gradients(reference.photometric_error, pred.contiguous(), target.contiguous(), grad_output)
     for got, want in zip(native, expected):
         assert_close(got, want, dtype, relative_to=want)
+
+
+@pytest.mark.reference
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("shape", WIDE_ROW_SHAPES)
+def test_wide_rows_in_column_strips_match_reference(shape, dtype):
+    assert_matches_reference_on_wide_rows(lambda p, t: ops.photometric_error(p, t, 0.85), lambda p, t: reference.photometric_error(p, t, 0.85), shape, dtype)

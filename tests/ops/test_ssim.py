@@ -10,6 +10,8 @@ from asanet.ops import reference
 from op_testing import (
     assert_all_bitwise_equal,
     assert_close,
+    WIDE_ROW_SHAPES,
+    assert_matches_reference_on_wide_rows,
     assert_one_input_gradients_unchanged,
     gradients,
     image_pair,
@@ -96,3 +98,10 @@ def test_gradient_of_one_input_only(dtype):
     x, y = image_pair((2, 3, 9, 21), dtype, seed=3)
     grad_output = torch.randn(2, 3, 9, 21, dtype=dtype, generator=torch.Generator().manual_seed(4))
     assert_one_input_gradients_unchanged(ops.ssim, x, y, grad_output)
+
+
+@pytest.mark.reference
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("shape", WIDE_ROW_SHAPES)
+def test_wide_rows_in_column_strips_match_reference(shape, dtype):
+    assert_matches_reference_on_wide_rows(ops.ssim, reference.ssim, shape, dtype)

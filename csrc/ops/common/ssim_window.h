@@ -146,6 +146,28 @@ inline void for_each_column(int64_t begin, int64_t end, Body&& body) {
 // Forward window sums.
 // ---------------------------------------------------------------------------------------------
 
+//! Columns [begin, end) of a row.
+struct ColumnRange {
+  int64_t begin, end;
+};
+
+//! The strips of columns the backward processes a row in, one after the other: at least
+//! kStripColumns wide, so that the ~20 rows of scratch a strip works on stay in the L1 cache
+//! (measured: 640-wide rows ran the backward ~25 % slower per pixel than 160-wide ones; two
+//! strips of 320 made it 0.8-0.9x the time; the forward, with less scratch, gained nothing).
+//! Strip k is [k W / n, (k + 1) W / n) with n = max(1, W / kStripColumns): far wider than a
+//! vector, so the columns a strip computes with vectors are those the whole row would (bitwise
+//! the same results).
+constexpr int64_t kStripColumns = 256;
+inline int64_t strip_count(int64_t width) { return std::max<int64_t>(1, width / kStripColumns); }
+inline ColumnRange strip(int64_t index, int64_t count, int64_t width) {
+  return {index * width / count, (index + 1) * width / count};
+}
+//! `columns` widened by `halo` on both sides, within the row.
+inline ColumnRange widened(ColumnRange columns, int64_t halo, int64_t width) {
+  return {std::max<int64_t>(0, columns.begin - halo), std::min(width, columns.end + halo)};
+}
+
 //! Five rows of `width` values: the 3-row column sums of x, y, x^2, y^2 and x*y.
 template <typename S>
 struct ColumnSums {
@@ -157,14 +179,14 @@ struct ColumnSums {
 };
 
 //! Vertical part of the window of output row `row`: sums over rows reflect(row-1), row,
-//! reflect(row+1) of the (height, width) planes `x` and `y`.
+//! reflect(row+1) of the (height, width) planes `x` and `y`, at the columns `columns`.
 template <typename S>
 inline void column_sums(const S* x, const S* y, int64_t height, int64_t width, int64_t row,
-                        const ColumnSums<S>& out) {
+                        const ColumnSums<S>& out, ColumnRange columns) {
   const int64_t up = reflect_index(row - 1, height) * width;
   const int64_t centre = row * width;
   const int64_t down = reflect_index(row + 1, height) * width;
-  for_each_column<S>(0, width, [&](int64_t j, auto lane) {
+  for_each_column<S>(columns.begin, columns.end, [&](int64_t j, auto lane) {
     using T = typename decltype(lane)::type;
     const T x0 = load<T>(x + up + j), x1 = load<T>(x + centre + j), x2 = load<T>(x + down + j);
     const T y0 = load<T>(y + up + j), y1 = load<T>(y + centre + j), y2 = load<T>(y + down + j);
@@ -196,23 +218,23 @@ inline WindowSums<T> window_sums(const ColumnSums<S>& sums, int64_t j, int64_t w
   }
 }
 
-//! The columns of a row for the horizontal part: body(j, Lane<S>{}) at the two border columns,
-//! body(j, Lane<Vectorized<S>>{}) over the interior 1 .. width-2 (for_each_column: its last
-//! chunk may overlap the one before it, so the body must only store values computed from its
-//! inputs).
+//! The columns `columns` of a row for the horizontal part: body(j, Lane<S>{}) at the two border
+//! columns, body(j, Lane<Vectorized<S>>{}) over the interior 1 .. width-2 (for_each_column: its
+//! last chunk may overlap the one before it, so the body must only store values computed from
+//! its inputs). The window sums at j read the column sums at j-1 .. j+1.
 template <typename S, typename Body>
-inline void for_each_window_column(int64_t width, Body&& body) {
-  body(int64_t{0}, Lane<S>{});
-  for_each_column<S>(1, width - 1, body);
-  if (width > 1) body(width - 1, Lane<S>{});
+inline void for_each_window_column(int64_t width, ColumnRange columns, Body&& body) {
+  if (columns.begin == 0) body(int64_t{0}, Lane<S>{});
+  for_each_column<S>(std::max<int64_t>(columns.begin, 1), std::min(columns.end, width - 1), body);
+  if (columns.end == width && width > 1) body(width - 1, Lane<S>{});
 }
 
-//! Horizontal part: for every column j of a row, calls
+//! Horizontal part: for every column j of `columns`, calls
 //! fn(j, sum_x, sum_y, sum_xx, sum_yy, sum_xy) with the full 3x3 window sums, as scalars at the
 //! two border columns, as Vectorized chunks in between (see for_each_window_column).
 template <typename S, typename Fn>
-inline void for_each_window(const ColumnSums<S>& sums, int64_t width, Fn&& fn) {
-  for_each_window_column<S>(width, [&](int64_t j, auto lane) {
+inline void for_each_window(const ColumnSums<S>& sums, int64_t width, ColumnRange columns, Fn&& fn) {
+  for_each_window_column<S>(width, columns, [&](int64_t j, auto lane) {
     using T = typename decltype(lane)::type;
     const WindowSums<T> w = window_sums<T>(sums, j, width);
     fn(j, w.x, w.y, w.xx, w.yy, w.xy);
@@ -283,10 +305,11 @@ inline SsimCoefficients<T> ssim_coefficients(const SsimTerms<T>& t, T weight) {
 // Adjoint window.
 // ---------------------------------------------------------------------------------------------
 
-//! Horizontal adjoint of the reflected 3-tap sum: out[j] = wl g[j-1] + g[j] + wr g[j+1]
-//! (weights in the header comment). `out` must not alias `gradient`.
+//! Horizontal adjoint of the reflected 3-tap sum at the columns `columns`:
+//! out[j] = wl g[j-1] + g[j] + wr g[j+1] (weights in the header comment; it reads g at
+//! j-1 .. j+1 within the row). `out` must not alias `gradient`.
 template <typename S>
-inline void adjoint_row(const S* gradient, int64_t width, S* out) {
+inline void adjoint_row(const S* gradient, int64_t width, S* out, ColumnRange columns) {
   using Vec = at::vec::Vectorized<S>;
   auto scalar_tap = [&](int64_t j) {
     S value = gradient[j];
@@ -298,9 +321,10 @@ inline void adjoint_row(const S* gradient, int64_t width, S* out) {
     }
     out[j] = value;
   };
-  const int64_t interior_begin = std::min<int64_t>(2, width);
-  const int64_t interior_end = std::max<int64_t>(interior_begin, width - 2);
-  for (int64_t j = 0; j < interior_begin; ++j) {
+  const int64_t lead_end = std::min<int64_t>(columns.end, 2);
+  const int64_t interior_begin = std::max<int64_t>(columns.begin, 2);
+  const int64_t interior_end = std::max(interior_begin, std::min(columns.end, width - 2));
+  for (int64_t j = columns.begin; j < lead_end; ++j) {
     scalar_tap(j);
   }
   // Interior columns 2 .. width-3 have unit weights on both sides (pure stores: for_each_column
@@ -314,7 +338,7 @@ inline void adjoint_row(const S* gradient, int64_t width, S* out) {
       value.store(out + j);
     }
   });
-  for (int64_t j = interior_end; j < width; ++j) {
+  for (int64_t j = std::max(interior_end, lead_end); j < columns.end; ++j) {
     scalar_tap(j);
   }
 }

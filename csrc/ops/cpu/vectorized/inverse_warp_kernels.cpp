@@ -423,8 +423,8 @@ constexpr bool uses_cell_taps() {
 // The 4 taps x 4 channels of one channel group for the 8 pixels at u: values[tap][channel]
 // (taps 00, 01, 10, 11). Per pixel, its top and bottom tap pairs are 8 adjacent values of the
 // cells; an 8 x 8 transpose in registers turns them into one vector per tap and channel.
-inline void load_cell_taps(const PixelMajorCells<float>& image, int64_t group, const WarpRowTaps<float>& taps, int64_t u,
-                           at::vec::Vectorized<float> (&values)[4][4]) {
+inline void load_cell_taps(const PixelMajorCells<float>& image, int64_t group, const WarpRowTaps<float>& taps,
+                           int64_t u, at::vec::Vectorized<float> (&values)[4][4]) {
   using Vec = at::vec::Vectorized<float>;
   const float* first[8];
   for (int lane = 0; lane < 8; ++lane) first[lane] = image.cell_at(group, taps.cell[u + lane]);
@@ -444,8 +444,8 @@ inline void load_cell_taps(const PixelMajorCells<float>& image, int64_t group, c
 // low half and of pixel k + 8 in its high half; an 8 x 8 transpose within each half (the AVX2
 // one, with the 128-bit lane exchange done by permutex2var) gives one 16-lane vector per tap
 // and channel, its lanes in pixel order.
-inline void load_cell_taps(const PixelMajorCells<float>& image, int64_t group, const WarpRowTaps<float>& taps, int64_t u,
-                           at::vec::Vectorized<float> (&values)[4][4]) {
+inline void load_cell_taps(const PixelMajorCells<float>& image, int64_t group, const WarpRowTaps<float>& taps,
+                           int64_t u, at::vec::Vectorized<float> (&values)[4][4]) {
   const float* first[16];
   for (int lane = 0; lane < 16; ++lane) first[lane] = image.cell_at(group, taps.cell[u + lane]);
   const int64_t down = image.row_step();

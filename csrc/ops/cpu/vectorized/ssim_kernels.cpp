@@ -82,12 +82,18 @@ class SsimPlaneBackward {
     // coefficient row, its adjoint and its share of the gather.
     needed_[0] = grad_x != nullptr;
     needed_[1] = grad_y != nullptr;
-    int64_t next_window_row = std::max<int64_t>(row_begin - 1, 0);
-    for (int64_t row = row_begin; row < row_end; ++row) {
-      for (; next_window_row <= std::min(row + 1, height - 1); ++next_window_row) {
-        adjoint_window_row(x, y, height, next_window_row, weight_of);
+    // Strip by strip (strip_count): the gradient at the strip's columns needs the adjoined
+    // coefficients there, hence the coefficients one column wider and the column sums two.
+    const int64_t strips = strip_count(width_);
+    for (int64_t index = 0; index < strips; ++index) {
+      const ColumnRange columns = strip(index, strips, width_);
+      int64_t next_window_row = std::max<int64_t>(row_begin - 1, 0);
+      for (int64_t row = row_begin; row < row_end; ++row) {
+        for (; next_window_row <= std::min(row + 1, height - 1); ++next_window_row) {
+          adjoint_window_row(x, y, height, next_window_row, columns, weight_of);
+        }
+        gather_row(x, y, height, row, columns, finish, grad_x, grad_y);
       }
-      gather_row(x, y, height, row, finish, grad_x, grad_y);
     }
   }
 
@@ -97,14 +103,16 @@ class SsimPlaneBackward {
 
   //! SSIM partials of window row `row`, then the horizontal adjoint into the ring.
   template <typename WeightOf>
-  void adjoint_window_row(const S* x, const S* y, int64_t height, int64_t row, WeightOf& weight_of) {
+  void adjoint_window_row(const S* x, const S* y, int64_t height, int64_t row, ColumnRange columns,
+                          WeightOf& weight_of) {
     const ColumnSums<S>& sums = column_sums_.sums;
-    column_sums(x, y, height, width_, row, sums);
+    column_sums(x, y, height, width_, row, sums, widened(columns, 2, width_));
     S* d_mean_x = coefficients(0);
     S* d_mean_y = coefficients(1);
     S* d_square = coefficients(2);
     S* d_cross = coefficients(3);
-    for_each_window(sums, width_, [&](int64_t j, auto sum_x, auto sum_y, auto sum_xx, auto sum_yy, auto sum_xy) {
+    const ColumnRange windows = widened(columns, 1, width_);
+    for_each_window(sums, width_, windows, [&](int64_t j, auto sum_x, auto sum_y, auto sum_xx, auto sum_yy, auto sum_xy) {
       using T = decltype(sum_x);
       const SsimTerms<T> terms = ssim_terms(sum_x, sum_y, sum_xx, sum_yy, sum_xy);
       const T weight = weight_of(row, j, ssim_value(terms));
@@ -115,20 +123,20 @@ class SsimPlaneBackward {
       store(d_cross + j, c.d_cross);
     });
     for (int m = 0; m < 4; ++m) {
-      if (needed_[m]) adjoint_row(coefficients(m), width_, ring(row, m));
+      if (needed_[m]) adjoint_row(coefficients(m), width_, ring(row, m), columns);
     }
   }
 
   //! Vertical adjoint of the ring at output row `row`, combined with x and y at that row.
   template <typename Finish>
-  void gather_row(const S* x, const S* y, int64_t height, int64_t row, Finish& finish, S* grad_x,
-                  S* grad_y) {
+  void gather_row(const S* x, const S* y, int64_t height, int64_t row, ColumnRange columns, Finish& finish,
+                  S* grad_x, S* grad_y) {
     AdjointRows<S> rows[4];
     for (int m = 0; m < 4; ++m) {
       rows[m] = AdjointRows<S>::at(row, height, ring(row + 2, m), ring(row, m), ring(row + 1, m));
     }
     const int64_t offset = row * width_;
-    for_each_column<S>(0, width_, [&](int64_t j, auto lane) {
+    for_each_column<S>(columns.begin, columns.end, [&](int64_t j, auto lane) {
       using T = typename decltype(lane)::type;
       const T x_value = load<T>(x + offset + j), y_value = load<T>(y + offset + j);
       const T zero(S(0));
@@ -161,10 +169,11 @@ void ssim_forward_impl(const S* x, const S* y, S* out, int64_t planes, int64_t h
     for_each_plane_run(begin, end, height, [&](int64_t plane, int64_t row_begin, int64_t row_end) {
       const S* x_plane = x + plane * plane_size;
       const S* y_plane = y + plane * plane_size;
+      const ColumnRange columns{0, width};
       for (int64_t row = row_begin; row < row_end; ++row) {
         S* out_row = out + plane * plane_size + row * width;
-        column_sums(x_plane, y_plane, height, width, row, scratch.sums);
-        for_each_window(scratch.sums, width, [&](int64_t j, auto sx, auto sy, auto sxx, auto syy, auto sxy) {
+        column_sums(x_plane, y_plane, height, width, row, scratch.sums, columns);
+        for_each_window(scratch.sums, width, columns, [&](int64_t j, auto sx, auto sy, auto sxx, auto syy, auto sxy) {
           store(out_row + j, ssim_value(ssim_terms(sx, sy, sxx, syy, sxy)));
         });
       }
@@ -220,6 +229,7 @@ void photometric_error_forward_impl(const S* pred, PlaneStrides pred_strides, co
     // Two pairs of rows (SSIM and L1 sums), one written per channel while the other is read: the
     // window loop stores only values computed from its inputs (see for_each_column).
     std::vector<S> accumulators(4 * width);
+    const ColumnRange columns{0, width};
     for_each_plane_run(begin, end, height, [&](int64_t image, int64_t row_begin, int64_t row_end) {
       for (int64_t row = row_begin; row < row_end; ++row) {
         for (int64_t channel = 0; channel < channels; ++channel) {
@@ -232,8 +242,8 @@ void photometric_error_forward_impl(const S* pred, PlaneStrides pred_strides, co
           const S* l1_before = ssim_before + width;
           S* ssim_sum = accumulators.data() + 2 * (channel % 2) * width;
           S* l1_sum = ssim_sum + width;
-          column_sums(pred_plane, target_plane, height, width, row, scratch.sums);
-          for_each_window(scratch.sums, width, [&](int64_t j, auto sx, auto sy, auto sxx, auto syy, auto sxy) {
+          column_sums(pred_plane, target_plane, height, width, row, scratch.sums, columns);
+          for_each_window(scratch.sums, width, columns, [&](int64_t j, auto sx, auto sy, auto sxx, auto syy, auto sxy) {
             using T = decltype(sx);
             const T half(S(0.5)), one(S(1));
             const T ssim_error = clamp_unit_interval(T((one - ssim_value(ssim_terms(sx, sy, sxx, syy, sxy))) * half));
@@ -245,7 +255,7 @@ void photometric_error_forward_impl(const S* pred, PlaneStrides pred_strides, co
         const S* ssim_sum = accumulators.data() + 2 * ((channels - 1) % 2) * width;
         const S* l1_sum = ssim_sum + width;
         S* error_row = error + image * plane_size + row * width;
-        for_each_column<S>(0, width, [&](int64_t j, auto lane) {
+        for_each_column<S>(columns.begin, columns.end, [&](int64_t j, auto lane) {
           using T = typename decltype(lane)::type;
           const T count(static_cast<S>(channels));
           const T ssim_mean = load<T>(ssim_sum + j) / count;
