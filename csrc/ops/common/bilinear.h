@@ -129,45 +129,31 @@ void compute_row_taps(const scalar_t* u_src, const scalar_t* v_src, int64_t coun
 }
 
 // The four taps of Vectorized::size() consecutive pixels of a row, starting at pixel u: tap k is
-// (y0 + k / 2, x0 + k % 2), i.e. 00, 01, 10, 11. Their bilinear weights and the mask of finite
-// samples; GatherTaps adds what a gather from planar channels needs.
+// (y0 + k / 2, x0 + k % 2), i.e. 00, 01, 10, 11. Flat indices clamped into the image plane,
+// masks (all bits set) of the taps inside the image for finite samples, bilinear weights.
 template <typename scalar_t>
 struct VectorTaps {
-  using Vec = at::vec::Vectorized<scalar_t>;
-
-  Vec weight[4];
-  Vec wx, wy;    // weights of the right column / bottom row
-  Vec finite;    // mask: the sampling coordinate is finite
-
-  VectorTaps(const RowTaps<scalar_t>& taps, int64_t u) {
-    finite = Vec::loadu(&taps.finite[u]) != Vec(scalar_t(0));
-    wx = Vec::loadu(&taps.wx1[u]);
-    wy = Vec::loadu(&taps.wy1[u]);
-    const Vec unit(scalar_t(1));
-    const Vec column_weight[2] = {unit - wx, wx}, row_weight[2] = {unit - wy, wy};
-    for (int r = 0; r < 2; ++r) {
-      for (int c = 0; c < 2; ++c) weight[2 * r + c] = column_weight[c] * row_weight[r];
-    }
-  }
-};
-
-// The four taps of the same pixels as flat indices clamped into an (H, W) plane and masks (all
-// bits set) of the taps inside the image for finite samples: gathers from planar channels.
-template <typename scalar_t>
-struct GatherTaps {
   using Vec = at::vec::Vectorized<scalar_t>;
   using IndexVec = at::vec::Vectorized<TapIndex<scalar_t>>;
   static_assert(Vec::size() == IndexVec::size(), "one index lane per value lane");
 
   IndexVec index[4];
   Vec inside[4];
+  Vec weight[4];
+  Vec wx, wy;    // weights of the right column / bottom row
+  Vec finite;    // mask: the sampling coordinate is finite
 
-  GatherTaps(const RowTaps<scalar_t>& taps, int64_t u, int64_t width, int64_t height, const Vec& finite) {
+  VectorTaps(const RowTaps<scalar_t>& taps, int64_t u, int64_t width, int64_t height) {
     using Index = TapIndex<scalar_t>;
     const IndexVec zero(Index(0)), one(Index(1)), stride(static_cast<Index>(width));
     const IndexVec last_x(static_cast<Index>(width - 1)), last_y(static_cast<Index>(height - 1));
     const IndexVec x0 = IndexVec::loadu(&taps.x0[u]), y0 = IndexVec::loadu(&taps.y0[u]);
     const IndexVec xs[2] = {x0, x0 + one}, ys[2] = {y0, y0 + one};
+    finite = Vec::loadu(&taps.finite[u]) != Vec(scalar_t(0));
+    wx = Vec::loadu(&taps.wx1[u]);
+    wy = Vec::loadu(&taps.wy1[u]);
+    const Vec unit(scalar_t(1));
+    const Vec column_weight[2] = {unit - wx, wx}, row_weight[2] = {unit - wy, wy};
     for (int r = 0; r < 2; ++r) {
       const IndexVec row_inside = (ys[r] >= zero) & (ys[r] <= last_y);
       const IndexVec row_start = at::vec::minimum(at::vec::maximum(ys[r], zero), last_y) * stride;
@@ -175,6 +161,7 @@ struct GatherTaps {
         const IndexVec column_inside = (xs[c] >= zero) & (xs[c] <= last_x);
         index[2 * r + c] = row_start + at::vec::minimum(at::vec::maximum(xs[c], zero), last_x);
         inside[2 * r + c] = at::vec::cast<scalar_t>(row_inside & column_inside) & finite;
+        weight[2 * r + c] = column_weight[c] * row_weight[r];
       }
     }
   }

@@ -211,11 +211,6 @@ class PixelMajorCells {
   const scalar_t* cell(int64_t group, int64_t x, int64_t y) const {
     return const_cast<PixelMajorCells*>(this)->cell(group, x, y);
   }
-  //! The same from a pixel's padded offset (WarpRowTaps::cell: (y + 2) * (W + 5) + x + 2).
-  scalar_t* cell_at(int64_t group, int64_t offset) { return cells_.data() + group * group_size_ + offset * kGroup; }
-  const scalar_t* cell_at(int64_t group, int64_t offset) const {
-    return const_cast<PixelMajorCells*>(this)->cell_at(group, offset);
-  }
   int64_t row_step() const { return padded_width_ * kGroup; }
 
   //! Fills the cells inside the image from its channel planes (H, W each; the padding stays 0):
@@ -309,8 +304,6 @@ class PaddedPlane {
   void clear() { std::fill(values_.begin(), values_.end(), scalar_t(0)); }
   //! The value of pixel (x, y) (may lie in the padding).
   scalar_t* at(int64_t x, int64_t y) { return values_.data() + (y + kPadBefore) * padded_width_ + x + kPadBefore; }
-  //! The same from a pixel's padded offset (WarpRowTaps::cell).
-  scalar_t* at_offset(int64_t offset) { return values_.data() + offset; }
   int64_t row_step() const { return padded_width_; }
   //! Writes the values inside the image into an (H, W) plane.
   void store_planar(scalar_t* out) {
@@ -320,31 +313,6 @@ class PaddedPlane {
  private:
   int64_t height_, width_, padded_width_;
   std::vector<scalar_t> values_;
-};
-
-// The taps of one row of target pixels (common/bilinear.h) and the padded offset of each pixel's
-// top-left tap, (y0 + 2) * (W + 5) + x0 + 2: its cell in PixelMajorCells (times 4) and its value
-// in PaddedPlane, which share that padding. Computed once per row in vectors, so the sampling
-// and the scatter look each pixel's cells up with one load.
-template <typename scalar_t>
-struct WarpRowTaps : RowTaps<scalar_t> {
-  std::vector<TapIndex<scalar_t>> cell;
-
-  explicit WarpRowTaps(int64_t width) : RowTaps<scalar_t>(width), cell(RowTaps<scalar_t>::padded(width)) {}
-
-  void compute(const scalar_t* u_src, const scalar_t* v_src, int64_t width, int64_t height, bool border) {
-    using Index = TapIndex<scalar_t>;
-    using IndexVec = at::vec::Vectorized<Index>;
-    compute_row_taps(u_src, v_src, width, width, height, border, *this);
-    const IndexVec pad(static_cast<Index>(PixelMajorCells<scalar_t>::kPadBefore));
-    const IndexVec stride(static_cast<Index>(width + PixelMajorCells<scalar_t>::kPadBefore +
-                                             PixelMajorCells<scalar_t>::kPadAfter));
-    // The padded length is whole vectors; past `width` x0 = y0 = 0 (never read but in range).
-    for (int64_t u = 0; u < static_cast<int64_t>(cell.size()); u += IndexVec::size()) {
-      const IndexVec offset = (IndexVec::loadu(&this->y0[u]) + pad) * stride + (IndexVec::loadu(&this->x0[u]) + pad);
-      offset.store(&cell[u]);
-    }
-  }
 };
 
 // cell[0..3] += values[0..3] as one 4-wide vector operation (GCC/Clang vector extension: the
@@ -367,14 +335,14 @@ inline void add_cell(scalar_t* cell, const scalar_t* values) {
 // contribution of channel j to the left (tap 0) and right (tap 1) top taps, bottom the same for
 // the bottom taps. Transposed to one row of 8 values per lane: the left and right cells.
 template <typename scalar_t, int64_t kLanes>
-void scatter_group(PixelMajorCells<scalar_t>& gradient, int64_t group, const WarpRowTaps<scalar_t>& taps, int64_t u,
+void scatter_group(PixelMajorCells<scalar_t>& gradient, int64_t group, const RowTaps<scalar_t>& taps, int64_t u,
                    int count, const scalar_t (&top)[8][kLanes], const scalar_t (&bottom)[8][kLanes]) {
   scalar_t top_lanes[kLanes][8], bottom_lanes[kLanes][8];
   at::vec::transpose_mxn<scalar_t, 8, kLanes>(&top[0][0], kLanes, &top_lanes[0][0], 8);
   at::vec::transpose_mxn<scalar_t, 8, kLanes>(&bottom[0][0], kLanes, &bottom_lanes[0][0], 8);
   const int64_t down = gradient.row_step();
   scalar_t* cells[kLanes];
-  for (int lane = 0; lane < count; ++lane) cells[lane] = gradient.cell_at(group, taps.cell[u + lane]);
+  for (int lane = 0; lane < count; ++lane) cells[lane] = gradient.cell(group, taps.x0[u + lane], taps.y0[u + lane]);
   // Left taps of every lane first, then right taps: neighbouring pixels share taps, and
   // back-to-back updates of one cell would wait on each other's stores.
   for (int lane = 0; lane < count; ++lane) {
@@ -391,11 +359,11 @@ void scatter_group(PixelMajorCells<scalar_t>& gradient, int64_t group, const War
 // 00, 01, 10, 11 (weights[tap][lane]), added in the same order as scatter_group adds them (left
 // taps of every lane, then right taps), so the sums are bitwise those of a group of four.
 template <typename scalar_t, int64_t kLanes>
-void scatter_channel(PaddedPlane<scalar_t>& gradient, const WarpRowTaps<scalar_t>& taps, int64_t u, int count,
+void scatter_channel(PaddedPlane<scalar_t>& gradient, const RowTaps<scalar_t>& taps, int64_t u, int count,
                      const scalar_t (&weights)[4][kLanes]) {
   const int64_t down = gradient.row_step();
   scalar_t* cells[kLanes];
-  for (int lane = 0; lane < count; ++lane) cells[lane] = gradient.at_offset(taps.cell[u + lane]);
+  for (int lane = 0; lane < count; ++lane) cells[lane] = gradient.at(taps.x0[u + lane], taps.y0[u + lane]);
   for (int lane = 0; lane < count; ++lane) {
     cells[lane][0] += weights[0][lane];
     cells[lane][down] += weights[2][lane];
@@ -423,11 +391,11 @@ constexpr bool uses_cell_taps() {
 // The 4 taps x 4 channels of one channel group for the 8 pixels at u: values[tap][channel]
 // (taps 00, 01, 10, 11). Per pixel, its top and bottom tap pairs are 8 adjacent values of the
 // cells; an 8 x 8 transpose in registers turns them into one vector per tap and channel.
-inline void load_cell_taps(const PixelMajorCells<float>& image, int64_t group, const WarpRowTaps<float>& taps,
-                           int64_t u, at::vec::Vectorized<float> (&values)[4][4]) {
+inline void load_cell_taps(const PixelMajorCells<float>& image, int64_t group, const RowTaps<float>& taps, int64_t u,
+                           at::vec::Vectorized<float> (&values)[4][4]) {
   using Vec = at::vec::Vectorized<float>;
   const float* first[8];
-  for (int lane = 0; lane < 8; ++lane) first[lane] = image.cell_at(group, taps.cell[u + lane]);
+  for (int lane = 0; lane < 8; ++lane) first[lane] = image.cell(group, taps.x0[u + lane], taps.y0[u + lane]);
   const int64_t down = image.row_step();
   at::vec::VectorizedN<float, 8> rows;
   for (int bottom = 0; bottom < 2; ++bottom) {
@@ -444,10 +412,10 @@ inline void load_cell_taps(const PixelMajorCells<float>& image, int64_t group, c
 // low half and of pixel k + 8 in its high half; an 8 x 8 transpose within each half (the AVX2
 // one, with the 128-bit lane exchange done by permutex2var) gives one 16-lane vector per tap
 // and channel, its lanes in pixel order.
-inline void load_cell_taps(const PixelMajorCells<float>& image, int64_t group, const WarpRowTaps<float>& taps,
-                           int64_t u, at::vec::Vectorized<float> (&values)[4][4]) {
+inline void load_cell_taps(const PixelMajorCells<float>& image, int64_t group, const RowTaps<float>& taps, int64_t u,
+                           at::vec::Vectorized<float> (&values)[4][4]) {
   const float* first[16];
-  for (int lane = 0; lane < 16; ++lane) first[lane] = image.cell_at(group, taps.cell[u + lane]);
+  for (int lane = 0; lane < 16; ++lane) first[lane] = image.cell(group, taps.x0[u + lane], taps.y0[u + lane]);
   const int64_t down = image.row_step();
   // Result lanes (in 128-bit blocks): [a0 b0 a2 b2] and [a1 b1 a3 b3].
   const __m512i low_blocks = _mm512_setr_epi32(0, 1, 2, 3, 16, 17, 18, 19, 8, 9, 10, 11, 24, 25, 26, 27);
@@ -496,7 +464,7 @@ inline void load_cell_taps(const PixelMajorCells<float>& image, int64_t group, c
 // the same values, so every result is bitwise the same either way.
 template <typename scalar_t>
 void load_group_taps(const scalar_t* const* image, const PixelMajorCells<scalar_t>* image_cells, const Shape& s,
-                     const WarpRowTaps<scalar_t>& taps, const VectorTaps<scalar_t>& t, int64_t u, int64_t group,
+                     const RowTaps<scalar_t>& taps, const VectorTaps<scalar_t>& t, int64_t u, int64_t group,
                      at::vec::Vectorized<scalar_t> (&values)[4][4]) {
   constexpr int64_t kGroup = PixelMajorCells<scalar_t>::kGroup;
 #if defined(CPU_CAPABILITY_AVX2) || defined(CPU_CAPABILITY_AVX512)
@@ -507,10 +475,9 @@ void load_group_taps(const scalar_t* const* image, const PixelMajorCells<scalar_
     }
   }
 #endif
-  const GatherTaps<scalar_t> gather(taps, u, s.width, s.height, t.finite);
   for (int64_t j = 0; j < std::min(kGroup, s.channels - group * kGroup); ++j) {
     const scalar_t* channel = image[group * kGroup + j];
-    for (int k = 0; k < 4; ++k) values[k][j] = gather.sample(channel, k);
+    for (int k = 0; k < 4; ++k) values[k][j] = t.sample(channel, k);
   }
 }
 
@@ -520,13 +487,13 @@ void load_group_taps(const scalar_t* const* image, const PixelMajorCells<scalar_
 // output channel.
 template <typename scalar_t>
 void sample_row(const scalar_t* const* image, const PixelMajorCells<scalar_t>* image_cells, const Shape& s,
-                const WarpRowTaps<scalar_t>& taps, scalar_t* const* out) {
+                const RowTaps<scalar_t>& taps, scalar_t* const* out) {
   using Vec = at::vec::Vectorized<scalar_t>;
   constexpr int64_t kGroup = PixelMajorCells<scalar_t>::kGroup;
   const Vec nan(std::numeric_limits<scalar_t>::quiet_NaN());
   for (int64_t u = 0; u < s.width; u += Vec::size()) {
     const int count = static_cast<int>(std::min<int64_t>(Vec::size(), s.width - u));
-    const VectorTaps<scalar_t> t(taps, u);
+    const VectorTaps<scalar_t> t(taps, u, s.width, s.height);
     for (int64_t group = 0; group * kGroup < s.channels; ++group) {
       Vec v[4][4];  // [tap][channel of the group]
       load_group_taps(image, image_cells, s, taps, t, u, group, v);
@@ -558,7 +525,7 @@ void forward_kernel(at::TensorList src, const at::Tensor& depth, const at::Tenso
   // Projects, then samples, row v of batch element b (`image`: its channel planes; `out`: buffer
   // for the rows of the output channels).
   const auto warp_row = [&](int64_t b, int64_t v, const scalar_t* const* image,
-                            const PixelMajorCells<scalar_t>* image_cells, WarpRowTaps<scalar_t>& row_taps,
+                            const PixelMajorCells<scalar_t>* image_cells, RowTaps<scalar_t>& row_taps,
                             std::vector<scalar_t>& z_unclamped, std::vector<scalar_t*>& out) {
       const int64_t first = v * s.width;
       const scalar_t* pose = s.per_pixel_pose ? pose_ptr + (b * plane + first) * 12 : pose_ptr + b * 12;
@@ -572,7 +539,7 @@ void forward_kernel(at::TensorList src, const at::Tensor& depth, const at::Tenso
         valid_row[u] = static_cast<scalar_t>((z_unclamped[u] > min_depth) & (u_src[u] >= 0) & (u_src[u] <= max_u) &
                                              (v_src[u] >= 0) & (v_src[u] <= max_v));
       }
-      row_taps.compute(u_src, v_src, s.width, s.height, border);
+      compute_row_taps(u_src, v_src, s.width, s.width, s.height, border, row_taps);
       warped_planes.of_row(b, v, out);
       sample_row(image, image_cells, s, row_taps, out.data());
   };
@@ -581,7 +548,7 @@ void forward_kernel(at::TensorList src, const at::Tensor& depth, const at::Tenso
   if (uses_cell_taps<scalar_t>() && s.batch >= at::get_num_threads()) {
     at::parallel_for(0, s.batch, 1, [&](int64_t batch_begin, int64_t batch_end) {
       std::vector<scalar_t> z_unclamped(s.width);
-      WarpRowTaps<scalar_t> row_taps(s.width);
+      RowTaps<scalar_t> row_taps(s.width);
       PixelMajorCells<scalar_t> image_cells(s.channels, s.height, s.width);
       std::vector<const scalar_t*> image;
       std::vector<scalar_t*> out;
@@ -595,7 +562,7 @@ void forward_kernel(at::TensorList src, const at::Tensor& depth, const at::Tenso
   }
   at::parallel_for(0, s.batch * s.height, 1, [&](int64_t row_begin, int64_t row_end) {
     std::vector<scalar_t> z_unclamped(s.width);
-    WarpRowTaps<scalar_t> row_taps(s.width);
+    RowTaps<scalar_t> row_taps(s.width);
     std::vector<const scalar_t*> image;
     std::vector<scalar_t*> out;
     for (int64_t row = row_begin; row < row_end; ++row) {
@@ -617,7 +584,7 @@ template <typename scalar_t>
 void sample_row_backward(const scalar_t* const* image, const PixelMajorCells<scalar_t>* image_cells,
                          const scalar_t* const* grad_rows, PixelMajorCells<scalar_t>* grad_image,
                          PaddedPlane<scalar_t>* grad_last, const std::vector<int64_t>& grad_channels, const Shape& s,
-                         const WarpRowTaps<scalar_t>& taps, bool need_geometry, scalar_t* grad_u, scalar_t* grad_v) {
+                         const RowTaps<scalar_t>& taps, bool need_geometry, scalar_t* grad_u, scalar_t* grad_v) {
   using Vec = at::vec::Vectorized<scalar_t>;
   constexpr int64_t kLanes = Vec::size();
   constexpr int64_t kGroup = PixelMajorCells<scalar_t>::kGroup;
@@ -627,7 +594,7 @@ void sample_row_backward(const scalar_t* const* image, const PixelMajorCells<sca
 
   for (int64_t u = 0; u < width; u += kLanes) {
     const int count = static_cast<int>(std::min<int64_t>(kLanes, width - u));
-    const VectorTaps<scalar_t> t(taps, u);
+    const VectorTaps<scalar_t> t(taps, u, width, s.height);
     Vec gu(zero), gv(zero);
     for (int64_t group = 0; need_geometry && group * kGroup < s.channels; ++group) {
       Vec v[4][4];  // [tap][channel of the group]
@@ -769,7 +736,7 @@ void backward_kernel(at::TensorList grad_warped, const at::Tensor& grad_coords, 
     scalar_t* z_unclamped = z_clamped + s.width;
     scalar_t* grad_u = z_unclamped + s.width;
     scalar_t* grad_v = grad_u + s.width;
-    WarpRowTaps<scalar_t> row_taps(s.width);
+    RowTaps<scalar_t> row_taps(s.width);
     // Groups of four channels pixel-major, and a last channel alone planar (its group would be
     // three quarters zeros).
     std::optional<PixelMajorCells<scalar_t>> grad_cells, image_cells;
@@ -796,7 +763,7 @@ void backward_kernel(at::TensorList grad_warped, const at::Tensor& grad_coords, 
         project_row(s.per_pixel_pose, cam, rays, pose, depth_row, s.width, u_src, v_src, z_clamped, z_unclamped);
 
         // Bilinear taps: scatter into the source and d(loss)/d(u', v') from the sample.
-        row_taps.compute(u_src, v_src, s.width, s.height, border);
+        compute_row_taps(u_src, v_src, s.width, s.width, s.height, border, row_taps);
         if (!has_grad_warped) {
           std::fill(grad_u, grad_u + s.width, scalar_t(0));
           std::fill(grad_v, grad_v + s.width, scalar_t(0));
