@@ -8,9 +8,9 @@ import torch
 from asanet import ops
 from asanet.ops import reference
 from op_testing import (
+    WIDE_ROW_SHAPES,
     assert_all_bitwise_equal,
     assert_close,
-    WIDE_ROW_SHAPES,
     assert_matches_reference_on_wide_rows,
     assert_one_input_gradients_unchanged,
     gradients,
@@ -145,4 +145,10 @@ def test_channel_slices_are_read_in_place(dtype):
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 @pytest.mark.parametrize("shape", WIDE_ROW_SHAPES)
 def test_wide_rows_in_column_strips_match_reference(shape, dtype):
-    assert_matches_reference_on_wide_rows(lambda p, t: ops.photometric_error(p, t, 0.85), lambda p, t: reference.photometric_error(p, t, 0.85), shape, dtype)
+    def native(pred, target):
+        return ops.photometric_error(pred, target, 0.85)
+
+    def expected(pred, target):
+        return reference.photometric_error(pred, target, 0.85)
+
+    assert_matches_reference_on_wide_rows(native, expected, shape, dtype)

@@ -8,9 +8,9 @@ import torch
 from asanet import ops
 from asanet.ops import reference
 from op_testing import (
+    WIDE_ROW_SHAPES,
     assert_all_bitwise_equal,
     assert_close,
-    WIDE_ROW_SHAPES,
     assert_matches_reference_on_wide_rows,
     assert_one_input_gradients_unchanged,
     gradients,

@@ -43,7 +43,8 @@ constexpr int64_t reflect_index(int64_t index, int64_t size) {
 
 // ---------------------------------------------------------------------------------------------
 // Scalar / vector uniformity: the window formulas are written once as templates over T, which
-// is either the scalar type (image borders, rows shorter than a vector) or at::vec::Vectorized of it (interior).
+// is either the scalar type (image borders, rows shorter than a vector) or at::vec::Vectorized
+// of it (everywhere else).
 // ---------------------------------------------------------------------------------------------
 template <typename T>
 struct ScalarOf {

@@ -112,7 +112,8 @@ class SsimPlaneBackward {
     S* d_square = coefficients(2);
     S* d_cross = coefficients(3);
     const ColumnRange windows = widened(columns, 1, width_);
-    for_each_window(sums, width_, windows, [&](int64_t j, auto sum_x, auto sum_y, auto sum_xx, auto sum_yy, auto sum_xy) {
+    for_each_window(sums, width_, windows, [&](int64_t j, auto sum_x, auto sum_y, auto sum_xx, auto sum_yy,
+                                               auto sum_xy) {
       using T = decltype(sum_x);
       const SsimTerms<T> terms = ssim_terms(sum_x, sum_y, sum_xx, sum_yy, sum_xy);
       const T weight = weight_of(row, j, ssim_value(terms));
