@@ -1,5 +1,5 @@
-"""The generic (non-AVX2) builds of every kernel, and the AVX2 builds of auto-select and
-inverse_warp where their AVX-512 ones run by default, agree with the references too.
+"""The generic (non-AVX2) and the AVX2 builds of every kernel agree with the references too
+(where the CPU runs AVX-512, the kernels built for it run by default and the AVX2 copies only here).
 
 ATEN_CPU_CAPABILITY=default makes csrc/ops/common/cpu_dispatch.h choose the generic copies (and
 ATEN_CPU_CAPABILITY=avx2 the AVX2 ones), so the tests marked ``reference`` (the kernels against
@@ -38,5 +38,5 @@ def test_generic_kernels_match_the_references():
     run_reference_tests_with_capability("default", "not cuda")
 
 
-def test_avx2_copies_of_the_avx512_kernels_match_the_references():
-    run_reference_tests_with_capability("avx2", "(auto_select or inverse_warp or capability) and not cuda")
+def test_avx2_kernels_match_the_references():
+    run_reference_tests_with_capability("avx2", "not cuda")

@@ -199,47 +199,27 @@ inline void column_sums(const S* x, const S* y, int64_t height, int64_t width, i
   });
 }
 
-//! The five 3x3 window sums of one column (lane-typed: T is S or Vectorized<S>).
-template <typename T>
-struct WindowSums {
-  T x, y, xx, yy, xy;
-};
-
-//! Horizontal part at column j: the 3-tap sums of the five column-sum rows, with reflection at
-//! the two border columns (scalar T only there; a vector T needs 1 <= j, j + lanes <= width - 1).
-template <typename T, typename S>
-inline WindowSums<T> window_sums(const ColumnSums<S>& sums, int64_t j, int64_t width) {
-  if constexpr (std::is_same_v<T, S>) {
-    const int64_t left = reflect_index(j - 1, width), right = reflect_index(j + 1, width);
-    auto taps = [&](const S* row) { return S((row[left] + row[j]) + row[right]); };
-    return {taps(sums.x), taps(sums.y), taps(sums.xx), taps(sums.yy), taps(sums.xy)};
-  } else {
-    auto taps = [&](const S* row) { return T((T::loadu(row + j - 1) + T::loadu(row + j)) + T::loadu(row + j + 1)); };
-    return {taps(sums.x), taps(sums.y), taps(sums.xx), taps(sums.yy), taps(sums.xy)};
-  }
-}
-
-//! The columns `columns` of a row for the horizontal part: body(j, Lane<S>{}) at the two border
-//! columns, body(j, Lane<Vectorized<S>>{}) over the interior 1 .. width-2 (for_each_column: its
-//! last chunk may overlap the one before it, so the body must only store values computed from
-//! its inputs). The window sums at j read the column sums at j-1 .. j+1.
-template <typename S, typename Body>
-inline void for_each_window_column(int64_t width, ColumnRange columns, Body&& body) {
-  if (columns.begin == 0) body(int64_t{0}, Lane<S>{});
-  for_each_column<S>(std::max<int64_t>(columns.begin, 1), std::min(columns.end, width - 1), body);
-  if (columns.end == width && width > 1) body(width - 1, Lane<S>{});
-}
-
 //! Horizontal part: for every column j of `columns`, calls
-//! fn(j, sum_x, sum_y, sum_xx, sum_yy, sum_xy) with the full 3x3 window sums, as scalars at the
-//! two border columns, as Vectorized chunks in between (see for_each_window_column).
+//! fn(j, sum_x, sum_y, sum_xx, sum_yy, sum_xy) with the full 3x3 window sums (the column sums at
+//! j-1 .. j+1), as scalars at the two border columns (reflected), as Vectorized chunks over the
+//! interior 1 .. width-2 (for_each_column: its last chunk may overlap the one before it, so `fn`
+//! must only store values computed from its inputs).
 template <typename S, typename Fn>
 inline void for_each_window(const ColumnSums<S>& sums, int64_t width, ColumnRange columns, Fn&& fn) {
-  for_each_window_column<S>(width, columns, [&](int64_t j, auto lane) {
+  auto window = [&](int64_t j, auto lane) {
     using T = typename decltype(lane)::type;
-    const WindowSums<T> w = window_sums<T>(sums, j, width);
-    fn(j, w.x, w.y, w.xx, w.yy, w.xy);
-  });
+    if constexpr (std::is_same_v<T, S>) {
+      const int64_t left = reflect_index(j - 1, width), right = reflect_index(j + 1, width);
+      auto taps = [&](const S* row) { return S((row[left] + row[j]) + row[right]); };
+      fn(j, taps(sums.x), taps(sums.y), taps(sums.xx), taps(sums.yy), taps(sums.xy));
+    } else {
+      auto taps = [&](const S* row) { return T((T::loadu(row + j - 1) + T::loadu(row + j)) + T::loadu(row + j + 1)); };
+      fn(j, taps(sums.x), taps(sums.y), taps(sums.xx), taps(sums.yy), taps(sums.xy));
+    }
+  };
+  if (columns.begin == 0) window(int64_t{0}, Lane<S>{});
+  for_each_column<S>(std::max<int64_t>(columns.begin, 1), std::min(columns.end, width - 1), window);
+  if (columns.end == width && width > 1) window(width - 1, Lane<S>{});
 }
 
 // ---------------------------------------------------------------------------------------------
