@@ -32,6 +32,7 @@
 #include <vector>
 
 #include "common/bilinear.h"
+#include "common/streaming_store.h"
 
 namespace asanet::cpu {
 namespace CPU_CAPABILITY {
@@ -485,9 +486,9 @@ void load_group_taps(const scalar_t* const* image, const PixelMajorCells<scalar_
 // at a time (common/bilinear.h: taps outside the image read 0, non-finite samples give NaN; the
 // taps come from load_group_taps). `image`: the image's channel planes; `out`: the row of each
 // output channel.
-template <typename scalar_t>
-void sample_row(const scalar_t* const* image, const PixelMajorCells<scalar_t>* image_cells, const Shape& s,
-                const RowTaps<scalar_t>& taps, scalar_t* const* out) {
+template <bool kStream, typename scalar_t>
+void sample_row_into(const scalar_t* const* image, const PixelMajorCells<scalar_t>* image_cells, const Shape& s,
+                     const RowTaps<scalar_t>& taps, scalar_t* const* out) {
   using Vec = at::vec::Vectorized<scalar_t>;
   constexpr int64_t kGroup = PixelMajorCells<scalar_t>::kGroup;
   const Vec nan(std::numeric_limits<scalar_t>::quiet_NaN());
@@ -499,9 +500,27 @@ void sample_row(const scalar_t* const* image, const PixelMajorCells<scalar_t>* i
       load_group_taps(image, image_cells, s, taps, t, u, group, v);
       for (int64_t j = 0; j < std::min(kGroup, s.channels - group * kGroup); ++j) {
         const Vec value = t.weight[0] * v[0][j] + t.weight[1] * v[1][j] + t.weight[2] * v[2][j] + t.weight[3] * v[3][j];
-        Vec::blendv(nan, value, t.finite).store(out[group * kGroup + j] + u, count);
+        const Vec sample = Vec::blendv(nan, value, t.finite);
+        scalar_t* row = out[group * kGroup + j];
+        if (kStream && count == Vec::size()) {
+          stream_vector(row + u, sample);
+        } else {
+          sample.store(row + u, count);
+        }
       }
     }
+  }
+}
+
+template <typename scalar_t>
+void sample_row(const scalar_t* const* image, const PixelMajorCells<scalar_t>* image_cells, const Shape& s,
+                const RowTaps<scalar_t>& taps, scalar_t* const* out, bool stream_output) {
+  bool streaming = true;  // every output row aligned for streaming stores
+  for (int64_t c = 0; c < s.channels; ++c) streaming = streaming && StreamingRow<scalar_t>(stream_output, out[c]).streaming;
+  if (streaming) {
+    sample_row_into<true>(image, image_cells, s, taps, out);
+  } else {
+    sample_row_into<false>(image, image_cells, s, taps, out);
   }
 }
 
@@ -522,32 +541,42 @@ void forward_kernel(at::TensorList src, const at::Tensor& depth, const at::Tenso
   const scalar_t max_u = static_cast<scalar_t>(s.width - 1), max_v = static_cast<scalar_t>(s.height - 1);
   const scalar_t min_depth = static_cast<scalar_t>(kMinDepth);
 
+  // Writes of more than kStreamingBytes are streamed (common/streaming_store.h).
+  const int64_t output_bytes = (s.channels + 4) * s.batch * plane * static_cast<int64_t>(sizeof(scalar_t));
+  const bool stream_output = streams_output<scalar_t>(output_bytes);
+
   // Projects, then samples, row v of batch element b (`image`: its channel planes; `out`: buffer
-  // for the rows of the output channels).
+  // for the rows of the output channels; `rows`: 4 rows of width values, the projection's u', v',
+  // z, unclamped z, then valid written over the unclamped z).
   const auto warp_row = [&](int64_t b, int64_t v, const scalar_t* const* image,
                             const PixelMajorCells<scalar_t>* image_cells, RowTaps<scalar_t>& row_taps,
-                            std::vector<scalar_t>& z_unclamped, std::vector<scalar_t*>& out) {
+                            std::vector<scalar_t>& rows, std::vector<scalar_t*>& out) {
       const int64_t first = v * s.width;
       const scalar_t* pose = s.per_pixel_pose ? pose_ptr + (b * plane + first) * 12 : pose_ptr + b * 12;
-      scalar_t* u_src = coords_ptr + (b * 2) * plane + first;
-      scalar_t* v_src = coords_ptr + (b * 2 + 1) * plane + first;
-      scalar_t* z_row = z_ptr + b * plane + first;
-      scalar_t* valid_row = valid_ptr + b * plane + first;
+      scalar_t* u_src = rows.data();
+      scalar_t* v_src = u_src + s.width;
+      scalar_t* z_row = v_src + s.width;
+      scalar_t* z_unclamped = z_row + s.width;
       project_row(s.per_pixel_pose, cameras[b], RowRays<scalar_t>(cameras[b], v), pose, depth_ptr + b * plane + first,
-                  s.width, u_src, v_src, z_row, z_unclamped.data());
+                  s.width, u_src, v_src, z_row, z_unclamped);
+      compute_row_taps(u_src, v_src, s.width, s.width, s.height, border, row_taps);
+      warped_planes.of_row(b, v, out);
+      sample_row(image, image_cells, s, row_taps, out.data(), stream_output);
+      scalar_t* valid_row = z_unclamped;
       for (int64_t u = 0; u < s.width; ++u) {
         valid_row[u] = static_cast<scalar_t>((z_unclamped[u] > min_depth) & (u_src[u] >= 0) & (u_src[u] <= max_u) &
                                              (v_src[u] >= 0) & (v_src[u] <= max_v));
       }
-      compute_row_taps(u_src, v_src, s.width, s.width, s.height, border, row_taps);
-      warped_planes.of_row(b, v, out);
-      sample_row(image, image_cells, s, row_taps, out.data());
+      copy_row(u_src, s.width, coords_ptr + (b * 2) * plane + first, stream_output);
+      copy_row(v_src, s.width, coords_ptr + (b * 2 + 1) * plane + first, stream_output);
+      copy_row(z_row, s.width, z_ptr + b * plane + first, stream_output);
+      copy_row(valid_row, s.width, valid_ptr + b * plane + first, stream_output);
   };
   // With a pixel-major copy of each image (float, AVX2 or AVX-512), one task per batch element when there
   // are enough of them to keep every thread busy; else one per row, gathering the taps.
   if (uses_cell_taps<scalar_t>() && s.batch >= at::get_num_threads()) {
     at::parallel_for(0, s.batch, 1, [&](int64_t batch_begin, int64_t batch_end) {
-      std::vector<scalar_t> z_unclamped(s.width);
+      std::vector<scalar_t> rows(4 * s.width);
       RowTaps<scalar_t> row_taps(s.width);
       PixelMajorCells<scalar_t> image_cells(s.channels, s.height, s.width);
       std::vector<const scalar_t*> image;
@@ -555,21 +584,23 @@ void forward_kernel(at::TensorList src, const at::Tensor& depth, const at::Tenso
       for (int64_t b = batch_begin; b < batch_end; ++b) {
         src_planes.of_row(b, 0, image);
         image_cells.load_planar(image.data());
-        for (int64_t v = 0; v < s.height; ++v) warp_row(b, v, image.data(), &image_cells, row_taps, z_unclamped, out);
+        for (int64_t v = 0; v < s.height; ++v) warp_row(b, v, image.data(), &image_cells, row_taps, rows, out);
       }
+      stream_fence();
     });
     return;
   }
   at::parallel_for(0, s.batch * s.height, 1, [&](int64_t row_begin, int64_t row_end) {
-    std::vector<scalar_t> z_unclamped(s.width);
+    std::vector<scalar_t> rows(4 * s.width);
     RowTaps<scalar_t> row_taps(s.width);
     std::vector<const scalar_t*> image;
     std::vector<scalar_t*> out;
     for (int64_t row = row_begin; row < row_end; ++row) {
       const int64_t b = row / s.height;
       src_planes.of_row(b, 0, image);
-      warp_row(b, row % s.height, image.data(), nullptr, row_taps, z_unclamped, out);
+      warp_row(b, row % s.height, image.data(), nullptr, row_taps, rows, out);
     }
+    stream_fence();
   });
 }
 

@@ -16,9 +16,11 @@
 #include <ATen/cpu/vec/vec.h>
 
 #include <algorithm>
+#include <cstdint>
 #include <vector>
 
 #include "common/ssim_window.h"
+#include "common/streaming_store.h"
 
 namespace asanet::cpu {
 namespace CPU_CAPABILITY {
@@ -72,8 +74,9 @@ struct ColumnSumRows {
 template <typename S>
 class SsimPlaneBackward {
  public:
-  explicit SsimPlaneBackward(int64_t width)
-      : width_(width), column_sums_(width), storage_((4 + 12) * width) {}
+  //! `stream_output`: the gradients are stored with streaming stores (common/streaming_store.h).
+  SsimPlaneBackward(int64_t width, bool stream_output)
+      : width_(width), stream_(stream_output), column_sums_(width), storage_((4 + 12) * width) {}
 
   template <typename WeightOf, typename Finish>
   void run(const S* x, const S* y, int64_t height, int64_t row_begin, int64_t row_end,
@@ -147,12 +150,25 @@ class SsimPlaneBackward {
       T gx = d_mean_x + (x_value + x_value) * d_square + y_value * d_cross;
       T gy = d_mean_y + (y_value + y_value) * d_square + x_value * d_cross;
       finish(row, j, x_value, y_value, gx, gy);
-      if (grad_x != nullptr) store(grad_x + offset + j, gx);
-      if (grad_y != nullptr) store(grad_y + offset + j, gy);
+      if (grad_x != nullptr) store_gradient(grad_x + offset + j, gx);
+      if (grad_y != nullptr) store_gradient(grad_y + offset + j, gy);
     });
   }
 
+  //! A gradient value or vector, streamed where the output is streamed and the vector aligned.
+  template <typename T>
+  void store_gradient(S* out, const T& value) const {
+    if constexpr (!std::is_same_v<T, S>) {
+      if (stream_ && reinterpret_cast<std::uintptr_t>(out) % sizeof(T) == 0) {
+        stream_vector(out, value);
+        return;
+      }
+    }
+    store(out, value);
+  }
+
   int64_t width_;
+  bool stream_;
   ColumnSumRows<S> column_sums_;
   std::vector<S> storage_;  // 4 coefficient rows, then the ring: 3 rows x 4 coefficients
   bool needed_[4] = {true, true, true, true};  // which coefficient rows the asked-for gradients use
@@ -186,8 +202,10 @@ template <typename S>
 void ssim_backward_impl(const S* grad, const S* x, const S* y, S* grad_x, S* grad_y, int64_t planes,
                         int64_t height, int64_t width) {
   const int64_t plane_size = height * width;
+  const int64_t output_bytes = ((grad_x != nullptr) + (grad_y != nullptr)) * planes * plane_size * int64_t(sizeof(S));
+  const bool stream_output = streams_output<S>(output_bytes);
   at::parallel_for(0, planes * height, rows_per_task(width), [&](int64_t begin, int64_t end) {
-    SsimPlaneBackward<S> backward(width);
+    SsimPlaneBackward<S> backward(width, stream_output);
     for_each_plane_run(begin, end, height, [&](int64_t plane, int64_t row_begin, int64_t row_end) {
       const int64_t offset = plane * plane_size;
       const S* grad_plane = grad + offset;
@@ -199,6 +217,7 @@ void ssim_backward_impl(const S* grad, const S* x, const S* y, S* grad_x, S* gra
       backward.run(x + offset, y + offset, height, row_begin, row_end, weight_of, finish,
                    grad_x ? grad_x + offset : nullptr, grad_y ? grad_y + offset : nullptr);
     });
+    stream_fence();
   });
 }
 
@@ -276,8 +295,11 @@ void photometric_error_backward_impl(const S* grad, const S* pred, PlaneStrides 
   // d pe / d SSIM_c = -alpha / (2 C) inside the clamp's range; the window mean adds 1/9.
   const S ssim_scale = -alpha / (S(2) * S(channels)) / S(9);
   const S l1_scale = (S(1) - alpha) / S(channels);
+  const int64_t output_bytes =
+      ((grad_pred != nullptr) + (grad_target != nullptr)) * batch * channels * plane_size * int64_t(sizeof(S));
+  const bool stream_output = streams_output<S>(output_bytes);
   at::parallel_for(0, batch * height, rows_per_task(width), [&](int64_t begin, int64_t end) {
-    SsimPlaneBackward<S> backward(width);
+    SsimPlaneBackward<S> backward(width, stream_output);
     for_each_plane_run(begin, end, height, [&](int64_t image, int64_t row_begin, int64_t row_end) {
       const S* grad_image = grad + image * plane_size;
       for (int64_t channel = 0; channel < channels; ++channel) {
@@ -299,6 +321,7 @@ void photometric_error_backward_impl(const S* grad, const S* pred, PlaneStrides 
                      grad_pred ? grad_pred + offset : nullptr, grad_target ? grad_target + offset : nullptr);
       }
     });
+    stream_fence();
   });
 }
 

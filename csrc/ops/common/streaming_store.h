@@ -1,0 +1,124 @@
+// Streaming (non-temporal) stores for the large outputs of the kernels in csrc/ops/cpu/vectorized/.
+//
+// A plain store to memory that is not in the cache first reads the line it writes (the CPU must
+// own it), so writing a tensor costs about twice its size in memory traffic. A streaming store
+// writes whole lines around the cache: on this project's 2-core machines, filling 128 MB ran at
+// 15.8 GB/s with aligned 64-byte vector stores and 39.8 GB/s with streaming ones (2 threads; 9.4
+// and 24.5 GB/s on one). Our ops write outputs of tens of MB that the next op reads long after
+// they would have left the cache, so streaming costs nothing there. Small outputs (a few
+// hundred kB at the demo size) are read from the cache by the next op: streaming them would send
+// that read to memory, so kernels stream only outputs larger than kStreamingBytes.
+//
+// Streaming stores are weakly ordered: each task ends with stream_fence() before another thread
+// may read what it wrote. Aligned vectors only (the full vector at a multiple of its size);
+// anything else, and builds without AVX2, store normally (StreamingRow::store).
+#pragma once
+
+#ifndef CPU_CAPABILITY
+#error "streaming_store.h is built per CPU capability: include it only from csrc/ops/cpu/vectorized/"
+#endif
+
+#include <ATen/cpu/vec/vec.h>
+
+#include <algorithm>
+#include <cstdint>
+#include <cstdlib>
+#include <cstring>
+#include <type_traits>
+
+#if defined(CPU_CAPABILITY_AVX2) || defined(CPU_CAPABILITY_AVX512)
+#include <immintrin.h>
+#endif
+
+namespace asanet::cpu {
+namespace CPU_CAPABILITY {
+
+//! Outputs (all of one op call's written tensors together) from this size on are streamed: well
+//! above the 2 MB of L2 cache per core, so the next op would read them from memory anyway.
+constexpr int64_t kStreamingBytes = int64_t{8} << 20;
+
+//! True where this build has streaming vector stores for scalar_t.
+template <typename scalar_t>
+constexpr bool has_streaming_stores();
+
+//! Whether an op writing `bytes` of output of scalar_t streams it: where this build can, from
+//! kStreamingBytes on, unless the environment variable ASANET_STREAMING_STORES is "0" (read at
+//! every call, so that a benchmark or a test can compare both ways in one process).
+template <typename scalar_t>
+inline bool streams_output(int64_t bytes) {
+  const char* setting = std::getenv("ASANET_STREAMING_STORES");
+  const bool disabled = setting != nullptr && std::strcmp(setting, "0") == 0;
+  return has_streaming_stores<scalar_t>() && bytes >= kStreamingBytes && !disabled;
+}
+
+//! True where this build has streaming vector stores for scalar_t.
+template <typename scalar_t>
+constexpr bool has_streaming_stores() {
+#if defined(CPU_CAPABILITY_AVX2) || defined(CPU_CAPABILITY_AVX512)
+  return std::is_same_v<scalar_t, float> || std::is_same_v<scalar_t, double>;
+#else
+  return false;
+#endif
+}
+
+//! Orders this thread's streaming stores before its later stores (end of a parallel task).
+inline void stream_fence() {
+#if defined(CPU_CAPABILITY_AVX2) || defined(CPU_CAPABILITY_AVX512)
+  _mm_sfence();
+#endif
+}
+
+//! A full vector streamed to `pointer`, which must be aligned to the vector's size.
+template <typename scalar_t>
+inline void stream_vector(scalar_t* pointer, const at::vec::Vectorized<scalar_t>& value) {
+#if defined(CPU_CAPABILITY_AVX512)
+  if constexpr (std::is_same_v<scalar_t, float>) {
+    _mm512_stream_ps(pointer, value);
+  } else {
+    _mm512_stream_pd(pointer, value);
+  }
+#elif defined(CPU_CAPABILITY_AVX2)
+  if constexpr (std::is_same_v<scalar_t, float>) {
+    _mm256_stream_ps(pointer, value);
+  } else {
+    _mm256_stream_pd(pointer, value);
+  }
+#else
+  value.store(pointer);
+#endif
+}
+
+//! How one output row is stored: streamed where `streaming` (an output larger than
+//! kStreamingBytes) and the row start is vector-aligned, else with plain stores.
+template <typename scalar_t>
+struct StreamingRow {
+  using Vec = at::vec::Vectorized<scalar_t>;
+  bool streaming;
+
+  StreamingRow(bool stream_output, const scalar_t* row)
+      : streaming(has_streaming_stores<scalar_t>() && stream_output &&
+                  reinterpret_cast<std::uintptr_t>(row) % sizeof(Vec) == 0) {}
+
+  //! `count` values of `value` at row + offset, offset a multiple of Vec::size().
+  void store(scalar_t* row, int64_t offset, const Vec& value, int64_t count = Vec::size()) const {
+    if (streaming && count == Vec::size()) {
+      stream_vector(row + offset, value);
+    } else {
+      value.store(row + offset, count);
+    }
+  }
+};
+
+//! Copies `count` values from `from` into the output row `to`, streamed where StreamingRow says.
+template <typename scalar_t>
+inline void copy_row(const scalar_t* from, int64_t count, scalar_t* to, bool stream_output) {
+  using Vec = at::vec::Vectorized<scalar_t>;
+  const StreamingRow<scalar_t> row(stream_output, to);
+  for (int64_t j = 0; j < count; j += Vec::size()) {
+    const int64_t n = std::min<int64_t>(Vec::size(), count - j);
+    row.store(to, j, Vec::loadu(from + j, n), n);
+  }
+}
+
+}  // namespace CPU_CAPABILITY
+}  // namespace asanet::cpu

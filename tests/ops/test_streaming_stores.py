@@ -1,0 +1,112 @@
+"""Streaming stores (csrc/ops/common/streaming_store.h): outputs of 8 MB and more are written around
+the cache. They change how values are stored, never which: with ASANET_STREAMING_STORES=0 (plain
+stores) every output and gradient is bitwise the same. Widths that are not a multiple of the
+vector leave rows whose start is not aligned (stored plainly) between aligned ones (streamed),
+and row tails shorter than a vector. The plain stores are the ones the reference tests check (at
+sizes below 8 MB), so equality here carries their correctness over.
+
+Marked ``reference``: tests/ops/test_generic_kernels.py runs them again with the AVX2 (256-bit
+streaming stores) and the generic (none) builds.
+"""
+
+import contextlib
+import os
+
+import pytest
+import torch
+
+from asanet import ops
+from asanet.ops import reference
+from op_testing import TOLERANCE, assert_close, image_pair, warp_inputs
+
+#: kStreamingBytes of streaming_store.h.
+STREAMING_BYTES = 8 << 20
+
+
+@contextlib.contextmanager
+def plain_stores():
+    """The kernels called in the block store plainly (the variable is read at every call)."""
+    previous = os.environ.get("ASANET_STREAMING_STORES")
+    os.environ["ASANET_STREAMING_STORES"] = "0"
+    try:
+        yield
+    finally:
+        if previous is None:
+            del os.environ["ASANET_STREAMING_STORES"]
+        else:
+            os.environ["ASANET_STREAMING_STORES"] = previous
+
+
+def streamed_and_plain(compute):
+    """``compute()`` (a list of tensors) with streaming stores allowed, then with plain stores."""
+    assert os.environ.get("ASANET_STREAMING_STORES") is None
+    streamed = compute()
+    with plain_stores():
+        plain = compute()
+    return streamed, plain
+
+
+def assert_bitwise_equal(streamed, plain):
+    assert len(streamed) == len(plain)
+    for index, (got, expected) in enumerate(zip(streamed, plain)):
+        assert torch.equal(got, expected), index
+
+
+def warp_results(src, depth, K, pose, weights, parts=None):
+    """Outputs and gradients of one warp (``parts``: channel split of src into a sequence)."""
+    leaves = [tensor.detach().clone().requires_grad_() for tensor in (src, depth, pose)]
+    source = leaves[0] if parts is None else leaves[0].split(parts, dim=1)
+    warped, coords, z, valid = ops.inverse_warp(source, leaves[1], K, leaves[2])
+    warped = warped if parts is None else torch.cat(warped, 1)
+    loss = (warped.nan_to_num() * weights).sum() + z.sum() + 1e-3 * coords.nan_to_num().sum()
+    return [warped.detach(), coords, z, valid, *torch.autograd.grad(loss, leaves)]
+
+
+@pytest.mark.reference
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("width", [512, 517])
+def test_inverse_warp_streamed_outputs_are_the_plain_ones(dtype, width):
+    height = 256 if dtype == torch.float32 else 130
+    src, depth, K, pose = warp_inputs(dtype, channels=4, height=height, width=width)
+    output_bytes = (src.shape[1] + 4) * depth.numel() * src.element_size()
+    assert output_bytes >= STREAMING_BYTES
+    weights = torch.randn(src.shape, dtype=dtype, generator=torch.Generator().manual_seed(3))
+    for parts in (None, [3, 1]):
+        streamed, plain = streamed_and_plain(lambda: warp_results(src, depth, K, pose, weights, parts))
+        assert_bitwise_equal(streamed, plain)
+
+
+def image_gradients(function, first, second, grad_output):
+    leaves = [tensor.detach().clone().requires_grad_() for tensor in (first, second)]
+    output = function(*leaves)
+    return [output.detach(), *torch.autograd.grad(output, leaves, grad_output)]
+
+
+@pytest.mark.reference
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+@pytest.mark.parametrize("width", [1000, 1003])
+@pytest.mark.parametrize("op", ["photometric_error", "ssim"])
+def test_ssim_and_photometric_streamed_gradients_are_the_plain_ones(dtype, width, op):
+    """Rows of 1000+ columns run the backward in three strips that start inside a vector."""
+    height = 360 if dtype == torch.float32 else 180
+    first, second = image_pair((2, 3, height, width), dtype, seed=4)
+    assert first.numel() * first.element_size() >= STREAMING_BYTES
+    function, reference_function = getattr(ops, op), getattr(reference, op)
+    grad_output = torch.randn(function(first, second).shape, dtype=dtype, generator=torch.Generator().manual_seed(5))
+    streamed, plain = streamed_and_plain(lambda: image_gradients(function, first, second, grad_output))
+    assert_bitwise_equal(streamed, plain)
+    # One gradient alone (photometric_error's pe in training: the target is data) streams as well.
+    for index in (1, 2):
+        def one_gradient(index=index):
+            leaves = [first.detach().clone(), second.detach().clone()]
+            leaves[index - 1].requires_grad_()
+            return list(torch.autograd.grad(function(*leaves), leaves[index - 1], grad_output))
+
+        alone_streamed, alone_plain = streamed_and_plain(one_gradient)
+        assert_bitwise_equal(alone_streamed, alone_plain)
+        assert torch.equal(alone_streamed[0], streamed[index])
+    if dtype == torch.float32:
+        return  # (float32 at 2 M values a gradient: a few differ from the reference's by more than 1e-5)
+    expected = image_gradients(reference_function, first, second, grad_output)
+    for got, want in zip(streamed, expected):
+        assert_close(got, want, dtype, relative_to=want, rtol=TOLERANCE[dtype])
