@@ -76,6 +76,24 @@ def test_inverse_warp_streamed_outputs_are_the_plain_ones(dtype, width):
         assert_bitwise_equal(streamed, plain)
 
 
+@pytest.mark.reference
+def test_inverse_warp_streamed_depth_gradients_are_the_plain_ones():
+    """As training warps: the image without gradient, the source depth (a plane of its own in the
+    backward) and the target depth with one, 8 MB of gradients in all."""
+    src, depth, K, pose = warp_inputs(torch.float32, channels=4, height=530, width=1003)
+    image, source_depth = src[:, :3], src[:, 3:]
+    assert 2 * depth.numel() * depth.element_size() >= STREAMING_BYTES
+
+    def compute():
+        leaves = [tensor.detach().clone().requires_grad_() for tensor in (source_depth, depth, pose)]
+        (warped_image, warped_depth), _, z, _ = ops.inverse_warp((image, leaves[0]), leaves[1], K, leaves[2])
+        loss = warped_image.nan_to_num().sum() + (warped_depth.nan_to_num() * z).sum()
+        return [warped_image.detach(), warped_depth.detach(), *torch.autograd.grad(loss, leaves)]
+
+    streamed, plain = streamed_and_plain(compute)
+    assert_bitwise_equal(streamed, plain)
+
+
 def image_gradients(function, first, second, grad_output):
     leaves = [tensor.detach().clone().requires_grad_() for tensor in (first, second)]
     output = function(*leaves)

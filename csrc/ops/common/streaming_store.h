@@ -88,6 +88,21 @@ inline void stream_vector(scalar_t* pointer, const at::vec::Vectorized<scalar_t>
 #endif
 }
 
+//! Stores a value or a vector of values at `pointer`: a vector streamed where `streaming` and
+//! `pointer` is aligned to it, anything else with a plain store.
+template <typename scalar_t, typename T>
+inline void store_output(scalar_t* pointer, const T& value, bool streaming) {
+  if constexpr (std::is_same_v<T, at::vec::Vectorized<scalar_t>>) {
+    if (streaming && reinterpret_cast<std::uintptr_t>(pointer) % sizeof(T) == 0) {
+      stream_vector(pointer, value);
+    } else {
+      value.store(pointer);
+    }
+  } else {
+    *pointer = value;
+  }
+}
+
 //! How one output row is stored: streamed where `streaming` (an output larger than
 //! kStreamingBytes) and the row start is vector-aligned, else with plain stores.
 template <typename scalar_t>

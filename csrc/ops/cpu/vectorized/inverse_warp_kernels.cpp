@@ -236,14 +236,14 @@ class PixelMajorCells {
     }
   }
 
-  //! Writes the cells inside the image into its channel planes (H, W each: the gradient).
-  void store_planar(scalar_t* const* planes) {
+  //! Writes the cells inside the image into its channel planes (H, W each: the gradient), row by
+  //! row through a buffer, streamed where `stream_output` (common/streaming_store.h).
+  void store_planar(scalar_t* const* planes, bool stream_output) {
+    std::vector<scalar_t> buffer(kGroup * width_);
     for (int64_t group = 0; group * kGroup < channels_; ++group) {
       const int64_t in_group = std::min(kGroup, channels_ - group * kGroup);
       for (int64_t y = 0; y < height_; ++y) {
         const scalar_t* row = cell(group, 0, y);
-        scalar_t* out_rows[kGroup] = {};
-        for (int64_t j = 0; j < in_group; ++j) out_rows[j] = planes[group * kGroup + j] + y * width_;
         int64_t x = 0;
         for (; x + 8 <= width_; x += 8) {
           // Rows of 8 values starting at each of 8 pixels (overlapping, ld = 4): the first
@@ -251,10 +251,13 @@ class PixelMajorCells {
           // row reads pixel x + 8, at worst a padding cell).
           scalar_t block[8][8];
           at::vec::transpose_mxn<scalar_t, 8, 8>(row + x * kGroup, kGroup, &block[0][0], 8);
-          for (int64_t j = 0; j < in_group; ++j) std::copy(block[j], block[j] + 8, out_rows[j] + x);
+          for (int64_t j = 0; j < in_group; ++j) std::copy(block[j], block[j] + 8, buffer.data() + j * width_ + x);
         }
         for (; x < width_; ++x) {
-          for (int64_t j = 0; j < in_group; ++j) out_rows[j][x] = row[x * kGroup + j];
+          for (int64_t j = 0; j < in_group; ++j) buffer[j * width_ + x] = row[x * kGroup + j];
+        }
+        for (int64_t j = 0; j < in_group; ++j) {
+          copy_row(buffer.data() + j * width_, width_, planes[group * kGroup + j] + y * width_, stream_output);
         }
       }
     }
@@ -306,9 +309,9 @@ class PaddedPlane {
   //! The value of pixel (x, y) (may lie in the padding).
   scalar_t* at(int64_t x, int64_t y) { return values_.data() + (y + kPadBefore) * padded_width_ + x + kPadBefore; }
   int64_t row_step() const { return padded_width_; }
-  //! Writes the values inside the image into an (H, W) plane.
-  void store_planar(scalar_t* out) {
-    for (int64_t y = 0; y < height_; ++y) std::copy(at(0, y), at(0, y) + width_, out + y * width_);
+  //! Writes the values inside the image into an (H, W) plane, streamed where `stream_output`.
+  void store_planar(scalar_t* out, bool stream_output) {
+    for (int64_t y = 0; y < height_; ++y) copy_row(at(0, y), width_, out + y * width_, stream_output);
   }
 
  private:
@@ -678,7 +681,7 @@ int64_t chain_rule_row_global_pose(const Camera<scalar_t>& camera, const RowRays
                                    const scalar_t* pose, const scalar_t* depth, const scalar_t* grad_u,
                                    const scalar_t* grad_v, const scalar_t* u_src, const scalar_t* v_src,
                                    const scalar_t* z_clamped, const scalar_t* z_unclamped, const scalar_t* grad_z,
-                                   int64_t width, scalar_t* grad_depth, double* row_sum) {
+                                   int64_t width, scalar_t* grad_depth, bool stream_output, double* row_sum) {
   using Vec = at::vec::Vectorized<scalar_t>;
   constexpr int64_t kLanes = Vec::size();
   const Vec zero(scalar_t(0)), one(scalar_t(1)), min_depth(static_cast<scalar_t>(kMinDepth));
@@ -710,7 +713,7 @@ int64_t chain_rule_row_global_pose(const Camera<scalar_t>& camera, const RowRays
       const Vec value = (T[0] * g[0] + T[4] * g[1] + T[8] * g[2]) * ray[0] +
                         (T[1] * g[0] + T[5] * g[1] + T[9] * g[2]) * ray[1] +
                         (T[2] * g[0] + T[6] * g[1] + T[10] * g[2]) * ray[2];
-      value.store(grad_depth + u);
+      store_output(grad_depth + u, value, stream_output);
     }
     if (row_sum) {
       const Vec point[3] = {d * ray[0], d * ray[1], d * ray[2]};
@@ -758,6 +761,9 @@ void backward_kernel(at::TensorList grad_warped, const at::Tensor& grad_coords, 
   scalar_t* grad_pose_ptr = need_pose ? grad_pose.mutable_data_ptr<scalar_t>() : nullptr;
   const scalar_t min_depth = static_cast<scalar_t>(kMinDepth);
   std::vector<double> row_sums(global_pose ? s.batch * s.height * 12 : 0, 0.0);
+  // The gradients written (src's asked-for channels and depth) are streamed from kStreamingBytes on.
+  const int64_t gradient_planes = static_cast<int64_t>(grad_channels.size()) + (need_depth ? 1 : 0);
+  const bool stream_output = streams_output<scalar_t>(gradient_planes * s.batch * plane * int64_t(sizeof(scalar_t)));
 
   at::parallel_for(0, s.batch, 1, [&](int64_t batch_begin, int64_t batch_end) {
     std::vector<scalar_t> buffers(6 * s.width);
@@ -863,7 +869,8 @@ void backward_kernel(at::TensorList grad_warped, const at::Tensor& grad_coords, 
         if (!s.per_pixel_pose) {
           u = chain_rule_row_global_pose(cam, rays, pose, depth_row, grad_u, grad_v, u_src, v_src, z_clamped,
                                          z_unclamped, gz_row, s.width,
-                                         need_depth ? grad_depth_ptr + b * plane + first : nullptr, row_sum);
+                                         need_depth ? grad_depth_ptr + b * plane + first : nullptr, stream_output,
+                                         row_sum);
         }
         for (; u < s.width; ++u) pixel(u);
       }
@@ -871,10 +878,11 @@ void backward_kernel(at::TensorList grad_warped, const at::Tensor& grad_coords, 
         grad_src_planes.of_row(b, 0, grad_image_out);
         grad_out.clear();
         for (const int64_t c : grad_channels) grad_out.push_back(grad_image_out[c]);
-        if (grad_cells) grad_cells->store_planar(grad_out.data());
-        if (grad_last) grad_last->store_planar(grad_out.back());
+        if (grad_cells) grad_cells->store_planar(grad_out.data(), stream_output);
+        if (grad_last) grad_last->store_planar(grad_out.back(), stream_output);
       }
     }
+    stream_fence();
   });
 
   if (global_pose) {

@@ -150,21 +150,9 @@ class SsimPlaneBackward {
       T gx = d_mean_x + (x_value + x_value) * d_square + y_value * d_cross;
       T gy = d_mean_y + (y_value + y_value) * d_square + x_value * d_cross;
       finish(row, j, x_value, y_value, gx, gy);
-      if (grad_x != nullptr) store_gradient(grad_x + offset + j, gx);
-      if (grad_y != nullptr) store_gradient(grad_y + offset + j, gy);
+      if (grad_x != nullptr) store_output(grad_x + offset + j, gx, stream_);
+      if (grad_y != nullptr) store_output(grad_y + offset + j, gy, stream_);
     });
-  }
-
-  //! A gradient value or vector, streamed where the output is streamed and the vector aligned.
-  template <typename T>
-  void store_gradient(S* out, const T& value) const {
-    if constexpr (!std::is_same_v<T, S>) {
-      if (stream_ && reinterpret_cast<std::uintptr_t>(out) % sizeof(T) == 0) {
-        stream_vector(out, value);
-        return;
-      }
-    }
-    store(out, value);
   }
 
   int64_t width_;
