@@ -11,7 +11,7 @@
 //
 // Streaming stores are weakly ordered: each task ends with stream_fence() before another thread
 // may read what it wrote. Aligned vectors only (the full vector at a multiple of its size);
-// anything else, and builds without AVX2, store normally (StreamingRow::store).
+// anything else, and builds without AVX2, store plainly (store_output, StreamingRow).
 #pragma once
 
 #ifndef CPU_CAPABILITY
@@ -34,22 +34,10 @@ namespace asanet::cpu {
 namespace CPU_CAPABILITY {
 
 //! Outputs (all of one op call's written tensors together) from this size on are streamed: well
-//! above the 2 MB of L2 cache per core, so the next op would read them from memory anyway.
+//! above a core's L2 cache (1.25-2 MB on these machines), so the next op reads them from memory
+//! anyway. (Measured at 640x192, B*S = 8: streaming the photometric error's 3.9 MB outputs as
+//! well changed nothing.)
 constexpr int64_t kStreamingBytes = int64_t{8} << 20;
-
-//! True where this build has streaming vector stores for scalar_t.
-template <typename scalar_t>
-constexpr bool has_streaming_stores();
-
-//! Whether an op writing `bytes` of output of scalar_t streams it: where this build can, from
-//! kStreamingBytes on, unless the environment variable ASANET_STREAMING_STORES is "0" (read at
-//! every call, so that a benchmark or a test can compare both ways in one process).
-template <typename scalar_t>
-inline bool streams_output(int64_t bytes) {
-  const char* setting = std::getenv("ASANET_STREAMING_STORES");
-  const bool disabled = setting != nullptr && std::strcmp(setting, "0") == 0;
-  return has_streaming_stores<scalar_t>() && bytes >= kStreamingBytes && !disabled;
-}
 
 //! True where this build has streaming vector stores for scalar_t.
 template <typename scalar_t>
@@ -59,6 +47,16 @@ constexpr bool has_streaming_stores() {
 #else
   return false;
 #endif
+}
+
+//! Whether an op writing `bytes` of output of scalar_t streams it: where this build can, from
+//! kStreamingBytes on, unless the environment variable ASANET_STREAMING_STORES is "0" (read at
+//! every call, so that a benchmark or a test can compare both ways in one process).
+template <typename scalar_t>
+inline bool streams_output(int64_t bytes) {
+  const char* setting = std::getenv("ASANET_STREAMING_STORES");
+  const bool disabled = setting != nullptr && std::strcmp(setting, "0") == 0;
+  return has_streaming_stores<scalar_t>() && bytes >= kStreamingBytes && !disabled;
 }
 
 //! Orders this thread's streaming stores before its later stores (end of a parallel task).
