@@ -1,9 +1,9 @@
-"""Streaming stores (csrc/ops/common/streaming_store.h): outputs of 8 MB and more are written around
+"""Streaming stores (csrc/ops/common/streaming_store.h): outputs of 4 MB and more are written around
 the cache. They change how values are stored, never which: with ASANET_STREAMING_STORES=0 (plain
 stores) every output and gradient is bitwise the same. Widths that are not a multiple of the
 vector leave rows whose start is not aligned (stored plainly) between aligned ones (streamed),
 and row tails shorter than a vector. The plain stores are the ones the reference tests check (at
-sizes below 8 MB), so equality here carries their correctness over.
+sizes below 4 MB), so equality here carries their correctness over.
 
 Marked ``reference``: tests/ops/test_generic_kernels.py runs them again with the AVX2 (256-bit
 streaming stores) and the generic (none) builds.
@@ -20,7 +20,7 @@ from asanet.ops import reference
 from op_testing import TOLERANCE, assert_close, image_pair, warp_inputs
 
 #: kStreamingBytes of streaming_store.h.
-STREAMING_BYTES = 8 << 20
+STREAMING_BYTES = 4 << 20
 
 
 @contextlib.contextmanager
@@ -79,7 +79,7 @@ def test_inverse_warp_streamed_outputs_are_the_plain_ones(dtype, width):
 @pytest.mark.reference
 def test_inverse_warp_streamed_depth_gradients_are_the_plain_ones():
     """As training warps: the image without gradient, the source depth (a plane of its own in the
-    backward) and the target depth with one, 8 MB of gradients in all."""
+    backward) and the target depth with one, 8.5 MB of gradients in all."""
     src, depth, K, pose = warp_inputs(torch.float32, channels=4, height=530, width=1003)
     image, source_depth = src[:, :3], src[:, 3:]
     assert 2 * depth.numel() * depth.element_size() >= STREAMING_BYTES

@@ -33,11 +33,12 @@
 namespace asanet::cpu {
 namespace CPU_CAPABILITY {
 
-//! Outputs (all of one op call's written tensors together) from this size on are streamed: well
-//! above a core's L2 cache (1.25-2 MB on these machines), so the next op reads them from memory
-//! anyway. (Measured at 640x192, B*S = 8: streaming the photometric error's 3.9 MB outputs as
-//! well changed nothing.)
-constexpr int64_t kStreamingBytes = int64_t{8} << 20;
+//! Outputs (all of one op call's written tensors together) from this size on are streamed: above
+//! a core's L2 cache (1.25-2 MB on these machines), so the next op reads them from memory anyway.
+//! Measured at 640x192, B*S = 8 (in-process A/B): streaming the training-form warp's 7.8 MB of
+//! gradients took 2-4 % off the warp's forward + backward (hence 4 MB, not 8); streaming the
+//! photometric error's 3.9 MB output changed nothing (so its forward has no streaming stores).
+constexpr int64_t kStreamingBytes = int64_t{4} << 20;
 
 //! True where this build has streaming vector stores for scalar_t.
 template <typename scalar_t>
