@@ -11,7 +11,7 @@
 //
 // Streaming stores are weakly ordered: each task ends with stream_fence() before another thread
 // may read what it wrote. Aligned vectors only (the full vector at a multiple of its size);
-// anything else, and builds without AVX2, store plainly (store_output, StreamingRow).
+// anything else, and builds without AVX2, store plainly (store_output).
 #pragma once
 
 #ifndef CPU_CAPABILITY
@@ -102,35 +102,24 @@ inline void store_output(scalar_t* pointer, const T& value, bool streaming) {
   }
 }
 
-//! How one output row is stored: streamed where `streaming` (an output larger than
-//! kStreamingBytes) and the row start is vector-aligned, else with plain stores.
+//! The first `count` values of a vector (a row's tail): plainly, unless it is a whole vector.
 template <typename scalar_t>
-struct StreamingRow {
-  using Vec = at::vec::Vectorized<scalar_t>;
-  bool streaming;
-
-  StreamingRow(bool stream_output, const scalar_t* row)
-      : streaming(has_streaming_stores<scalar_t>() && stream_output &&
-                  reinterpret_cast<std::uintptr_t>(row) % sizeof(Vec) == 0) {}
-
-  //! `count` values of `value` at row + offset, offset a multiple of Vec::size().
-  void store(scalar_t* row, int64_t offset, const Vec& value, int64_t count = Vec::size()) const {
-    if (streaming && count == Vec::size()) {
-      stream_vector(row + offset, value);
-    } else {
-      value.store(row + offset, count);
-    }
+inline void store_output(scalar_t* pointer, const at::vec::Vectorized<scalar_t>& value, int64_t count,
+                         bool streaming) {
+  if (count == at::vec::Vectorized<scalar_t>::size()) {
+    store_output(pointer, value, streaming);
+  } else {
+    value.store(pointer, count);
   }
-};
+}
 
-//! Copies `count` values from `from` into the output row `to`, streamed where StreamingRow says.
+//! Copies `count` values from `from` into the output row `to` (store_output, vector by vector).
 template <typename scalar_t>
-inline void copy_row(const scalar_t* from, int64_t count, scalar_t* to, bool stream_output) {
+inline void copy_row(const scalar_t* from, int64_t count, scalar_t* to, bool streaming) {
   using Vec = at::vec::Vectorized<scalar_t>;
-  const StreamingRow<scalar_t> row(stream_output, to);
   for (int64_t j = 0; j < count; j += Vec::size()) {
     const int64_t n = std::min<int64_t>(Vec::size(), count - j);
-    row.store(to, j, Vec::loadu(from + j, n), n);
+    store_output(to + j, Vec::loadu(from + j, n), n, streaming);
   }
 }
 

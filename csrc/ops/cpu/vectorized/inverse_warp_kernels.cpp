@@ -489,9 +489,9 @@ void load_group_taps(const scalar_t* const* image, const PixelMajorCells<scalar_
 // at a time (common/bilinear.h: taps outside the image read 0, non-finite samples give NaN; the
 // taps come from load_group_taps). `image`: the image's channel planes; `out`: the row of each
 // output channel.
-template <bool kStream, typename scalar_t>
-void sample_row_into(const scalar_t* const* image, const PixelMajorCells<scalar_t>* image_cells, const Shape& s,
-                     const RowTaps<scalar_t>& taps, scalar_t* const* out) {
+template <typename scalar_t>
+void sample_row(const scalar_t* const* image, const PixelMajorCells<scalar_t>* image_cells, const Shape& s,
+                const RowTaps<scalar_t>& taps, scalar_t* const* out, bool stream_output) {
   using Vec = at::vec::Vectorized<scalar_t>;
   constexpr int64_t kGroup = PixelMajorCells<scalar_t>::kGroup;
   const Vec nan(std::numeric_limits<scalar_t>::quiet_NaN());
@@ -503,27 +503,9 @@ void sample_row_into(const scalar_t* const* image, const PixelMajorCells<scalar_
       load_group_taps(image, image_cells, s, taps, t, u, group, v);
       for (int64_t j = 0; j < std::min(kGroup, s.channels - group * kGroup); ++j) {
         const Vec value = t.weight[0] * v[0][j] + t.weight[1] * v[1][j] + t.weight[2] * v[2][j] + t.weight[3] * v[3][j];
-        const Vec sample = Vec::blendv(nan, value, t.finite);
-        scalar_t* row = out[group * kGroup + j];
-        if (kStream && count == Vec::size()) {
-          stream_vector(row + u, sample);
-        } else {
-          sample.store(row + u, count);
-        }
+        store_output(out[group * kGroup + j] + u, Vec::blendv(nan, value, t.finite), count, stream_output);
       }
     }
-  }
-}
-
-template <typename scalar_t>
-void sample_row(const scalar_t* const* image, const PixelMajorCells<scalar_t>* image_cells, const Shape& s,
-                const RowTaps<scalar_t>& taps, scalar_t* const* out, bool stream_output) {
-  bool streaming = true;  // every output row aligned for streaming stores
-  for (int64_t c = 0; c < s.channels; ++c) streaming = streaming && StreamingRow<scalar_t>(stream_output, out[c]).streaming;
-  if (streaming) {
-    sample_row_into<true>(image, image_cells, s, taps, out);
-  } else {
-    sample_row_into<false>(image, image_cells, s, taps, out);
   }
 }
 
