@@ -28,6 +28,8 @@
 #include <type_traits>
 #include <vector>
 
+#include "common/aligned_buffer.h"
+
 namespace asanet::cpu {
 namespace CPU_CAPABILITY {
 
@@ -40,10 +42,10 @@ using TapIndex = std::conditional_t<sizeof(scalar_t) == 4, int32_t, int64_t>;
 // zeros they start with (tap (0, 0), not finite), so they read safely and contribute nothing.
 template <typename scalar_t>
 struct RowTaps {
-  std::vector<TapIndex<scalar_t>> x0, y0;  // top-left tap (may lie outside the image)
-  std::vector<scalar_t> wx1, wy1;   // weights of the right column / bottom row (others: 1 - w)
-  std::vector<scalar_t> dx, dy;     // d(sampling coordinate)/d(u', v'): 0 where "border" clamped
-  std::vector<scalar_t> finite;     // 1, or 0 for NaN/Inf coordinates: the sample is NaN
+  AlignedBuffer<TapIndex<scalar_t>> x0, y0;  // top-left tap (may lie outside the image)
+  AlignedBuffer<scalar_t> wx1, wy1;   // weights of the right column / bottom row (others: 1 - w)
+  AlignedBuffer<scalar_t> dx, dy;     // d(sampling coordinate)/d(u', v'): 0 where "border" clamped
+  AlignedBuffer<scalar_t> finite;     // 1, or 0 for NaN/Inf coordinates: the sample is NaN
 
   static int64_t padded(int64_t width) {
     constexpr int64_t lanes = at::vec::Vectorized<scalar_t>::size();

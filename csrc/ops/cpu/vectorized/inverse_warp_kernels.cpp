@@ -239,7 +239,8 @@ class PixelMajorCells {
   //! Writes the cells inside the image into its channel planes (H, W each: the gradient), row by
   //! row through a buffer, streamed where `stream_output` (common/streaming_store.h).
   void store_planar(scalar_t* const* planes, bool stream_output) {
-    std::vector<scalar_t> buffer(kGroup * width_);
+    const int64_t pitch = aligned_row_pitch<scalar_t>(width_);
+    AlignedBuffer<scalar_t> buffer(kGroup * pitch);
     for (int64_t group = 0; group * kGroup < channels_; ++group) {
       const int64_t in_group = std::min(kGroup, channels_ - group * kGroup);
       for (int64_t y = 0; y < height_; ++y) {
@@ -251,13 +252,13 @@ class PixelMajorCells {
           // row reads pixel x + 8, at worst a padding cell).
           scalar_t block[8][8];
           at::vec::transpose_mxn<scalar_t, 8, 8>(row + x * kGroup, kGroup, &block[0][0], 8);
-          for (int64_t j = 0; j < in_group; ++j) std::copy(block[j], block[j] + 8, buffer.data() + j * width_ + x);
+          for (int64_t j = 0; j < in_group; ++j) std::copy(block[j], block[j] + 8, buffer.data() + j * pitch + x);
         }
         for (; x < width_; ++x) {
-          for (int64_t j = 0; j < in_group; ++j) buffer[j * width_ + x] = row[x * kGroup + j];
+          for (int64_t j = 0; j < in_group; ++j) buffer[j * pitch + x] = row[x * kGroup + j];
         }
         for (int64_t j = 0; j < in_group; ++j) {
-          copy_row(buffer.data() + j * width_, width_, planes[group * kGroup + j] + y * width_, stream_output);
+          copy_row(buffer.data() + j * pitch, width_, planes[group * kGroup + j] + y * width_, stream_output);
         }
       }
     }
@@ -289,7 +290,7 @@ class PixelMajorCells {
 #endif
 
   int64_t channels_, height_, width_, padded_width_, group_size_;
-  std::vector<scalar_t> cells_;
+  AlignedBuffer<scalar_t> cells_;
 };
 
 // The gradient of one channel alone (a group of four would carry three channels of zeros),
@@ -316,7 +317,7 @@ class PaddedPlane {
 
  private:
   int64_t height_, width_, padded_width_;
-  std::vector<scalar_t> values_;
+  AlignedBuffer<scalar_t> values_;
 };
 
 // cell[0..3] += values[0..3] as one 4-wide vector operation (GCC/Clang vector extension: the
@@ -529,19 +530,20 @@ void forward_kernel(at::TensorList src, const at::Tensor& depth, const at::Tenso
   // Writes of more than kStreamingBytes are streamed (common/streaming_store.h).
   const int64_t output_bytes = (s.channels + 4) * s.batch * plane * static_cast<int64_t>(sizeof(scalar_t));
   const bool stream_output = streams_output<scalar_t>(output_bytes);
+  const int64_t pitch = aligned_row_pitch<scalar_t>(s.width);  // of the projection's row buffers
 
   // Projects, then samples, row v of batch element b (`image`: its channel planes; `out`: buffer
   // for the rows of the output channels; `rows`: 4 rows of width values, the projection's u', v',
   // z, unclamped z, then valid written over the unclamped z).
   const auto warp_row = [&](int64_t b, int64_t v, const scalar_t* const* image,
                             const PixelMajorCells<scalar_t>* image_cells, RowTaps<scalar_t>& row_taps,
-                            std::vector<scalar_t>& rows, std::vector<scalar_t*>& out) {
+                            AlignedBuffer<scalar_t>& rows, std::vector<scalar_t*>& out) {
       const int64_t first = v * s.width;
       const scalar_t* pose = s.per_pixel_pose ? pose_ptr + (b * plane + first) * 12 : pose_ptr + b * 12;
       scalar_t* u_src = rows.data();
-      scalar_t* v_src = u_src + s.width;
-      scalar_t* z_row = v_src + s.width;
-      scalar_t* z_unclamped = z_row + s.width;
+      scalar_t* v_src = u_src + pitch;
+      scalar_t* z_row = v_src + pitch;
+      scalar_t* z_unclamped = z_row + pitch;
       project_row(s.per_pixel_pose, cameras[b], RowRays<scalar_t>(cameras[b], v), pose, depth_ptr + b * plane + first,
                   s.width, u_src, v_src, z_row, z_unclamped);
       compute_row_taps(u_src, v_src, s.width, s.width, s.height, border, row_taps);
@@ -561,7 +563,7 @@ void forward_kernel(at::TensorList src, const at::Tensor& depth, const at::Tenso
   // are enough of them to keep every thread busy; else one per row, gathering the taps.
   if (uses_cell_taps<scalar_t>() && s.batch >= at::get_num_threads()) {
     at::parallel_for(0, s.batch, 1, [&](int64_t batch_begin, int64_t batch_end) {
-      std::vector<scalar_t> rows(4 * s.width);
+      AlignedBuffer<scalar_t> rows(4 * pitch);
       RowTaps<scalar_t> row_taps(s.width);
       PixelMajorCells<scalar_t> image_cells(s.channels, s.height, s.width);
       std::vector<const scalar_t*> image;
@@ -576,7 +578,7 @@ void forward_kernel(at::TensorList src, const at::Tensor& depth, const at::Tenso
     return;
   }
   at::parallel_for(0, s.batch * s.height, 1, [&](int64_t row_begin, int64_t row_end) {
-    std::vector<scalar_t> rows(4 * s.width);
+    AlignedBuffer<scalar_t> rows(4 * pitch);
     RowTaps<scalar_t> row_taps(s.width);
     std::vector<const scalar_t*> image;
     std::vector<scalar_t*> out;
@@ -748,13 +750,14 @@ void backward_kernel(at::TensorList grad_warped, const at::Tensor& grad_coords, 
   const bool stream_output = streams_output<scalar_t>(gradient_planes * s.batch * plane * int64_t(sizeof(scalar_t)));
 
   at::parallel_for(0, s.batch, 1, [&](int64_t batch_begin, int64_t batch_end) {
-    std::vector<scalar_t> buffers(6 * s.width);
+    const int64_t pitch = aligned_row_pitch<scalar_t>(s.width);
+    AlignedBuffer<scalar_t> buffers(6 * pitch);
     scalar_t* u_src = buffers.data();
-    scalar_t* v_src = u_src + s.width;
-    scalar_t* z_clamped = v_src + s.width;
-    scalar_t* z_unclamped = z_clamped + s.width;
-    scalar_t* grad_u = z_unclamped + s.width;
-    scalar_t* grad_v = grad_u + s.width;
+    scalar_t* v_src = u_src + pitch;
+    scalar_t* z_clamped = v_src + pitch;
+    scalar_t* z_unclamped = z_clamped + pitch;
+    scalar_t* grad_u = z_unclamped + pitch;
+    scalar_t* grad_v = grad_u + pitch;
     RowTaps<scalar_t> row_taps(s.width);
     // Groups of four channels pixel-major, and a last channel alone planar (its group would be
     // three quarters zeros).

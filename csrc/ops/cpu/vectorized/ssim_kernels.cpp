@@ -19,6 +19,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "common/aligned_buffer.h"
 #include "common/ssim_window.h"
 #include "common/streaming_store.h"
 
@@ -53,11 +54,12 @@ void for_each_plane_run(int64_t begin, int64_t end, int64_t height, Run&& run) {
 //! Per-thread rows of scratch: the five column sums of one output row.
 template <typename S>
 struct ColumnSumRows {
-  explicit ColumnSumRows(int64_t width) : storage(5 * width) {
+  explicit ColumnSumRows(int64_t width) : storage(5 * aligned_row_pitch<S>(width)) {
+    const int64_t pitch = aligned_row_pitch<S>(width);
     S* base = storage.data();
-    sums = {base, base + width, base + 2 * width, base + 3 * width, base + 4 * width};
+    sums = {base, base + pitch, base + 2 * pitch, base + 3 * pitch, base + 4 * pitch};
   }
-  std::vector<S> storage;
+  AlignedBuffer<S> storage;
   ColumnSums<S> sums;
 };
 
@@ -76,7 +78,8 @@ class SsimPlaneBackward {
  public:
   //! `stream_output`: the gradients are stored with streaming stores (common/streaming_store.h).
   SsimPlaneBackward(int64_t width, bool stream_output)
-      : width_(width), stream_(stream_output), column_sums_(width), storage_((4 + 12) * width) {}
+      : width_(width), pitch_(aligned_row_pitch<S>(width)), stream_(stream_output), column_sums_(width),
+        storage_((4 + 12) * pitch_) {}
 
   template <typename WeightOf, typename Finish>
   void run(const S* x, const S* y, int64_t height, int64_t row_begin, int64_t row_end,
@@ -101,8 +104,8 @@ class SsimPlaneBackward {
   }
 
  private:
-  S* coefficients(int m) { return storage_.data() + m * width_; }
-  S* ring(int64_t row, int m) { return storage_.data() + (4 + (row % 3) * 4 + m) * width_; }
+  S* coefficients(int m) { return storage_.data() + m * pitch_; }
+  S* ring(int64_t row, int m) { return storage_.data() + (4 + (row % 3) * 4 + m) * pitch_; }
 
   //! SSIM partials of window row `row`, then the horizontal adjoint into the ring.
   template <typename WeightOf>
@@ -156,9 +159,10 @@ class SsimPlaneBackward {
   }
 
   int64_t width_;
+  int64_t pitch_;  // values from one scratch row to the next (aligned_row_pitch)
   bool stream_;
   ColumnSumRows<S> column_sums_;
-  std::vector<S> storage_;  // 4 coefficient rows, then the ring: 3 rows x 4 coefficients
+  AlignedBuffer<S> storage_;  // 4 coefficient rows, then the ring: 3 rows x 4 coefficients
   bool needed_[4] = {true, true, true, true};  // which coefficient rows the asked-for gradients use
 };
 
@@ -236,7 +240,8 @@ void photometric_error_forward_impl(const S* pred, PlaneStrides pred_strides, co
     ColumnSumRows<S> scratch(width);
     // Two pairs of rows (SSIM and L1 sums), one written per channel while the other is read: the
     // window loop stores only values computed from its inputs (see for_each_column).
-    std::vector<S> accumulators(4 * width);
+    const int64_t pitch = aligned_row_pitch<S>(width);
+    AlignedBuffer<S> accumulators(4 * pitch);
     const ColumnRange columns{0, width};
     for_each_plane_run(begin, end, height, [&](int64_t image, int64_t row_begin, int64_t row_end) {
       for (int64_t row = row_begin; row < row_end; ++row) {
@@ -246,10 +251,10 @@ void photometric_error_forward_impl(const S* pred, PlaneStrides pred_strides, co
           const S* pred_row = pred_plane + row * width;
           const S* target_row = target_plane + row * width;
           const bool first = channel == 0;
-          const S* ssim_before = accumulators.data() + 2 * ((channel + 1) % 2) * width;
-          const S* l1_before = ssim_before + width;
-          S* ssim_sum = accumulators.data() + 2 * (channel % 2) * width;
-          S* l1_sum = ssim_sum + width;
+          const S* ssim_before = accumulators.data() + 2 * ((channel + 1) % 2) * pitch;
+          const S* l1_before = ssim_before + pitch;
+          S* ssim_sum = accumulators.data() + 2 * (channel % 2) * pitch;
+          S* l1_sum = ssim_sum + pitch;
           column_sums(pred_plane, target_plane, height, width, row, scratch.sums, columns);
           for_each_window(scratch.sums, width, columns, [&](int64_t j, auto sx, auto sy, auto sxx, auto syy, auto sxy) {
             using T = decltype(sx);
@@ -260,8 +265,8 @@ void photometric_error_forward_impl(const S* pred, PlaneStrides pred_strides, co
             store(l1_sum + j, first ? difference : T(load<T>(l1_before + j) + difference));
           });
         }
-        const S* ssim_sum = accumulators.data() + 2 * ((channels - 1) % 2) * width;
-        const S* l1_sum = ssim_sum + width;
+        const S* ssim_sum = accumulators.data() + 2 * ((channels - 1) % 2) * pitch;
+        const S* l1_sum = ssim_sum + pitch;
         S* error_row = error + image * plane_size + row * width;
         for_each_column<S>(columns.begin, columns.end, [&](int64_t j, auto lane) {
           using T = typename decltype(lane)::type;

@@ -1,0 +1,58 @@
+// Scratch memory that starts on a cache line (64 bytes), for the kernels' row buffers.
+// std::vector's memory comes from malloc, aligned to 16 bytes only: every 64-byte AVX-512 load
+// or store at a vector boundary of such a row then spans two cache lines. Measured (in-process
+// A/B, 640x192, B*S = 8, 2 threads), the training-shaped photometric path took 0.94-0.97x the
+// time with its scratch rows on cache lines than 16, 32 or 48 bytes past one.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <cstdlib>
+#include <cstring>
+#include <memory>
+#include <new>
+#include <type_traits>
+
+namespace asanet {
+
+//! Bytes of a cache line: the alignment of every AlignedBuffer.
+constexpr std::size_t kCacheLineBytes = 64;
+
+//! `count` values of T, zero-initialised (as std::vector's), starting on a cache line.
+template <typename T>
+class AlignedBuffer {
+  static_assert(std::is_trivially_copyable_v<T>, "AlignedBuffer holds plain values");
+
+ public:
+  explicit AlignedBuffer(std::size_t count) : size_(count) {
+    const std::size_t bytes = (count * sizeof(T) + kCacheLineBytes - 1) / kCacheLineBytes * kCacheLineBytes;
+    void* memory = std::aligned_alloc(kCacheLineBytes, bytes > 0 ? bytes : kCacheLineBytes);
+    if (memory == nullptr) throw std::bad_alloc();
+    std::memset(memory, 0, bytes);
+    storage_.reset(static_cast<T*>(memory));
+  }
+  T* data() { return storage_.get(); }
+  const T* data() const { return storage_.get(); }
+  std::size_t size() const { return size_; }
+  T* begin() { return data(); }
+  T* end() { return data() + size_; }
+  T& operator[](std::size_t index) { return data()[index]; }
+  const T& operator[](std::size_t index) const { return data()[index]; }
+
+ private:
+  struct Free {
+    void operator()(T* pointer) const { std::free(pointer); }
+  };
+  std::size_t size_;
+  std::unique_ptr<T, Free> storage_;
+};
+
+//! Values of T from one row's start to the next in a buffer of rows `width` long: `width`
+//! rounded up to whole cache lines, so every row of an AlignedBuffer starts on one.
+template <typename T>
+constexpr int64_t aligned_row_pitch(int64_t width) {
+  constexpr int64_t per_line = static_cast<int64_t>(kCacheLineBytes / sizeof(T));
+  return (width + per_line - 1) / per_line * per_line;
+}
+
+}  // namespace asanet
