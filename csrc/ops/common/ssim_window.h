@@ -24,6 +24,10 @@
 
 #include <ATen/cpu/vec/vec.h>
 
+#if defined(CPU_CAPABILITY_AVX512)
+#include <immintrin.h>
+#endif
+
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -91,6 +95,20 @@ inline at::vec::Vectorized<S> clamp_unit_interval(const at::vec::Vectorized<S>& 
   Vec result = Vec::blendv(value, zero, value < zero);
   return Vec::blendv(result, one, value > one);
 }
+#if defined(CPU_CAPABILITY_AVX512)
+// AVX-512 forms of these helpers: comparisons into mask registers used directly, where
+// Vectorized's blendv and comparison operators turn every mask into a vector and back.
+// max_ps(a, b) returns b when either is NaN, so max(0, v) then min(1, .) keeps a NaN v, as the
+// blends do; -0 stays -0 (it is neither below 0 nor above 1).
+template <>
+inline at::vec::Vectorized<float> clamp_unit_interval(const at::vec::Vectorized<float>& value) {
+  return _mm512_min_ps(_mm512_set1_ps(1.0f), _mm512_max_ps(_mm512_setzero_ps(), value));
+}
+template <>
+inline at::vec::Vectorized<double> clamp_unit_interval(const at::vec::Vectorized<double>& value) {
+  return _mm512_min_pd(_mm512_set1_pd(1.0), _mm512_max_pd(_mm512_setzero_pd(), value));
+}
+#endif
 
 //! torch's clamp(v, 0, 1) backward: passes `gradient` where 0 <= v <= 1 (inclusive), else 0.
 template <typename S>
@@ -104,6 +122,22 @@ inline at::vec::Vectorized<S> where_in_unit_interval(const at::vec::Vectorized<S
   const Vec zero(S(0)), one(S(1));
   return Vec::blendv(zero, gradient, (value >= zero) & (value <= one));
 }
+#if defined(CPU_CAPABILITY_AVX512)
+template <>
+inline at::vec::Vectorized<float> where_in_unit_interval(const at::vec::Vectorized<float>& value,
+                                                         const at::vec::Vectorized<float>& gradient) {
+  const __mmask16 inside = _mm512_cmp_ps_mask(value, _mm512_setzero_ps(), _CMP_GE_OQ) &
+                           _mm512_cmp_ps_mask(value, _mm512_set1_ps(1.0f), _CMP_LE_OQ);
+  return _mm512_maskz_mov_ps(inside, gradient);
+}
+template <>
+inline at::vec::Vectorized<double> where_in_unit_interval(const at::vec::Vectorized<double>& value,
+                                                          const at::vec::Vectorized<double>& gradient) {
+  const __mmask8 inside = _mm512_cmp_pd_mask(value, _mm512_setzero_pd(), _CMP_GE_OQ) &
+                          _mm512_cmp_pd_mask(value, _mm512_set1_pd(1.0), _CMP_LE_OQ);
+  return _mm512_maskz_mov_pd(inside, gradient);
+}
+#endif
 
 //! sign(d) with sign(0) = 0 and sign(NaN) = 0: torch's gradient of |d|.
 template <typename S>
@@ -115,6 +149,20 @@ inline at::vec::Vectorized<S> sign_of(const at::vec::Vectorized<S>& value) {
   const at::vec::Vectorized<S> zero(S(0));
   return value.gt(zero) - value.lt(zero);
 }
+#if defined(CPU_CAPABILITY_AVX512)
+template <>
+inline at::vec::Vectorized<float> sign_of(const at::vec::Vectorized<float>& value) {
+  const __m512 zero = _mm512_setzero_ps(), one = _mm512_set1_ps(1.0f);
+  return _mm512_sub_ps(_mm512_maskz_mov_ps(_mm512_cmp_ps_mask(value, zero, _CMP_GT_OQ), one),
+                       _mm512_maskz_mov_ps(_mm512_cmp_ps_mask(value, zero, _CMP_LT_OQ), one));
+}
+template <>
+inline at::vec::Vectorized<double> sign_of(const at::vec::Vectorized<double>& value) {
+  const __m512d zero = _mm512_setzero_pd(), one = _mm512_set1_pd(1.0);
+  return _mm512_sub_pd(_mm512_maskz_mov_pd(_mm512_cmp_pd_mask(value, zero, _CMP_GT_OQ), one),
+                       _mm512_maskz_mov_pd(_mm512_cmp_pd_mask(value, zero, _CMP_LT_OQ), one));
+}
+#endif
 
 template <typename S>
 inline S absolute(S value) {
