@@ -7,7 +7,14 @@ import torch
 import torch.nn.functional as F
 
 from asanet import ops
-from asanet.losses import Objective, ObjectiveConfig, disparity_smoothness, motion_field_smoothness, pixel_flow
+from asanet.losses import (
+    Objective,
+    ObjectiveConfig,
+    disparity_smoothness,
+    map_mean,
+    motion_field_smoothness,
+    pixel_flow,
+)
 from asanet.networks.depth import disp_to_depth
 
 
@@ -102,6 +109,23 @@ def test_pixel_flow_is_zero_for_the_identity_warp():
     torch.testing.assert_close(
         pixel_flow(warp.coords), torch.zeros(1, 2, 4, 6, dtype=torch.float64), atol=1e-12, rtol=0
     )
+
+
+@pytest.mark.parametrize("shape", [(4, 1, 192, 640), (3, 1, 7, 9), (2, 1, 1000, 1003)])
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_map_mean_is_the_mean_bitwise_and_hands_back_a_broadcast_gradient(shape, dtype):
+    error_map = torch.rand(shape, generator=torch.Generator().manual_seed(0), dtype=dtype)
+    leaf = error_map.clone().requires_grad_()
+    value = map_mean(leaf)
+    seen = []
+    leaf.register_hook(lambda grad: seen.append(grad))
+    value.backward()
+    assert torch.equal(value, error_map.mean())
+    reference_leaf = error_map.clone().requires_grad_()
+    reference_leaf.mean().backward()
+    assert torch.equal(leaf.grad, reference_leaf.grad)
+    # One value seen through strides 0: the fused ops' backward read it without a copy.
+    assert seen[0].stride() == (0, 0, 0, 0)
 
 
 @pytest.mark.parametrize(

@@ -14,6 +14,7 @@ from typing import Callable, Optional, Sequence
 import torch
 
 from asanet import ops
+from asanet.losses import map_mean
 from asanet.ops import reference
 
 #: Agreement with the pure-PyTorch references (the issue's bar).
@@ -485,7 +486,7 @@ def view_synthesis_objective(
         return per_pair.reshape(-1, sources, *per_pair.shape[-2:])
 
     selection = implementation.auto_select(by_source(pe_rigid), by_source(pe_identity), ge_rigid=by_source(ge_rigid))
-    loss = selection.pe.mean() + 0.1 * selection.ge.mean()
+    loss = map_mean(selection.pe) + 0.1 * map_mean(selection.ge)  # as the objective takes the means
     if ssim_weight:
         loss = loss + ssim_weight * implementation.ssim(image, target).mean()
     return loss
