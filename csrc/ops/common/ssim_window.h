@@ -270,6 +270,86 @@ inline void for_each_window(const ColumnSums<S>& sums, int64_t width, ColumnRang
   if (columns.end == width && width > 1) window(width - 1, Lane<S>{});
 }
 
+#if defined(CPU_CAPABILITY_AVX512)
+//! The whole-row window loop of column_sums + for_each_window with the column sums kept in
+//! registers: instead of writing the five column-sum rows to scratch and reading each back at
+//! j-1, j and j+1 (two of the three loads spanning two cache lines), each vector of column sums
+//! is computed once from aligned loads and its neighbours' lanes are shifted in from the vectors
+//! before and after it (valignd). Measured on the photometric forward (in-process A/B, 2
+//! threads): 0.72x the time at 640x192 (B = 8), 0.75x at 160x64. The sums are added in the same
+//! order as there, and the reflected border columns read the same values ((s[1] + s[0]) + s[1]
+//! at column 0); the compiler fuses the products into multiply-adds in its own way in each
+//! loop, so results agree with the scratch loop's to rounding (1 ulp), not bit for bit.
+//! Calls fn(j, sum_x, sum_y, sum_xx, sum_yy, sum_xy) for j = 0, 16, ..., width - 16 in order.
+template <typename Fn>
+inline void for_each_window_in_registers(const float* x, const float* y, int64_t height, int64_t width, int64_t row,
+                                         Fn&& fn) {
+  using Vec = at::vec::Vectorized<float>;
+  const int64_t up = reflect_index(row - 1, height) * width;
+  const int64_t centre = row * width;
+  const int64_t down = reflect_index(row + 1, height) * width;
+  // The five column sums of the 16 columns at j (the arithmetic of column_sums).
+  auto column = [&](int64_t j, Vec (&out)[5]) {
+    const Vec x0 = Vec::loadu(x + up + j), x1 = Vec::loadu(x + centre + j), x2 = Vec::loadu(x + down + j);
+    const Vec y0 = Vec::loadu(y + up + j), y1 = Vec::loadu(y + centre + j), y2 = Vec::loadu(y + down + j);
+    out[0] = (x0 + x1) + x2;
+    out[1] = (y0 + y1) + y2;
+    out[2] = (x0 * x0 + x1 * x1) + x2 * x2;
+    out[3] = (y0 * y0 + y1 * y1) + y2 * y2;
+    out[4] = (x0 * y0 + x1 * y1) + x2 * y2;
+  };
+  auto broadcast_lane = [](const Vec& v, int lane) -> Vec {
+    return _mm512_permutexvar_ps(_mm512_set1_epi32(lane), v);
+  };
+  // [before[15], current[0..14]] and [current[1..15], after[0]].
+  auto shifted_right = [](const Vec& before, const Vec& current) -> Vec {
+    return _mm512_castsi512_ps(
+        _mm512_alignr_epi32(_mm512_castps_si512(current), _mm512_castps_si512(before), 15));
+  };
+  auto shifted_left = [](const Vec& current, const Vec& after) -> Vec {
+    return _mm512_castsi512_ps(_mm512_alignr_epi32(_mm512_castps_si512(after), _mm512_castps_si512(current), 1));
+  };
+  Vec before[5], current[5], after[5];
+  column(0, current);
+  for (int m = 0; m < 5; ++m) before[m] = broadcast_lane(current[m], 1);  // column -1 reflects to 1
+  for (int64_t j = 0; j < width; j += 16) {
+    if (j + 16 < width) {
+      column(j + 16, after);
+    } else {
+      for (int m = 0; m < 5; ++m) after[m] = broadcast_lane(current[m], 14);  // column W reflects to W-2
+    }
+    Vec sums[5];
+    for (int m = 0; m < 5; ++m) {
+      sums[m] = (shifted_right(before[m], current[m]) + current[m]) + shifted_left(current[m], after[m]);
+    }
+    fn(j, sums[0], sums[1], sums[2], sums[3], sums[4]);
+    for (int m = 0; m < 5; ++m) {
+      before[m] = current[m];
+      current[m] = after[m];
+    }
+  }
+}
+#endif
+
+//! The windows of a whole output row: calls fn(j, sum_x, sum_y, sum_xx, sum_yy, sum_xy) for every
+//! column (see for_each_window), with the column sums in registers for float rows of a whole
+//! number of AVX-512 vectors (at least two), else through the scratch rows `scratch`.
+template <typename S, typename Fn>
+inline void for_each_window_of_row(const S* x, const S* y, int64_t height, int64_t width, int64_t row,
+                                   const ColumnSums<S>& scratch, Fn&& fn) {
+#if defined(CPU_CAPABILITY_AVX512)
+  if constexpr (std::is_same_v<S, float>) {
+    if (width % 16 == 0 && width >= 32) {
+      for_each_window_in_registers(x, y, height, width, row, fn);
+      return;
+    }
+  }
+#endif
+  const ColumnRange columns{0, width};
+  column_sums(x, y, height, width, row, scratch, columns);
+  for_each_window(scratch, width, columns, fn);
+}
+
 // ---------------------------------------------------------------------------------------------
 // SSIM from the window sums, and its partial derivatives.
 // ---------------------------------------------------------------------------------------------

@@ -178,13 +178,12 @@ void ssim_forward_impl(const S* x, const S* y, S* out, int64_t planes, int64_t h
     for_each_plane_run(begin, end, height, [&](int64_t plane, int64_t row_begin, int64_t row_end) {
       const S* x_plane = x + plane * plane_size;
       const S* y_plane = y + plane * plane_size;
-      const ColumnRange columns{0, width};
       for (int64_t row = row_begin; row < row_end; ++row) {
         S* out_row = out + plane * plane_size + row * width;
-        column_sums(x_plane, y_plane, height, width, row, scratch.sums, columns);
-        for_each_window(scratch.sums, width, columns, [&](int64_t j, auto sx, auto sy, auto sxx, auto syy, auto sxy) {
+        auto store_ssim = [&](int64_t j, auto sx, auto sy, auto sxx, auto syy, auto sxy) {
           store(out_row + j, ssim_value(ssim_terms(sx, sy, sxx, syy, sxy)));
-        });
+        };
+        for_each_window_of_row(x_plane, y_plane, height, width, row, scratch.sums, store_ssim);
       }
     });
   });
@@ -255,15 +254,15 @@ void photometric_error_forward_impl(const S* pred, PlaneStrides pred_strides, co
           const S* l1_before = ssim_before + pitch;
           S* ssim_sum = accumulators.data() + 2 * (channel % 2) * pitch;
           S* l1_sum = ssim_sum + pitch;
-          column_sums(pred_plane, target_plane, height, width, row, scratch.sums, columns);
-          for_each_window(scratch.sums, width, columns, [&](int64_t j, auto sx, auto sy, auto sxx, auto syy, auto sxy) {
+          auto accumulate = [&](int64_t j, auto sx, auto sy, auto sxx, auto syy, auto sxy) {
             using T = decltype(sx);
             const T half(S(0.5)), one(S(1));
             const T ssim_error = clamp_unit_interval(T((one - ssim_value(ssim_terms(sx, sy, sxx, syy, sxy))) * half));
             const T difference = absolute(T(load<T>(pred_row + j) - load<T>(target_row + j)));
             store(ssim_sum + j, first ? ssim_error : T(load<T>(ssim_before + j) + ssim_error));
             store(l1_sum + j, first ? difference : T(load<T>(l1_before + j) + difference));
-          });
+          };
+          for_each_window_of_row(pred_plane, target_plane, height, width, row, scratch.sums, accumulate);
         }
         const S* ssim_sum = accumulators.data() + 2 * ((channels - 1) % 2) * pitch;
         const S* l1_sum = ssim_sum + pitch;
