@@ -270,6 +270,18 @@ inline void for_each_window(const ColumnSums<S>& sums, int64_t width, ColumnRang
   if (columns.end == width && width > 1) window(width - 1, Lane<S>{});
 }
 
+//! Whether rows `width` long of S run the window loops with the column sums in registers
+//! (for_each_window_in_registers, adjoint_window_row_in_registers): float rows of a whole number
+//! of AVX-512 vectors, at least two.
+template <typename S>
+inline bool rows_in_registers(int64_t width) {
+#if defined(CPU_CAPABILITY_AVX512)
+  return std::is_same_v<S, float> && width % 16 == 0 && width >= 32;
+#else
+  return false;
+#endif
+}
+
 #if defined(CPU_CAPABILITY_AVX512)
 //! The whole-row window loop of column_sums + for_each_window with the column sums kept in
 //! registers: instead of writing the five column-sum rows to scratch and reading each back at
@@ -281,10 +293,23 @@ inline void for_each_window(const ColumnSums<S>& sums, int64_t width, ColumnRang
 //! at column 0); the compiler fuses the products into multiply-adds in its own way in each
 //! loop, so results agree with the scratch loop's to rounding (1 ulp), not bit for bit.
 //! Calls fn(j, sum_x, sum_y, sum_xx, sum_yy, sum_xy) for j = 0, 16, ..., width - 16 in order.
+using Vec16 = at::vec::Vectorized<float>;
+
+//! Every lane of `v` set to its lane `lane`.
+inline Vec16 broadcast_lane(const Vec16& v, int lane) { return _mm512_permutexvar_ps(_mm512_set1_epi32(lane), v); }
+//! [before[15], current[0 .. 14]]: lane k holds the column left of lane k's.
+inline Vec16 shifted_right(const Vec16& before, const Vec16& current) {
+  return _mm512_castsi512_ps(_mm512_alignr_epi32(_mm512_castps_si512(current), _mm512_castps_si512(before), 15));
+}
+//! [current[1 .. 15], after[0]]: lane k holds the column right of lane k's.
+inline Vec16 shifted_left(const Vec16& current, const Vec16& after) {
+  return _mm512_castsi512_ps(_mm512_alignr_epi32(_mm512_castps_si512(after), _mm512_castps_si512(current), 1));
+}
+
 template <typename Fn>
 inline void for_each_window_in_registers(const float* x, const float* y, int64_t height, int64_t width, int64_t row,
                                          Fn&& fn) {
-  using Vec = at::vec::Vectorized<float>;
+  using Vec = Vec16;
   const int64_t up = reflect_index(row - 1, height) * width;
   const int64_t centre = row * width;
   const int64_t down = reflect_index(row + 1, height) * width;
@@ -297,17 +322,6 @@ inline void for_each_window_in_registers(const float* x, const float* y, int64_t
     out[2] = (x0 * x0 + x1 * x1) + x2 * x2;
     out[3] = (y0 * y0 + y1 * y1) + y2 * y2;
     out[4] = (x0 * y0 + x1 * y1) + x2 * y2;
-  };
-  auto broadcast_lane = [](const Vec& v, int lane) -> Vec {
-    return _mm512_permutexvar_ps(_mm512_set1_epi32(lane), v);
-  };
-  // [before[15], current[0..14]] and [current[1..15], after[0]].
-  auto shifted_right = [](const Vec& before, const Vec& current) -> Vec {
-    return _mm512_castsi512_ps(
-        _mm512_alignr_epi32(_mm512_castps_si512(current), _mm512_castps_si512(before), 15));
-  };
-  auto shifted_left = [](const Vec& current, const Vec& after) -> Vec {
-    return _mm512_castsi512_ps(_mm512_alignr_epi32(_mm512_castps_si512(after), _mm512_castps_si512(current), 1));
   };
   Vec before[5], current[5], after[5];
   column(0, current);
@@ -339,7 +353,7 @@ inline void for_each_window_of_row(const S* x, const S* y, int64_t height, int64
                                    const ColumnSums<S>& scratch, Fn&& fn) {
 #if defined(CPU_CAPABILITY_AVX512)
   if constexpr (std::is_same_v<S, float>) {
-    if (width % 16 == 0 && width >= 32) {
+    if (rows_in_registers<S>(width)) {
       for_each_window_in_registers(x, y, height, width, row, fn);
       return;
     }
@@ -480,6 +494,60 @@ struct AdjointRows {
     return value;
   }
 };
+
+#if defined(CPU_CAPABILITY_AVX512)
+//! adjoint_row at the 16 columns from j, in registers: `current` holds the per-window values
+//! there, `before` / `after` the 16 before and after. `first` / `last`: the row's first / last
+//! 16 columns, where the border weights apply (column 0 has no left term and column 1 reads
+//! g[0] twice; column W-2 reads g[W-1] twice and column W-1 has no right term), added in
+//! adjoint_row's order (left + centre) + right.
+inline Vec16 adjoint_chunk(const Vec16& before, const Vec16& current, const Vec16& after, bool first, bool last) {
+  Vec16 left = shifted_right(before, current), right = shifted_left(current, after);
+  Vec16 value;
+  if (first) {
+    left = _mm512_mask_add_ps(left, 0x0002, left, left);
+    value = _mm512_mask_add_ps(current, 0xFFFE, left, current);
+  } else {
+    value = left + current;
+  }
+  if (last) {
+    right = _mm512_mask_add_ps(right, 0x4000, right, right);
+    return _mm512_mask_add_ps(value, 0x7FFF, value, right);
+  }
+  return value + right;
+}
+
+//! The backward's window row `row` in registers (rows_in_registers): the SSIM partials of each
+//! window (weight_of(row, j, ssim) the incoming gradient / 9) and their horizontal adjoint,
+//! stored into out[m] for the coefficients m that are `needed` (d_mean_x, d_mean_y, d_square,
+//! d_cross), with no scratch rows between. The column sums, the coefficients and the adjoint
+//! are those of the scratch loops (column_sums, for_each_window, adjoint_row), to rounding.
+template <typename WeightOf>
+inline void adjoint_window_row_in_registers(const float* x, const float* y, int64_t height, int64_t width,
+                                            int64_t row, const bool (&needed)[4], WeightOf& weight_of,
+                                            float* const (&out)[4]) {
+  const Vec16 zero(0.0f);
+  Vec16 before[4] = {zero, zero, zero, zero}, current[4] = {zero, zero, zero, zero};
+  // The adjoint of the 16 columns from j, once the coefficients of the 16 after them are known.
+  auto adjoin = [&](int64_t j, const Vec16 (&after)[4], bool first, bool last) {
+    for (int m = 0; m < 4; ++m) {
+      if (needed[m]) adjoint_chunk(before[m], current[m], after[m], first, last).store(out[m] + j);
+    }
+  };
+  for_each_window_in_registers(x, y, height, width, row, [&](int64_t j, Vec16 sum_x, Vec16 sum_y, Vec16 sum_xx,
+                                                             Vec16 sum_yy, Vec16 sum_xy) {
+    const SsimTerms<Vec16> terms = ssim_terms(sum_x, sum_y, sum_xx, sum_yy, sum_xy);
+    const SsimCoefficients<Vec16> c = ssim_coefficients(terms, Vec16(weight_of(row, j, ssim_value(terms))));
+    const Vec16 coefficients[4] = {c.d_mean_x, c.d_mean_y, c.d_square, c.d_cross};
+    if (j > 0) adjoin(j - 16, coefficients, j == 16, false);
+    for (int m = 0; m < 4; ++m) {
+      before[m] = current[m];
+      current[m] = coefficients[m];
+    }
+  });
+  adjoin(width - 16, current, false, true);  // `after` only reaches the masked-out last lane
+}
+#endif
 
 }  // namespace CPU_CAPABILITY
 }  // namespace asanet::ssim_window

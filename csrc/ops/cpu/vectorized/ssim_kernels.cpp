@@ -90,7 +90,8 @@ class SsimPlaneBackward {
     needed_[1] = grad_y != nullptr;
     // Strip by strip (strip_count): the gradient at the strip's columns needs the adjoined
     // coefficients there, hence the coefficients one column wider and the column sums two.
-    const int64_t strips = strip_count(width_);
+    // Rows in registers need no scratch beyond the ring, which fits in L1: one strip.
+    const int64_t strips = rows_in_registers<S>(width_) ? 1 : strip_count(width_);
     for (int64_t index = 0; index < strips; ++index) {
       const ColumnRange columns = strip(index, strips, width_);
       int64_t next_window_row = std::max<int64_t>(row_begin - 1, 0);
@@ -111,6 +112,15 @@ class SsimPlaneBackward {
   template <typename WeightOf>
   void adjoint_window_row(const S* x, const S* y, int64_t height, int64_t row, ColumnRange columns,
                           WeightOf& weight_of) {
+#if defined(CPU_CAPABILITY_AVX512)
+    if constexpr (std::is_same_v<S, float>) {
+      if (rows_in_registers<S>(width_)) {
+        float* const rows[4] = {ring(row, 0), ring(row, 1), ring(row, 2), ring(row, 3)};
+        adjoint_window_row_in_registers(x, y, height, width_, row, needed_, weight_of, rows);
+        return;
+      }
+    }
+#endif
     const ColumnSums<S>& sums = column_sums_.sums;
     column_sums(x, y, height, width_, row, sums, widened(columns, 2, width_));
     S* d_mean_x = coefficients(0);
