@@ -102,10 +102,11 @@ def image_gradients(function, first, second, grad_output):
 
 @pytest.mark.reference
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
-@pytest.mark.parametrize("width", [1000, 1003])
+@pytest.mark.parametrize("width", [1000, 1003, 1024])
 @pytest.mark.parametrize("op", ["photometric_error", "ssim"])
 def test_ssim_and_photometric_streamed_gradients_are_the_plain_ones(dtype, width, op):
-    """Rows of 1000+ columns run the backward in three strips that start inside a vector."""
+    """Rows of 1000 and 1003 columns run the backward in three strips that start inside a vector;
+    rows of 1024 (float32, AVX-512) in registers (ssim_window.h rows_in_registers)."""
     height = 360 if dtype == torch.float32 else 180
     first, second = image_pair((2, 3, height, width), dtype, seed=4)
     assert first.numel() * first.element_size() >= STREAMING_BYTES
@@ -128,3 +129,42 @@ def test_ssim_and_photometric_streamed_gradients_are_the_plain_ones(dtype, width
     expected = image_gradients(reference_function, first, second, grad_output)
     for got, want in zip(streamed, expected):
         assert_close(got, want, dtype, relative_to=want, rtol=TOLERANCE[dtype])
+
+
+@pytest.mark.reference
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_auto_select_streamed_outputs_are_the_plain_ones(dtype):
+    """auto_select streams the outputs the next op does not read (auto_mask, the two index maps and
+    the route its backward reads back); pe and ge stay plain. The gradients go through the route."""
+    generator = torch.Generator().manual_seed(6)
+    shape = (2, 2, 300, 304)
+    errors = [torch.rand(shape, dtype=dtype, generator=generator) for _ in range(3)]
+    pixels = shape[0] * shape[2] * shape[3]
+    assert pixels * (torch.finfo(dtype).bits // 8 + 8 + 8 + 4) >= STREAMING_BYTES
+
+    def compute():
+        pe_rigid, ge_rigid = (errors[index].clone().requires_grad_() for index in (0, 2))
+        selection = ops.auto_select(pe_rigid, errors[1], ge_rigid=ge_rigid)
+        outputs = [selection.pe, selection.ge, selection.auto_mask, selection.pe_index, selection.ge_index]
+        weights = torch.rand(selection.pe.shape, dtype=dtype, generator=torch.Generator().manual_seed(7))
+        loss = (weights * selection.pe).sum() + (weights * selection.ge).sum()
+        return [output.detach() for output in outputs] + list(torch.autograd.grad(loss, (pe_rigid, ge_rigid)))
+
+    streamed, plain = streamed_and_plain(compute)
+    assert_bitwise_equal(streamed, plain)
+
+
+@pytest.mark.reference
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_geometric_error_streamed_gradients_are_the_plain_ones(dtype):
+    """Both gradients (4 MB together) stream; each alone too, and is the one computed with the other."""
+    generator = torch.Generator().manual_seed(8)
+    shape = (2, 1, 384, 700) if dtype == torch.float32 else (2, 1, 192, 700)
+    z, depth = (1 + 30 * torch.rand(shape, dtype=dtype, generator=generator) for _ in range(2))
+    grad_output = torch.randn(shape, dtype=dtype, generator=generator)
+    assert 2 * z.numel() * z.element_size() >= STREAMING_BYTES
+    streamed, plain = streamed_and_plain(lambda: image_gradients(ops.geometric_error, z, depth, grad_output))
+    assert_bitwise_equal(streamed, plain)
+    expected = image_gradients(reference.geometric_error, z, depth, grad_output)
+    for got, want in zip(streamed, expected):
+        assert_close(got, want, dtype, relative_to=want)

@@ -40,11 +40,13 @@ namespace CPU_CAPABILITY {
 //! photometric error's 3.9 MB output changed nothing (so its forward has no streaming stores).
 constexpr int64_t kStreamingBytes = int64_t{4} << 20;
 
-//! True where this build has streaming vector stores for scalar_t.
+//! True where this build has streaming vector stores for scalar_t (float, double, and the int32
+//! / int64 of auto_select's index maps).
 template <typename scalar_t>
 constexpr bool has_streaming_stores() {
 #if defined(CPU_CAPABILITY_AVX2) || defined(CPU_CAPABILITY_AVX512)
-  return std::is_same_v<scalar_t, float> || std::is_same_v<scalar_t, double>;
+  return std::is_same_v<scalar_t, float> || std::is_same_v<scalar_t, double> ||
+         std::is_same_v<scalar_t, int32_t> || std::is_same_v<scalar_t, int64_t>;
 #else
   return false;
 #endif
@@ -73,14 +75,18 @@ inline void stream_vector(scalar_t* pointer, const at::vec::Vectorized<scalar_t>
 #if defined(CPU_CAPABILITY_AVX512)
   if constexpr (std::is_same_v<scalar_t, float>) {
     _mm512_stream_ps(pointer, value);
-  } else {
+  } else if constexpr (std::is_same_v<scalar_t, double>) {
     _mm512_stream_pd(pointer, value);
+  } else {
+    _mm512_stream_si512(reinterpret_cast<__m512i*>(pointer), value);
   }
 #elif defined(CPU_CAPABILITY_AVX2)
   if constexpr (std::is_same_v<scalar_t, float>) {
     _mm256_stream_ps(pointer, value);
-  } else {
+  } else if constexpr (std::is_same_v<scalar_t, double>) {
     _mm256_stream_pd(pointer, value);
+  } else {
+    _mm256_stream_si256(reinterpret_cast<__m256i*>(pointer), value);
   }
 #else
   value.store(pointer);

@@ -25,6 +25,8 @@
 #include <cstring>
 #include <type_traits>
 
+#include "common/streaming_store.h"
+
 namespace asanet::cpu {
 namespace CPU_CAPABILITY {
 namespace {
@@ -73,6 +75,7 @@ struct ScalarLanes {
   static constexpr int64_t kSize = 1;
   static Value load(const scalar_t* at) { return *at; }
   static void store(Value value, scalar_t* at) { *at = value; }
+  static void store(Value value, scalar_t* at, bool /*stream*/) { *at = value; }
   static Value broadcast(scalar_t value) { return value; }
   static Mask less(Value a, Value b) { return a < b; }
   static Mask is_nan(Value a) { return a != a; }
@@ -80,8 +83,8 @@ struct ScalarLanes {
   static Value select(Mask take_first, Value first, Value second) { return pick(take_first, first, second); }
   static Value indicator(Mask mask) { return static_cast<scalar_t>(mask); }  // 1 or 0
   static Mask equal(Value a, Value b) { return a == b; }
-  static void store_index(Value index, int64_t* at) { *at = static_cast<int64_t>(index); }
-  static void store_route(Value low, Value high, int32_t* at) {
+  static void store_index(Value index, int64_t* at, bool /*stream*/) { *at = static_cast<int64_t>(index); }
+  static void store_route(Value low, Value high, int32_t* at, bool /*stream*/ = false) {
     *at = static_cast<int32_t>(low) + static_cast<int32_t>(high) * kRouteHighUnit;
   }
   static void load_route(const int32_t* at, Value& keep, Value& pe_key, Value& ge_key) {
@@ -100,6 +103,8 @@ struct VectorLanes {
   static constexpr int64_t kSize = Value::size();
   static Value load(const scalar_t* at) { return Value::loadu(at); }
   static void store(const Value& value, scalar_t* at) { value.store(at); }
+  //! Streamed where `stream` (common/streaming_store.h: aligned full vectors).
+  static void store(const Value& value, scalar_t* at, bool stream) { store_output(at, value, stream); }
   static Value broadcast(scalar_t value) { return Value(value); }
   static Mask less(const Value& a, const Value& b) { return a < b; }
   static Mask is_nan(const Value& a) { return a != a; }
@@ -110,23 +115,23 @@ struct VectorLanes {
   }
   static Value indicator(const Mask& mask) { return mask & Value(scalar_t(1)); }
   // Source index lanes (exact small integers) -> the int64 index maps, converted as vectors.
-  static void store_index(const Value& index, int64_t* at) {
+  static void store_index(const Value& index, int64_t* at, bool stream) {
     if constexpr (sizeof(scalar_t) == sizeof(int64_t)) {
-      at::vec::convert_to_int_of_same_size(index).store(at);
+      store_output(at, at::vec::convert_to_int_of_same_size(index), stream);
     } else {
       const auto wide = at::vec::VecConvert<int64_t, 2, int32_t, 1>::apply(
           at::vec::VectorizedN<int32_t, 1>(at::vec::convert_to_int_of_same_size(index)));
-      wide[0].store(at);
-      wide[1].store(at + kSize / 2);
+      store_output(at, wide[0], stream);
+      store_output(at + kSize / 2, wide[1], stream);
     }
   }
   // float lanes convert to int32 lanes of the same width; double lanes go through the scalars.
-  static void store_route(const Value& low, const Value& high, int32_t* at) {
+  static void store_route(const Value& low, const Value& high, int32_t* at, bool stream) {
     if constexpr (std::is_same_v<scalar_t, float>) {
       using Int = at::vec::Vectorized<int32_t>;
       const Int route = at::vec::convert_to_int_of_same_size(low) +
                         at::vec::convert_to_int_of_same_size(high * Value(scalar_t(kRouteHighUnit)));
-      route.store(at);
+      store_output(at, route, stream);
     } else {
       scalar_t lows[kSize], highs[kSize];
       low.store(lows);
@@ -173,6 +178,7 @@ void for_each_pixel(int64_t batch, int64_t plane, const Body& body) {
       }
       for (; pixel < last; ++pixel) body(ScalarLanes<scalar_t>{}, b, pixel);
     }
+    stream_fence();
   });
 }
 
@@ -193,6 +199,8 @@ struct SelectionOutputs {
   int64_t* pe_index;
   int64_t* ge_index;
   int32_t* route;
+  //! The outputs the next op does not read (auto_mask, the indices, the route) are streamed.
+  bool stream;
 };
 
 // The running minimum over sources of one selected error: its value, source and whether the
@@ -260,18 +268,18 @@ void auto_select_forward_kernel(const ErrorPointers& in, int64_t batch, int64_t 
     // keep * minimum (not a select): a NaN minimum stays NaN, as in the reference.
     const Value keep = kIdentity ? L::indicator(L::less(pe_min.value, identity_min)) : L::broadcast(scalar_t(1));
     const int64_t out = b * plane + pixel;
-    L::store(keep, auto_out + out);
+    L::store(keep, auto_out + out, outputs.stream);
     L::store(keep * pe_min.value, pe_out + out);
-    L::store_index(pe_min.source, outputs.pe_index + out);
+    L::store_index(pe_min.source, outputs.pe_index + out, outputs.stream);
     const Value two = L::broadcast(scalar_t(2));
     const Value pe_key = two * pe_min.source + pe_min.dynamic;
     Value ge_key = zero;
     if (kGe) {
       L::store(keep * ge_min.value, ge_out + out);
-      L::store_index(ge_min.source, outputs.ge_index + out);
+      L::store_index(ge_min.source, outputs.ge_index + out, outputs.stream);
       ge_key = two * ge_min.source + ge_min.dynamic;
     }
-    L::store_route(keep + two * pe_key, ge_key, outputs.route + out);
+    L::store_route(keep + two * pe_key, ge_key, outputs.route + out, outputs.stream);
   });
 }
 
@@ -295,6 +303,7 @@ void auto_select_forward(const at::Tensor& pe_rigid, const at::Tensor& pe_identi
         pe_index.mutable_data_ptr<int64_t>(),
         has_ge ? ge_index.mutable_data_ptr<int64_t>() : nullptr,
         route.mutable_data_ptr<int32_t>(),
+        streams_output<scalar_t>((auto_mask.nbytes() + pe_index.nbytes() + ge_index.nbytes() + route.nbytes())),
     };
     const auto run = [&](auto identity, auto dynamic, auto with_ge) {
       auto_select_forward_kernel<scalar_t, decltype(identity)::value, decltype(dynamic)::value,

@@ -7,16 +7,20 @@
 // (sgn 0 = 0, as torch's abs backward). One pass over the pixels in each direction instead of
 // the four forward and ten backward elementwise passes of the stock-torch expression.
 //
-// Plain loops over contiguous runs of pixels, branch-free, which the compiler vectorises (the
-// AVX2 copy of this unit gets 256-bit lanes). Every output element is written by one thread.
+// Loops over contiguous runs of pixels, branch-free: the forward a plain loop the compiler
+// vectorises (the AVX2 copy of this unit gets 256-bit lanes), the backward in at::vec with its
+// gradients streamed when large. Every output element is written by one thread.
 // Built once per CPU capability (see geometric_error_kernels.h).
 #include "geometric_error_kernels.h"
 
 #include <ATen/Dispatch.h>
 #include <ATen/Parallel.h>
+#include <ATen/cpu/vec/vec.h>
 
 #include <algorithm>
 #include <cmath>
+
+#include "common/streaming_store.h"
 
 namespace asanet::cpu {
 namespace CPU_CAPABILITY {
@@ -34,6 +38,7 @@ void for_each_run(int64_t batch, int64_t plane, const Body& body) {
       body(b, first, count);
       index += count;
     }
+    stream_fence();
   });
 }
 
@@ -52,17 +57,35 @@ void forward_kernel(const at::Tensor& z, const at::Tensor& interpolated_depth, c
   });
 }
 
+// Whole vectors with at::vec (the gradients streamed where `stream`: common/streaming_store.h),
+// the rest one by one. |d| / s - sgn d and |d| / s + sgn d are explicit multiply-adds in both, so
+// the compiler cannot fuse them one way in one copy of the loop and another way in the other
+// (it did: streamed and plain gradients differed in the last bit):
+//   d error / d z = -(g/s) (|d|/s - sgn d),   d error / d D' = -(g/s) (|d|/s + sgn d).
 template <typename scalar_t, bool kGradZ, bool kGradDepth>
 void backward_run(const scalar_t* __restrict grad, const scalar_t* __restrict zs, const scalar_t* __restrict depths,
-                  int64_t count, scalar_t* __restrict grad_z, scalar_t* __restrict grad_depth) {
-  for (int64_t i = 0; i < count; ++i) {
+                  int64_t count, scalar_t* __restrict grad_z, scalar_t* __restrict grad_depth, bool stream) {
+  using Vec = at::vec::Vectorized<scalar_t>;
+  const Vec zero(scalar_t(0)), one(scalar_t(1));
+  int64_t i = 0;
+  for (; i + Vec::size() <= count; i += Vec::size()) {
+    const Vec z = Vec::loadu(zs + i), depth = Vec::loadu(depths + i);
+    const Vec difference = z - depth;
+    const Vec inverse_sum = one / (z + depth);
+    const Vec sign = difference.gt(zero) - difference.lt(zero);
+    const Vec scaled = Vec::loadu(grad + i) * inverse_sum;
+    const Vec magnitude = difference.abs();
+    if (kGradZ) store_output(grad_z + i, Vec(scaled * at::vec::fmsub(magnitude, inverse_sum, sign)).neg(), stream);
+    if (kGradDepth) store_output(grad_depth + i, Vec(scaled * at::vec::fmadd(magnitude, inverse_sum, sign)).neg(), stream);
+  }
+  for (; i < count; ++i) {
     const scalar_t difference = zs[i] - depths[i];
     const scalar_t inverse_sum = scalar_t(1) / (zs[i] + depths[i]);
     const scalar_t sign = static_cast<scalar_t>(difference > 0) - static_cast<scalar_t>(difference < 0);
     const scalar_t scaled = grad[i] * inverse_sum;
-    const scalar_t ratio = std::abs(difference) * inverse_sum;
-    if (kGradZ) grad_z[i] = scaled * (sign - ratio);
-    if (kGradDepth) grad_depth[i] = scaled * (-sign - ratio);
+    const scalar_t magnitude = std::abs(difference);
+    if (kGradZ) grad_z[i] = -(scaled * std::fma(magnitude, inverse_sum, -sign));
+    if (kGradDepth) grad_depth[i] = -(scaled * std::fma(magnitude, inverse_sum, sign));
   }
 }
 
@@ -76,6 +99,11 @@ void backward_kernel(const at::Tensor& grad, const at::Tensor& z, const at::Tens
   const scalar_t* depth_ptr = interpolated_depth.const_data_ptr<scalar_t>();
   scalar_t* grad_z_ptr = grad_z.defined() ? grad_z.mutable_data_ptr<scalar_t>() : nullptr;
   scalar_t* grad_depth_ptr = grad_interpolated_depth.defined() ? grad_interpolated_depth.mutable_data_ptr<scalar_t>() : nullptr;
+  // The gradients go to inverse_warp's backward, after the photometric one: streamed from
+  // kStreamingBytes on.
+  const int64_t output_bytes = (grad_z.defined() ? grad_z.nbytes() : 0) +
+                               (grad_interpolated_depth.defined() ? grad_interpolated_depth.nbytes() : 0);
+  const bool stream = streams_output<scalar_t>(static_cast<int64_t>(output_bytes));
   for_each_run(batch, plane, [&](int64_t b, int64_t first, int64_t count) {
     const int64_t out = b * plane + first;
     const scalar_t* g = grad_ptr + out;
@@ -84,11 +112,11 @@ void backward_kernel(const at::Tensor& grad, const at::Tensor& z, const at::Tens
     scalar_t* gz = grad_z_ptr ? grad_z_ptr + out : nullptr;
     scalar_t* gd = grad_depth_ptr ? grad_depth_ptr + out : nullptr;
     if (gz && gd) {
-      backward_run<scalar_t, true, true>(g, zs, depths, count, gz, gd);
+      backward_run<scalar_t, true, true>(g, zs, depths, count, gz, gd, stream);
     } else if (gz) {
-      backward_run<scalar_t, true, false>(g, zs, depths, count, gz, gd);
+      backward_run<scalar_t, true, false>(g, zs, depths, count, gz, gd, stream);
     } else if (gd) {
-      backward_run<scalar_t, false, true>(g, zs, depths, count, gz, gd);
+      backward_run<scalar_t, false, true>(g, zs, depths, count, gz, gd, stream);
     }
   });
 }
