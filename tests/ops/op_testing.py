@@ -434,6 +434,19 @@ def assert_matches_reference_on_wide_rows(native_function, reference_function, s
     assert_one_input_gradients_unchanged(native_function, first, second, grad_output)
 
 
+def assert_non_finite_border_columns_propagate(native_function, reference_function, channels):
+    """NaN / Inf in the first and last column and inside a row of whole vectors (48 columns: the
+    register rows' reflected borders and a vector seam) give NaN where the reference does."""
+    first, second = image_pair((1, channels, 5, 48), torch.float32, seed=5)
+    first[0, 0, 0, 0] = float("nan")
+    first[0, channels - 1, 4, 47] = float("inf")
+    second[0, 0, 2, 16] = float("nan")
+    native, expected = native_function(first, second), reference_function(first, second)
+    assert torch.equal(torch.isnan(native), torch.isnan(expected))
+    finite = torch.isfinite(expected)
+    assert_close(native[finite], expected[finite], torch.float32)
+
+
 def assert_one_input_gradients_unchanged(function, first, second, grad_output):
     """The gradient of one input alone is bitwise the one computed together with the other's."""
     _, both_first, both_second = gradients(function, first, second, grad_output)

@@ -13,6 +13,7 @@ from op_testing import (
     assert_all_bitwise_equal,
     assert_close,
     assert_matches_reference_on_wide_rows,
+    assert_non_finite_border_columns_propagate,
     assert_one_input_gradients_unchanged,
     gradients,
     image_pair,
@@ -144,21 +145,8 @@ def test_channel_slices_are_read_in_place(dtype):
 
 @pytest.mark.reference
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
-@pytest.mark.parametrize("shape", WIDE_ROW_SHAPES)
-def test_wide_rows_in_column_strips_match_reference(shape, dtype):
-    def native(pred, target):
-        return ops.photometric_error(pred, target, 0.85)
-
-    def expected(pred, target):
-        return reference.photometric_error(pred, target, 0.85)
-
-    assert_matches_reference_on_wide_rows(native, expected, shape, dtype)
-
-
-@pytest.mark.reference
-@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
-@pytest.mark.parametrize("shape", VECTOR_ROW_SHAPES)
-def test_rows_of_whole_vectors_match_reference(shape, dtype):
+@pytest.mark.parametrize("shape", WIDE_ROW_SHAPES + VECTOR_ROW_SHAPES)
+def test_wide_rows_and_rows_of_whole_vectors_match_reference(shape, dtype):
     def native(pred, target):
         return ops.photometric_error(pred, target, 0.85)
 
@@ -170,11 +158,4 @@ def test_rows_of_whole_vectors_match_reference(shape, dtype):
 
 @pytest.mark.reference
 def test_non_finite_inputs_propagate_as_nan_on_rows_of_whole_vectors():
-    pred, target = image_pair((1, 3, 5, 48), torch.float32, seed=5)
-    pred[0, 0, 0, 0] = float("nan")
-    pred[0, 2, 4, 47] = float("inf")
-    target[0, 1, 2, 16] = float("nan")
-    native, expected = ops.photometric_error(pred, target), reference.photometric_error(pred, target)
-    assert torch.equal(torch.isnan(native), torch.isnan(expected))
-    finite = torch.isfinite(expected)
-    assert_close(native[finite], expected[finite], torch.float32)
+    assert_non_finite_border_columns_propagate(ops.photometric_error, reference.photometric_error, channels=3)

@@ -13,6 +13,7 @@ from op_testing import (
     assert_all_bitwise_equal,
     assert_close,
     assert_matches_reference_on_wide_rows,
+    assert_non_finite_border_columns_propagate,
     assert_one_input_gradients_unchanged,
     gradients,
     image_pair,
@@ -103,25 +104,11 @@ def test_gradient_of_one_input_only(dtype):
 
 @pytest.mark.reference
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
-@pytest.mark.parametrize("shape", WIDE_ROW_SHAPES)
-def test_wide_rows_in_column_strips_match_reference(shape, dtype):
-    assert_matches_reference_on_wide_rows(ops.ssim, reference.ssim, shape, dtype)
-
-
-@pytest.mark.reference
-@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
-@pytest.mark.parametrize("shape", VECTOR_ROW_SHAPES)
-def test_rows_of_whole_vectors_match_reference(shape, dtype):
+@pytest.mark.parametrize("shape", WIDE_ROW_SHAPES + VECTOR_ROW_SHAPES)
+def test_wide_rows_and_rows_of_whole_vectors_match_reference(shape, dtype):
     assert_matches_reference_on_wide_rows(ops.ssim, reference.ssim, shape, dtype)
 
 
 @pytest.mark.reference
 def test_non_finite_inputs_propagate_as_nan_on_rows_of_whole_vectors():
-    x, y = image_pair((1, 2, 5, 48), torch.float32, seed=5)
-    x[0, 0, 0, 0] = float("nan")
-    x[0, 1, 4, 47] = float("inf")
-    y[0, 0, 2, 16] = float("nan")
-    native, expected = ops.ssim(x, y), reference.ssim(x, y)
-    assert torch.equal(torch.isnan(native), torch.isnan(expected))
-    finite = torch.isfinite(expected)
-    assert_close(native[finite], expected[finite], torch.float32)
+    assert_non_finite_border_columns_propagate(ops.ssim, reference.ssim, channels=2)
