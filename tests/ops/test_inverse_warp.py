@@ -215,11 +215,14 @@ def test_bad_input_is_rejected(change, error, pattern):
         ops.inverse_warp(**arguments)
 
 
-def test_too_many_float32_pixels_are_rejected():
-    """46341 x 46341 > 2^31 - 1 pixels: int32 tap indices would overflow (expanded: no memory)."""
-    huge = torch.zeros(1, 1, 1, 1).expand(1, 1, 46341, 46341)
+@pytest.mark.parametrize("side", [46341, 46340])
+def test_too_many_float32_pixels_are_rejected(side):
+    """46341 x 46341 > 2^31 - 1 pixels; 46340 x 46340 is not, but with the 5-pixel margin of the
+    padded planes the kernels index, 46345 x 46345 is: int32 tap indices would overflow
+    (expanded tensors: no memory)."""
+    huge = torch.zeros(1, 1, 1, 1).expand(1, 1, side, side)
     K = torch.tensor([[5.0, 0, 3.0], [0, 5.0, 2.0], [0, 0, 1]])
-    with pytest.raises(ValueError, match="src must have at most 2147483647 pixels"):
+    with pytest.raises(ValueError, match=r"src must have at most 2147483647 pixels with a 5-pixel margin \(\(H \+ 5\)"):
         ops.inverse_warp(huge, huge, K, torch.eye(4).expand(1, 4, 4))
     with pytest.raises(ValueError, match="asanet.inverse_warp: src must have at most 2147483647 pixels"):  # the op too
         torch.ops.asanet.inverse_warp([huge], huge, K.expand(1, 3, 3), torch.eye(4)[:3].expand(1, 3, 4), "border")

@@ -38,11 +38,18 @@ namespace CPU_CAPABILITY {
 template <typename scalar_t>
 using TapIndex = std::conditional_t<sizeof(scalar_t) == 4, int32_t, int64_t>;
 
+// A plane padded by kTapPadBefore pixels before and kTapPadAfter after each row and column has
+// a value for every tap of a saturated coordinate (x0 in [-2, size + 1], and x0 + 1).
+constexpr int64_t kTapPadBefore = 2, kTapPadAfter = 3;
+
 // Structure-of-arrays taps of one row, padded to whole vectors: the padding lanes keep the
 // zeros they start with (tap (0, 0), not finite), so they read safely and contribute nothing.
 template <typename scalar_t>
 struct RowTaps {
   AlignedBuffer<TapIndex<scalar_t>> x0, y0;  // top-left tap (may lie outside the image)
+  // The top-left tap's flat index in the padded plane, (y0 + 2) * (W + 5) + x0 + 2: one load a
+  // lane for the kernels that address padded planes (the padding lanes' 0 is a padding value).
+  AlignedBuffer<TapIndex<scalar_t>> padded_index;
   AlignedBuffer<scalar_t> wx1, wy1;   // weights of the right column / bottom row (others: 1 - w)
   AlignedBuffer<scalar_t> dx, dy;     // d(sampling coordinate)/d(u', v'): 0 where "border" clamped
   AlignedBuffer<scalar_t> finite;     // 1, or 0 for NaN/Inf coordinates: the sample is NaN
@@ -52,8 +59,8 @@ struct RowTaps {
     return (width + lanes - 1) / lanes * lanes;
   }
   explicit RowTaps(int64_t width)
-      : x0(padded(width)), y0(padded(width)), wx1(padded(width)), wy1(padded(width)), dx(padded(width)),
-        dy(padded(width)), finite(padded(width)) {}
+      : x0(padded(width)), y0(padded(width)), padded_index(padded(width)), wx1(padded(width)), wy1(padded(width)),
+        dx(padded(width)), dy(padded(width)), finite(padded(width)) {}
 };
 
 // Far-away coordinates are saturated to [-2, size + 1], where every tap is outside: the integer
@@ -65,6 +72,7 @@ void compute_row_taps(const scalar_t* __restrict u_src, const scalar_t* __restri
   using Index = TapIndex<scalar_t>;
   Index* __restrict x0_out = taps.x0.data();
   Index* __restrict y0_out = taps.y0.data();
+  Index* __restrict padded_out = taps.padded_index.data();
   scalar_t* __restrict wx_out = taps.wx1.data();
   scalar_t* __restrict wy_out = taps.wy1.data();
   scalar_t* __restrict dx_out = taps.dx.data();
@@ -80,6 +88,10 @@ void compute_row_taps(const scalar_t* __restrict u_src, const scalar_t* __restri
   using Vec = at::vec::Vectorized<scalar_t>;
   const Vec zeros(zero), ones(one), lows(low), limits_x(limit_x), limits_y(limit_y);
   const Vec highs_x(high_x), highs_y(high_y);
+  using IndexVec = at::vec::Vectorized<Index>;
+  const Index pad = static_cast<Index>(kTapPadBefore);
+  const Index padded_width = static_cast<Index>(width + kTapPadBefore + kTapPadAfter);
+  const IndexVec pads(pad), padded_widths(padded_width);
   int64_t start = 0;
   for (; start + Vec::size() <= count; start += Vec::size()) {
     const Vec u = Vec::loadu(u_src + start), v = Vec::loadu(v_src + start);
@@ -90,8 +102,11 @@ void compute_row_taps(const scalar_t* __restrict u_src, const scalar_t* __restri
     const Vec x = at::vec::minimum(at::vec::maximum(safe_u, lows), limits_x);
     const Vec y = at::vec::minimum(at::vec::maximum(safe_v, lows), limits_y);
     const Vec x_floor = x.floor(), y_floor = y.floor();
-    at::vec::convert_to_int_of_same_size(x_floor).store(x0_out + start);
-    at::vec::convert_to_int_of_same_size(y_floor).store(y0_out + start);
+    const IndexVec x0 = at::vec::convert_to_int_of_same_size(x_floor);
+    const IndexVec y0 = at::vec::convert_to_int_of_same_size(y_floor);
+    x0.store(x0_out + start);
+    y0.store(y0_out + start);
+    ((y0 + pads) * padded_widths + x0 + pads).store(padded_out + start);
     (x - x_floor).store(wx_out + start);
     (y - y_floor).store(wy_out + start);
     dx.store(dx_out + start);
@@ -114,6 +129,7 @@ void compute_row_taps(const scalar_t* __restrict u_src, const scalar_t* __restri
     const Index y0 = y_truncated - (y < static_cast<scalar_t>(y_truncated) ? 1 : 0);
     x0_out[i] = x0;
     y0_out[i] = y0;
+    padded_out[i] = (y0 + pad) * padded_width + x0 + pad;
     wx_out[i] = x - static_cast<scalar_t>(x0);
     wy_out[i] = y - static_cast<scalar_t>(y0);
     finite_out[i] = is_finite ? one : zero;
@@ -145,7 +161,7 @@ struct VectorTaps {
   Vec wx, wy;    // weights of the right column / bottom row
   Vec finite;    // mask: the sampling coordinate is finite
 
-  VectorTaps(const RowTaps<scalar_t>& taps, int64_t u, int64_t width, int64_t height) {
+  __attribute__((always_inline)) VectorTaps(const RowTaps<scalar_t>& taps, int64_t u, int64_t width, int64_t height) {
     using Index = TapIndex<scalar_t>;
     const IndexVec zero(Index(0)), one(Index(1)), stride(static_cast<Index>(width));
     const IndexVec last_x(static_cast<Index>(width - 1)), last_y(static_cast<Index>(height - 1));

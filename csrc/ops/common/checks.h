@@ -250,7 +250,8 @@ inline std::string warp_part_name(size_t parts, size_t index) {
 //! inverse_warp: src one or more parts (B, C_i, H, W) of one B, H, W, depth (B, 1, H, W), K (3, 3)
 //! or (B, 3, 3) invertible, src_T_tgt (B, 3, 4) or (B, H, W, 3, 4) (the wrapper also takes 4x4
 //! poses and passes their first three rows), of one dtype on the CPU; float32 images of at most
-//! 2^31 - 1 pixels (the float32 kernels gather with int32 tap indices, common/bilinear.h).
+//! 2^31 - 1 pixels with a 5-pixel margin, (H + 5) * (W + 5) (the float32 kernels index taps with
+//! int32 in a padded plane, common/bilinear.h).
 //! Returns whether padding_mode is "border" (else "zeros").
 inline bool check_warp_inputs(const char* op, at::TensorList src, const at::Tensor& depth, const at::Tensor& K,
                               const at::Tensor& src_T_tgt, c10::string_view padding_mode) {
@@ -286,10 +287,13 @@ inline bool check_warp_inputs(const char* op, at::TensorList src, const at::Tens
   TORCH_CHECK_VALUE(padding_mode == "border" || padding_mode == "zeros", op,
                     ": padding_mode must be one of ('border', 'zeros'), got '", std::string(padding_mode), "'");
   check_invertible_intrinsics(op, K, batch);
-  TORCH_CHECK_VALUE(src[0].scalar_type() != at::kFloat || height * width <= std::numeric_limits<int32_t>::max(), op,
-                    ": src must have at most ", std::numeric_limits<int32_t>::max(),
-                    " pixels (H * W) in float32 (the CPU kernels index taps with int32), got ", height, "x", width,
-                    "; use float64");
+  // The taps index a plane padded by 2 pixels before and 3 after each row and column
+  // (common/bilinear.h, RowTaps::padded_index).
+  TORCH_CHECK_VALUE(src[0].scalar_type() != at::kFloat ||
+                        (height + 5) * (width + 5) <= std::numeric_limits<int32_t>::max(),
+                    op, ": src must have at most ", std::numeric_limits<int32_t>::max(),
+                    " pixels with a 5-pixel margin ((H + 5) * (W + 5)) in float32 (the CPU kernels index taps with "
+                    "int32), got ", height, "x", width, "; use float64");
   return padding_mode == "border";
 }
 

@@ -19,8 +19,11 @@ from ._validation import (
 from .types import WarpResult
 
 PADDING_MODES = ("border", "zeros")
-#: float32 kernels gather taps with int32 indices into an image plane.
+#: float32 kernels index taps with int32 into planes padded by 2 pixels before and 3 after each
+#: row and column: (H + 5) * (W + 5) values at most.
 MAX_FLOAT32_PIXELS = 2**31 - 1
+#: The margin of those planes, in pixels along each axis.
+TAP_PLANE_MARGIN = 5
 
 
 def inverse_warp(
@@ -96,10 +99,12 @@ def inverse_warp(
             _check_intrinsics_values(op, K)
         return reference.inverse_warp(src if isinstance(src, torch.Tensor) else tuple(parts), depth, K, pose,
                                       padding_mode)
-    if parts[0].dtype == torch.float32 and height * width > MAX_FLOAT32_PIXELS:
+    margin = TAP_PLANE_MARGIN
+    if parts[0].dtype == torch.float32 and (height + margin) * (width + margin) > MAX_FLOAT32_PIXELS:
         raise ValueError(
-            f"{op}: src must have at most {MAX_FLOAT32_PIXELS} pixels (H * W) in float32 (the CPU kernels index "
-            f"taps with int32), got {height}x{width}; use float64"
+            f"{op}: src must have at most {MAX_FLOAT32_PIXELS} pixels with a {margin}-pixel margin "
+            f"((H + {margin}) * (W + {margin})) in float32 (the CPU kernels index taps with int32), got "
+            f"{height}x{width}; use float64"
         )
     warped, coords, z, valid = torch.ops.asanet.inverse_warp(parts, depth, K.detach(), pose, padding_mode)
     return WarpResult(warped[0] if isinstance(src, torch.Tensor) else tuple(warped), coords, z, valid)

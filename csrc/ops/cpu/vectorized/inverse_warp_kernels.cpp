@@ -196,7 +196,7 @@ void project_row(bool per_pixel_pose, const Camera<scalar_t>& camera, const RowR
 template <typename scalar_t>
 class PixelMajorCells {
  public:
-  static constexpr int64_t kGroup = 4, kPadBefore = 2, kPadAfter = 3;
+  static constexpr int64_t kGroup = 4, kPadBefore = kTapPadBefore, kPadAfter = kTapPadAfter;
 
   PixelMajorCells(int64_t channels, int64_t height, int64_t width)
       : channels_(channels), height_(height), width_(width), padded_width_(width + kPadBefore + kPadAfter),
@@ -211,6 +211,13 @@ class PixelMajorCells {
   }
   const scalar_t* cell(int64_t group, int64_t x, int64_t y) const {
     return const_cast<PixelMajorCells*>(this)->cell(group, x, y);
+  }
+  //! First value of the cell of a tap given by its padded index (RowTaps::padded_index).
+  scalar_t* cell(int64_t group, TapIndex<scalar_t> padded_index) {
+    return cells_.data() + group * group_size_ + static_cast<int64_t>(padded_index) * kGroup;
+  }
+  const scalar_t* cell(int64_t group, TapIndex<scalar_t> padded_index) const {
+    return const_cast<PixelMajorCells*>(this)->cell(group, padded_index);
   }
   int64_t row_step() const { return padded_width_ * kGroup; }
 
@@ -309,6 +316,8 @@ class PaddedPlane {
   void clear() { std::fill(values_.begin(), values_.end(), scalar_t(0)); }
   //! The value of pixel (x, y) (may lie in the padding).
   scalar_t* at(int64_t x, int64_t y) { return values_.data() + (y + kPadBefore) * padded_width_ + x + kPadBefore; }
+  //! The value of a tap given by its padded index (RowTaps::padded_index).
+  scalar_t* at(TapIndex<scalar_t> padded_index) { return values_.data() + padded_index; }
   int64_t row_step() const { return padded_width_; }
   //! Writes the values inside the image into an (H, W) plane, streamed where `stream_output`.
   void store_planar(scalar_t* out, bool stream_output) {
@@ -339,15 +348,18 @@ inline void add_cell(scalar_t* cell, const scalar_t* values) {
 // Scatters one channel group of a vector of pixels: top[tap * 4 + j][lane] holds the
 // contribution of channel j to the left (tap 0) and right (tap 1) top taps, bottom the same for
 // the bottom taps. Transposed to one row of 8 values per lane: the left and right cells.
+// (Inlined by force, as scatter_channel: called out of line, its arrays go through the stack.)
 template <typename scalar_t, int64_t kLanes>
-void scatter_group(PixelMajorCells<scalar_t>& gradient, int64_t group, const RowTaps<scalar_t>& taps, int64_t u,
-                   int count, const scalar_t (&top)[8][kLanes], const scalar_t (&bottom)[8][kLanes]) {
+__attribute__((always_inline)) inline void scatter_group(PixelMajorCells<scalar_t>& gradient, int64_t group,
+                                                         const RowTaps<scalar_t>& taps, int64_t u, int count,
+                                                         const scalar_t (&top)[8][kLanes],
+                                                         const scalar_t (&bottom)[8][kLanes]) {
   scalar_t top_lanes[kLanes][8], bottom_lanes[kLanes][8];
   at::vec::transpose_mxn<scalar_t, 8, kLanes>(&top[0][0], kLanes, &top_lanes[0][0], 8);
   at::vec::transpose_mxn<scalar_t, 8, kLanes>(&bottom[0][0], kLanes, &bottom_lanes[0][0], 8);
   const int64_t down = gradient.row_step();
   scalar_t* cells[kLanes];
-  for (int lane = 0; lane < count; ++lane) cells[lane] = gradient.cell(group, taps.x0[u + lane], taps.y0[u + lane]);
+  for (int lane = 0; lane < count; ++lane) cells[lane] = gradient.cell(group, taps.padded_index[u + lane]);
   // Left taps of every lane first, then right taps: neighbouring pixels share taps, and
   // back-to-back updates of one cell would wait on each other's stores.
   for (int lane = 0; lane < count; ++lane) {
@@ -364,11 +376,12 @@ void scatter_group(PixelMajorCells<scalar_t>& gradient, int64_t group, const Row
 // 00, 01, 10, 11 (weights[tap][lane]), added in the same order as scatter_group adds them (left
 // taps of every lane, then right taps), so the sums are bitwise those of a group of four.
 template <typename scalar_t, int64_t kLanes>
-void scatter_channel(PaddedPlane<scalar_t>& gradient, const RowTaps<scalar_t>& taps, int64_t u, int count,
-                     const scalar_t (&weights)[4][kLanes]) {
+__attribute__((always_inline)) inline void scatter_channel(PaddedPlane<scalar_t>& gradient,
+                                                           const RowTaps<scalar_t>& taps, int64_t u, int count,
+                                                           const scalar_t (&weights)[4][kLanes]) {
   const int64_t down = gradient.row_step();
   scalar_t* cells[kLanes];
-  for (int lane = 0; lane < count; ++lane) cells[lane] = gradient.at(taps.x0[u + lane], taps.y0[u + lane]);
+  for (int lane = 0; lane < count; ++lane) cells[lane] = gradient.at(taps.padded_index[u + lane]);
   for (int lane = 0; lane < count; ++lane) {
     cells[lane][0] += weights[0][lane];
     cells[lane][down] += weights[2][lane];
@@ -400,7 +413,7 @@ inline void load_cell_taps(const PixelMajorCells<float>& image, int64_t group, c
                            at::vec::Vectorized<float> (&values)[4][4]) {
   using Vec = at::vec::Vectorized<float>;
   const float* first[8];
-  for (int lane = 0; lane < 8; ++lane) first[lane] = image.cell(group, taps.x0[u + lane], taps.y0[u + lane]);
+  for (int lane = 0; lane < 8; ++lane) first[lane] = image.cell(group, taps.padded_index[u + lane]);
   const int64_t down = image.row_step();
   at::vec::VectorizedN<float, 8> rows;
   for (int bottom = 0; bottom < 2; ++bottom) {
@@ -417,48 +430,57 @@ inline void load_cell_taps(const PixelMajorCells<float>& image, int64_t group, c
 // low half and of pixel k + 8 in its high half; an 8 x 8 transpose within each half (the AVX2
 // one, with the 128-bit lane exchange done by permutex2var) gives one 16-lane vector per tap
 // and channel, its lanes in pixel order.
-inline void load_cell_taps(const PixelMajorCells<float>& image, int64_t group, const RowTaps<float>& taps, int64_t u,
-                           at::vec::Vectorized<float> (&values)[4][4]) {
-  const float* first[16];
-  for (int lane = 0; lane < 16; ++lane) first[lane] = image.cell(group, taps.x0[u + lane], taps.y0[u + lane]);
-  const int64_t down = image.row_step();
+//
+// transpose_two_halves: row j of each half's transpose, value j of the 8 pixels (channel j of the
+// left tap for j < 4, channel j - 4 of the right tap after).
+inline void transpose_two_halves(const __m512 (&r)[8], __m512 (&out)[8]) {
   // Result lanes (in 128-bit blocks): [a0 b0 a2 b2] and [a1 b1 a3 b3].
   const __m512i low_blocks = _mm512_setr_epi32(0, 1, 2, 3, 16, 17, 18, 19, 8, 9, 10, 11, 24, 25, 26, 27);
   const __m512i high_blocks = _mm512_setr_epi32(4, 5, 6, 7, 20, 21, 22, 23, 12, 13, 14, 15, 28, 29, 30, 31);
-  for (int bottom = 0; bottom < 2; ++bottom) {
-    __m512 r[8];
-    for (int k = 0; k < 8; ++k) {
-      const __m256 low = _mm256_loadu_ps(first[k] + bottom * down);
-      const __m256 high = _mm256_loadu_ps(first[k + 8] + bottom * down);
-      r[k] = _mm512_insertf32x8(_mm512_castps256_ps512(low), high, 1);
-    }
-    const __m512 t0 = _mm512_unpacklo_ps(r[0], r[1]), t1 = _mm512_unpackhi_ps(r[0], r[1]);
-    const __m512 t2 = _mm512_unpacklo_ps(r[2], r[3]), t3 = _mm512_unpackhi_ps(r[2], r[3]);
-    const __m512 t4 = _mm512_unpacklo_ps(r[4], r[5]), t5 = _mm512_unpackhi_ps(r[4], r[5]);
-    const __m512 t6 = _mm512_unpacklo_ps(r[6], r[7]), t7 = _mm512_unpackhi_ps(r[6], r[7]);
-    const __m512 s0 = _mm512_shuffle_ps(t0, t2, _MM_SHUFFLE(1, 0, 1, 0));
-    const __m512 s1 = _mm512_shuffle_ps(t0, t2, _MM_SHUFFLE(3, 2, 3, 2));
-    const __m512 s2 = _mm512_shuffle_ps(t1, t3, _MM_SHUFFLE(1, 0, 1, 0));
-    const __m512 s3 = _mm512_shuffle_ps(t1, t3, _MM_SHUFFLE(3, 2, 3, 2));
-    const __m512 s4 = _mm512_shuffle_ps(t4, t6, _MM_SHUFFLE(1, 0, 1, 0));
-    const __m512 s5 = _mm512_shuffle_ps(t4, t6, _MM_SHUFFLE(3, 2, 3, 2));
-    const __m512 s6 = _mm512_shuffle_ps(t5, t7, _MM_SHUFFLE(1, 0, 1, 0));
-    const __m512 s7 = _mm512_shuffle_ps(t5, t7, _MM_SHUFFLE(3, 2, 3, 2));
-    // Row j of each half's transpose: value j of the 8 pixels (channel j of the left tap for
-    // j < 4, channel j - 4 of the right tap after).
-    __m512 out[8];
-    out[0] = _mm512_permutex2var_ps(s0, low_blocks, s4);
-    out[1] = _mm512_permutex2var_ps(s1, low_blocks, s5);
-    out[2] = _mm512_permutex2var_ps(s2, low_blocks, s6);
-    out[3] = _mm512_permutex2var_ps(s3, low_blocks, s7);
-    out[4] = _mm512_permutex2var_ps(s0, high_blocks, s4);
-    out[5] = _mm512_permutex2var_ps(s1, high_blocks, s5);
-    out[6] = _mm512_permutex2var_ps(s2, high_blocks, s6);
-    out[7] = _mm512_permutex2var_ps(s3, high_blocks, s7);
-    for (int j = 0; j < 4; ++j) {
-      values[2 * bottom][j] = out[j];
-      values[2 * bottom + 1][j] = out[4 + j];
-    }
+  const __m512 t0 = _mm512_unpacklo_ps(r[0], r[1]), t1 = _mm512_unpackhi_ps(r[0], r[1]);
+  const __m512 t2 = _mm512_unpacklo_ps(r[2], r[3]), t3 = _mm512_unpackhi_ps(r[2], r[3]);
+  const __m512 t4 = _mm512_unpacklo_ps(r[4], r[5]), t5 = _mm512_unpackhi_ps(r[4], r[5]);
+  const __m512 t6 = _mm512_unpacklo_ps(r[6], r[7]), t7 = _mm512_unpackhi_ps(r[6], r[7]);
+  const __m512 s0 = _mm512_shuffle_ps(t0, t2, _MM_SHUFFLE(1, 0, 1, 0));
+  const __m512 s1 = _mm512_shuffle_ps(t0, t2, _MM_SHUFFLE(3, 2, 3, 2));
+  const __m512 s2 = _mm512_shuffle_ps(t1, t3, _MM_SHUFFLE(1, 0, 1, 0));
+  const __m512 s3 = _mm512_shuffle_ps(t1, t3, _MM_SHUFFLE(3, 2, 3, 2));
+  const __m512 s4 = _mm512_shuffle_ps(t4, t6, _MM_SHUFFLE(1, 0, 1, 0));
+  const __m512 s5 = _mm512_shuffle_ps(t4, t6, _MM_SHUFFLE(3, 2, 3, 2));
+  const __m512 s6 = _mm512_shuffle_ps(t5, t7, _MM_SHUFFLE(1, 0, 1, 0));
+  const __m512 s7 = _mm512_shuffle_ps(t5, t7, _MM_SHUFFLE(3, 2, 3, 2));
+  out[0] = _mm512_permutex2var_ps(s0, low_blocks, s4);
+  out[1] = _mm512_permutex2var_ps(s1, low_blocks, s5);
+  out[2] = _mm512_permutex2var_ps(s2, low_blocks, s6);
+  out[3] = _mm512_permutex2var_ps(s3, low_blocks, s7);
+  out[4] = _mm512_permutex2var_ps(s0, high_blocks, s4);
+  out[5] = _mm512_permutex2var_ps(s1, high_blocks, s5);
+  out[6] = _mm512_permutex2var_ps(s2, high_blocks, s6);
+  out[7] = _mm512_permutex2var_ps(s3, high_blocks, s7);
+}
+inline void load_cell_taps(const PixelMajorCells<float>& image, int64_t group, const RowTaps<float>& taps, int64_t u,
+                           at::vec::Vectorized<float> (&values)[4][4]) {
+  const int64_t down = image.row_step();
+  // Each lane's top and bottom rows loaded together: two addresses live at a time (all 32 at
+  // once went through vector registers and back for want of general ones: 0.96-0.97x the time).
+  __m512 top[8], bottom[8];
+  for (int k = 0; k < 8; ++k) {
+    const float* low = image.cell(group, taps.padded_index[u + k]);
+    const float* high = image.cell(group, taps.padded_index[u + k + 8]);
+    top[k] = _mm512_insertf32x8(_mm512_castps256_ps512(_mm256_loadu_ps(low)), _mm256_loadu_ps(high), 1);
+    bottom[k] =
+        _mm512_insertf32x8(_mm512_castps256_ps512(_mm256_loadu_ps(low + down)), _mm256_loadu_ps(high + down), 1);
+  }
+  __m512 out[8];
+  transpose_two_halves(top, out);
+  for (int j = 0; j < 4; ++j) {
+    values[0][j] = out[j];
+    values[1][j] = out[4 + j];
+  }
+  transpose_two_halves(bottom, out);
+  for (int j = 0; j < 4; ++j) {
+    values[2][j] = out[j];
+    values[3][j] = out[4 + j];
   }
 }
 #endif
@@ -610,11 +632,12 @@ void sample_row_backward(const scalar_t* const* image, const PixelMajorCells<sca
   const int64_t grad_count = static_cast<int64_t>(grad_channels.size()) - (grad_last ? 1 : 0);
   const Vec zero(scalar_t(0)), one(scalar_t(1)), nan(std::numeric_limits<scalar_t>::quiet_NaN());
 
-  for (int64_t u = 0; u < width; u += kLanes) {
+  // d(loss)/d(u', v') of the vector of pixels at u, from the derivatives of their samples.
+  const auto derivatives = [&](int64_t u) __attribute__((always_inline)) {
     const int count = static_cast<int>(std::min<int64_t>(kLanes, width - u));
     const VectorTaps<scalar_t> t(taps, u, width, s.height);
     Vec gu(zero), gv(zero);
-    for (int64_t group = 0; need_geometry && group * kGroup < s.channels; ++group) {
+    for (int64_t group = 0; group * kGroup < s.channels; ++group) {
       Vec v[4][4];  // [tap][channel of the group]
       load_group_taps(image, image_cells, s, taps, t, u, group, v);
       for (int64_t j = 0; j < std::min(kGroup, s.channels - group * kGroup); ++j) {
@@ -625,6 +648,13 @@ void sample_row_backward(const scalar_t* const* image, const PixelMajorCells<sca
         gv = gv + grad * ((v[2][j] - v[0][j]) * (one - t.wx) + (v[3][j] - v[1][j]) * t.wx);
       }
     }
+    Vec::blendv(nan, gu * Vec::loadu(&taps.dx[u]), t.finite).store(grad_u + u, count);
+    Vec::blendv(nan, gv * Vec::loadu(&taps.dy[u]), t.finite).store(grad_v + u, count);
+  };
+  // The vector of pixels at u scattered into the image's gradient.
+  const auto scatter = [&](int64_t u) __attribute__((always_inline)) {
+    const int count = static_cast<int>(std::min<int64_t>(kLanes, width - u));
+    const VectorTaps<scalar_t> t(taps, u, width, s.height);
     for (int64_t group = 0; grad_image && group * kGroup < grad_count; ++group) {
       const int64_t in_group = std::min(kGroup, grad_count - group * kGroup);
       scalar_t top[8][kLanes], bottom[8][kLanes];
@@ -650,9 +680,13 @@ void sample_row_backward(const scalar_t* const* image, const PixelMajorCells<sca
       for (int k = 0; k < 4; ++k) (kept * t.weight[k]).store(weights[k]);
       scatter_channel<scalar_t, kLanes>(*grad_last, taps, u, count, weights);
     }
-    Vec::blendv(nan, gu * Vec::loadu(&taps.dx[u]), t.finite).store(grad_u + u, count);
-    Vec::blendv(nan, gv * Vec::loadu(&taps.dy[u]), t.finite).store(grad_v + u, count);
-  }
+  };
+  // Two passes over the row, in the order one pass would add (so the sums are bitwise the
+  // same): the tap loads of the first, which miss the caches when the taps jump across the
+  // image, then go out without the scatter's instructions between them (measured in-process,
+  // 640x192, B*S = 8: 0.90-0.96x the backward's time of one pass).
+  for (int64_t u = 0; need_geometry && u < width; u += kLanes) derivatives(u);
+  for (int64_t u = 0; (grad_image || grad_last) && u < width; u += kLanes) scatter(u);
 }
 
 // The chain rule of the backward pass for whole vectors of a row with a global pose: from
