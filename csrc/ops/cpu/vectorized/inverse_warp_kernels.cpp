@@ -9,9 +9,11 @@
 // the sampling of a vector of pixels at a time, with masks for the taps outside the image
 // (common/bilinear.h). The taps are gathered from the planar image or, for float with AVX2 or AVX-512, read
 // from a pixel-major copy of it (PixelMajorCells: rows of 8 values, transposed in registers).
-// The backward scatters into a pixel-major copy of the image's gradient (one 4-wide update per
-// tap, lane by lane: lanes may hit the same source pixel), converted to planar at the end, and
-// applies a vectorised chain rule to depth and pose. Built once per CPU capability (see
+// The backward goes over each row twice, first for the derivatives of the samples (the taps
+// again), then to scatter into a pixel-major copy of the image's gradient (one 4-wide update per
+// tap, lane by lane: lanes may hit the same source pixel), converted to planar at the end; then
+// it applies a vectorised chain rule to depth and pose. Taps address the padded copies by one
+// index each (RowTaps::padded_index). Built once per CPU capability (see
 // inverse_warp_kernels.h); everything lives in the namespace named by CPU_CAPABILITY.
 //
 // Deterministic by construction: the forward writes every output element from one thread; the
