@@ -283,16 +283,7 @@ inline bool rows_in_registers(int64_t width) {
 }
 
 #if defined(CPU_CAPABILITY_AVX512)
-//! The whole-row window loop of column_sums + for_each_window with the column sums kept in
-//! registers: instead of writing the five column-sum rows to scratch and reading each back at
-//! j-1, j and j+1 (two of the three loads spanning two cache lines), each vector of column sums
-//! is computed once from aligned loads and its neighbours' lanes are shifted in from the vectors
-//! before and after it (valignd). Measured on the photometric forward (in-process A/B, 2
-//! threads): 0.72x the time at 640x192 (B = 8), 0.75x at 160x64. The sums are added in the same
-//! order as there, and the reflected border columns read the same values ((s[1] + s[0]) + s[1]
-//! at column 0); the compiler fuses the products into multiply-adds in its own way in each
-//! loop, so results agree with the scratch loop's to rounding (1 ulp), not bit for bit.
-//! Calls fn(j, sum_x, sum_y, sum_xx, sum_yy, sum_xy) for j = 0, 16, ..., width - 16 in order.
+//! One AVX-512 vector of floats: 16 columns.
 using Vec16 = at::vec::Vectorized<float>;
 
 //! Every lane of `v` set to its lane `lane`.
@@ -306,6 +297,16 @@ inline Vec16 shifted_left(const Vec16& current, const Vec16& after) {
   return _mm512_castsi512_ps(_mm512_alignr_epi32(_mm512_castps_si512(after), _mm512_castps_si512(current), 1));
 }
 
+//! The whole-row window loop of column_sums + for_each_window with the column sums kept in
+//! registers: instead of writing the five column-sum rows to scratch and reading each back at
+//! j-1, j and j+1 (two of the three loads spanning two cache lines), each vector of column sums
+//! is computed once from aligned loads and its neighbours' lanes are shifted in from the vectors
+//! before and after it (valignd). Measured on the photometric forward (in-process A/B, 2
+//! threads): 0.72x the time at 640x192 (B = 8), 0.75x at 160x64. The sums are added in the same
+//! order as there, and the reflected border columns read the same values ((s[1] + s[0]) + s[1]
+//! at column 0); the compiler fuses the products into multiply-adds in its own way in each
+//! loop, so results agree with the scratch loop's to rounding (1 ulp), not bit for bit.
+//! Calls fn(j, sum_x, sum_y, sum_xx, sum_yy, sum_xy) for j = 0, 16, ..., width - 16 in order.
 template <typename Fn>
 inline void for_each_window_in_registers(const float* x, const float* y, int64_t height, int64_t width, int64_t row,
                                          Fn&& fn) {
