@@ -25,14 +25,29 @@ from op_testing import (
 @pytest.mark.parametrize("channels", [1, 3, 5, 9])
 def test_any_channel_count_matches_reference(dtype, channels):
     """Channel groups of four in the kernels: partial groups (1, 3), one full and one partial (5),
-    three groups (9); 12 x 21 pixels leave a vector tail; both paddings."""
+    three groups (9); 12 x 21 pixels leave a vector tail; both paddings.
+
+    In float32 only the pixels in front of the source camera count: behind it (z at the
+    reference.MIN_SOURCE_Z clamp) (u', v') = (K X')_xy / 1e-3 carries float32 rounding amplified a
+    thousandfold, so two float32 implementations of the same formula differ there by about 1e-3
+    pixels (seen: 1.1e-3 in one sample between ours and torch's matmuls on an AMD EPYC, each 1e-3 from
+    float64). The float64 run checks those pixels."""
     src, depth, K, pose = warp_inputs(dtype, channels=channels, height=12, width=21)
     weights = torch.randn(src.shape, dtype=dtype, generator=torch.Generator().manual_seed(2))
     for padding_mode in ("border", "zeros"):
-        def run(function, mode=padding_mode):
+        if dtype == torch.float32:
+            exact = reference.inverse_warp(src.double(), depth.double(), K.double(), pose[..., :3, :].double(),
+                                           padding_mode)
+            counted = (exact.z > reference.MIN_SOURCE_Z).to(dtype)
+            assert 0 < counted.mean() < 1  # the sample holds points behind the camera, and they are left out
+        else:
+            counted = torch.ones_like(depth)
+
+        def run(function, mode=padding_mode, counted=counted):
             inputs = [tensor.clone().requires_grad_() for tensor in (src, depth, pose)]
             warped, _, z, _ = function(inputs[0], inputs[1], K, inputs[2][..., :3, :], mode)
-            return [warped.detach(), *torch.autograd.grad((warped * weights).sum() + z.sum(), inputs)]
+            loss = (warped * weights * counted).sum() + (z * counted).sum()
+            return [warped.detach() * counted, *torch.autograd.grad(loss, inputs)]
 
         for native, expected in zip(run(ops.inverse_warp), run(reference.inverse_warp)):
             assert_close(native, expected, dtype, relative_to=expected, rtol=TOLERANCE[dtype])
