@@ -30,8 +30,9 @@ def test_any_channel_count_matches_reference(dtype, channels):
     In float32 only the pixels in front of the source camera count: behind it (z at the
     reference.MIN_SOURCE_Z clamp) (u', v') = (K X')_xy / 1e-3 carries float32 rounding amplified a
     thousandfold, so two float32 implementations of the same formula differ there by about 1e-3
-    pixels (seen: 1.1e-3 in one sample between ours and torch's matmuls on an AMD EPYC, each 1e-3 from
-    float64). The float64 run checks those pixels."""
+    (seen on an AMD EPYC: 1.1e-3 in one sample, the kernel 1.4e-3 and the reference 0.3e-3 from the
+    float64 result; it passed on the Intel machines before). The float64 run checks
+    those pixels."""
     src, depth, K, pose = warp_inputs(dtype, channels=channels, height=12, width=21)
     weights = torch.randn(src.shape, dtype=dtype, generator=torch.Generator().manual_seed(2))
     for padding_mode in ("border", "zeros"):
