@@ -35,16 +35,13 @@ def test_any_channel_count_matches_reference(dtype, channels):
     those pixels."""
     src, depth, K, pose = warp_inputs(dtype, channels=channels, height=12, width=21)
     weights = torch.randn(src.shape, dtype=dtype, generator=torch.Generator().manual_seed(2))
+    counted = torch.ones_like(depth)
+    if dtype == torch.float32:  # z does not depend on the padding mode
+        exact = reference.inverse_warp(src.double(), depth.double(), K.double(), pose[..., :3, :].double())
+        counted = (exact.z > reference.MIN_SOURCE_Z).to(dtype)
+        assert 0 < counted.mean() < 1  # the sample holds points behind the camera, and they are left out
     for padding_mode in ("border", "zeros"):
-        if dtype == torch.float32:
-            exact = reference.inverse_warp(src.double(), depth.double(), K.double(), pose[..., :3, :].double(),
-                                           padding_mode)
-            counted = (exact.z > reference.MIN_SOURCE_Z).to(dtype)
-            assert 0 < counted.mean() < 1  # the sample holds points behind the camera, and they are left out
-        else:
-            counted = torch.ones_like(depth)
-
-        def run(function, mode=padding_mode, counted=counted):
+        def run(function, mode=padding_mode):
             inputs = [tensor.clone().requires_grad_() for tensor in (src, depth, pose)]
             warped, _, z, _ = function(inputs[0], inputs[1], K, inputs[2][..., :3, :], mode)
             loss = (warped * weights * counted).sum() + (z * counted).sum()
