@@ -458,8 +458,10 @@ def assert_one_input_gradients_unchanged(function, first, second, grad_output):
     assert torch.equal(only_second, both_second)
 
 
-def results_for_thread_counts(compute: Callable[[], Sequence[torch.Tensor]], counts=(1, 2, 2, 1)) -> list:
-    """Runs ``compute`` once per thread count (restoring the count afterwards)."""
+def results_for_thread_counts(compute: Callable[[], Sequence[torch.Tensor]], counts=(1, 2, 3, 2, 1)) -> list:
+    """Runs ``compute`` once per thread count (restoring the count afterwards). The kernels hand
+    their chunks of work to whichever thread asks next (csrc/ops/common/chunk_queue.h); three
+    threads on a two-core machine make the chunks each thread takes change from run to run."""
     results = []
     for count in counts:
         with threads(count):

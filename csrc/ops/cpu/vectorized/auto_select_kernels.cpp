@@ -25,14 +25,15 @@
 #include <cstring>
 #include <type_traits>
 
+#include "common/chunk_queue.h"
 #include "common/streaming_store.h"
 
 namespace asanet::cpu {
 namespace CPU_CAPABILITY {
 namespace {
 
-// Pixels per parallel task.
-constexpr int64_t kBlock = 2048;
+// Pixels per block of the pixel loop, and blocks per chunk of parallel work.
+constexpr int64_t kBlock = 2048, kBlocksPerChunk = 8;
 
 // Branch-free choice between two scalars: a bit mask instead of a conditional jump.
 template <typename scalar_t>
@@ -164,19 +165,22 @@ inline typename Lanes::Mask replaces_minimum(const typename Lanes::Value& candid
 }
 
 // Runs body(lanes, b, pixel) over every pixel of every batch element: vectors of pixels, then
-// the rest one by one, in parallel over blocks of kBlock pixels of one batch element.
+// the rest one by one, in parallel over blocks of kBlock pixels of one batch element, handed out
+// kBlocksPerChunk at a time (common/chunk_queue.h).
 template <typename scalar_t, typename Body>
 void for_each_pixel(int64_t batch, int64_t plane, const Body& body) {
   const int64_t blocks_per_plane = (plane + kBlock - 1) / kBlock;
-  at::parallel_for(0, batch * blocks_per_plane, 1, [&](int64_t begin, int64_t end) {
-    for (int64_t block = begin; block < end; ++block) {
-      const int64_t b = block / blocks_per_plane, first = (block % blocks_per_plane) * kBlock;
-      const int64_t last = std::min(first + kBlock, plane);
-      int64_t pixel = first;
-      for (; pixel + VectorLanes<scalar_t>::kSize <= last; pixel += VectorLanes<scalar_t>::kSize) {
-        body(VectorLanes<scalar_t>{}, b, pixel);
+  parallel_for_chunks(batch * blocks_per_plane, kBlocksPerChunk, [&](ChunkQueue& chunks) {
+    for (int64_t begin, end; chunks.next(begin, end);) {
+      for (int64_t block = begin; block < end; ++block) {
+        const int64_t b = block / blocks_per_plane, first = (block % blocks_per_plane) * kBlock;
+        const int64_t last = std::min(first + kBlock, plane);
+        int64_t pixel = first;
+        for (; pixel + VectorLanes<scalar_t>::kSize <= last; pixel += VectorLanes<scalar_t>::kSize) {
+          body(VectorLanes<scalar_t>{}, b, pixel);
+        }
+        for (; pixel < last; ++pixel) body(ScalarLanes<scalar_t>{}, b, pixel);
       }
-      for (; pixel < last; ++pixel) body(ScalarLanes<scalar_t>{}, b, pixel);
     }
     stream_fence();
   });

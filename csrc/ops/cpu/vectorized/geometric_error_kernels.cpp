@@ -20,23 +20,26 @@
 #include <algorithm>
 #include <cmath>
 
+#include "common/chunk_queue.h"
 #include "common/streaming_store.h"
 
 namespace asanet::cpu {
 namespace CPU_CAPABILITY {
 namespace {
 
-constexpr int64_t kGrain = 16384;  // pixels per parallel task
+constexpr int64_t kGrain = 16384;  // pixels per chunk of parallel work (common/chunk_queue.h)
 
 // Calls body(b, first, count) for runs of pixels of one image plane, in parallel.
 template <typename Body>
 void for_each_run(int64_t batch, int64_t plane, const Body& body) {
-  at::parallel_for(0, batch * plane, kGrain, [&](int64_t begin, int64_t end) {
-    for (int64_t index = begin; index < end;) {
-      const int64_t b = index / plane, first = index % plane;
-      const int64_t count = std::min(end - index, plane - first);
-      body(b, first, count);
-      index += count;
+  parallel_for_chunks(batch * plane, kGrain, [&](ChunkQueue& chunks) {
+    for (int64_t begin, end; chunks.next(begin, end);) {
+      for (int64_t index = begin; index < end;) {
+        const int64_t b = index / plane, first = index % plane;
+        const int64_t count = std::min(end - index, plane - first);
+        body(b, first, count);
+        index += count;
+      }
     }
     stream_fence();
   });

@@ -16,10 +16,11 @@
 // index each (RowTaps::padded_index). Built once per CPU capability (see
 // inverse_warp_kernels.h); everything lives in the namespace named by CPU_CAPABILITY.
 //
-// Deterministic by construction: the forward writes every output element from one thread; the
-// backward runs one task per batch element (the scatter into grad_src may reach any row of its
-// image) visiting pixels in a fixed order, and a global pose's gradient is summed per row (vector
-// lanes, then double), then the row sums in row order. Nothing depends on the thread count.
+// Deterministic by construction: the forward writes every output element from one thread; in
+// the backward each batch element is one chunk of work (common/chunk_queue.h), run by one thread
+// (the scatter into grad_src may reach any row of its image) visiting pixels in a fixed order,
+// and a global pose's gradient is summed per row (vector lanes, then double), then the row sums
+// in row order. Nothing depends on the thread count or on which thread takes which chunk.
 #include "inverse_warp_kernels.h"
 
 #include <ATen/Dispatch.h>
@@ -34,6 +35,7 @@
 #include <vector>
 
 #include "common/bilinear.h"
+#include "common/chunk_queue.h"
 #include "common/streaming_store.h"
 
 namespace asanet::cpu {
@@ -41,6 +43,8 @@ namespace CPU_CAPABILITY {
 namespace {
 
 constexpr double kMinDepth = 1e-3;
+//! Rows per chunk of parallel work (common/chunk_queue.h) where the forward goes by rows.
+constexpr int64_t kRowsPerChunk = 8;
 
 template <typename scalar_t>
 struct Camera {
@@ -583,16 +587,17 @@ void forward_kernel(at::TensorList src, const at::Tensor& depth, const at::Tenso
       copy_row(z_row, s.width, z_ptr + b * plane + first, stream_output);
       copy_row(valid_row, s.width, valid_ptr + b * plane + first, stream_output);
   };
-  // With a pixel-major copy of each image (float, AVX2 or AVX-512), one task per batch element when there
-  // are enough of them to keep every thread busy; else one per row, gathering the taps.
+  // With a pixel-major copy of each image (float, AVX2 or AVX-512), one chunk of work per batch
+  // element when there are enough of them to keep every thread busy; else chunks of
+  // kRowsPerChunk rows, gathering the taps.
   if (uses_cell_taps<scalar_t>() && s.batch >= at::get_num_threads()) {
-    at::parallel_for(0, s.batch, 1, [&](int64_t batch_begin, int64_t batch_end) {
+    parallel_for_chunks(s.batch, 1, [&](ChunkQueue& images) {
       AlignedBuffer<scalar_t> rows(4 * pitch);
       RowTaps<scalar_t> row_taps(s.width);
       PixelMajorCells<scalar_t> image_cells(s.channels, s.height, s.width);
       std::vector<const scalar_t*> image;
       std::vector<scalar_t*> out;
-      for (int64_t b = batch_begin; b < batch_end; ++b) {
+      for (int64_t b; images.next(b);) {
         src_planes.of_row(b, 0, image);
         image_cells.load_planar(image.data());
         for (int64_t v = 0; v < s.height; ++v) warp_row(b, v, image.data(), &image_cells, row_taps, rows, out);
@@ -601,15 +606,17 @@ void forward_kernel(at::TensorList src, const at::Tensor& depth, const at::Tenso
     });
     return;
   }
-  at::parallel_for(0, s.batch * s.height, 1, [&](int64_t row_begin, int64_t row_end) {
+  parallel_for_chunks(s.batch * s.height, kRowsPerChunk, [&](ChunkQueue& chunks) {
     AlignedBuffer<scalar_t> rows(4 * pitch);
     RowTaps<scalar_t> row_taps(s.width);
     std::vector<const scalar_t*> image;
     std::vector<scalar_t*> out;
-    for (int64_t row = row_begin; row < row_end; ++row) {
-      const int64_t b = row / s.height;
-      src_planes.of_row(b, 0, image);
-      warp_row(b, row % s.height, image.data(), nullptr, row_taps, rows, out);
+    for (int64_t row_begin, row_end; chunks.next(row_begin, row_end);) {
+      for (int64_t row = row_begin; row < row_end; ++row) {
+        const int64_t b = row / s.height;
+        src_planes.of_row(b, 0, image);
+        warp_row(b, row % s.height, image.data(), nullptr, row_taps, rows, out);
+      }
     }
     stream_fence();
   });
@@ -785,7 +792,7 @@ void backward_kernel(at::TensorList grad_warped, const at::Tensor& grad_coords, 
   const int64_t gradient_planes = static_cast<int64_t>(grad_channels.size()) + (need_depth ? 1 : 0);
   const bool stream_output = streams_output<scalar_t>(gradient_planes * s.batch * plane * int64_t(sizeof(scalar_t)));
 
-  at::parallel_for(0, s.batch, 1, [&](int64_t batch_begin, int64_t batch_end) {
+  parallel_for_chunks(s.batch, 1, [&](ChunkQueue& images) {
     const int64_t pitch = aligned_row_pitch<scalar_t>(s.width);
     AlignedBuffer<scalar_t> buffers(6 * pitch);
     scalar_t* u_src = buffers.data();
@@ -807,7 +814,7 @@ void backward_kernel(at::TensorList grad_warped, const at::Tensor& grad_coords, 
     if (read_cells) image_cells.emplace(s.channels, s.height, s.width);
     std::vector<const scalar_t*> image, grad_rows;
     std::vector<scalar_t*> grad_image_out, grad_out;
-    for (int64_t b = batch_begin; b < batch_end; ++b) {
+    for (int64_t b; images.next(b);) {
       const Camera<scalar_t>& cam = cameras[b];
       src_planes.of_row(b, 0, image);
       if (grad_cells) grad_cells->clear();

@@ -28,6 +28,8 @@
 #include <algorithm>
 #include <vector>
 
+#include "common/chunk_queue.h"
+
 namespace asanet::cpu {
 namespace CPU_CAPABILITY {
 namespace {
@@ -98,12 +100,15 @@ void load_ego_motion(const S* pose, Vec<S> (&rotation)[9], Vec<S> (&translation)
   }
 }
 
-//! Calls body(b, y) for every row of every image, in parallel over rows.
+//! Calls body(b, y) for every row of every image, in parallel over chunks of rows
+//! (common/chunk_queue.h).
 template <typename Body>
 void for_each_row(int64_t batch, int64_t height, int64_t width, const Body& body) {
-  const int64_t grain = std::max<int64_t>(1, 8192 / width);
-  at::parallel_for(0, batch * height, grain, [&](int64_t begin, int64_t end) {
-    for (int64_t unit = begin; unit < end; ++unit) body(unit / height, unit % height);
+  const int64_t rows_per_chunk = std::max<int64_t>(1, 8192 / width);
+  parallel_for_chunks(batch * height, rows_per_chunk, [&](ChunkQueue& chunks) {
+    for (int64_t begin, end; chunks.next(begin, end);) {
+      for (int64_t unit = begin; unit < end; ++unit) body(unit / height, unit % height);
+    }
   });
 }
 

@@ -5,10 +5,10 @@
 // Built once per CPU capability (see ssim_kernels.h); everything here lives in the namespace
 // named by CPU_CAPABILITY so that the generic, AVX2 and AVX-512 copies do not clash.
 //
-// Parallel work is split into "units", one output row of one image plane; at::parallel_for hands
-// each thread a contiguous range of units. Every output value is a fixed function of the input
-// (the rows a thread needs beyond its range are recomputed, never shared), so results are bitwise
-// identical for any thread count and on every run.
+// Parallel work is split into "units", one output row of one image plane, handed out in chunks of
+// rows to whichever thread asks next (common/chunk_queue.h). Every output value is a fixed
+// function of the input (the rows a chunk needs beyond its range are recomputed, never shared),
+// so results are bitwise identical for any thread count and scheduling, and on every run.
 #include "ssim_kernels.h"
 
 #include <ATen/Dispatch.h>
@@ -20,6 +20,7 @@
 #include <vector>
 
 #include "common/aligned_buffer.h"
+#include "common/chunk_queue.h"
 #include "common/ssim_window.h"
 #include "common/streaming_store.h"
 
@@ -35,19 +36,23 @@ S* optional_output(const at::Tensor& tensor) {
   return tensor.defined() ? tensor.mutable_data_ptr<S>() : nullptr;
 }
 
-//! Smallest number of rows per parallel task: the backward recomputes two halo rows per task.
-int64_t rows_per_task(int64_t width) { return std::max<int64_t>(16, 32768 / width); }
+//! Rows per chunk of parallel work (common/chunk_queue.h), at least 16: the backward recomputes
+//! two halo rows per chunk.
+int64_t rows_per_chunk(int64_t width) { return std::max<int64_t>(16, 32768 / width); }
 
-//! Splits the unit range [begin, end) (unit = plane * height + row) into runs of rows of one
-//! plane and calls run(plane, row_begin, row_end) for each.
+//! Takes chunks of the unit range (unit = plane * height + row) from `chunks` until none is
+//! left, splits each into runs of rows of one plane and calls run(plane, row_begin, row_end) for
+//! each.
 template <typename Run>
-void for_each_plane_run(int64_t begin, int64_t end, int64_t height, Run&& run) {
-  for (int64_t unit = begin; unit < end;) {
-    const int64_t plane = unit / height;
-    const int64_t row_begin = unit % height;
-    const int64_t row_end = std::min(height, row_begin + (end - unit));
-    run(plane, row_begin, row_end);
-    unit += row_end - row_begin;
+void for_each_plane_run(ChunkQueue& chunks, int64_t height, Run&& run) {
+  for (int64_t begin, end; chunks.next(begin, end);) {
+    for (int64_t unit = begin; unit < end;) {
+      const int64_t plane = unit / height;
+      const int64_t row_begin = unit % height;
+      const int64_t row_end = std::min(height, row_begin + (end - unit));
+      run(plane, row_begin, row_end);
+      unit += row_end - row_begin;
+    }
   }
 }
 
@@ -183,9 +188,9 @@ class SsimPlaneBackward {
 template <typename S>
 void ssim_forward_impl(const S* x, const S* y, S* out, int64_t planes, int64_t height, int64_t width) {
   const int64_t plane_size = height * width;
-  at::parallel_for(0, planes * height, rows_per_task(width), [&](int64_t begin, int64_t end) {
+  parallel_for_chunks(planes * height, rows_per_chunk(width), [&](ChunkQueue& chunks) {
     ColumnSumRows<S> scratch(width);
-    for_each_plane_run(begin, end, height, [&](int64_t plane, int64_t row_begin, int64_t row_end) {
+    for_each_plane_run(chunks, height, [&](int64_t plane, int64_t row_begin, int64_t row_end) {
       const S* x_plane = x + plane * plane_size;
       const S* y_plane = y + plane * plane_size;
       for (int64_t row = row_begin; row < row_end; ++row) {
@@ -205,9 +210,9 @@ void ssim_backward_impl(const S* grad, const S* x, const S* y, S* grad_x, S* gra
   const int64_t plane_size = height * width;
   const int64_t output_bytes = ((grad_x != nullptr) + (grad_y != nullptr)) * planes * plane_size * int64_t(sizeof(S));
   const bool stream_output = streams_output<S>(output_bytes);
-  at::parallel_for(0, planes * height, rows_per_task(width), [&](int64_t begin, int64_t end) {
+  parallel_for_chunks(planes * height, rows_per_chunk(width), [&](ChunkQueue& chunks) {
     SsimPlaneBackward<S> backward(width, stream_output);
-    for_each_plane_run(begin, end, height, [&](int64_t plane, int64_t row_begin, int64_t row_end) {
+    for_each_plane_run(chunks, height, [&](int64_t plane, int64_t row_begin, int64_t row_end) {
       const int64_t offset = plane * plane_size;
       const S* grad_plane = grad + offset;
       auto weight_of = [&](int64_t row, int64_t j, auto ssim) {
@@ -245,14 +250,14 @@ void photometric_error_forward_impl(const S* pred, PlaneStrides pred_strides, co
                                     PlaneStrides target_strides, S alpha, S* error, int64_t batch,
                                     int64_t channels, int64_t height, int64_t width) {
   const int64_t plane_size = height * width;
-  at::parallel_for(0, batch * height, rows_per_task(width), [&](int64_t begin, int64_t end) {
+  parallel_for_chunks(batch * height, rows_per_chunk(width), [&](ChunkQueue& chunks) {
     ColumnSumRows<S> scratch(width);
     // Two pairs of rows (SSIM and L1 sums), one written per channel while the other is read: the
     // window loop stores only values computed from its inputs (see for_each_column).
     const int64_t pitch = aligned_row_pitch<S>(width);
     AlignedBuffer<S> accumulators(4 * pitch);
     const ColumnRange columns{0, width};
-    for_each_plane_run(begin, end, height, [&](int64_t image, int64_t row_begin, int64_t row_end) {
+    for_each_plane_run(chunks, height, [&](int64_t image, int64_t row_begin, int64_t row_end) {
       for (int64_t row = row_begin; row < row_end; ++row) {
         for (int64_t channel = 0; channel < channels; ++channel) {
           const S* pred_plane = pred + pred_strides.of(image, channel);
@@ -300,9 +305,9 @@ void photometric_error_backward_impl(const S* grad, const S* pred, PlaneStrides 
   const int64_t output_bytes =
       ((grad_pred != nullptr) + (grad_target != nullptr)) * batch * channels * plane_size * int64_t(sizeof(S));
   const bool stream_output = streams_output<S>(output_bytes);
-  at::parallel_for(0, batch * height, rows_per_task(width), [&](int64_t begin, int64_t end) {
+  parallel_for_chunks(batch * height, rows_per_chunk(width), [&](ChunkQueue& chunks) {
     SsimPlaneBackward<S> backward(width, stream_output);
-    for_each_plane_run(begin, end, height, [&](int64_t image, int64_t row_begin, int64_t row_end) {
+    for_each_plane_run(chunks, height, [&](int64_t image, int64_t row_begin, int64_t row_end) {
       const S* grad_image = grad + image * plane_size;
       for (int64_t channel = 0; channel < channels; ++channel) {
         const int64_t offset = (image * channels + channel) * plane_size;
