@@ -146,40 +146,53 @@ void compute_row_taps(const scalar_t* u_src, const scalar_t* v_src, int64_t coun
   }
 }
 
-// The four taps of Vectorized::size() consecutive pixels of a row, starting at pixel u: tap k is
-// (y0 + k / 2, x0 + k % 2), i.e. 00, 01, 10, 11. Flat indices clamped into the image plane,
-// masks (all bits set) of the taps inside the image for finite samples, bilinear weights.
+// The bilinear weights of Vectorized::size() consecutive pixels of a row, starting at pixel u:
+// weight[k] of tap k = (y0 + k / 2, x0 + k % 2), i.e. 00, 01, 10, 11.
 template <typename scalar_t>
-struct VectorTaps {
+struct VectorWeights {
   using Vec = at::vec::Vectorized<scalar_t>;
-  using IndexVec = at::vec::Vectorized<TapIndex<scalar_t>>;
-  static_assert(Vec::size() == IndexVec::size(), "one index lane per value lane");
 
-  IndexVec index[4];
-  Vec inside[4];
   Vec weight[4];
   Vec wx, wy;    // weights of the right column / bottom row
   Vec finite;    // mask: the sampling coordinate is finite
 
-  __attribute__((always_inline)) VectorTaps(const RowTaps<scalar_t>& taps, int64_t u, int64_t width, int64_t height) {
-    using Index = TapIndex<scalar_t>;
-    const IndexVec zero(Index(0)), one(Index(1)), stride(static_cast<Index>(width));
-    const IndexVec last_x(static_cast<Index>(width - 1)), last_y(static_cast<Index>(height - 1));
-    const IndexVec x0 = IndexVec::loadu(&taps.x0[u]), y0 = IndexVec::loadu(&taps.y0[u]);
-    const IndexVec xs[2] = {x0, x0 + one}, ys[2] = {y0, y0 + one};
+  __attribute__((always_inline)) VectorWeights(const RowTaps<scalar_t>& taps, int64_t u) {
     finite = Vec::loadu(&taps.finite[u]) != Vec(scalar_t(0));
     wx = Vec::loadu(&taps.wx1[u]);
     wy = Vec::loadu(&taps.wy1[u]);
     const Vec unit(scalar_t(1));
     const Vec column_weight[2] = {unit - wx, wx}, row_weight[2] = {unit - wy, wy};
     for (int r = 0; r < 2; ++r) {
+      for (int c = 0; c < 2; ++c) weight[2 * r + c] = column_weight[c] * row_weight[r];
+    }
+  }
+};
+
+// The four taps of the same pixels for reading a planar image: flat indices clamped into the
+// image plane, and masks (all bits set) of the taps inside the image for finite samples.
+template <typename scalar_t>
+struct VectorTaps : VectorWeights<scalar_t> {
+  using Vec = at::vec::Vectorized<scalar_t>;
+  using IndexVec = at::vec::Vectorized<TapIndex<scalar_t>>;
+  static_assert(Vec::size() == IndexVec::size(), "one index lane per value lane");
+
+  IndexVec index[4];
+  Vec inside[4];
+
+  __attribute__((always_inline)) VectorTaps(const RowTaps<scalar_t>& taps, int64_t u, int64_t width, int64_t height)
+      : VectorWeights<scalar_t>(taps, u) {
+    using Index = TapIndex<scalar_t>;
+    const IndexVec zero(Index(0)), one(Index(1)), stride(static_cast<Index>(width));
+    const IndexVec last_x(static_cast<Index>(width - 1)), last_y(static_cast<Index>(height - 1));
+    const IndexVec x0 = IndexVec::loadu(&taps.x0[u]), y0 = IndexVec::loadu(&taps.y0[u]);
+    const IndexVec xs[2] = {x0, x0 + one}, ys[2] = {y0, y0 + one};
+    for (int r = 0; r < 2; ++r) {
       const IndexVec row_inside = (ys[r] >= zero) & (ys[r] <= last_y);
       const IndexVec row_start = at::vec::minimum(at::vec::maximum(ys[r], zero), last_y) * stride;
       for (int c = 0; c < 2; ++c) {
         const IndexVec column_inside = (xs[c] >= zero) & (xs[c] <= last_x);
         index[2 * r + c] = row_start + at::vec::minimum(at::vec::maximum(xs[c], zero), last_x);
-        inside[2 * r + c] = at::vec::cast<scalar_t>(row_inside & column_inside) & finite;
-        weight[2 * r + c] = column_weight[c] * row_weight[r];
+        inside[2 * r + c] = at::vec::cast<scalar_t>(row_inside & column_inside) & this->finite;
       }
     }
   }

@@ -514,6 +514,49 @@ void load_group_taps(const scalar_t* const* image, const PixelMajorCells<scalar_
   }
 }
 
+#if defined(CPU_CAPABILITY_AVX2) || defined(CPU_CAPABILITY_AVX512)
+// The warp of a training step samples one group of four channels (image and depth), each with a
+// gradient. For whole vectors of pixels, sample_row and the derivative pass of
+// sample_row_backward take these paths: the same arithmetic as their general loops (so bitwise
+// the same results), with the group's taps in registers and no gather code beside them. The
+// general loops, for any channel count and for rows without some gradient, keep the taps in
+// memory. Measured in-process at 640x192, B*S = 8, 2 threads: the derivative pass this way took
+// the backward to 0.79-0.85x its time.
+
+//! The vector of pixels at u of the four channels' samples into out[0..3] + u.
+inline void sample_one_group(const PixelMajorCells<float>& image, const RowTaps<float>& taps, int64_t u,
+                             float* const* out, bool stream_output) {
+  using Vec = at::vec::Vectorized<float>;
+  const VectorWeights<float> t(taps, u);
+  const Vec nan(std::numeric_limits<float>::quiet_NaN());
+  Vec v[4][4];  // [tap][channel]
+  load_cell_taps(image, 0, taps, u, v);
+  for (int j = 0; j < 4; ++j) {
+    const Vec value = t.weight[0] * v[0][j] + t.weight[1] * v[1][j] + t.weight[2] * v[2][j] + t.weight[3] * v[3][j];
+    store_output(out[j] + u, Vec::blendv(nan, value, t.finite), stream_output);
+  }
+}
+
+//! d(loss)/d(u', v') of the vector of pixels at u into grad_u + u, grad_v + u, from the
+//! derivatives of the four channels' samples and their gradients grad_rows[0..3] + u.
+inline void sample_derivatives_of_one_group(const PixelMajorCells<float>& image, const RowTaps<float>& taps,
+                                            int64_t u, const float* const* grad_rows, float* grad_u, float* grad_v) {
+  using Vec = at::vec::Vectorized<float>;
+  const VectorWeights<float> t(taps, u);
+  const Vec zero(0.0f), one(1.0f), nan(std::numeric_limits<float>::quiet_NaN());
+  Vec v[4][4];  // [tap][channel]
+  load_cell_taps(image, 0, taps, u, v);
+  Vec gu(zero), gv(zero);
+  for (int j = 0; j < 4; ++j) {
+    const Vec grad = Vec::loadu(grad_rows[j] + u);
+    gu = gu + grad * ((v[1][j] - v[0][j]) * (one - t.wy) + (v[3][j] - v[2][j]) * t.wy);
+    gv = gv + grad * ((v[2][j] - v[0][j]) * (one - t.wx) + (v[3][j] - v[1][j]) * t.wx);
+  }
+  Vec::blendv(nan, gu * Vec::loadu(&taps.dx[u]), t.finite).store(grad_u + u);
+  Vec::blendv(nan, gv * Vec::loadu(&taps.dy[u]), t.finite).store(grad_v + u);
+}
+#endif
+
 // Samples one row of target pixels from all channels of one source image, a vector of pixels
 // at a time (common/bilinear.h: taps outside the image read 0, non-finite samples give NaN; the
 // taps come from load_group_taps). `image`: the image's channel planes; `out`: the row of each
@@ -524,7 +567,17 @@ void sample_row(const scalar_t* const* image, const PixelMajorCells<scalar_t>* i
   using Vec = at::vec::Vectorized<scalar_t>;
   constexpr int64_t kGroup = PixelMajorCells<scalar_t>::kGroup;
   const Vec nan(std::numeric_limits<scalar_t>::quiet_NaN());
-  for (int64_t u = 0; u < s.width; u += Vec::size()) {
+  int64_t u_generic = 0;
+#if defined(CPU_CAPABILITY_AVX2) || defined(CPU_CAPABILITY_AVX512)
+  if constexpr (uses_cell_taps<scalar_t>()) {
+    if (image_cells && s.channels == kGroup) {
+      for (; u_generic + Vec::size() <= s.width; u_generic += Vec::size()) {
+        sample_one_group(*image_cells, taps, u_generic, out, stream_output);
+      }
+    }
+  }
+#endif
+  for (int64_t u = u_generic; u < s.width; u += Vec::size()) {
     const int count = static_cast<int>(std::min<int64_t>(Vec::size(), s.width - u));
     const VectorTaps<scalar_t> t(taps, u, s.width, s.height);
     for (int64_t group = 0; group * kGroup < s.channels; ++group) {
@@ -694,7 +747,19 @@ void sample_row_backward(const scalar_t* const* image, const PixelMajorCells<sca
   // same): the tap loads of the first, which miss the caches when the taps jump across the
   // image, then go out without the scatter's instructions between them (measured in-process,
   // 640x192, B*S = 8: 0.90-0.96x the backward's time of one pass).
-  for (int64_t u = 0; need_geometry && u < width; u += kLanes) derivatives(u);
+  int64_t u_generic = 0;
+#if defined(CPU_CAPABILITY_AVX2) || defined(CPU_CAPABILITY_AVX512)
+  if constexpr (uses_cell_taps<scalar_t>()) {
+    const bool every_gradient =
+        std::all_of(grad_rows, grad_rows + s.channels, [](const scalar_t* row) { return row != nullptr; });
+    if (need_geometry && image_cells && s.channels == kGroup && every_gradient) {
+      for (; u_generic + kLanes <= width; u_generic += kLanes) {
+        sample_derivatives_of_one_group(*image_cells, taps, u_generic, grad_rows, grad_u, grad_v);
+      }
+    }
+  }
+#endif
+  for (int64_t u = u_generic; need_geometry && u < width; u += kLanes) derivatives(u);
   for (int64_t u = 0; (grad_image || grad_last) && u < width; u += kLanes) scatter(u);
 }
 
