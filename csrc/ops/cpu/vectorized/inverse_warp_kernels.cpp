@@ -515,13 +515,13 @@ void load_group_taps(const scalar_t* const* image, const PixelMajorCells<scalar_
 }
 
 #if defined(CPU_CAPABILITY_AVX2) || defined(CPU_CAPABILITY_AVX512)
-// The warp of a training step samples one group of four channels (image and depth), each with a
-// gradient. For whole vectors of pixels, sample_row and the derivative pass of
-// sample_row_backward take these paths: the same arithmetic as their general loops (so bitwise
-// the same results), with the group's taps in registers and no gather code beside them. The
-// general loops, for any channel count and for rows without some gradient, keep the taps in
-// memory. Measured in-process at 640x192, B*S = 8, 2 threads: the derivative pass this way took
-// the backward to 0.79-0.85x its time.
+// The warp of a training step samples one group of four channels (image and depth), and each
+// gets a gradient. For whole vectors of pixels, sample_row (four channels) and the derivative
+// pass of sample_row_backward (four channels, every one with a gradient) take these paths: the
+// same arithmetic as their general loops (so bitwise the same results), with the group's taps
+// in registers and no gather code beside them. The general loops, for any channel count and for
+// rows without some gradient, keep the taps in memory. Measured in-process at 640x192, B*S = 8, 2 threads (three runs each): the forward
+// 0.72-0.77x its time, the backward 0.79-0.85x, the training-shaped photometric path 0.89-0.92x.
 
 //! The vector of pixels at u of the four channels' samples into out[0..3] + u.
 inline void sample_one_group(const PixelMajorCells<float>& image, const RowTaps<float>& taps, int64_t u,
