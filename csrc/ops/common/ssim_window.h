@@ -314,8 +314,18 @@ inline void for_each_window_in_registers(const float* x, const float* y, int64_t
   const int64_t up = reflect_index(row - 1, height) * width;
   const int64_t centre = row * width;
   const int64_t down = reflect_index(row + 1, height) * width;
+  // The input row that the next output row's window adds (row + 2) is fetched into the cache a
+  // row ahead, a vector to the right of the columns read here: the hardware prefetcher left
+  // those loads waiting (in-process A/B, training-shaped photometric path at 640x192, 2
+  // threads: 0.89-1.00x the time, median 0.96x, in nine runs). Values are unchanged.
+  const int64_t next_new_row = row + 2 < height ? (row + 2) * width : -1;
   // The five column sums of the 16 columns at j (the arithmetic of column_sums).
   auto column = [&](int64_t j, Vec (&out)[5]) {
+    if (next_new_row >= 0) {
+      const int64_t ahead = next_new_row + std::min<int64_t>(j + 16, width - 16);
+      __builtin_prefetch(x + ahead);
+      __builtin_prefetch(y + ahead);
+    }
     const Vec x0 = Vec::loadu(x + up + j), x1 = Vec::loadu(x + centre + j), x2 = Vec::loadu(x + down + j);
     const Vec y0 = Vec::loadu(y + up + j), y1 = Vec::loadu(y + centre + j), y2 = Vec::loadu(y + down + j);
     out[0] = (x0 + x1) + x2;
