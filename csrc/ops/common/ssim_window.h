@@ -315,9 +315,9 @@ inline void for_each_window_in_registers(const float* x, const float* y, int64_t
   const int64_t centre = row * width;
   const int64_t down = reflect_index(row + 1, height) * width;
   // The input row that the next output row's window adds (row + 2) is fetched into the cache a
-  // row ahead, a vector to the right of the columns read here: the hardware prefetcher left
-  // those loads waiting (in-process A/B, training-shaped photometric path at 640x192, 2
-  // threads: 0.89-1.00x the time, median 0.96x, in nine runs). Values are unchanged.
+  // row ahead, a vector to the right of the columns read here (a software prefetch; in-process
+  // A/B, training-shaped photometric path at 640x192, 2 threads: 0.89-1.00x the time, median
+  // 0.96x, in nine runs). Values are unchanged.
   const int64_t next_new_row = row + 2 < height ? (row + 2) * width : -1;
   // The five column sums of the 16 columns at j (the arithmetic of column_sums).
   auto column = [&](int64_t j, Vec (&out)[5]) {
