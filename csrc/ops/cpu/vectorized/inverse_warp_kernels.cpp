@@ -514,6 +514,27 @@ void load_group_taps(const scalar_t* const* image, const PixelMajorCells<scalar_
   }
 }
 
+//! The bilinear sample of channel j of a vector of pixels from its taps v[tap][j] (taps 00, 01,
+//! 10, 11), before the non-finite samples are set to NaN.
+template <typename scalar_t>
+__attribute__((always_inline)) inline at::vec::Vectorized<scalar_t> bilinear_sample(
+    const VectorWeights<scalar_t>& t, const at::vec::Vectorized<scalar_t> (&v)[4][4], int64_t j) {
+  return t.weight[0] * v[0][j] + t.weight[1] * v[1][j] + t.weight[2] * v[2][j] + t.weight[3] * v[3][j];
+}
+
+//! Adds channel j's gradient `grad` times the derivatives of its sample with respect to the
+//! sampling coordinates to gu and gv (before "border"'s dx, dy and the NaN of non-finite samples).
+template <typename scalar_t>
+__attribute__((always_inline)) inline void add_sample_derivatives(const VectorWeights<scalar_t>& t,
+                                                                  const at::vec::Vectorized<scalar_t> (&v)[4][4],
+                                                                  int64_t j, const at::vec::Vectorized<scalar_t>& grad,
+                                                                  at::vec::Vectorized<scalar_t>& gu,
+                                                                  at::vec::Vectorized<scalar_t>& gv) {
+  const at::vec::Vectorized<scalar_t> one(scalar_t(1));
+  gu = gu + grad * ((v[1][j] - v[0][j]) * (one - t.wy) + (v[3][j] - v[2][j]) * t.wy);
+  gv = gv + grad * ((v[2][j] - v[0][j]) * (one - t.wx) + (v[3][j] - v[1][j]) * t.wx);
+}
+
 #if defined(CPU_CAPABILITY_AVX2) || defined(CPU_CAPABILITY_AVX512)
 // The warp of a training step samples one group of four channels (image and depth), and each
 // gets a gradient. For whole vectors of pixels, sample_row (four channels) and the derivative
@@ -532,8 +553,7 @@ inline void sample_one_group(const PixelMajorCells<float>& image, const RowTaps<
   Vec v[4][4];  // [tap][channel]
   load_cell_taps(image, 0, taps, u, v);
   for (int j = 0; j < 4; ++j) {
-    const Vec value = t.weight[0] * v[0][j] + t.weight[1] * v[1][j] + t.weight[2] * v[2][j] + t.weight[3] * v[3][j];
-    store_output(out[j] + u, Vec::blendv(nan, value, t.finite), stream_output);
+    store_output(out[j] + u, Vec::blendv(nan, bilinear_sample(t, v, j), t.finite), stream_output);
   }
 }
 
@@ -543,14 +563,12 @@ inline void sample_derivatives_of_one_group(const PixelMajorCells<float>& image,
                                             int64_t u, const float* const* grad_rows, float* grad_u, float* grad_v) {
   using Vec = at::vec::Vectorized<float>;
   const VectorWeights<float> t(taps, u);
-  const Vec zero(0.0f), one(1.0f), nan(std::numeric_limits<float>::quiet_NaN());
+  const Vec zero(0.0f), nan(std::numeric_limits<float>::quiet_NaN());
   Vec v[4][4];  // [tap][channel]
   load_cell_taps(image, 0, taps, u, v);
   Vec gu(zero), gv(zero);
   for (int j = 0; j < 4; ++j) {
-    const Vec grad = Vec::loadu(grad_rows[j] + u);
-    gu = gu + grad * ((v[1][j] - v[0][j]) * (one - t.wy) + (v[3][j] - v[2][j]) * t.wy);
-    gv = gv + grad * ((v[2][j] - v[0][j]) * (one - t.wx) + (v[3][j] - v[1][j]) * t.wx);
+    add_sample_derivatives(t, v, j, Vec::loadu(grad_rows[j] + u), gu, gv);
   }
   Vec::blendv(nan, gu * Vec::loadu(&taps.dx[u]), t.finite).store(grad_u + u);
   Vec::blendv(nan, gv * Vec::loadu(&taps.dy[u]), t.finite).store(grad_v + u);
@@ -584,7 +602,7 @@ void sample_row(const scalar_t* const* image, const PixelMajorCells<scalar_t>* i
       Vec v[4][4];  // [tap][channel of the group]
       load_group_taps(image, image_cells, s, taps, t, u, group, v);
       for (int64_t j = 0; j < std::min(kGroup, s.channels - group * kGroup); ++j) {
-        const Vec value = t.weight[0] * v[0][j] + t.weight[1] * v[1][j] + t.weight[2] * v[2][j] + t.weight[3] * v[3][j];
+        const Vec value = bilinear_sample(t, v, j);
         store_output(out[group * kGroup + j] + u, Vec::blendv(nan, value, t.finite), count, stream_output);
       }
     }
@@ -692,7 +710,7 @@ void sample_row_backward(const scalar_t* const* image, const PixelMajorCells<sca
   constexpr int64_t kGroup = PixelMajorCells<scalar_t>::kGroup;
   const int64_t width = s.width;
   const int64_t grad_count = static_cast<int64_t>(grad_channels.size()) - (grad_last ? 1 : 0);
-  const Vec zero(scalar_t(0)), one(scalar_t(1)), nan(std::numeric_limits<scalar_t>::quiet_NaN());
+  const Vec zero(scalar_t(0)), nan(std::numeric_limits<scalar_t>::quiet_NaN());
 
   // d(loss)/d(u', v') of the vector of pixels at u, from the derivatives of their samples.
   const auto derivatives = [&](int64_t u) __attribute__((always_inline)) {
@@ -705,9 +723,7 @@ void sample_row_backward(const scalar_t* const* image, const PixelMajorCells<sca
       for (int64_t j = 0; j < std::min(kGroup, s.channels - group * kGroup); ++j) {
         const scalar_t* grad_row = grad_rows[group * kGroup + j];
         if (grad_row == nullptr) continue;
-        const Vec grad = Vec::loadu(grad_row + u, count);
-        gu = gu + grad * ((v[1][j] - v[0][j]) * (one - t.wy) + (v[3][j] - v[2][j]) * t.wy);
-        gv = gv + grad * ((v[2][j] - v[0][j]) * (one - t.wx) + (v[3][j] - v[1][j]) * t.wx);
+        add_sample_derivatives(t, v, j, Vec::loadu(grad_row + u, count), gu, gv);
       }
     }
     Vec::blendv(nan, gu * Vec::loadu(&taps.dx[u]), t.finite).store(grad_u + u, count);
