@@ -1,5 +1,7 @@
 """ASA block and ASANet encoder: the batched pass equals two explicit weight-sharing paths."""
 
+import copy
+
 import pytest
 import torch
 
@@ -42,12 +44,16 @@ def encoder():
 
 
 def test_batched_pass_matches_two_explicit_paths(encoder):
-    images = torch.rand(2, 6, HEIGHT, WIDTH, generator=torch.Generator().manual_seed(0))
+    # In float64: the batched and the unbatched convolutions sum in different orders (the kernel
+    # oneDNN picks depends on the batch and the CPU's ISA), and float32 rounding, amplified
+    # through eight blocks, would decide the test rather than the algebra being checked.
+    encoder = copy.deepcopy(encoder).double()
+    images = torch.rand(2, 6, HEIGHT, WIDTH, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
     with torch.no_grad():
         statics, dynamics, masks = encoder(images, return_attention=True)
         expected_statics, expected_dynamics, expected_masks = two_path_reference(encoder, images)
     for got, want in zip(statics + dynamics + masks, expected_statics + expected_dynamics + expected_masks):
-        torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-5)
+        torch.testing.assert_close(got, want, rtol=1e-10, atol=1e-12)
 
 
 def test_feature_and_attention_shapes_and_ranges(encoder):
