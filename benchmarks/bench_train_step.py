@@ -33,8 +33,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from asanet import ops  # noqa: E402
 from asanet.losses import Objective, ObjectiveConfig  # noqa: E402
+from asanet.networks.system import DepthMotionSystem, evaluate_objective, resolve_precision, run_networks  # noqa: E402
 from asanet.train.config import OptimConfig, load_config  # noqa: E402
-from asanet.train.system import DepthMotionSystem, evaluate_objective, resolve_precision, run_networks  # noqa: E402
 from asanet.train.trainer import adam_optimizer  # noqa: E402
 from measure import (  # noqa: E402
     enable_memory_measurement,

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 from typing import Optional
 
-from .cli import path_argument
+from ._arguments import path_argument
 
 #: Benchmark names and their scripts; ``all`` runs every one but ``learning`` (a 10-minute run).
 BENCHMARKS = {

@@ -13,9 +13,9 @@ import torch
 
 from asanet import cli
 from asanet._atomic import write_npz_atomic
-from asanet.eval import DEPTH_METRIC_NAMES
 from asanet.eval.model import load_model
 from asanet.geometry import read_trajectory
+from asanet.metrics import DEPTH_METRIC_NAMES
 
 
 def run(capsys, *arguments):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from asanet.eval import (
+from asanet.metrics import (
     DEPTH_METRIC_NAMES,
     DepthMetricAccumulator,
     compute_depth_errors,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from asanet.eval import MASK_METRIC_NAMES, MaskMetricAccumulator, mask_metrics
+from asanet.metrics import MASK_METRIC_NAMES, MaskMetricAccumulator, mask_metrics
 
 
 def hand_masks():

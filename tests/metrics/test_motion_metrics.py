@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from asanet.eval import rotation_angle_error, translation_direction_cosine
+from asanet.metrics import rotation_angle_error, translation_direction_cosine
 
 
 def rotation_about(axis, angle):

@@ -5,10 +5,10 @@ import pytest
 import torch
 import yaml
 
-from asanet.train import system as system_module
+from asanet.networks import system as system_module
+from asanet.networks.system import DepthMotionSystem, has_native_bfloat16, resolve_precision
 from asanet.train.checkpoint import CheckpointError, checkpoint_path
 from asanet.train.config import OptimConfig, load_config
-from asanet.train.system import DepthMotionSystem, has_native_bfloat16, resolve_precision
 from asanet.train.trainer import Trainer, adam_optimizer
 from train_testing import tiny_config
 

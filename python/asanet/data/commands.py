@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..cli import parse_path, parse_size
+from .._arguments import parse_path, parse_size
 
 
 class ProgressLine:

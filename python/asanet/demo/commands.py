@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..cli import path_argument, positive_number
+from .._arguments import path_argument, positive_number
 from .run import DEMO_STEPS_PER_EPOCH
 
 

@@ -34,7 +34,7 @@ def snippet_grid(models: dict, sample: dict) -> np.ndarray:
     ``M_dynamic`` and the true movers; the photometric error before and after auto-selecting."""
     from ..losses import Objective
     from ..networks.depth import disp_to_depth
-    from ..train.system import evaluate_objective, run_networks
+    from ..networks.system import evaluate_objective, run_networks
 
     trained = models["asanet"]
     batch = {key: value[None] if isinstance(value, torch.Tensor) else value for key, value in sample.items()}

@@ -9,8 +9,8 @@ import sys
 from pathlib import Path
 from typing import Optional
 
-from ..cli import path_argument, positive_int, positive_number
-from .depth import DEPTH_METRIC_NAMES
+from .._arguments import parse_size, path_argument, positive_int, positive_number
+from ..metrics import DEPTH_METRIC_NAMES
 
 #: Horizontal field of view assumed for a video without intrinsics, degrees (announced as a guess).
 GUESSED_FIELD_OF_VIEW = 60.0
@@ -290,7 +290,6 @@ def run_export(args: argparse.Namespace) -> int:
 def register(subparsers) -> None:
     from functools import partial
 
-    from ..cli import parse_size
     from ..geometry.commands import add_file_arguments
 
     depth = subparsers.add_parser(

@@ -5,7 +5,7 @@ For every line of the split (``<date>/<drive> <frame> l|r``) the image is read f
 raw folder and resized to the network size, the predicted disparity is resized to the ground
 truth's size and inverted, and the image's metrics are computed on the Garg crop with
 ``1e-3 < gt < 80``, median-scaled and unscaled, then averaged over images
-(:class:`~asanet.eval.DepthMetricAccumulator`). The ground truth is the ``.npz`` of
+(:class:`~asanet.metrics.DepthMetricAccumulator`). The ground truth is the ``.npz`` of
 ``asanet export-gt-depth`` (by default ``gt_depths.npz`` beside the split file, where
 Monodepth2's ``export_gt_depth.py`` puts it).
 """
@@ -20,7 +20,7 @@ import torch
 import torch.nn.functional as F
 
 from .._atomic import PathLike
-from .depth import DepthMetricAccumulator
+from ..metrics import DepthMetricAccumulator
 from .model import ProgressCallback, TrainedModel
 
 #: Valid ground truth and clamp range of the Eigen protocol, metres.

@@ -28,6 +28,9 @@ import torch.nn.functional as F
 from .._validation import check_shape, check_size, check_tensor
 from ..geometry import chain_relative_poses, pose_vector_to_matrix
 from ..networks.depth import disp_to_depth
+from ..networks.system import DepthMotionSystem
+from ..train.checkpoint import CheckpointError, checkpoint_path, load_checkpoint
+from ..train.config import config_from_dict, load_config
 
 ProgressCallback = Callable[[int, int], None]
 
@@ -65,16 +68,14 @@ class TrainedModel:
         networks are built), so it is the untrained state of a run with the same configuration
         and ``seed``.
         """
-        from ..train import DepthMotionSystem, load_config
-
         if config is None:
             overrides: dict = {"seed": int(seed)}
             if size is not None:
                 overrides["data"] = {"size": list(check_size("size", size, minimum=64))}
             config = load_config("small", overrides)
         torch.manual_seed(config.seed)
-        model = config.model
-        system = DepthMotionSystem(model.num_layers, model.pose_network, model.pair_order, model.channels_last)
+        # Float32 whatever model.precision says: inference stays exact (as load_model's networks).
+        system = DepthMotionSystem.from_config(config.model, precision="float32")
         return cls(system, config, "untrained", device)
 
     # --- inference ------------------------------------------------------------------------
@@ -190,10 +191,6 @@ def load_model(checkpoint: Union[str, os.PathLike], device: Union[str, torch.dev
         CheckpointError (a ValueError): the file is not a readable checkpoint of this version,
             or its networks do not fit its configuration.
     """
-    from ..train import DepthMotionSystem
-    from ..train.checkpoint import CheckpointError, checkpoint_path, load_checkpoint
-    from ..train.config import config_from_dict
-
     path = Path(checkpoint)
     if path.is_dir():
         path = checkpoint_path(path)
@@ -202,9 +199,8 @@ def load_model(checkpoint: Union[str, os.PathLike], device: Union[str, torch.dev
         config = config_from_dict(state["config"])
     except (TypeError, ValueError) as error:
         raise CheckpointError(f"{path}: its configuration is not valid here: {error}") from error
-    model = config.model
     # Float32 whatever model.precision the run trained with: evaluation and inference stay exact.
-    system = DepthMotionSystem(model.num_layers, model.pose_network, model.pair_order, model.channels_last)
+    system = DepthMotionSystem.from_config(config.model, precision="float32")
     models = state["models"]
     if not isinstance(models, dict) or "system" not in models:
         raise CheckpointError(f"{path}: 'models' holds no 'system' entry (not written by asanet train?)")

@@ -8,8 +8,8 @@ import argparse
 import math
 from typing import Any
 
+from .._arguments import path_argument
 from .._atomic import write_json_atomic
-from ..cli import path_argument
 from .alignment import ALIGNMENTS, align_trajectories
 from .metrics import KITTI_SEGMENT_LENGTHS, KITTI_SEGMENT_STEP, odometry_metrics
 from .trajectory_io import associate_trajectories, detect_trajectory_format, read_trajectory

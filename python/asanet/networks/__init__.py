@@ -1,4 +1,5 @@
-"""Networks of ASANet (docs/method.md, networks): ResNet encoders, DepthNet, the ASA block and encoder, MotionNet.
+"""Networks of ASANet (docs/method.md, networks): ResNet encoders, DepthNet, the ASA block and encoder, MotionNet,
+and the system of them that training and inference run (:class:`DepthMotionSystem`).
 
 Images are ``(B, 3, H, W)`` floats in ``[0, 1]`` with ``H, W`` multiples of 32; every network
 normalises them inside. Poses follow docs/conventions.md, poses (``src_T_tgt``, 6-vectors ``(rx, ry, rz, tx, ty, tz)``).
@@ -11,18 +12,21 @@ from .inference import compile_for_inference, fuse_for_inference
 from .motion import EgoMotionDecoder, EgoMotionPath, MotionFieldDecoder, MotionNet, PoseNet
 from .pose import motion_field_src_T_tgt
 from .resnet import BasicBlock, Bottleneck, ResNetEncoder, read_torchvision_resnet
+from .system import DepthMotionSystem, NetworkOutputs, run_networks
 
 __all__ = [
     "ASABlock",
     "ASANetEncoder",
     "BasicBlock",
     "Bottleneck",
+    "DepthMotionSystem",
     "DepthNet",
     "EgoMotionDecoder",
     "EgoMotionPath",
     "MotionFieldDecoder",
     "MotionNet",
     "MultiScaleDecoder",
+    "NetworkOutputs",
     "PoseNet",
     "ResNetEncoder",
     "SpatialAttention",
@@ -31,4 +35,5 @@ __all__ = [
     "fuse_for_inference",
     "motion_field_src_T_tgt",
     "read_torchvision_resnet",
+    "run_networks",
 ]

@@ -25,7 +25,8 @@ import torch
 from torch import nn
 
 from ..geometry import invert_pose, pose_vector_to_matrix
-from ..networks import DepthNet, MotionNet, PoseNet
+from .depth import DepthNet
+from .motion import MotionNet, PoseNet
 
 #: The precisions :class:`DepthMotionSystem` runs in (a configuration's ``"auto"`` resolves to one).
 NETWORK_PRECISIONS = ("float32", "bfloat16")
@@ -124,6 +125,31 @@ class DepthMotionSystem(nn.Module):
         self.motion_net = MotionNet(num_layers) if pose_network == "asanet" else PoseNet(num_layers)
         if self.channels_last:
             self.to(memory_format=torch.channels_last)
+
+    @classmethod
+    def from_config(cls, model_config, precision: Optional[str] = None) -> "DepthMotionSystem":
+        """The networks that a :class:`~asanet.train.config.ModelConfig` describes, at their initialisation.
+
+        Args:
+            model_config: any object with the ``ModelConfig`` fields ``num_layers``,
+                ``pose_network``, ``pair_order``, ``channels_last`` and ``precision``.
+            precision: overrides ``model_config.precision`` (whose ``"auto"`` must be resolved
+                first, :func:`resolve_precision`): inference passes ``"float32"`` whatever
+                precision the networks were trained in, so that its outputs are exact.
+
+        Example:
+            >>> from asanet.train import load_config
+            >>> system = DepthMotionSystem.from_config(load_config("small").model, precision="float32")
+            >>> system.pose_network
+            'asanet'
+        """
+        return cls(
+            num_layers=model_config.num_layers,
+            pose_network=model_config.pose_network,
+            pair_order=model_config.pair_order,
+            channels_last=model_config.channels_last,
+            precision=model_config.precision if precision is None else precision,
+        )
 
     def parts(self) -> dict[str, nn.Module]:
         """The trainable parts by the names of :data:`PHASE_MODULES`."""

@@ -6,7 +6,7 @@ import argparse
 import copy
 import functools
 
-from ..cli import parse_path, parse_size, positive_int, positive_number
+from .._arguments import parse_path, parse_size, positive_int, positive_number
 
 
 def _phases(text: str) -> list[int]:

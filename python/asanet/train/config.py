@@ -69,7 +69,7 @@ class ModelConfig:
             CPU with AMX (measured; CPUs without AMX or AVX-512 BF16 have no fast bfloat16
             convolutions), or ``"auto"`` (the ``small`` preset): ``"bfloat16"`` where the
             training device computes it natively, else ``"float32"``
-            (:func:`asanet.train.system.resolve_precision`; the run saves the resolved value).
+            (:func:`asanet.networks.system.resolve_precision`; the run saves the resolved value).
             Training only: evaluation and inference run in float32. Its learning curve:
             docs/training.md.
     """

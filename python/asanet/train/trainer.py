@@ -37,6 +37,7 @@ from torch.utils.data import DataLoader
 
 from .._atomic import write_json_atomic, write_text_atomic
 from ..losses import Objective
+from ..networks.system import DepthMotionSystem, evaluate_objective, resolve_precision, run_networks
 from .checkpoint import (
     RESUME_KEYS,
     capture_rng_state,
@@ -48,7 +49,6 @@ from .checkpoint import (
 )
 from .config import OptimConfig, TrainConfig, config_to_dict, identity_of
 from .data import ResumableSampler, build_datasets, evenly_spaced, loaded_batches
-from .system import DepthMotionSystem, evaluate_objective, resolve_precision, run_networks
 from .validation import headline, validate
 
 
@@ -155,9 +155,7 @@ class Trainer:
         self.val_indices = evenly_spaced(len(self.val_set), config.data.val_max_snippets) if self.val_set else []
         self.objective = Objective(config.objective)
         model = config.model
-        self.system = DepthMotionSystem(
-            model.num_layers, model.pose_network, model.pair_order, model.channels_last, model.precision
-        )
+        self.system = DepthMotionSystem.from_config(model)
         if model.pretrained:
             self.system.depth_net.load_pretrained(model.pretrained)
             self.system.motion_net.load_pretrained(model.pretrained)

@@ -18,10 +18,10 @@ from typing import Optional, Sequence
 import torch
 from torch.utils.data import DataLoader, Subset
 
-from ..eval import DepthMetricAccumulator, MaskMetricAccumulator, translation_direction_cosine
 from ..losses import Objective, ObjectiveConfig
+from ..metrics import DepthMetricAccumulator, MaskMetricAccumulator, translation_direction_cosine
 from ..networks.depth import disp_to_depth
-from .system import DepthMotionSystem, evaluate_objective, run_networks
+from ..networks.system import DepthMotionSystem, evaluate_objective, run_networks
 
 
 def _to(batch: dict, device: torch.device) -> dict:
@@ -43,7 +43,7 @@ def validate(
         A flat dict: ``loss`` (phase-3 objective, or phase 1 for the baseline, at the finest scale
         and without the geometric term),
         ``abs_rel_all``/``_static``/``_moving`` (median-scaled AbsRel), ``depth`` (every
-        :class:`~asanet.eval.DepthMetricAccumulator` result by region), ``cosine_prev``,
+        :class:`~asanet.metrics.DepthMetricAccumulator` result by region), ``cosine_prev``,
         ``cosine_next`` (mean translation cosine of each pair; NaN without true poses),
         ``dynamic_precision``/``_recall``/``_iou`` (NaN without masks or motion field), ``snippets``.
     """
