@@ -34,6 +34,7 @@ from typing import Optional
 import torch
 import torch.distributed as dist
 from torch.utils.data import DataLoader
+from tqdm import tqdm
 
 from .._atomic import write_json_atomic, write_text_atomic
 from ..losses import Objective
@@ -140,12 +141,7 @@ class Trainer:
             raise ValueError(
                 f"optim.batch_size {config.optim.batch_size} must be a multiple of the {self.world_size} processes"
             )
-        self.device = torch.device(config.device)
-        if self.device.type == "cuda" and not torch.cuda.is_available():
-            raise ValueError("device 'cuda' was asked for but torch sees no CUDA device")
-        if self.device.type == "cuda" and self.world_size > 1:
-            self.device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
-            torch.cuda.set_device(self.device)
+        self.device = self._training_device(config.device)
         self.out = Path(config.logging.out)
         self.resume_path = Path(resume) if resume is not None else None
         self._prepare_folder(overwrite)
@@ -154,23 +150,9 @@ class Trainer:
         self.train_set, self.val_set = build_datasets(config.data, config.seed)
         self.val_indices = evenly_spaced(len(self.val_set), config.data.val_max_snippets) if self.val_set else []
         self.objective = Objective(config.objective)
-        model = config.model
-        self.system = DepthMotionSystem.from_config(model)
-        if model.pretrained:
-            self.system.depth_net.load_pretrained(model.pretrained)
-            self.system.motion_net.load_pretrained(model.pretrained)
-        self.system.to(self.device)
-        optim = config.optim
-        self.optimizer = adam_optimizer(self.system, optim)
-        schedule = config.schedule
-        self.plan = list(zip(schedule.phases, schedule.epochs_per_phase))
-        self.total_epochs = sum(schedule.epochs_per_phase)
-        decay_start = self.total_epochs - optim.lr_decay_epochs
-        factor = optim.lr_decay_factor
-        self.scheduler = torch.optim.lr_scheduler.LambdaLR(
-            self.optimizer, lambda epoch: factor if epoch >= decay_start else 1.0
-        )
-        self.per_process_batch = optim.batch_size // self.world_size
+        self.system = self._build_system()
+        self.optimizer = adam_optimizer(self.system, config.optim)
+        self._plan_schedule()
         self.sampler = ResumableSampler(len(self.train_set), config.seed, self.rank, self.world_size)
         self.step = 0  # optimiser steps done
         self.epoch = 0  # global epoch index over all phases
@@ -185,6 +167,39 @@ class Trainer:
         # Only now, with the data, the networks and the checkpoint accepted, is the folder
         # written: a run refused for a bad input changes no file there.
         self._write_folder()
+
+    def _training_device(self, device: str) -> torch.device:
+        """``device`` as torch names it; under ``torchrun`` on CUDA, this process's GPU."""
+        device = torch.device(device)
+        if device.type == "cuda" and not torch.cuda.is_available():
+            raise ValueError("device 'cuda' was asked for but torch sees no CUDA device")
+        if device.type == "cuda" and self.world_size > 1:
+            device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+            torch.cuda.set_device(device)
+        return device
+
+    def _build_system(self) -> DepthMotionSystem:
+        """The networks of ``config.model`` on the device (ImageNet encoders where ``model.pretrained``
+        names a file)."""
+        model = self.config.model
+        system = DepthMotionSystem.from_config(model)
+        if model.pretrained:
+            system.depth_net.load_pretrained(model.pretrained)
+            system.motion_net.load_pretrained(model.pretrained)
+        return system.to(self.device)
+
+    def _plan_schedule(self) -> None:
+        """The phases' epochs, the per-process batch, and the learning rate's drop for the last
+        ``optim.lr_decay_epochs`` epochs (the scheduler steps at epoch ends)."""
+        schedule, optim = self.config.schedule, self.config.optim
+        self.plan = list(zip(schedule.phases, schedule.epochs_per_phase))
+        self.total_epochs = sum(schedule.epochs_per_phase)
+        decay_start = self.total_epochs - optim.lr_decay_epochs
+        factor = optim.lr_decay_factor
+        self.scheduler = torch.optim.lr_scheduler.LambdaLR(
+            self.optimizer, lambda epoch: factor if epoch >= decay_start else 1.0
+        )
+        self.per_process_batch = optim.batch_size // self.world_size
 
     # --- files -----------------------------------------------------------------------------
     def _prepare_folder(self, overwrite: bool) -> None:
@@ -394,47 +409,68 @@ class Trainer:
     def run(self) -> dict:
         """Trains until the plan (or the time budget) ends; returns the last validation."""
         self.started = time.perf_counter()
-        budget = self.config.schedule.max_minutes * 60.0
         first_epoch = self.epoch
         if not self.validations:
             self._validate("untrained", self._phase_of(self.epoch))
         last_summary = self.validations[-1] if self.validations else None
-        progress_enabled = self.config.logging.progress and self.rank == 0
         model, model_phase = None, None
         while self.epoch < self.total_epochs:
             phase = self._phase_of(self.epoch)
             if phase != model_phase:  # (re)configure, and wrap in DDP, once per phase
                 model, model_phase = self.model_for(phase), phase
-            deadline = None
-            if budget > 0:
-                share = (self.epoch + 1 - first_epoch) / (self.total_epochs - first_epoch)
-                deadline = self.started + budget * share
-            self.sampler.set_epoch(self.epoch, start=self.epoch_step * self.per_process_batch)
-            loader = DataLoader(
-                self.train_set,
-                batch_size=self.per_process_batch,
-                sampler=self.sampler,
-                num_workers=self.config.data.workers,
-                drop_last=False,
-                persistent_workers=False,
-            )
-            steps = self._steps_in_epoch()
-            bar = None
-            if progress_enabled:
-                from tqdm import tqdm
+            stopped_by_budget = self.run_epoch(model, phase, self._epoch_deadline(first_epoch))
+            summary = self.end_epoch(phase, stopped_by_budget)
+            if summary is not None:
+                last_summary = summary
+        self.wait_for_checkpoint()
+        self._write_metrics()
+        return last_summary or {}
 
-                bar = tqdm(
-                    total=steps,
-                    initial=self.epoch_step,
-                    desc=f"phase {phase} epoch {self.epoch + 1}/{self.total_epochs}",
-                    file=sys.stderr,
-                    mininterval=1.0,
-                    dynamic_ncols=True,
-                    leave=True,
-                )
-            window_start, window_steps = time.perf_counter(), 0
-            data_started = time.perf_counter()
-            stopped_by_budget = False
+    def _epoch_deadline(self, first_epoch: int) -> Optional[float]:
+        """When the current epoch must end under ``schedule.max_minutes`` (a ``perf_counter``
+        time), or None without a budget: epoch ``k`` of the ``E`` this run trains ends at the
+        latest ``(k + 1) / E`` of the way through."""
+        budget = self.config.schedule.max_minutes * 60.0
+        if budget <= 0:
+            return None
+        share = (self.epoch + 1 - first_epoch) / (self.total_epochs - first_epoch)
+        return self.started + budget * share
+
+    def _epoch_loader(self) -> DataLoader:
+        """The current epoch's batches, from the step it is at (a resumed epoch skips the steps done)."""
+        self.sampler.set_epoch(self.epoch, start=self.epoch_step * self.per_process_batch)
+        return DataLoader(
+            self.train_set,
+            batch_size=self.per_process_batch,
+            sampler=self.sampler,
+            num_workers=self.config.data.workers,
+            drop_last=False,
+            persistent_workers=False,
+        )
+
+    def _progress_bar(self, phase: int, steps: int) -> Optional[tqdm]:
+        """The epoch's progress bar on stderr (rank 0 with ``logging.progress``), or None."""
+        if not (self.config.logging.progress and self.rank == 0):
+            return None
+        return tqdm(
+            total=steps,
+            initial=self.epoch_step,
+            desc=f"phase {phase} epoch {self.epoch + 1}/{self.total_epochs}",
+            file=sys.stderr,
+            mininterval=1.0,
+            dynamic_ncols=True,
+            leave=True,
+        )
+
+    def run_epoch(self, model, phase: int, deadline: Optional[float]) -> bool:
+        """Trains the current epoch from ``epoch_step`` to its last step, logging and saving as
+        configured; returns whether the time budget (``deadline``) ended it early."""
+        loader = self._epoch_loader()
+        steps = self._steps_in_epoch()
+        bar = self._progress_bar(phase, steps)
+        window_start, window_steps = time.perf_counter(), 0
+        data_started = time.perf_counter()
+        try:
             for batch in loaded_batches(loader, self._where_next):
                 if self.epoch_step >= steps:
                     break
@@ -449,48 +485,58 @@ class Trainer:
                 if bar is not None:
                     bar.update(1)
                     bar.set_postfix_str(f"loss {values['loss']:.4f}, {rate:.2f} steps/s", refresh=False)
-                if self.step % self.config.logging.log_every == 0:
-                    self._log(
-                        {
-                            "event": "step",
-                            "step": self.step,
-                            "phase": phase,
-                            "epoch": self.epoch + 1,
-                            "lr": self.optimizer.param_groups[0]["lr"],
-                            **values,
-                            "data_s": data_time,
-                            "step_s": step_time,
-                            "steps_per_s": rate,
-                            "elapsed_s": self.elapsed_before + (time.perf_counter() - self.started),
-                        }
-                    )
-                every = self.config.logging.checkpoint_every
-                if every and self.step % every == 0 and self.epoch_step < steps:
-                    self.save()
+                self.log_step(phase, values, {"data_s": data_time, "step_s": step_time, "steps_per_s": rate})
+                self._save_within_epoch(steps)
                 if deadline is not None and time.perf_counter() >= deadline:
-                    stopped_by_budget = True
-                    break
+                    return True
                 if self.epoch_step >= steps:  # (max_steps_per_epoch) before loading a batch not used
                     break
                 data_started = time.perf_counter()
+        finally:
             if bar is not None:
                 bar.close()
-            self.scheduler.step()
-            self.epoch += 1
-            self.epoch_step = 0
-            summary = self._validate(f"epoch {self.epoch}" + (" (time budget)" if stopped_by_budget else ""), phase)
-            if summary is not None:
-                last_summary = summary
-                if self.rank == 0:
-                    print(
-                        f"[train] phase {phase} epoch {self.epoch}/{self.total_epochs}: {headline(summary)}",
-                        file=sys.stderr,
-                        flush=True,
-                    )
+        return False
+
+    def log_step(self, phase: int, values: dict, timing: dict) -> None:
+        """Appends the step just done to ``log.jsonl`` every ``logging.log_every`` steps."""
+        if self.step % self.config.logging.log_every != 0:
+            return
+        self._log(
+            {
+                "event": "step",
+                "step": self.step,
+                "phase": phase,
+                "epoch": self.epoch + 1,
+                "lr": self.optimizer.param_groups[0]["lr"],
+                **values,
+                **timing,
+                "elapsed_s": self.elapsed_before + (time.perf_counter() - self.started),
+            }
+        )
+
+    def _save_within_epoch(self, steps: int) -> None:
+        """A checkpoint every ``logging.checkpoint_every`` steps, but not at the epoch's last
+        step: :meth:`end_epoch` saves there, after the epoch's validation."""
+        every = self.config.logging.checkpoint_every
+        if every and self.step % every == 0 and self.epoch_step < steps:
             self.save()
-        self.wait_for_checkpoint()
-        self._write_metrics()
-        return last_summary or {}
+
+    def end_epoch(self, phase: int, stopped_by_budget: bool) -> Optional[dict]:
+        """Closes the epoch just trained in ``phase``: the learning-rate schedule steps, the
+        networks are validated (the summary is returned, or None without validation) and the
+        run is saved."""
+        self.scheduler.step()
+        self.epoch += 1
+        self.epoch_step = 0
+        summary = self._validate(f"epoch {self.epoch}" + (" (time budget)" if stopped_by_budget else ""), phase)
+        if summary is not None and self.rank == 0:
+            print(
+                f"[train] phase {phase} epoch {self.epoch}/{self.total_epochs}: {headline(summary)}",
+                file=sys.stderr,
+                flush=True,
+            )
+        self.save()
+        return summary
 
 
 def train(config: TrainConfig, resume: Optional[os.PathLike] = None, overwrite: bool = False) -> dict:
