@@ -1,13 +1,12 @@
 """Latency of ASANet's visual-odometry path against a plain Monodepth2 PoseNet (docs/evaluation.md, latency).
 
-The VO path is MotionNet's ASANet encoder and ego-motion decoder on one 640x192 pair (batch 1),
-under ``torch.inference_mode`` with 2 threads. The reference is a plain ResNet-18 PoseNet written
-here (Monodepth2's pose encoder over the 6-channel stacked pair, then its pose decoder) run as
+The VO path is what ``asanet odometry``, ``asanet eval-odometry`` and the exported ``vo.pt2`` run:
+:meth:`asanet.eval.TrainedModel.relative_motion` on one 640x192 pair (batch 1), i.e. MotionNet's
+ASANet encoder and ego-motion decoder on channels-last float32 images, eval mode, under
+``torch.inference_mode`` with 2 threads. The reference is a plain ResNet-18 PoseNet written here
+(Monodepth2's pose encoder over the 6-channel stacked pair, then its pose decoder) run as
 Monodepth2 runs it (eager, eval mode), measured in the same run, interleaved with the ASANet runs
-so that load on the machine hits both alike. ASANet's VO path is timed eager, with conv+BN folded
-and channels-last (``fuse_for_inference``), and compiled (``compile_for_inference``); the plain
-PoseNet is compiled too, to show what the compiler alone buys. Every variant's output is checked
-against its eager model before timing.
+so that load on the machine hits both alike.
 
 Each variant is timed in rounds: one call of every variant per round, in a rotating order; the
 reported latency is the median over rounds, and the ratio is the median of the per-round ratios.
@@ -18,7 +17,6 @@ reported latency is the median over rounds, and the ratio is the median of the p
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import os
 import statistics
@@ -30,7 +28,7 @@ import torch
 from torch import nn
 
 from asanet._atomic import write_json_atomic
-from asanet.networks import EgoMotionPath, MotionNet, compile_for_inference, fuse_for_inference
+from asanet.eval import TrainedModel
 
 TARGET_RATIO = 1.3
 
@@ -94,17 +92,6 @@ def randomise_batch_norm(model: nn.Module) -> None:
                 module.running_var.copy_(0.5 + torch.rand(module.num_features, generator=generator))
 
 
-def check_outputs_agree(variants: dict[str, Callable[[], torch.Tensor]]) -> None:
-    """Every variant must give its eager model's pose vector (this also runs any compilation)."""
-    with torch.inference_mode():
-        outputs = {name: run() for name, run in variants.items()}
-    for name, output in outputs.items():
-        reference = outputs["plain_posenet" if name.startswith("plain") else "asanet_vo_eager"]
-        if not torch.allclose(output, reference, rtol=1e-3, atol=1e-6):
-            difference = (output - reference).abs().max().item()
-            raise RuntimeError(f"{name} disagrees with its eager model (max abs difference {difference:.3g})")
-
-
 # --- Timing -------------------------------------------------------------------------------------
 
 def time_rounds(variants: dict[str, Callable[[], object]], rounds: int, warmup: int) -> dict[str, list[float]]:
@@ -124,93 +111,67 @@ def time_rounds(variants: dict[str, Callable[[], object]], rounds: int, warmup: 
     return times
 
 
-def main(argv=None) -> int:
+def parse_arguments(argv) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--rounds", type=int, default=30, help="timed rounds (default 30)")
     parser.add_argument("--warmup", type=int, default=3, help="untimed rounds first (default 3)")
     parser.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
     parser.add_argument("--height", type=int, default=192)
     parser.add_argument("--width", type=int, default=640)
-    parser.add_argument("--no-compile", action="store_true",
-                        help="skip the torch.compile variants (each compiles for about a minute)")
     parser.add_argument("--json", metavar="PATH", help="also write the results as JSON to PATH")
     args = parser.parse_args(argv)
     if args.rounds < 1 or args.warmup < 0 or args.threads < 1:
         parser.error("--rounds and --threads must be positive, --warmup non-negative")
-    torch.set_num_threads(args.threads)
-    torch.manual_seed(0)
+    return args
 
-    generator = torch.Generator().manual_seed(0)
-    target = torch.rand(1, 3, args.height, args.width, generator=generator)
-    source = torch.rand(1, 3, args.height, args.width, generator=generator)
-    target_cl = target.contiguous(memory_format=torch.channels_last)
-    source_cl = source.contiguous(memory_format=torch.channels_last)
 
-    plain = PlainPoseNet().eval()
-    motion_net = MotionNet(18).eval()
-    randomise_batch_norm(plain)
-    randomise_batch_norm(motion_net)
-    vo_path = EgoMotionPath(motion_net).eval()
-    asanet_fused = fuse_for_inference(vo_path)  # conv+BN folded, channels-last
-
-    # Reference first, then the plain PoseNet under the same compiler (so the speed-up that is
-    # the compiler's own is visible), then ASANet's VO path in each form.
-    variants = {
-        "plain_posenet": lambda: plain(target, source),
-        "asanet_vo_eager": lambda: vo_path(target, source)[1],
-        "asanet_vo_fused": lambda: asanet_fused(target_cl, source_cl)[1],
-    }
-    if not args.no_compile:
-        plain_compiled = torch.compile(copy.deepcopy(plain), options={"freezing": True})
-        asanet_compiled = compile_for_inference(vo_path)
-        variants["plain_posenet_compiled"] = lambda: plain_compiled(target_cl, source_cl)
-        variants["asanet_vo_compiled"] = lambda: asanet_compiled(target_cl, source_cl)[1]
-    check_outputs_agree(variants)
-    load_before = os.getloadavg()[0]
-    times = time_rounds(variants, args.rounds, args.warmup)
-    load_after = os.getloadavg()[0]
+def report(args: argparse.Namespace, times: dict[str, list[float]], load: tuple[float, float]) -> dict:
+    """Prints the medians and the ratio; returns the JSON payload."""
     medians_ms = {name: 1e3 * statistics.median(values) for name, values in times.items()}
-    ratios = {
-        name: statistics.median(a / b for a, b in zip(times[name], times["plain_posenet"]))
-        for name in times if name != "plain_posenet"
-    }
-    asanet_names = [name for name in ratios if name.startswith("asanet")]
-
+    ratio = statistics.median(a / b for a, b in zip(times["asanet_vo"], times["plain_posenet"]))
     print(f"VO latency, {args.width}x{args.height}, batch 1, {args.threads} threads, inference mode, "
-          f"median of {args.rounds} interleaved rounds (1-min load average {load_before:.1f} before, "
-          f"{load_after:.1f} after, on {os.cpu_count()} CPUs)")
+          f"median of {args.rounds} interleaved rounds (1-min load average {load[0]:.1f} before, "
+          f"{load[1]:.1f} after, on {os.cpu_count()} CPUs)")
     for name, value in medians_ms.items():
-        ratio = "" if name == "plain_posenet" else f"   {ratios[name]:.2f}x plain PoseNet"
-        print(f"  {name:<24} {value:8.1f} ms{ratio}")
-    best = min(asanet_names, key=ratios.get)
-    verdict = "meets" if ratios[best] <= TARGET_RATIO else "misses"
-    print(f"  best ASANet VO: {best} at {ratios[best]:.2f}x the eager plain PoseNet ({verdict} the "
-          f"{TARGET_RATIO}x target)")
-    if "plain_posenet_compiled" in times:
-        same_treatment = statistics.median(
-            a / b for a, b in zip(times["asanet_vo_compiled"], times["plain_posenet_compiled"])
-        )
-        ratios_same_treatment = {"asanet_vo_compiled/plain_posenet_compiled": same_treatment}
-        print(f"  both compiled: ASANet VO at {same_treatment:.2f}x the plain PoseNet "
-              "(the encoder's two paths cost this much when both get the same compiler)")
-    else:
-        ratios_same_treatment = {}
-    payload = {
+        suffix = "" if name == "plain_posenet" else f"   {ratio:.2f}x plain PoseNet"
+        print(f"  {name:<24} {value:8.1f} ms{suffix}")
+    verdict = "meets" if ratio <= TARGET_RATIO else "misses"
+    print(f"  ASANet's VO path at {ratio:.2f}x the eager plain PoseNet ({verdict} the {TARGET_RATIO}x target)")
+    return {
         "benchmark": "vo_latency",
         "image_size": [args.height, args.width],
         "batch": 1,
         "threads": args.threads,
         "rounds": args.rounds,
         "median_ms": medians_ms,
-        "ratio_to_plain_posenet": ratios,
-        "ratio_same_treatment": ratios_same_treatment,
-        "best_asanet_variant": best,
+        "ratio_to_plain_posenet": ratio,
         "target_ratio": TARGET_RATIO,
-        "meets_target": ratios[best] <= TARGET_RATIO,
-        "load_average_before_after": [load_before, load_after],
+        "meets_target": ratio <= TARGET_RATIO,
+        "load_average_before_after": list(load),
         "cpu_count": os.cpu_count(),
         "torch": torch.__version__,
     }
+
+
+def main(argv=None) -> int:
+    args = parse_arguments(argv)
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    generator = torch.Generator().manual_seed(0)
+    earlier = torch.rand(1, 3, args.height, args.width, generator=generator)
+    later = torch.rand(1, 3, args.height, args.width, generator=generator)
+
+    plain = PlainPoseNet().eval()
+    model = TrainedModel.untrained(size=(args.width, args.height))
+    randomise_batch_norm(plain)
+    randomise_batch_norm(model.system.motion_net)
+    variants = {
+        "plain_posenet": lambda: plain(earlier, later),
+        "asanet_vo": lambda: model.relative_motion(earlier, later),
+    }
+    load_before = os.getloadavg()[0]
+    times = time_rounds(variants, args.rounds, args.warmup)
+    payload = report(args, times, (load_before, os.getloadavg()[0]))
     print(json.dumps(payload))
     if args.json:
         write_json_atomic(args.json, payload)

@@ -8,6 +8,7 @@ import torch
 
 from asanet._validation import (
     check_integer,
+    check_min_image_size,
     check_real,
     check_same_device_and_dtype,
     check_shape,
@@ -89,3 +90,20 @@ def test_check_integer_and_check_real():
             check_real("alpha", value, low, high, low_open=low_open, high_open=high_open)
     with pytest.raises(TypeError, match="^alpha must be a finite number in \\[0, 1\\], got str$"):
         check_real("alpha", "0.5", 0, 1)
+
+
+def test_an_operator_starts_every_message():
+    op = "asanet.ssim"
+    with pytest.raises(TypeError, match=r"^asanet\.ssim: x must be a torch\.Tensor, got list$"):
+        check_tensor("x", [1.0], op=op)
+    with pytest.raises(TypeError, match=r"^asanet\.ssim: x must be float32 or float64, got torch\.float16$"):
+        check_tensor("x", torch.zeros(1, dtype=torch.float16), float32_or_float64=True, op=op)
+    with pytest.raises(ValueError, match=r"^asanet\.ssim: x must not be empty, got shape \(0, 2\)"):
+        check_tensor("x", torch.zeros(0, 2), non_empty=True, op=op)
+    with pytest.raises(ValueError, match=r"^asanet\.ssim: y must have shape \(\*, 3\) \(like x\), got shape \(2, 4\)"):
+        check_shape("y", torch.zeros(2, 4), (None, 3), "(like x)", op=op)
+    with pytest.raises(ValueError, match=r"^asanet\.ssim: alpha must be a finite number in \[0, 1\], got 2$"):
+        check_real("alpha", 2, 0, 1, op=op)
+    with pytest.raises(ValueError, match=r"^asanet\.ssim: x must be at least 2x2 pixels \(H, W >= 2\), got shape"):
+        check_min_image_size("x", torch.zeros(1, 3, 1, 5), op)
+    check_min_image_size("x", torch.zeros(1, 3, 2, 2), op)

@@ -1,11 +1,14 @@
 """Input checks at the boundary of the package: the one home of :func:`describe` and of the
-tensor, array, shape and size checks that ``asanet.ops``, ``asanet.networks``,
-``asanet.geometry`` and ``asanet.data`` share (their own modules keep only the rules of their
-domain, built on these).
+tensor, array, shape, size and number checks that ``asanet.ops``, ``asanet.networks``,
+``asanet.geometry``, ``asanet.data`` and the losses share (``asanet.networks`` keeps only the
+rule of its domain, image sides that are multiples of 32, built on these).
 
 The rule everywhere: ``TypeError`` for a value of the wrong type or dtype, ``ValueError`` for a
 wrong shape, size, device or value; the message names the argument, what was expected and what
-was given. Only the standard library is imported here, and torch only inside the checks that
+was given. The checks that take ``op`` start the message with it (``"asanet.ssim: x must ..."``),
+as the operators' messages do; the C++ ops run the same checks with the same messages
+(``csrc/ops/common/checks.h``), so that a direct ``torch.ops.asanet`` call fails as the Python
+wrapper does. Only the standard library is imported here, and torch only inside the checks that
 take tensors, so numpy-only callers (the geometry facade, the synthetic generator) never load it.
 """
 
@@ -52,12 +55,18 @@ def shape_matches(shape: Sequence[int], pattern: ShapePattern) -> bool:
     return all(not isinstance(want, int) or want == got for want, got in zip(pattern, shape))
 
 
+def _prefix(op: str) -> str:
+    """``"asanet.ssim: "`` for ``op="asanet.ssim"``; nothing without an operator."""
+    return f"{op}: " if op else ""
+
+
 def check_shape(
-    name: str, value: Any, patterns: Union[ShapePattern, Sequence[ShapePattern]], meaning: str = ""
+    name: str, value: Any, patterns: Union[ShapePattern, Sequence[ShapePattern]], meaning: str = "", *, op: str = ""
 ) -> int:
     """Checks ``value.shape`` against one pattern or one of several; returns the index of the match.
 
-    ``meaning`` is a parenthesised hint appended to the message, e.g. ``"(rotation matrices)"``.
+    ``meaning`` is a parenthesised hint appended to the message, e.g. ``"(rotation matrices)"``;
+    ``op`` starts the message.
 
     Example:
         >>> import numpy as np
@@ -76,7 +85,7 @@ def check_shape(
             return index
     expected = " or ".join(format_shape(pattern) for pattern in candidates)
     hint = f" {meaning}" if meaning else ""
-    raise ValueError(f"{name} must have shape {expected}{hint}, got {describe(value)}")
+    raise ValueError(f"{_prefix(op)}{name} must have shape {expected}{hint}, got {describe(value)}")
 
 
 def check_tensor(
@@ -86,6 +95,7 @@ def check_tensor(
     *,
     float32_or_float64: bool = False,
     non_empty: bool = False,
+    op: str = "",
 ) -> Any:
     """Checks ``value`` is a floating-point torch tensor; returns it.
 
@@ -96,22 +106,32 @@ def check_tensor(
         float32_or_float64: allow only those two dtypes (the native kernels' types) rather
             than any floating-point dtype.
         non_empty: refuse tensors with no elements.
+        op: the operator whose argument this is, to start the message.
     """
+    prefix = _prefix(op)
     if not is_torch_tensor(value):
-        raise TypeError(f"{name} must be a torch.Tensor, got {type(value).__name__}")
+        raise TypeError(f"{prefix}{name} must be a torch.Tensor, got {type(value).__name__}")
     if float32_or_float64:
-        import torch
+        import torch  # a tensor was given, so torch is already loaded
 
         if value.dtype not in (torch.float32, torch.float64):
-            raise TypeError(f"{name} must be float32 or float64, got {value.dtype}")
+            raise TypeError(f"{prefix}{name} must be float32 or float64, got {value.dtype}")
     elif not value.is_floating_point():
-        raise TypeError(f"{name} must be a floating-point torch.Tensor, got dtype {value.dtype}")
+        raise TypeError(f"{prefix}{name} must be a floating-point torch.Tensor, got dtype {value.dtype}")
     if ndims is not None and value.dim() not in ndims:
         ranks = " or ".join(str(n) for n in ndims)
-        raise ValueError(f"{name} must have {ranks} dimensions, got {describe(value)}")
+        raise ValueError(f"{prefix}{name} must have {ranks} dimensions, got {describe(value)}")
     if non_empty and value.numel() == 0:
-        raise ValueError(f"{name} must not be empty, got {describe(value)}")
+        raise ValueError(f"{prefix}{name} must not be empty, got {describe(value)}")
     return value
+
+
+def check_min_image_size(name: str, images: Any, op: str = "") -> None:
+    """Checks that ``images`` (``(..., H, W)``) has ``H, W >= 2``: bilinear sampling with
+    ``align_corners=True`` and a reflection padding of 1 need two pixels along each axis."""
+    height, width = images.shape[-2:]
+    if height < 2 or width < 2:
+        raise ValueError(f"{_prefix(op)}{name} must be at least 2x2 pixels (H, W >= 2), got {describe(images)}")
 
 
 def check_same_device_and_dtype(named: Iterable[tuple[str, Any]], op: str = "") -> None:
@@ -119,7 +139,7 @@ def check_same_device_and_dtype(named: Iterable[tuple[str, Any]], op: str = "") 
 
     ``op`` prefixes the message (``"asanet.inverse_warp: ..."``), as the operators' checks do.
     """
-    prefix = f"{op}: " if op else ""
+    prefix = _prefix(op)
     present = [(name, tensor) for name, tensor in named if tensor is not None]
     first_name, first = present[0]
     for name, tensor in present[1:]:
@@ -179,10 +199,12 @@ def check_real(
     *,
     low_open: bool = False,
     high_open: bool = False,
+    op: str = "",
 ) -> float:
     """Checks ``value`` is a finite real number (not a bool) in the interval from ``low`` to ``high``.
 
-    The bounds are included unless ``low_open`` / ``high_open``; None leaves that side unbounded.
+    The bounds are included unless ``low_open`` / ``high_open``; None leaves that side unbounded;
+    ``op`` starts the message.
 
     Returns:
         ``value`` as a Python float.
@@ -203,7 +225,7 @@ def check_real(
     else:
         expected = f"a finite number in {'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}"
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{name} must be {expected}, got {type(value).__name__}")
+        raise TypeError(f"{_prefix(op)}{name} must be {expected}, got {type(value).__name__}")
     number = float(value)
     within = math.isfinite(number)
     if within and low is not None:
@@ -211,7 +233,7 @@ def check_real(
     if within and high is not None:
         within = number < high if high_open else number <= high
     if not within:
-        raise ValueError(f"{name} must be {expected}, got {value!r}")
+        raise ValueError(f"{_prefix(op)}{name} must be {expected}, got {value!r}")
     return number
 
 

@@ -98,8 +98,8 @@ def test_non_finite_inputs_propagate_as_nan():
         (torch.rand(1, 0, 4, 5), torch.rand(1, 0, 4, 5), 0.85, ValueError, "pred must not be empty"),
         (torch.rand(1, 3, 1, 9), torch.rand(1, 3, 1, 9), 0.85, ValueError, "pred must be at least 2x2"),
         (torch.rand(1, 3, 4, 5), torch.rand(1, 3, 4, 5), 1.5, ValueError,
-         r"alpha must be a number in \[0, 1\], got 1.5"),
-        (torch.rand(1, 3, 4, 5), torch.rand(1, 3, 4, 5), float("nan"), ValueError, "alpha must be a number in"),
+         r"alpha must be a finite number in \[0, 1\], got 1.5"),
+        (torch.rand(1, 3, 4, 5), torch.rand(1, 3, 4, 5), float("nan"), ValueError, "alpha must be a finite number in"),
         (torch.rand(1, 3, 4, 5), "image", 0.85, TypeError, "target must be a torch.Tensor"),
     ],
 )
@@ -110,7 +110,7 @@ def test_bad_input_raises(pred, target, alpha, error, match):
 
 def test_direct_op_call_rejects_bad_input():
     image = torch.rand(1, 3, 4, 5)
-    with pytest.raises(ValueError, match="asanet.photometric_error: alpha must be a number in"):
+    with pytest.raises(ValueError, match="asanet.photometric_error: alpha must be a finite number in"):
         torch.ops.asanet.photometric_error(image, image, -0.5)
     with pytest.raises(ValueError, match="asanet.photometric_error: pred must be at least 2x2"):
         torch.ops.asanet.photometric_error(image[:, :, :1], image[:, :, :1], 0.85)

@@ -1,13 +1,14 @@
 // Input checks of the op entry points (csrc/ops/cpu/*.cpp). The Python wrappers
 // (python/asanet/ops/) run the same checks first, in the same order and with the same messages
-// (python/asanet/ops/_validation.py), so a direct torch.ops.asanet call fails as the wrapper
+// (python/asanet/_validation.py), so a direct torch.ops.asanet call fails as the wrapper
 // does: a bad shape, size, device or value raises ValueError (TORCH_CHECK_VALUE), a bad dtype
 // TypeError (TORCH_CHECK_TYPE), and every message starts with the op ("asanet.ssim: ") and names
 // the argument, what was expected and what was given. The kernels trust inputs that passed.
 //
 // The checks of each op are here too (check_image_pair, check_depth_pair, check_warp_inputs,
-// check_auto_select_inputs, check_motion_field_pose_inputs, ...), with with_contiguous_rows, the one input preparation that
-// several ops share; the op files only check, allocate and call the kernels.
+// check_auto_select_inputs, check_motion_field_pose_inputs, ...), with with_contiguous_rows, the
+// one input preparation that several ops share; the op files only check, allocate and call the
+// kernels.
 #pragma once
 
 // Inline functions of a unit built with AVX2 flags may be the copy the linker keeps for every
@@ -189,7 +190,7 @@ inline void check_image_pair(const char* op, const char* first_name, const at::T
 
 //! photometric_error: the weight of the SSIM term.
 inline void check_alpha(const char* op, double alpha) {
-  TORCH_CHECK_VALUE(alpha >= 0.0 && alpha <= 1.0, op, ": alpha must be a number in [0, 1], got ", float_string(alpha));
+  TORCH_CHECK_VALUE(alpha >= 0.0 && alpha <= 1.0, op, ": alpha must be a finite number in [0, 1], got ", float_string(alpha));
 }
 
 //! geometric_error: z and interpolated_depth (B, 1, H, W) of one shape, dtype and device.

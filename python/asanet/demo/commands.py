@@ -36,7 +36,7 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .report import headline
+    from .report import demo_headline
     from .run import DemoOptions, run_demo
 
     if args.steps_per_epoch < 0:
@@ -46,6 +46,6 @@ def run(args: argparse.Namespace) -> int:
     summary = run_demo(DemoOptions(out=args.out, minutes=args.minutes or 0.0, baseline=args.baseline,
                                    overwrite=args.overwrite, frames=args.frames, progress=not args.quiet,
                                    steps_per_epoch=args.steps_per_epoch))
-    print(headline(summary))
+    print(demo_headline(summary))
     print(f"report: {args.out / 'report.md'}")
     return 0

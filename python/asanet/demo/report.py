@@ -68,8 +68,8 @@ def learning_curve(run_folder: Path) -> str:
     return "\n".join(lines)
 
 
-def headline(summary: dict) -> str:
-    """One sentence on what training did, from the numbers."""
+def demo_headline(summary: dict) -> str:
+    """One sentence on what the demo's training did, from :func:`~asanet.demo.run.run_demo`'s summary."""
     before, after = summary["metrics"]["untrained"], summary["metrics"]["asanet"]
     reduction = summary["criteria"]["abs_rel_reduction"]
     return (
@@ -88,7 +88,7 @@ def write_report(path: Path, summary: dict) -> None:
     parts = [
         "# asanet demo",
         "",
-        headline(summary),
+        demo_headline(summary),
         "",
         f"Data: {data['sequences']} synthetic sequences of {data['frames']} frames at {data['size'][0]}x"
         f"{data['size'][1]} (seed {data['seed']}); trained on the first {data['sequences'] - 1}, evaluated on the "
@@ -126,4 +126,4 @@ def write_report(path: Path, summary: dict) -> None:
     write_text_atomic(path, "\n".join(parts))
 
 
-__all__ = ["METRIC_ROWS", "learning_curve", "metrics_table", "write_report"]
+__all__ = ["METRIC_ROWS", "demo_headline", "learning_curve", "metrics_table", "write_report"]

@@ -25,6 +25,7 @@ from pathlib import Path
 import torch
 
 from .._atomic import write_json_atomic
+from .._progress import ProgressLine
 from ..eval.model import TrainedModel, load_model
 
 #: What the demo generates: the learning benchmark's data (docs/training.md).
@@ -62,7 +63,6 @@ def say(message: str) -> None:
 
 def ensure_data(folder: Path, frames: int, seed: int, progress: bool) -> Path:
     """The demo's synthetic sequences in ``folder``, written unless a complete set is there."""
-    from ..data.commands import ProgressLine
     from ..data.synthetic import SyntheticConfig, write_synthetic_dataset
 
     config = SyntheticConfig(sequences=DEMO_SEQUENCES, frames=frames, width=DEMO_SIZE[0], height=DEMO_SIZE[1],

@@ -10,18 +10,16 @@ from pathlib import Path
 from typing import Optional
 
 from .._arguments import parse_size, path_argument, positive_int, positive_number
+from .._progress import ProgressLine
 from ..metrics import DEPTH_METRIC_NAMES
 
 #: Horizontal field of view assumed for a video without intrinsics, degrees (announced as a guess).
 GUESSED_FIELD_OF_VIEW = 60.0
 
 
-def _progress(label: str, quiet: bool):
-    if quiet:
-        return None
-    from ..data.commands import ProgressLine
-
-    return ProgressLine(label, "frames")
+def _progress(label: str, quiet: bool) -> Optional[ProgressLine]:
+    """A progress line counting frames, or None with ``--quiet``."""
+    return None if quiet else ProgressLine(label, "frames")
 
 
 def _add_checkpoint(parser: argparse.ArgumentParser, required: bool = True) -> None:

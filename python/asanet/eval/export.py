@@ -4,7 +4,9 @@ Two programs, each with a dynamic batch dimension, saved with ``torch.export.sav
 
 - ``depth.pt2``: ``images (B, 3, H, W)`` RGB in ``[0, 1]`` -> ``depth (B, 1, H, W)`` (metres up to
   the monocular scale, DepthNet's finest scale through ``disp_to_depth``);
-- ``vo.pt2``: ``earlier, later (B, 3, H, W)`` -> ``(later_T_earlier (B, 4, 4), pose_vector (B, 6))``.
+- ``vo.pt2``: ``earlier, later (B, 3, H, W)`` -> ``(later_T_earlier (B, 4, 4), pose_vector (B, 6))``:
+  :class:`~asanet.networks.EgoMotionPath`, the path :meth:`TrainedModel.relative_motion` runs, whose
+  ``(target, source)`` are the pair stacked ``(earlier, later)`` as the trainer stacks it.
 
 Each is run against the eager networks on random inputs before it is written; a disagreement
 beyond :data:`EXPORT_TOLERANCE` is an error. Load with ``torch.export.load(path).module()``.
@@ -21,6 +23,7 @@ from torch import nn
 
 from .._atomic import write_bytes_atomic, write_json_atomic
 from ..networks.depth import disp_to_depth
+from ..networks.motion import EgoMotionPath
 from .model import TrainedModel
 
 #: Largest absolute difference allowed between exported and eager outputs.
@@ -36,17 +39,6 @@ class DepthProgram(nn.Module):
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         return disp_to_depth(self.depth_net(images)[0], self.min_depth, self.max_depth)
-
-
-class VisualOdometryProgram(nn.Module):
-    """The ego-motion path: ``(earlier, later)`` -> ``(later_T_earlier (B, 4, 4), pose_vector (B, 6))``."""
-
-    def __init__(self, motion_net: nn.Module) -> None:
-        super().__init__()
-        self.motion_net = motion_net
-
-    def forward(self, earlier: torch.Tensor, later: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        return self.motion_net.ego_motion(earlier, later)
 
 
 def _export_checked(program: nn.Module, inputs: tuple, check_inputs: tuple, path: Path) -> dict:
@@ -94,7 +86,7 @@ def export_model(model: TrainedModel, out: Path, size: Optional[Sequence[int]] =
     programs = {
         "depth": _export_checked(DepthProgram(system.depth_net, model.min_depth, model.max_depth), (example,),
                                  (check,), out / "depth.pt2"),
-        "vo": _export_checked(VisualOdometryProgram(system.motion_net), (example, example.flip(0)),
+        "vo": _export_checked(EgoMotionPath(system.motion_net), (example, example.flip(0)),
                               (check, check.flip(0)), out / "vo.pt2"),
     }
     report = {
@@ -113,4 +105,4 @@ def export_model(model: TrainedModel, out: Path, size: Optional[Sequence[int]] =
     return report
 
 
-__all__ = ["DepthProgram", "EXPORT_TOLERANCE", "VisualOdometryProgram", "export_model"]
+__all__ = ["DepthProgram", "EXPORT_TOLERANCE", "export_model"]

@@ -5,9 +5,10 @@ from __future__ import annotations
 
 import torch
 
+from .._validation import check_same_device_and_dtype, check_shape, check_tensor
 from . import reference
+from ._dispatch import uses_native_kernel
 from ._fake import empty_gradients
-from ._validation import check_float_tensor, check_same_device_and_dtype, check_shape, uses_native_kernel
 
 
 def geometric_error(z: torch.Tensor, interpolated_depth: torch.Tensor) -> torch.Tensor:
@@ -32,11 +33,11 @@ def geometric_error(z: torch.Tensor, interpolated_depth: torch.Tensor) -> torch.
         0.5
     """
     op = "asanet.geometric_error"
-    check_float_tensor(op, "z", z, (4,))
-    check_shape(op, "z", z, (None, 1, None, None), "((B, 1, H, W))")
-    check_float_tensor(op, "interpolated_depth", interpolated_depth, (4,))
-    check_shape(op, "interpolated_depth", interpolated_depth, tuple(z.shape), "(the shape of z)")
-    check_same_device_and_dtype(op, [("z", z), ("interpolated_depth", interpolated_depth)])
+    check_tensor("z", z, (4,), float32_or_float64=True, non_empty=True, op=op)
+    check_shape("z", z, (None, 1, None, None), "((B, 1, H, W))", op=op)
+    check_tensor("interpolated_depth", interpolated_depth, (4,), float32_or_float64=True, non_empty=True, op=op)
+    check_shape("interpolated_depth", interpolated_depth, tuple(z.shape), "(the shape of z)", op=op)
+    check_same_device_and_dtype([("z", z), ("interpolated_depth", interpolated_depth)], op)
     if not uses_native_kernel(z):
         return reference.geometric_error(z, interpolated_depth)
     return torch.ops.asanet.geometric_error(z, interpolated_depth)

@@ -5,9 +5,10 @@ from __future__ import annotations
 
 import torch
 
+from .._validation import check_same_device_and_dtype, check_shape, check_tensor
 from . import reference
+from ._dispatch import uses_native_kernel
 from ._fake import empty_gradients
-from ._validation import check_float_tensor, check_same_device_and_dtype, check_shape, uses_native_kernel
 
 
 def motion_field_pose(residual: torch.Tensor, src_T_tgt: torch.Tensor) -> torch.Tensor:
@@ -33,13 +34,14 @@ def motion_field_pose(residual: torch.Tensor, src_T_tgt: torch.Tensor) -> torch.
         True
     """
     op = "asanet.motion_field_pose"
-    check_float_tensor(op, "residual", residual, (4,))
-    check_shape(op, "residual", residual, (None, 6, None, None), "((B, 6, H, W) rotation vectors, then translations)")
-    check_float_tensor(op, "src_T_tgt", src_T_tgt, (3,))
+    check_tensor("residual", residual, (4,), float32_or_float64=True, non_empty=True, op=op)
+    check_shape("residual", residual, (None, 6, None, None), "((B, 6, H, W) rotation vectors, then translations)",
+                op=op)
+    check_tensor("src_T_tgt", src_T_tgt, (3,), float32_or_float64=True, non_empty=True, op=op)
     rows = 4 if src_T_tgt.shape[1] == 4 else 3
     expected = (residual.shape[0], rows, 4)
-    check_shape(op, "src_T_tgt", src_T_tgt, expected, "((B, 3, 4) or (B, 4, 4) of residual's batch)")
-    check_same_device_and_dtype(op, [("residual", residual), ("src_T_tgt", src_T_tgt)])
+    check_shape("src_T_tgt", src_T_tgt, expected, "((B, 3, 4) or (B, 4, 4) of residual's batch)", op=op)
+    check_same_device_and_dtype([("residual", residual), ("src_T_tgt", src_T_tgt)], op)
     if not uses_native_kernel(residual):
         return reference.motion_field_pose(residual, src_T_tgt[:, :3, :])
     return torch.ops.asanet.motion_field_pose(residual, src_T_tgt)

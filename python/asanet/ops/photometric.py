@@ -3,13 +3,12 @@ photometric_error)."""
 
 from __future__ import annotations
 
-import math
-
 import torch
 
+from .._validation import check_real
 from . import reference
+from ._dispatch import uses_native_kernel
 from ._fake import empty_gradients
-from ._validation import uses_native_kernel
 from .ssim import check_image_pair
 
 
@@ -33,12 +32,10 @@ def photometric_error(pred: torch.Tensor, target: torch.Tensor, alpha: float = 0
     """
     op = "asanet.photometric_error"
     check_image_pair(op, "pred", pred, "target", target)
-    if isinstance(alpha, bool) or not isinstance(alpha, (int, float)) or not math.isfinite(alpha) \
-            or not 0 <= alpha <= 1:
-        raise ValueError(f"{op}: alpha must be a number in [0, 1], got {alpha!r}")
+    alpha = check_real("alpha", alpha, 0, 1, op=op)
     if not uses_native_kernel(pred):
-        return reference.photometric_error(pred, target, float(alpha))
-    return torch.ops.asanet.photometric_error(pred, target, float(alpha))
+        return reference.photometric_error(pred, target, alpha)
+    return torch.ops.asanet.photometric_error(pred, target, alpha)
 
 
 @torch.library.register_fake("asanet::photometric_error")

@@ -3,13 +3,13 @@
 
 from __future__ import annotations
 
-import math
 from typing import Optional
 
 import torch
 
+from .._validation import check_real, check_same_device_and_dtype, check_shape, check_tensor, describe
 from . import reference
-from ._validation import check_float_tensor, check_same_device_and_dtype, check_shape, describe, uses_native_kernel
+from ._dispatch import uses_native_kernel
 from .types import AutoSelection
 
 #: Sources the native kernel accepts: the int32 route it saves per pixel holds each selected
@@ -58,24 +58,23 @@ def auto_select(
         ("ge_dynamic", ge_dynamic),
     ]
     op = "asanet.auto_select"
-    check_float_tensor(op, "pe_rigid", pe_rigid, (4,))
+    check_tensor("pe_rigid", pe_rigid, (4,), float32_or_float64=True, non_empty=True, op=op)
     for name, tensor in named[1:]:
         if tensor is not None:
-            check_float_tensor(op, name, tensor, (4,))
-            check_shape(op, name, tensor, tuple(pe_rigid.shape), "(B, S, H, W) like pe_rigid")
-    check_same_device_and_dtype(op, named)
+            check_tensor(name, tensor, (4,), float32_or_float64=True, non_empty=True, op=op)
+            check_shape(name, tensor, tuple(pe_rigid.shape), "(B, S, H, W) like pe_rigid", op=op)
+    check_same_device_and_dtype(named, op)
     reference.check_dynamic_inputs(pe_dynamic, ge_rigid, ge_dynamic)
-    if isinstance(eta, bool) or not isinstance(eta, (int, float)) or not math.isfinite(eta) or eta <= 0:
-        raise ValueError(f"{op}: eta must be a positive finite number, got {eta!r}")
+    eta = check_real("eta", eta, 0, low_open=True, op=op)
     if not uses_native_kernel(pe_rigid):
-        return reference.auto_select(pe_rigid, pe_identity, pe_dynamic, ge_rigid, ge_dynamic, float(eta))
+        return reference.auto_select(pe_rigid, pe_identity, pe_dynamic, ge_rigid, ge_dynamic, eta)
     if pe_rigid.shape[1] > MAX_SOURCES:
         raise ValueError(
             f"{op}: pe_rigid must have at most {MAX_SOURCES} sources (dimension 1), got {describe(pe_rigid)}"
         )
     identity = pe_identity.detach() if pe_identity is not None else None
     pe, ge, auto_mask, dynamic_mask, pe_index, ge_index, _ = torch.ops.asanet.auto_select(
-        pe_rigid, identity, pe_dynamic, ge_rigid, ge_dynamic, float(eta)
+        pe_rigid, identity, pe_dynamic, ge_rigid, ge_dynamic, eta
     )
     if ge_rigid is None:
         ge = ge_index = None

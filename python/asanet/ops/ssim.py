@@ -4,24 +4,19 @@ from __future__ import annotations
 
 import torch
 
+from .._validation import check_min_image_size, check_same_device_and_dtype, check_shape, check_tensor
 from . import reference
+from ._dispatch import uses_native_kernel
 from ._fake import empty_gradients
-from ._validation import (
-    check_float_tensor,
-    check_min_image_size,
-    check_same_device_and_dtype,
-    check_shape,
-    uses_native_kernel,
-)
 
 
 def check_image_pair(op: str, first_name: str, first: torch.Tensor, second_name: str, second: torch.Tensor) -> None:
     """Checks two ``(B, C, H, W)`` images of the same shape, dtype and device, at least 2x2."""
-    check_float_tensor(op, first_name, first, (4,))
-    check_min_image_size(op, first_name, first)
-    check_float_tensor(op, second_name, second, (4,))
-    check_shape(op, second_name, second, tuple(first.shape), f"(the shape of {first_name})")
-    check_same_device_and_dtype(op, [(first_name, first), (second_name, second)])
+    check_tensor(first_name, first, (4,), float32_or_float64=True, non_empty=True, op=op)
+    check_min_image_size(first_name, first, op)
+    check_tensor(second_name, second, (4,), float32_or_float64=True, non_empty=True, op=op)
+    check_shape(second_name, second, tuple(first.shape), f"(the shape of {first_name})", op=op)
+    check_same_device_and_dtype([(first_name, first), (second_name, second)], op)
 
 
 def ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:

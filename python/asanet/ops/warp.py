@@ -6,16 +6,10 @@ from typing import Sequence, Union
 
 import torch
 
+from .._validation import check_min_image_size, check_same_device_and_dtype, check_shape, check_tensor
 from . import reference
+from ._dispatch import uses_native_kernel, values_checkable
 from ._fake import empty_gradients
-from ._validation import (
-    check_float_tensor,
-    check_min_image_size,
-    check_same_device_and_dtype,
-    check_shape,
-    uses_native_kernel,
-    values_checkable,
-)
 from .types import WarpResult
 
 PADDING_MODES = ("border", "zeros")
@@ -71,25 +65,25 @@ def inverse_warp(
     op = "asanet.inverse_warp"
     parts = _parts(op, src)
     names = [part_name(len(parts), index) for index in range(len(parts))]
-    check_float_tensor(op, names[0], parts[0], (4,))
+    check_tensor(names[0], parts[0], (4,), float32_or_float64=True, non_empty=True, op=op)
     batch, _, height, width = parts[0].shape
-    check_min_image_size(op, names[0], parts[0])
+    check_min_image_size(names[0], parts[0], op)
     for name, part in zip(names[1:], parts[1:]):
-        check_float_tensor(op, name, part, (4,))
-        check_shape(op, name, part, (batch, None, height, width), "(B, *, H, W) like src[0]")
-    check_float_tensor(op, "depth", depth, (4,))
-    check_shape(op, "depth", depth, (batch, 1, height, width), "(B, 1, H, W) like src")
-    check_float_tensor(op, "K", K, (2, 3))
-    check_shape(op, "K", K, (3, 3) if K.dim() == 2 else (batch, 3, 3), "((3, 3) or (B, 3, 3))")
-    check_float_tensor(op, "src_T_tgt", src_T_tgt, (3, 5))
+        check_tensor(name, part, (4,), float32_or_float64=True, non_empty=True, op=op)
+        check_shape(name, part, (batch, None, height, width), "(B, *, H, W) like src[0]", op=op)
+    check_tensor("depth", depth, (4,), float32_or_float64=True, non_empty=True, op=op)
+    check_shape("depth", depth, (batch, 1, height, width), "(B, 1, H, W) like src", op=op)
+    check_tensor("K", K, (2, 3), float32_or_float64=True, non_empty=True, op=op)
+    check_shape("K", K, (3, 3) if K.dim() == 2 else (batch, 3, 3), "((3, 3) or (B, 3, 3))", op=op)
+    check_tensor("src_T_tgt", src_T_tgt, (3, 5), float32_or_float64=True, non_empty=True, op=op)
     if src_T_tgt.dim() == 3:
         rows = 4 if src_T_tgt.shape[1] == 4 else 3
-        check_shape(op, "src_T_tgt", src_T_tgt, (batch, rows, 4), "(global (B, 3, 4) or (B, 4, 4))")
+        check_shape("src_T_tgt", src_T_tgt, (batch, rows, 4), "(global (B, 3, 4) or (B, 4, 4))", op=op)
     else:
         rows = 4 if src_T_tgt.shape[-2] == 4 else 3
-        check_shape(op, "src_T_tgt", src_T_tgt, (batch, height, width, rows, 4),
-                    "(per-pixel (B, H, W, 3, 4) or (B, H, W, 4, 4))")
-    check_same_device_and_dtype(op, [*zip(names, parts), ("depth", depth), ("K", K), ("src_T_tgt", src_T_tgt)])
+        check_shape("src_T_tgt", src_T_tgt, (batch, height, width, rows, 4),
+                    "(per-pixel (B, H, W, 3, 4) or (B, H, W, 4, 4))", op=op)
+    check_same_device_and_dtype([*zip(names, parts), ("depth", depth), ("K", K), ("src_T_tgt", src_T_tgt)], op)
     if padding_mode not in PADDING_MODES:
         raise ValueError(f"{op}: padding_mode must be one of {PADDING_MODES}, got {padding_mode!r}")
     K = K.expand(batch, 3, 3) if K.dim() == 2 else K

@@ -117,7 +117,7 @@ def run_train(args: argparse.Namespace) -> int:
 
     config = resolve_config(args)
     summary = train(config, resume=args.resume, overwrite=args.overwrite)
-    from .validation import headline
+    from .validation import validation_headline
 
-    print(f"trained {config.schedule.phases} into {config.logging.out}: {headline(summary) or 'no validation'}")
+    print(f"trained {config.schedule.phases} into {config.logging.out}: {validation_headline(summary) or 'no validation'}")
     return 0

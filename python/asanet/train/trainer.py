@@ -50,7 +50,7 @@ from .checkpoint import (
 )
 from .config import OptimConfig, TrainConfig, config_to_dict, identity_of
 from .data import ResumableSampler, build_datasets, evenly_spaced, loaded_batches
-from .validation import headline, validate
+from .validation import validate, validation_headline
 
 
 def _copy_tensors(value):
@@ -531,7 +531,7 @@ class Trainer:
         summary = self._validate(f"epoch {self.epoch}" + (" (time budget)" if stopped_by_budget else ""), phase)
         if summary is not None and self.rank == 0:
             print(
-                f"[train] phase {phase} epoch {self.epoch}/{self.total_epochs}: {headline(summary)}",
+                f"[train] phase {phase} epoch {self.epoch}/{self.total_epochs}: {validation_headline(summary)}",
                 file=sys.stderr,
                 flush=True,
             )

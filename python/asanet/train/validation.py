@@ -108,11 +108,11 @@ def _validate(system, objective_config, dataset, indices, device, batch_size) ->
     return summary
 
 
-__all__ = ["headline", "validate"]
+__all__ = ["validate", "validation_headline"]
 
 
-def headline(summary: Optional[dict]) -> str:
-    """One line of the metrics that matter most (for logs and the progress bar)."""
+def validation_headline(summary: Optional[dict]) -> str:
+    """One line of a :func:`validate` summary's metrics that matter most (for the trainer's log lines)."""
     if not summary:
         return ""
     parts = []
