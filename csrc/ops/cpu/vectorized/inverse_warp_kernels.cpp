@@ -42,7 +42,8 @@ namespace asanet::cpu {
 namespace CPU_CAPABILITY {
 namespace {
 
-constexpr double kMinDepth = 1e-3;
+//! The clamp of the source-camera z (MIN_SOURCE_Z of python/asanet/ops/reference.py); not MIN_DEPTH, DepthNet's range.
+constexpr double kMinSourceZ = 1e-3;
 //! Rows per chunk of parallel work (common/chunk_queue.h) where the forward goes by rows.
 constexpr int64_t kRowsPerChunk = 8;
 
@@ -161,7 +162,7 @@ void project_row(const Camera<scalar_t>& camera, const RowRays<scalar_t>& rays, 
   const scalar_t s0 = rays.step[0], s1 = rays.step[1], s2 = rays.step[2];
   scalar_t global[12];
   for (int i = 0; i < 12; ++i) global[i] = kPerPixelPose ? scalar_t(0) : pose[i];
-  const scalar_t min_depth = static_cast<scalar_t>(kMinDepth);
+  const scalar_t min_depth = static_cast<scalar_t>(kMinSourceZ);
   const int32_t count = static_cast<int32_t>(width);
   for (int32_t u = 0; u < count; ++u) {
     const scalar_t* T = kPerPixelPose ? pose + 12 * static_cast<int64_t>(u) : global;
@@ -624,7 +625,7 @@ void forward_kernel(at::TensorList src, const at::Tensor& depth, const at::Tenso
   scalar_t* valid_ptr = valid.mutable_data_ptr<scalar_t>();
   const int64_t plane = s.plane();
   const scalar_t max_u = static_cast<scalar_t>(s.width - 1), max_v = static_cast<scalar_t>(s.height - 1);
-  const scalar_t min_depth = static_cast<scalar_t>(kMinDepth);
+  const scalar_t min_depth = static_cast<scalar_t>(kMinSourceZ);
 
   // Writes of more than kStreamingBytes are streamed (common/streaming_store.h).
   const int64_t output_bytes = (s.channels + 4) * s.batch * plane * static_cast<int64_t>(sizeof(scalar_t));
@@ -792,7 +793,7 @@ int64_t chain_rule_row_global_pose(const Camera<scalar_t>& camera, const RowRays
                                    int64_t width, scalar_t* grad_depth, bool stream_output, double* row_sum) {
   using Vec = at::vec::Vectorized<scalar_t>;
   constexpr int64_t kLanes = Vec::size();
-  const Vec zero(scalar_t(0)), one(scalar_t(1)), min_depth(static_cast<scalar_t>(kMinDepth));
+  const Vec zero(scalar_t(0)), one(scalar_t(1)), min_depth(static_cast<scalar_t>(kMinSourceZ));
   Vec k[6], T[12], step[3], base[3], sums[12];
   for (int i = 0; i < 6; ++i) k[i] = Vec(camera.k[i]);
   for (int i = 0; i < 12; ++i) {
@@ -867,7 +868,7 @@ void backward_kernel(at::TensorList grad_warped, const at::Tensor& grad_coords, 
   const bool global_pose = need_pose && !s.per_pixel_pose;
   scalar_t* grad_depth_ptr = need_depth ? grad_depth.mutable_data_ptr<scalar_t>() : nullptr;
   scalar_t* grad_pose_ptr = need_pose ? grad_pose.mutable_data_ptr<scalar_t>() : nullptr;
-  const scalar_t min_depth = static_cast<scalar_t>(kMinDepth);
+  const scalar_t min_depth = static_cast<scalar_t>(kMinSourceZ);
   std::vector<double> row_sums(global_pose ? s.batch * s.height * 12 : 0, 0.0);
   // The gradients written (src's asked-for channels and depth) are streamed from kStreamingBytes on.
   const int64_t gradient_planes = static_cast<int64_t>(grad_channels.size()) + (need_depth ? 1 : 0);
