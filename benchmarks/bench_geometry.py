@@ -2,16 +2,15 @@
 
 Times ``asanet.geometry.odometry_metrics(gt, est, align="7dof")`` (re-expression, Umeyama Sim(3),
 KITTI segment errors over 100-800 m, ATE, RPE) against the vectorised float64 numpy version of
-the same definitions that the tests use (tests/geometry/geometry_numpy_reference.py), in the same
-run, interleaved round by round so that both see the same machine load. Both start from poses in
+the same definitions that the tests compare against (asanet.geometry.reference), in the same run,
+interleaved round by round so that both see the same machine load. Both start from poses in
 memory (file reading is not timed). The results are checked to agree to 1e-9 before timing.
 
     PYTHONPATH=python .venv/bin/python benchmarks/bench_geometry.py [--trajectories DIR] [--json out.json]
 
-It needs two things beside the package: a source checkout (the numpy reference is
-``tests/geometry/geometry_numpy_reference.py``), and the real KITTI-00 trajectories
-``KITTI_00_gt.txt`` and ``KITTI_00_<estimate>.txt``, by default in ``../shared/data/trajectories``
-beside the clone (where CI keeps them, see its README), otherwise ``--trajectories DIR``.
+It needs the real KITTI-00 trajectories beside the package: ``KITTI_00_gt.txt`` and
+``KITTI_00_<estimate>.txt``, by default in ``../shared/data/trajectories`` beside the clone (where
+CI keeps them, see its README), otherwise ``--trajectories DIR``.
 """
 
 from __future__ import annotations
@@ -30,7 +29,8 @@ import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from asanet import geometry  # noqa: E402
-from measure import SOURCE_ROOT, import_test_helper, write_json_atomically  # noqa: E402
+from asanet.geometry.reference import odometry_metrics as numpy_odometry_metrics  # noqa: E402
+from measure import SOURCE_ROOT, write_json_atomically  # noqa: E402
 
 #: Where CI keeps the real trajectories: ../shared/data/trajectories beside the clone.
 TRAJECTORIES = SOURCE_ROOT.parent / "shared" / "data" / "trajectories"
@@ -51,7 +51,6 @@ def main() -> int:
     if missing:
         parser.error(f"trajectory file(s) not found: {', '.join(missing)}; pass --trajectories DIR "
                      "(the real KITTI-00 trajectories, kept in ../shared/data/trajectories beside the clone in CI)")
-    numpy_odometry_metrics = import_test_helper("tests/geometry/geometry_numpy_reference.py").odometry_metrics
     torch.set_num_threads(2)
 
     gt = geometry.read_trajectory(files[0], "kitti").poses

@@ -4,11 +4,10 @@
 
 Shapes: B = 4 target frames, S = 2 sources, 640x192, float32, 2 threads. The sources are stacked
 along the batch (B*S = 8 warps, pair b*S + s), as a training step does. "photometric path" is one training
-step's view-synthesis objective at one scale (view_synthesis_objective of tests/ops/op_testing.py,
-which the compile test runs too): warp of [image, source depth] (C = 4) with a global pose,
+step's view-synthesis objective at one scale (photometric_path.py beside this file, which the
+compile test runs too): warp of [image, source depth] (C = 4) with a global pose,
 photometric error of the warped and of the unwarped (identity) sources, the geometric error
-|z - D'| / (z + D') (paper eq. 5), auto-select, then the backward pass. The benchmark runs from a
-source checkout (it imports that file).
+|z - D'| / (z + D') (paper eq. 5), auto-select, then the backward pass.
 The "(train)" rows are shaped as a training step uses them, at 640x192 and at 160x64 (the demo
 size, where per-call overheads show): the image is data (no gradient), the source depth, the
 target depth and the pose get gradients, and the warp takes (image, source depth) as two parts
@@ -34,17 +33,16 @@ from asanet.geometry import so3_exp  # noqa: E402
 from asanet.ops import reference  # noqa: E402
 from measure import (  # noqa: E402
     enable_memory_measurement,
-    import_test_helper,
     interleaved_median_seconds,
     median_peak_memory_bytes,
     use_steady_state_heap,
     write_json_atomically,
 )
+from photometric_path import view_synthesis_objective  # noqa: E402
 
 BATCH, SOURCES, HEIGHT, WIDTH = 4, 2, 192, 640
 #: (height, width) of the training-shaped rows: the training size and the demo size.
 TRAINING_SIZES = ((192, 640), (64, 160))
-view_synthesis_objective = import_test_helper("tests/ops/op_testing.py").view_synthesis_objective
 
 
 def make_inputs(generator: torch.Generator, height: int = HEIGHT, width: int = WIDTH) -> dict:

@@ -1,7 +1,7 @@
 """Latency of ASANet's visual-odometry path against a plain Monodepth2 PoseNet (docs/evaluation.md, latency).
 
 The VO path is what ``asanet odometry``, ``asanet eval-odometry`` and the exported ``vo.pt2`` run:
-:meth:`asanet.eval.TrainedModel.relative_motion` on one 640x192 pair (batch 1), i.e. MotionNet's
+:meth:`asanet.eval.InferenceModel.relative_motion` on one 640x192 pair (batch 1), i.e. MotionNet's
 ASANet encoder and ego-motion decoder on channels-last float32 images, eval mode, under
 ``torch.inference_mode`` with 2 threads. The reference is a plain ResNet-18 PoseNet written here
 (Monodepth2's pose encoder over the 6-channel stacked pair, then its pose decoder) run as
@@ -28,7 +28,7 @@ import torch
 from torch import nn
 
 from asanet._atomic import write_json_atomic
-from asanet.eval import TrainedModel
+from asanet.eval import InferenceModel
 
 TARGET_RATIO = 1.3
 
@@ -162,7 +162,7 @@ def main(argv=None) -> int:
     later = torch.rand(1, 3, args.height, args.width, generator=generator)
 
     plain = PlainPoseNet().eval()
-    model = TrainedModel.untrained(size=(args.width, args.height))
+    model = InferenceModel.untrained(size=(args.width, args.height))
     randomise_batch_norm(plain)
     randomise_batch_norm(model.system.motion_net)
     variants = {

@@ -11,13 +11,10 @@ from __future__ import annotations
 
 import ctypes
 import gc
-import importlib
 import os
 import statistics
-import sys
 import time
 from pathlib import Path
-from types import ModuleType
 from typing import Callable, Optional
 
 from asanet._atomic import write_json_atomic
@@ -106,26 +103,8 @@ def interleaved_median_seconds(functions: dict, repeats: int, warmup: int = 1) -
     }
 
 
-#: The source checkout the benchmarks run from: they compare against the tests' references.
+#: The checkout the benchmarks folder lies in (the default places of data beside it are relative to it).
 SOURCE_ROOT = Path(__file__).resolve().parents[1]
-
-
-def import_test_helper(relative_path: str) -> ModuleType:
-    """Imports a helper module of the checkout's tests (e.g. ``"tests/ops/op_testing.py"``).
-
-    The benchmarks measure against the same references the tests use, so they run from a source
-    checkout, not from the installed package alone; without the file this exits with a message
-    saying so rather than with an ImportError.
-    """
-    path = SOURCE_ROOT / relative_path
-    if not path.is_file():
-        raise SystemExit(
-            f"{Path(sys.argv[0]).name}: {relative_path} not found under {SOURCE_ROOT}; the benchmarks compare "
-            "against the tests' reference implementations and run from a source checkout of asanet"
-        )
-    if str(path.parent) not in sys.path:
-        sys.path.insert(0, str(path.parent))
-    return importlib.import_module(path.stem)
 
 
 def write_json_atomically(path: str, payload: dict) -> None:

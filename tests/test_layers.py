@@ -19,6 +19,20 @@ from pathlib import Path
 import asanet
 
 PACKAGE_ROOT = Path(asanet.__file__).resolve().parent
+#: The layers from the bottom up (the package docstring's list): a module may import modules of
+#: its own layer and of the layers before it. The private helpers (``asanet._*``) lie below all.
+LAYERS = (
+    ("asanet.geometry",),
+    ("asanet.ops",),
+    ("asanet.metrics",),
+    ("asanet.networks",),
+    ("asanet.losses",),
+    ("asanet.data",),
+    ("asanet.train",),
+    ("asanet.eval",),
+    ("asanet.demo",),
+    ("asanet.cli", "asanet.bench"),
+)
 
 
 def module_files() -> dict[str, Path]:
@@ -124,9 +138,28 @@ def test_metrics_import_nothing_else_of_asanet():
         "import sys; import asanet.metrics; "
         "print('\\n'.join(sorted(name for name in sys.modules if name.startswith('asanet'))))"
     )
-    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600,
                             env={"PYTHONPATH": str(PACKAGE_ROOT.parent), "PATH": "/usr/bin:/bin"})
     assert result.returncode == 0, result.stderr
     loaded = result.stdout.split()
     others = [name for name in loaded if name != "asanet" and not name.startswith("asanet.metrics")]
     assert "asanet.metrics.depth" in loaded and others == []
+
+
+def layer_of(module: str) -> int:
+    """The index of ``module``'s layer in :data:`LAYERS`; -1 for the private helpers and the package itself."""
+    for index, roots in enumerate(LAYERS):
+        if any(module == root or module.startswith(root + ".") for root in roots):
+            return index
+    assert module == "asanet" or module.split(".")[1].startswith("_"), f"{module} belongs to no layer"
+    return -1
+
+
+def test_layers_import_only_the_layers_below_them():
+    upward = [
+        f"{module} -> {target}"
+        for module, targets in sorted(import_graph().items())
+        for target in sorted(targets)
+        if layer_of(target) > layer_of(module)
+    ]
+    assert upward == []

@@ -89,19 +89,19 @@ at::Tensor pair_autograd(const at::Tensor& first, const at::Tensor& second, Cons
 
 struct SsimNames {
   static constexpr const char* forward = "asanet::ssim";
-  static constexpr const char* backward = "asanet::ssim_backward";
+  static constexpr const char* backward = "asanet::_ssim_backward";
 };
 struct PhotometricErrorNames {
   static constexpr const char* forward = "asanet::photometric_error";
-  static constexpr const char* backward = "asanet::photometric_error_backward";
+  static constexpr const char* backward = "asanet::_photometric_error_backward";
 };
 struct GeometricErrorNames {
   static constexpr const char* forward = "asanet::geometric_error";
-  static constexpr const char* backward = "asanet::geometric_error_backward";
+  static constexpr const char* backward = "asanet::_geometric_error_backward";
 };
 struct MotionFieldPoseNames {
   static constexpr const char* forward = "asanet::motion_field_pose";
-  static constexpr const char* backward = "asanet::motion_field_pose_backward";
+  static constexpr const char* backward = "asanet::_motion_field_pose_backward";
 };
 
 // ---------------------------------------------------------------------------------------------
@@ -153,7 +153,7 @@ struct InverseWarpFunction : torch::autograd::Function<InverseWarpFunction> {
     output_mask.push_back(needs_pose);
     variable_list grad_warped;
     for (int64_t part = 0; part < parts; ++part) grad_warped.push_back(or_empty(grads[part], depth));
-    static const auto op = find_op<WarpBackwardSignature>("asanet::inverse_warp_backward");
+    static const auto op = find_op<WarpBackwardSignature>("asanet::_inverse_warp_backward");
     auto [grad_src, grad_depth, grad_pose] = op.call(grad_warped, or_empty(grads[parts], depth),
                                                      or_empty(grads[parts + 1], depth), src, depth, K, src_T_tgt,
                                                      padding_mode, output_mask);
@@ -226,7 +226,7 @@ struct AutoSelectFunction : torch::autograd::Function<AutoSelectFunction> {
       grad_pe = at::zeros({}, route.options().dtype(ctx->saved_data["dtype"].toScalarType())).expand_as(route);
     }
     const at::Tensor grad_ge = ctx->saved_data["has_ge"].toBool() ? or_empty(grads[1], grad_pe) : grad_pe.new_empty({0});
-    static const auto op = find_op<SelectBackwardSignature>("asanet::auto_select_backward");
+    static const auto op = find_op<SelectBackwardSignature>("asanet::_auto_select_backward");
     auto [grad_pe_rigid, grad_pe_dynamic, grad_ge_rigid, grad_ge_dynamic] =
         op.call(grad_pe, grad_ge, route, ctx->saved_data["sources"].toInt(), output_mask);
     return {if_needed(output_mask[0], grad_pe_rigid), at::Tensor(),

@@ -6,6 +6,8 @@
 #include <Python.h>
 #include <torch/library.h>
 
+#include "common/kernel_builds.h"
+
 TORCH_LIBRARY(asanet, m) {
   // docs/operators.md#inverse_warp. src: one or more parts (B,C_i,H,W) sampled together (warped: one
   // tensor per part), depth (B,1,H,W), K (3,3) or (B,3,3), src_T_tgt (B,3,4) or (B,H,W,3,4).
@@ -13,30 +15,30 @@ TORCH_LIBRARY(asanet, m) {
         "-> (Tensor[] warped, Tensor coords, Tensor z, Tensor valid)");
   // grad_warped: one per part, empty for zeros (as grad_coords, grad_z). output_mask: one entry per
   // part of src, then depth, then src_T_tgt; the gradients not asked for come back empty.
-  m.def("inverse_warp_backward(Tensor[] grad_warped, Tensor grad_coords, Tensor grad_z, "
+  m.def("_inverse_warp_backward(Tensor[] grad_warped, Tensor grad_coords, Tensor grad_z, "
         "Tensor[] src, Tensor depth, Tensor K, Tensor src_T_tgt, str padding_mode, bool[] output_mask) "
         "-> (Tensor[] grad_src, Tensor grad_depth, Tensor grad_src_T_tgt)");
 
   // docs/operators.md#ssim. x, y (B,C,H,W) -> SSIM map (B,C,H,W).
   m.def("ssim(Tensor x, Tensor y) -> Tensor");
   // output_mask says which gradients to compute; the others come back empty (numel 0).
-  m.def("ssim_backward(Tensor grad, Tensor x, Tensor y, bool[2] output_mask) -> (Tensor grad_x, Tensor grad_y)");
+  m.def("_ssim_backward(Tensor grad, Tensor x, Tensor y, bool[2] output_mask) -> (Tensor grad_x, Tensor grad_y)");
 
   // docs/operators.md#photometric_error. pred, target (B,C,H,W) -> photometric error (B,1,H,W).
   m.def("photometric_error(Tensor pred, Tensor target, float alpha) -> Tensor");
-  m.def("photometric_error_backward(Tensor grad, Tensor pred, Tensor target, float alpha, bool[2] output_mask) "
+  m.def("_photometric_error_backward(Tensor grad, Tensor pred, Tensor target, float alpha, bool[2] output_mask) "
         "-> (Tensor grad_pred, Tensor grad_target)");
 
   // docs/operators.md#geometric_error, paper eq. 5.
   // z, interpolated_depth (B,1,H,W) -> |z - D'| / (z + D') (B,1,H,W).
   m.def("geometric_error(Tensor z, Tensor interpolated_depth) -> Tensor");
-  m.def("geometric_error_backward(Tensor grad, Tensor z, Tensor interpolated_depth, bool[2] output_mask) "
+  m.def("_geometric_error_backward(Tensor grad, Tensor z, Tensor interpolated_depth, bool[2] output_mask) "
         "-> (Tensor grad_z, Tensor grad_interpolated_depth)");
 
   // docs/operators.md#motion_field_pose, paper §3.3. residual (B,6,H,W) (rotation vector, then
   // translation), src_T_tgt (B,3,4) or (B,4,4) -> per-pixel exp(residual) · src_T_tgt (B,H,W,3,4).
   m.def("motion_field_pose(Tensor residual, Tensor src_T_tgt) -> Tensor");
-  m.def("motion_field_pose_backward(Tensor grad, Tensor residual, Tensor src_T_tgt, bool[2] output_mask) "
+  m.def("_motion_field_pose_backward(Tensor grad, Tensor residual, Tensor src_T_tgt, bool[2] output_mask) "
         "-> (Tensor grad_residual, Tensor grad_src_T_tgt)");
 
   // docs/operators.md#auto_select. All error inputs (B,S,H,W). Without ge inputs, ge and ge_index
@@ -49,7 +51,7 @@ TORCH_LIBRARY(asanet, m) {
         "Tensor route)");
   // Routes grad_pe / grad_ge (B,1,H,W) into the selected entry of the (B,S,H,W) inputs; grad_ge
   // empty without ge inputs.
-  m.def("auto_select_backward(Tensor grad_pe, Tensor grad_ge, Tensor route, int sources, "
+  m.def("_auto_select_backward(Tensor grad_pe, Tensor grad_ge, Tensor route, int sources, "
         "bool[4] output_mask) "
         "-> (Tensor grad_pe_rigid, Tensor grad_pe_dynamic, Tensor grad_ge_rigid, Tensor grad_ge_dynamic)");
 }
@@ -59,9 +61,34 @@ TORCH_LIBRARY(asanet, m) {
 #endif
 
 // A minimal Python module: importing asanet._C runs the static registrations above. No
-// pybind11 here (it would clash with torch's copy); the module only carries the build's torch
-// version so that asanet/_native.py can refuse a mismatched torch with a clear message.
-static PyModuleDef asanet_C_module = {PyModuleDef_HEAD_INIT, "_C", "asanet torch custom ops", -1, nullptr};
+// pybind11 here (it would clash with torch's copy); the module carries the build's torch version,
+// so that asanet/_native.py can refuse a mismatched torch with a clear message, and
+// kernel_builds().
+
+//! kernel_builds() -> {table name: "DEFAULT" | "AVX2" | "AVX512"}: the build of each kernel
+//! table that runs on this CPU (common/kernel_builds.h).
+static PyObject* kernel_builds(PyObject* /*module*/, PyObject* /*unused*/) {
+  PyObject* builds = PyDict_New();
+  if (builds == nullptr) return nullptr;
+  for (const auto& [name, chosen] : asanet::cpu::kernel_tables()) {
+    PyObject* build = PyUnicode_FromString(chosen());
+    if (build == nullptr || PyDict_SetItemString(builds, name, build) != 0) {
+      Py_XDECREF(build);
+      Py_DECREF(builds);
+      return nullptr;
+    }
+    Py_DECREF(build);
+  }
+  return builds;
+}
+
+static PyMethodDef asanet_C_methods[] = {
+    {"kernel_builds", kernel_builds, METH_NOARGS,
+     "The build (DEFAULT, AVX2 or AVX512) of each kernel table that runs on this CPU, by table name."},
+    {nullptr, nullptr, 0, nullptr}};
+
+static PyModuleDef asanet_C_module = {PyModuleDef_HEAD_INIT, "_C", "asanet torch custom ops", -1,
+                                      asanet_C_methods};
 
 extern "C" PyMODINIT_FUNC PyInit__C(void) {
   PyObject* module = PyModule_Create(&asanet_C_module);

@@ -1,11 +1,25 @@
 """asanet: self-supervised monocular depth and ego-motion in dynamic scenes (ASANet, CoRL 2020).
 
-Subpackages:
-    ops        fused C++ operators (inverse warp, SSIM, photometric error, auto-select) and their
-               pure-PyTorch references
+The layers, each using only the ones above it in this list (tests/test_layers.py checks it):
+
     geometry   SE(3)/Sim(3), trajectories, Umeyama alignment, KITTI odometry metrics (Eigen)
-    networks   ResNet encoders, DepthNet, the ASA block, ASANet encoder, MotionNet
-    data       synthetic dynamic scenes, KITTI raw / odometry and video loaders
+    ops        fused C++ operators (inverse warp, SSIM, photometric error, auto-select, geometric
+               error, motion-field poses) and their pure-PyTorch references
+    metrics    depth, moving-object mask and ego-motion direction metrics (imports no other
+               asanet module)
+    networks   ResNet encoders, DepthNet, the ASA block, ASANet encoder, MotionNet, and
+               DepthMotionSystem, the networks of a training step or of inference
+    losses     the self-supervised objective of the three phases
+    data       synthetic dynamic scenes, KITTI raw / odometry and video loaders, augmentation
+    train      configuration, the trainer, validation, checkpoints
+    eval       trained models for inference, the KITTI depth and odometry protocols, export
+    demo       the main job: synthetic data, three-phase training, evaluation, report
+    cli        the ``asanet`` command (each layer adds its subcommands from its ``commands`` module;
+               ``bench`` adds ``asanet bench``)
+
+Below them all, the private helpers the layers share: ``_validation`` (input checks), ``_atomic``
+(files written atomically), ``_native`` (loading the C++ modules), ``_arguments`` and
+``_progress`` (the commands' argument types and progress line).
 
 Conventions (pixels, intrinsics, depth, poses, trajectories) are those of docs/conventions.md; the
 operators are described in docs/operators.md, the method in docs/method.md and the evaluation

@@ -50,6 +50,22 @@ def load_ops_library() -> None:
         raise ImportError(f"asanet._C could not be loaded ({error}). {_BUILD_HINT}") from error
 
 
+def kernel_builds() -> dict[str, str]:
+    """The build of each native kernel table that runs on this CPU, by table name.
+
+    ``"DEFAULT"`` (generic), ``"AVX2"`` (AVX2 + FMA) or ``"AVX512"``: the choice that
+    ``csrc/ops/common/cpu_dispatch.h`` makes from the CPU and ATen's capability
+    (``ATEN_CPU_CAPABILITY=default`` selects every generic build). One table serves ``ssim`` and
+    ``photometric_error``.
+
+    Example:
+        >>> sorted(kernel_builds())
+        ['auto_select', 'geometric_error', 'inverse_warp', 'motion_field_pose', 'ssim']
+    """
+    load_ops_library()
+    return dict(importlib.import_module("asanet._C").kernel_builds())
+
+
 def load_geometry_library() -> ModuleType:
     """Imports and returns ``asanet._geometry`` (no torch dependency).
 

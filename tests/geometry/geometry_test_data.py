@@ -37,7 +37,7 @@ def random_rotations(rng: np.random.Generator, count: int) -> np.ndarray:
 
 def random_drive(rng: np.random.Generator, count: int, step_metres: float = 1.0) -> np.ndarray:
     """(count, 4, 4) camera-to-world poses of a smooth drive: forward steps, slow turns."""
-    from geometry_numpy_reference import so3_exp_series
+    from asanet.geometry.reference import so3_exp_series
 
     yaw_rates = np.cumsum(rng.normal(scale=0.004, size=count))
     small = np.stack(
@@ -55,7 +55,7 @@ def random_drive(rng: np.random.Generator, count: int, step_metres: float = 1.0)
 
 def perturb(rng: np.random.Generator, poses: np.ndarray, rotation_noise: float, translation_noise: float) -> np.ndarray:
     """Accumulates noisy frame-to-frame motions of ``poses`` into a drifting estimate."""
-    from geometry_numpy_reference import so3_exp_series
+    from asanet.geometry.reference import so3_exp_series
 
     motions = np.linalg.inv(poses[:-1]) @ poses[1:]
     noise = np.tile(np.eye(4), (len(motions), 1, 1))

@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from asanet import geometry
-from geometry_numpy_reference import scale_only
-from geometry_numpy_reference import umeyama as numpy_umeyama
+from asanet.geometry.reference import scale_only
+from asanet.geometry.reference import umeyama as numpy_umeyama
 from geometry_test_data import kitti_poses, random_rotations, requires_trajectories
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from asanet import geometry
-from geometry_numpy_reference import odometry_metrics as numpy_metrics
+from asanet.geometry.reference import odometry_metrics as numpy_metrics
 from geometry_test_data import (
     TRAJECTORIES,
     kitti_poses,

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from asanet import geometry
-from geometry_numpy_reference import quaternion_to_rotation, skew, so3_exp_series
+from asanet.geometry.reference import quaternion_to_rotation, skew, so3_exp_series
 from geometry_test_data import kitti_poses, random_rotations, requires_trajectories
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from asanet import geometry
-from geometry_numpy_reference import quaternion_to_rotation
+from asanet.geometry.reference import quaternion_to_rotation
 from geometry_test_data import TRAJECTORIES, kitti_poses, random_drive, requires_trajectories
 
 

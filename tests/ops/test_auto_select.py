@@ -9,7 +9,7 @@ import torch
 
 from asanet import ops
 from asanet.ops import reference
-from asanet.ops.selection import MAX_SOURCES
+from asanet.ops.auto_select import MAX_SOURCES
 from op_testing import AUTO_SELECT_INPUTS, assert_all_bitwise_equal, error_inputs, results_for_thread_counts
 
 NAMES = AUTO_SELECT_INPUTS
@@ -123,12 +123,12 @@ def test_opcheck_backward():
     grad_pe, grad_ge = torch.randn_like(result[0]), torch.randn_like(result[1])
     for output_mask in ([True, True, True, True], [True, False, False, True]):
         torch.library.opcheck(
-            torch.ops.asanet.auto_select_backward.default, (grad_pe, grad_ge, route, 2, output_mask)
+            torch.ops.asanet._auto_select_backward.default, (grad_pe, grad_ge, route, 2, output_mask)
         )
     # The gradient of a mean: constant per image, expanded.
     mean_gradient = torch.tensor([0.5, -2.0], dtype=torch.float64).view(2, 1, 1, 1).expand_as(grad_pe)
     torch.library.opcheck(
-        torch.ops.asanet.auto_select_backward.default,
+        torch.ops.asanet._auto_select_backward.default,
         (mean_gradient, grad_ge, route, 2, [True, False, True, False]),
     )
 
@@ -138,8 +138,8 @@ def test_gradient_of_a_mean_is_routed_like_a_full_gradient():
     result = torch.ops.asanet.auto_select(*inputs, 1.2)
     route = result[6]
     per_image = torch.tensor([0.25, -3.0]).view(2, 1, 1, 1).expand(route.shape)
-    expanded = torch.ops.asanet.auto_select_backward(per_image, per_image, route, 2, [True] * 4)
-    full = torch.ops.asanet.auto_select_backward(per_image.contiguous(), per_image.contiguous(), route, 2, [True] * 4)
+    expanded = torch.ops.asanet._auto_select_backward(per_image, per_image, route, 2, [True] * 4)
+    full = torch.ops.asanet._auto_select_backward(per_image.contiguous(), per_image.contiguous(), route, 2, [True] * 4)
     for actual, expected in zip(expanded, full):
         assert torch.equal(actual, expected)
     assert all(bool((gradient != 0).any()) for gradient in full)

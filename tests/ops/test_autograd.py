@@ -44,7 +44,7 @@ def test_warp_asks_only_for_the_parts_that_need_a_gradient_and_passes_unused_out
     source_depth.requires_grad_()
     (warped_image, warped_depth), coords, z, valid = ops.inverse_warp((image, source_depth), depth, K, pose)
     calls = backward_calls(warped_depth.sum() + z.sum())  # warped_image and coords unused
-    assert [name for name, _ in calls] == ["asanet::inverse_warp_backward"]
+    assert [name for name, _ in calls] == ["asanet::_inverse_warp_backward"]
     grad_warped, grad_coords, grad_z, *_, output_mask = calls[0][1]
     assert list(output_mask) == [False, True, True, True]  # image, source depth, depth, pose
     assert grad_warped[0].numel() == 0 and grad_warped[1].shape == warped_depth.shape
@@ -67,10 +67,10 @@ def test_pair_ops_ask_only_for_the_input_that_needs_a_gradient():
     z, interpolated = torch.rand(2, 1, 6, 8) + 1, (torch.rand(2, 1, 6, 8) + 1).requires_grad_()
     residual, pose = torch.zeros(2, 6, 6, 8), camera()[1].requires_grad_()
     cases = [
-        ("asanet::photometric_error_backward", ops.photometric_error(pred, target).sum(), [True, False]),
-        ("asanet::ssim_backward", ops.ssim(target, pred).sum(), [False, True]),
-        ("asanet::geometric_error_backward", ops.geometric_error(z, interpolated).sum(), [False, True]),
-        ("asanet::motion_field_pose_backward", ops.motion_field_pose(residual, pose).sum(), [False, True]),
+        ("asanet::_photometric_error_backward", ops.photometric_error(pred, target).sum(), [True, False]),
+        ("asanet::_ssim_backward", ops.ssim(target, pred).sum(), [False, True]),
+        ("asanet::_geometric_error_backward", ops.geometric_error(z, interpolated).sum(), [False, True]),
+        ("asanet::_motion_field_pose_backward", ops.motion_field_pose(residual, pose).sum(), [False, True]),
     ]
     for name, loss, expected in cases:
         calls = backward_calls(loss)
@@ -85,7 +85,7 @@ def test_auto_select_asks_only_for_given_inputs_that_need_a_gradient():
     selection = ops.auto_select(pe_rigid, pe_identity, ge_rigid=ge_rigid)
     calls = backward_calls(selection.pe.mean())  # ge unused
     name, (grad_pe, grad_ge, _route, sources, output_mask) = calls[0]
-    assert name == "asanet::auto_select_backward" and sources == 2
+    assert name == "asanet::_auto_select_backward" and sources == 2
     assert list(output_mask) == [True, False, False, False]  # pe_rigid, pe_dynamic, ge_rigid, ge_dynamic
     assert grad_ge.numel() == 0 and grad_pe.shape == (2, 1, 6, 8)
     assert pe_rigid.grad is not None and pe_identity.grad is None

@@ -1,6 +1,8 @@
 """torch.compile(fullgraph=True) traces all the fused operators and matches eager mode."""
 
 import functools
+import sys
+from pathlib import Path
 
 import pytest
 import torch
@@ -8,7 +10,12 @@ import torch._functorch.config
 import torch._inductor.config
 
 from asanet import ops
-from op_testing import intrinsics, random_pose, view_synthesis_objective
+from op_testing import intrinsics, random_pose
+
+# The benchmarks' photometric path (benchmarks/photometric_path.py): what bench_ops.py times is
+# what is checked here to trace.
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+from photometric_path import view_synthesis_objective  # noqa: E402
 
 
 @pytest.mark.parametrize("separate_depth", [False, True], ids=["concatenated", "parts"])

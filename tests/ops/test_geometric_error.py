@@ -25,7 +25,7 @@ def test_opcheck_backward():
     z, sampled = depth_pair((1, 1, 4, 6), torch.float64)
     grad = torch.randn(1, 1, 4, 6, dtype=torch.float64)
     for output_mask in ([True, True], [True, False], [False, True], [False, False]):
-        torch.library.opcheck(torch.ops.asanet.geometric_error_backward.default, (grad, z, sampled, output_mask))
+        torch.library.opcheck(torch.ops.asanet._geometric_error_backward.default, (grad, z, sampled, output_mask))
 
 
 def test_deterministic_across_runs_and_thread_counts():

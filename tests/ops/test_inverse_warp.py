@@ -273,19 +273,19 @@ def test_opcheck_backward(pose_kind):
     empty = src.new_empty((0,))
     for output_mask in ([True, True, True], [False, True, False]):
         torch.library.opcheck(
-            torch.ops.asanet.inverse_warp_backward.default,
+            torch.ops.asanet._inverse_warp_backward.default,
             ([grads[0]], grads[1], grads[2], [src], depth, K.expand(2, 3, 3), pose, "zeros", output_mask),
         )
     # Empty output gradients stand for zeros.
     torch.library.opcheck(
-        torch.ops.asanet.inverse_warp_backward.default,
+        torch.ops.asanet._inverse_warp_backward.default,
         ([grads[0]], empty, empty, [src], depth, K.expand(2, 3, 3), pose, "border", [True, True, True]),
     )
     # Parts of src: a gradient for some of them, an unused output of one of them.
     parts = list(src.split([2, 1], dim=1))
     for output_mask in ([False, True, True, True], [True, False, False, True], [False, False, True, False]):
         torch.library.opcheck(
-            torch.ops.asanet.inverse_warp_backward.default,
+            torch.ops.asanet._inverse_warp_backward.default,
             ([grads[0][:, :2], empty], grads[1], grads[2], parts, depth, K.expand(2, 3, 3), pose, "zeros",
              output_mask),
         )
@@ -366,11 +366,11 @@ def test_parts_without_gradients_get_none_from_the_backward_op():
                                                          "border")
     grads = [torch.ones_like(part) for part in warped]
     arguments = (grads, coords, z, [image, source_depth], depth, K.expand(2, 3, 3), pose, "border")
-    (grad_image, grad_depth_part), grad_depth, grad_pose = torch.ops.asanet.inverse_warp_backward(
+    (grad_image, grad_depth_part), grad_depth, grad_pose = torch.ops.asanet._inverse_warp_backward(
         *arguments, [False, True, True, False])
     assert grad_image.numel() == 0 and grad_pose.numel() == 0
     assert grad_depth_part.shape == source_depth.shape and grad_depth.shape == depth.shape
-    (grad_image, grad_depth_part), grad_depth, grad_pose = torch.ops.asanet.inverse_warp_backward(
+    (grad_image, grad_depth_part), grad_depth, grad_pose = torch.ops.asanet._inverse_warp_backward(
         *arguments, [False, False, True, True])
     assert grad_image.numel() == 0 and grad_depth_part.numel() == 0 and grad_pose.shape == pose.shape
 
@@ -438,7 +438,7 @@ def test_backward_reads_strided_and_broadcast_gradients_as_their_contiguous_copi
     ]
     for grad_warped, grad_coords, grad_z in layouts:
         def backward(gw, gc, gz):
-            return torch.ops.asanet.inverse_warp_backward(gw, gc, gz, parts, depth, K, pose, "border",
+            return torch.ops.asanet._inverse_warp_backward(gw, gc, gz, parts, depth, K, pose, "border",
                                                           [True, True, True, True])
 
         got = backward(grad_warped, grad_coords, grad_z)

@@ -70,15 +70,15 @@ def test_opcheck_backward_for_every_output_mask():
     residual, pose = motion_field_inputs(torch.float64, (2, 6, 3, 10), 0.2, seed=9)
     grad = torch.randn(2, 3, 10, 3, 4, dtype=torch.float64)
     for output_mask in ([True, True], [True, False], [False, True], [False, False]):
-        torch.library.opcheck(torch.ops.asanet.motion_field_pose_backward.default, (grad, residual, pose, output_mask))
+        torch.library.opcheck(torch.ops.asanet._motion_field_pose_backward.default, (grad, residual, pose, output_mask))
 
 
 def test_one_gradient_alone_is_bitwise_the_one_computed_with_the_other():
     residual, pose = motion_field_inputs(torch.float32, (2, 6, 5, 17), 0.2, seed=10)
     grad = torch.randn(2, 5, 17, 3, 4)
-    both = torch.ops.asanet.motion_field_pose_backward(grad, residual, pose, [True, True])
-    assert torch.equal(torch.ops.asanet.motion_field_pose_backward(grad, residual, pose, [True, False])[0], both[0])
-    assert torch.equal(torch.ops.asanet.motion_field_pose_backward(grad, residual, pose, [False, True])[1], both[1])
+    both = torch.ops.asanet._motion_field_pose_backward(grad, residual, pose, [True, True])
+    assert torch.equal(torch.ops.asanet._motion_field_pose_backward(grad, residual, pose, [True, False])[0], both[0])
+    assert torch.equal(torch.ops.asanet._motion_field_pose_backward(grad, residual, pose, [False, True])[1], both[1])
 
 
 @pytest.mark.reference

@@ -59,7 +59,7 @@ def test_opcheck_backward():
     grad = torch.randn(1, 1, 4, 6, dtype=torch.float64)
     for output_mask in ([True, True], [True, False], [False, True]):
         arguments = (grad, pred, target, 0.85, output_mask)
-        torch.library.opcheck(torch.ops.asanet.photometric_error_backward.default, arguments)
+        torch.library.opcheck(torch.ops.asanet._photometric_error_backward.default, arguments)
 
 
 def test_deterministic_across_runs_and_thread_counts():
@@ -114,8 +114,8 @@ def test_direct_op_call_rejects_bad_input():
         torch.ops.asanet.photometric_error(image, image, -0.5)
     with pytest.raises(ValueError, match="asanet.photometric_error: pred must be at least 2x2"):
         torch.ops.asanet.photometric_error(image[:, :, :1], image[:, :, :1], 0.85)
-    with pytest.raises(ValueError, match="asanet.photometric_error_backward: grad must have shape"):
-        torch.ops.asanet.photometric_error_backward(torch.rand(1, 3, 4, 5), image, image, 0.85, [True, True])
+    with pytest.raises(ValueError, match="asanet._photometric_error_backward: grad must have shape"):
+        torch.ops.asanet._photometric_error_backward(torch.rand(1, 3, 4, 5), image, image, 0.85, [True, True])
 
 
 @pytest.mark.reference

@@ -30,7 +30,7 @@ def test_opcheck_backward():
     x, y = image_pair((1, 2, 4, 6), torch.float64)
     grad = torch.randn(1, 2, 4, 6, dtype=torch.float64)
     for output_mask in ([True, True], [True, False], [False, True]):
-        torch.library.opcheck(torch.ops.asanet.ssim_backward.default, (grad, x, y, output_mask))
+        torch.library.opcheck(torch.ops.asanet._ssim_backward.default, (grad, x, y, output_mask))
 
 
 def test_deterministic_across_runs_and_thread_counts():

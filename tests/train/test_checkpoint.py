@@ -9,7 +9,7 @@ import random
 import signal
 import subprocess
 import sys
-import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -361,57 +361,58 @@ def test_stale_temporaries_are_removed_by_the_next_save(tmp_path):
     assert not stale.exists() and unrelated.exists() and load_checkpoint(path)["config"] == {}
 
 
-_KILLED_WRITER = """
-import sys, time, torch
+_STALLED_WRITER = """
+import sys
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, sys.argv[4])
+from slow_checkpoint_writes import stall_first_write
 from asanet.train.checkpoint import save_checkpoint
-path, numel = sys.argv[1], int(sys.argv[2])
-weight = torch.arange(numel, dtype=torch.float32)
-step = 1
-while True:
-    start = time.perf_counter()
-    save_checkpoint(path, {"config": {"run": "kill"}, "models": {"big": {"weight": weight}}, "step": step})
-    print(step, time.perf_counter() - start, flush=True)
-    step += 1
+
+path, numel, stall_after = Path(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
+stall_first_write(path.with_name("stalled"), stall_after)
+weight = torch.arange(numel, dtype=torch.float32) + 1
+save_checkpoint(path, {"config": {"run": "kill"}, "models": {"big": {"weight": weight}}, "step": 1})
 """
 
 
-def test_sigkill_while_saving_leaves_a_loadable_checkpoint(tmp_path):
-    """Kills a process that saves a 128 MB checkpoint in a loop, at random moments of a save."""
-    numel = 32 * 1024 * 1024
+def _kill_when_stalled(writer: subprocess.Popen, marker: Path, timeout: float = 120.0) -> None:
+    """SIGKILLs ``writer`` once its checkpoint write has stalled (``marker`` exists)."""
+    deadline = time.monotonic() + timeout
+    try:
+        while time.monotonic() < deadline and not marker.is_file() and writer.poll() is None:
+            time.sleep(0.02)
+        assert writer.poll() is None, f"the writer ended before its write stalled: {writer.stderr.read()}"
+        assert marker.is_file(), "the writer's checkpoint write did not stall in time"
+        writer.send_signal(signal.SIGKILL)
+    finally:
+        writer.wait(timeout=60)
+        writer.stderr.close()
+
+
+@pytest.mark.parametrize("where", ["header", "middle", "end"])
+def test_sigkill_while_saving_leaves_a_loadable_checkpoint(tmp_path, where):
+    """Kills a process whose save of a 32 MB checkpoint stalls part-way (near its start, in its
+    middle, before its last bytes): the previous checkpoint still loads, bitwise, with at most the
+    torn temporary beside it, which the next save removes."""
+    numel = 8 * 1024 * 1024
     weight = torch.arange(numel, dtype=torch.float32)
     path = tmp_path / "last.pt"
     save_checkpoint(path, {"config": {"run": "kill"}, "models": {"big": {"weight": weight}}, "step": 0})
+    size = path.stat().st_size
+    stall_after = {"header": 512, "middle": size // 2, "end": size - 4096}[where]
     environment = {**os.environ, "PYTHONPATH": str(Path(asanet.__file__).resolve().parents[1])}
-    delays = random.Random(1234)
-    kills, mid_write = 0, 0
-    while kills < 3 or (mid_write == 0 and kills < 6):
-        writer = subprocess.Popen(
-            [sys.executable, "-c", _KILLED_WRITER, str(path), str(numel)],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-            env=environment,
-        )
-        watchdog = threading.Timer(60.0, writer.kill)
-        watchdog.start()
-        try:
-            for _ in range(2):  # "<step> <seconds>" once a save is complete; the first one is slower
-                line = writer.stdout.readline()
-                assert line, f"writer died: {writer.stderr.read()}"
-            seconds = float(line.split()[1])
-            threading.Event().wait(delays.uniform(0.1, 0.9) * seconds)  # somewhere in its third save
-            writer.send_signal(signal.SIGKILL)
-            writer.wait()
-        finally:
-            watchdog.cancel()
-            writer.stdout.close()
-            writer.stderr.close()
-        kills += 1
-        leftovers = _leftovers(tmp_path)
-        assert len(leftovers) <= 1, leftovers  # each save deletes what the previous kill left
-        mid_write += bool(leftovers)
-        loaded = load_checkpoint(path, expected_config={"run": "kill"})
-        assert loaded["step"] >= 2
-        assert torch.equal(loaded["models"]["big"]["weight"], weight)
-        del loaded
-    assert mid_write >= 1, "no kill landed inside a save"
+    writer = subprocess.Popen(
+        [sys.executable, "-c", _STALLED_WRITER, str(path), str(numel), str(stall_after), str(Path(__file__).parent)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=environment,
+    )
+    _kill_when_stalled(writer, tmp_path / "stalled")
+    leftovers = _leftovers(tmp_path)
+    assert len(leftovers) == 1, leftovers  # the torn temporary, never last.pt itself
+    assert (tmp_path / leftovers[0]).stat().st_size <= stall_after
+    loaded = load_checkpoint(path, expected_config={"run": "kill"})
+    assert loaded["step"] == 0 and torch.equal(loaded["models"]["big"]["weight"], weight)
+    save_checkpoint(path, {"config": {"run": "kill"}, "step": 2})
+    assert _leftovers(tmp_path) == [] and load_checkpoint(path)["step"] == 2

@@ -5,8 +5,10 @@
 // with CPU_CAPABILITY=AVX2 and -mavx2 -mfma (some also a third time, with CPU_CAPABILITY=AVX512).
 // Each copy lives in its own namespace (asanet::cpu::DEFAULT / AVX2 / AVX512) and hands out its
 // kernels as a table of function pointers from a factory function (e.g. warp_kernels()); an op
-// file picks the table for this CPU once:
+// file picks the table for this CPU once, and registers the choice under the table's name for
+// asanet._C.kernel_builds() (common/kernel_builds.h):
 //   static const WarpKernels kernels = choose_kernels(ASANET_KERNEL_BUILDS(warp_kernels));
+//   const KernelTableRegistration registered("inverse_warp", [] { return chosen_build(...); });
 #pragma once
 
 // The choice must run on every CPU: an inline function of a unit built with AVX2 flags may be
@@ -19,10 +21,12 @@
 
 #include <string>
 
+#include "common/kernel_builds.h"
+
 namespace asanet::cpu {
 
 //! True when the AVX2 copies were built, the CPU has AVX2 and FMA, and ATen's own capability
-//! allows them (so ATEN_CPU_CAPABILITY=default also selects the generic copies, handy to compare).
+//! allows them (so ATEN_CPU_CAPABILITY=default also selects the generic copies).
 inline bool cpu_runs_avx2_kernels() {
 #ifdef ASANET_HAVE_AVX2_UNIT
   __builtin_cpu_init();
@@ -62,12 +66,22 @@ struct KernelBuilds {
   Kernels (*avx512)() = nullptr;
 };
 
-//! The copy for this CPU: AVX-512 where built and cpu_runs_avx512_kernels(), else AVX2 where
-//! built and cpu_runs_avx2_kernels(), else the generic one.
+//! The name of the copy for this CPU (that of the namespace it lives in): "AVX512" where built
+//! and cpu_runs_avx512_kernels(), else "AVX2" where built and cpu_runs_avx2_kernels(), else
+//! "DEFAULT", the generic one.
+template <typename Kernels>
+const char* chosen_build(const KernelBuilds<Kernels>& builds) {
+  if (builds.avx512 != nullptr && cpu_runs_avx512_kernels()) return "AVX512";
+  if (builds.avx2 != nullptr && cpu_runs_avx2_kernels()) return "AVX2";
+  return "DEFAULT";
+}
+
+//! The copy for this CPU, the one chosen_build() names.
 template <typename Kernels>
 Kernels choose_kernels(const KernelBuilds<Kernels>& builds) {
-  if (builds.avx512 != nullptr && cpu_runs_avx512_kernels()) return builds.avx512();
-  if (builds.avx2 != nullptr && cpu_runs_avx2_kernels()) return builds.avx2();
+  const std::string build = chosen_build(builds);
+  if (build == "AVX512") return builds.avx512();
+  if (build == "AVX2") return builds.avx2();
   return builds.generic();
 }
 

@@ -1,4 +1,4 @@
-// asanet::auto_select and asanet::auto_select_backward on the CPU (docs/operators.md#auto_select):
+// asanet::auto_select and asanet::_auto_select_backward on the CPU (docs/operators.md#auto_select):
 // input checks (common/checks.h), output allocation, and the choice of the generic, AVX2 or
 // AVX-512 build of the kernels (cpu/vectorized/auto_select_kernels.cpp, where the method is
 // described).
@@ -29,6 +29,9 @@ const cpu::AutoSelectKernels& auto_select_kernels_for_this_cpu() {
       cpu::choose_kernels(ASANET_KERNEL_BUILDS_WITH_AVX512(auto_select_kernels));
   return kernels;
 }
+
+const cpu::KernelTableRegistration auto_select_table(
+    "auto_select", [] { return cpu::chosen_build(ASANET_KERNEL_BUILDS_WITH_AVX512(auto_select_kernels)); });
 
 std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor> auto_select_cpu(
     const at::Tensor& pe_rigid_in, const c10::optional<at::Tensor>& pe_identity_in,
@@ -79,7 +82,7 @@ at::Tensor contiguous_gradient(const at::Tensor& grad) {
 std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> auto_select_backward_cpu(
     const at::Tensor& grad_pe_in, const at::Tensor& grad_ge_in, const at::Tensor& route_in, int64_t sources,
     std::array<bool, 4> output_mask) {
-  cpu::check_auto_select_gradients("asanet.auto_select_backward", grad_pe_in, grad_ge_in, route_in, sources);
+  cpu::check_auto_select_gradients("asanet._auto_select_backward", grad_pe_in, grad_ge_in, route_in, sources);
   const bool has_ge = grad_ge_in.numel() > 0;
   const at::Tensor grad_pe = contiguous_gradient(grad_pe_in), route = route_in.contiguous();
   const at::Tensor grad_ge = has_ge ? contiguous_gradient(grad_ge_in) : at::Tensor();
@@ -101,7 +104,7 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> auto_select_backward_
 
 TORCH_LIBRARY_IMPL(asanet, CPU, m) {
   m.impl("auto_select", &auto_select_cpu);
-  m.impl("auto_select_backward", &auto_select_backward_cpu);
+  m.impl("_auto_select_backward", &auto_select_backward_cpu);
 }
 
 }  // namespace asanet

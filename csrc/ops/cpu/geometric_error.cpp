@@ -1,4 +1,4 @@
-// asanet::geometric_error and asanet::geometric_error_backward on the CPU
+// asanet::geometric_error and asanet::_geometric_error_backward on the CPU
 // (docs/operators.md#geometric_error, paper eq. 5): input checks (common/checks.h), output
 // allocation, and the choice of the generic or AVX2 build of the kernels
 // (cpu/vectorized/geometric_error_kernels.cpp, where the method is described).
@@ -19,6 +19,9 @@ const GeometricErrorKernels& geometric_error_kernels_for_this_cpu() {
   return kernels;
 }
 
+const KernelTableRegistration geometric_error_table(
+    "geometric_error", [] { return chosen_build(ASANET_KERNEL_BUILDS(geometric_error_kernels)); });
+
 at::Tensor geometric_error_cpu(const at::Tensor& z, const at::Tensor& interpolated_depth) {
   check_depth_pair("asanet.geometric_error", z, interpolated_depth);
   const at::Tensor z_rows = with_contiguous_rows(z), depth_rows = with_contiguous_rows(interpolated_depth);
@@ -30,7 +33,7 @@ at::Tensor geometric_error_cpu(const at::Tensor& z, const at::Tensor& interpolat
 std::tuple<at::Tensor, at::Tensor> geometric_error_backward_cpu(const at::Tensor& grad, const at::Tensor& z,
                                                                 const at::Tensor& interpolated_depth,
                                                                 std::array<bool, 2> output_mask) {
-  constexpr const char* op = "asanet.geometric_error_backward";
+  constexpr const char* op = "asanet._geometric_error_backward";
   check_depth_pair(op, z, interpolated_depth);
   check_gradient(op, "grad", grad, z.sizes(), "z", z, "(the shape of z)");
   const at::Tensor grad_contiguous = grad.contiguous();
@@ -51,5 +54,5 @@ std::tuple<at::Tensor, at::Tensor> geometric_error_backward_cpu(const at::Tensor
 
 TORCH_LIBRARY_IMPL(asanet, CPU, m) {
   m.impl("geometric_error", &asanet::cpu::geometric_error_cpu);
-  m.impl("geometric_error_backward", &asanet::cpu::geometric_error_backward_cpu);
+  m.impl("_geometric_error_backward", &asanet::cpu::geometric_error_backward_cpu);
 }

@@ -1,4 +1,4 @@
-// asanet::inverse_warp and asanet::inverse_warp_backward on the CPU
+// asanet::inverse_warp and asanet::_inverse_warp_backward on the CPU
 // (docs/operators.md#inverse_warp, paper eq. 1-2): input checks (common/checks.h), output
 // allocation, and the choice of the generic, AVX2 or AVX-512 build of the kernels
 // (cpu/vectorized/inverse_warp_kernels.cpp, where the method and its determinism are described).
@@ -42,6 +42,9 @@ const cpu::WarpKernels& warp_kernels_for_this_cpu() {
   static const cpu::WarpKernels kernels = cpu::choose_kernels(ASANET_KERNEL_BUILDS_WITH_AVX512(warp_kernels));
   return kernels;
 }
+
+const cpu::KernelTableRegistration warp_table(
+    "inverse_warp", [] { return cpu::chosen_build(ASANET_KERNEL_BUILDS_WITH_AVX512(warp_kernels)); });
 
 //! Each part of src with contiguous memory (a copy only where it is not).
 std::vector<at::Tensor> contiguous_parts(at::TensorList parts) {
@@ -96,7 +99,7 @@ std::tuple<std::vector<at::Tensor>, at::Tensor, at::Tensor> inverse_warp_backwar
     at::TensorList grad_warped_in, const at::Tensor& grad_coords_in, const at::Tensor& grad_z_in,
     at::TensorList src_in, const at::Tensor& depth_in, const at::Tensor& K_in, const at::Tensor& src_T_tgt_in,
     c10::string_view padding_mode, const c10::List<bool>& output_mask) {
-  constexpr const char* op = "asanet.inverse_warp_backward";
+  constexpr const char* op = "asanet._inverse_warp_backward";
   const bool border = cpu::check_warp_inputs(op, src_in, depth_in, K_in, src_T_tgt_in, padding_mode);
   const size_t parts = src_in.size();
   const int64_t batch = src_in[0].size(0), height = src_in[0].size(2), width = src_in[0].size(3);
@@ -150,7 +153,7 @@ std::tuple<std::vector<at::Tensor>, at::Tensor, at::Tensor> inverse_warp_backwar
 
 TORCH_LIBRARY_IMPL(asanet, CPU, m) {
   m.impl("inverse_warp", &inverse_warp_cpu);
-  m.impl("inverse_warp_backward", &inverse_warp_backward_cpu);
+  m.impl("_inverse_warp_backward", &inverse_warp_backward_cpu);
 }
 
 }  // namespace asanet

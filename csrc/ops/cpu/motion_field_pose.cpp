@@ -1,4 +1,4 @@
-// asanet::motion_field_pose and asanet::motion_field_pose_backward on the CPU
+// asanet::motion_field_pose and asanet::_motion_field_pose_backward on the CPU
 // (docs/operators.md#motion_field_pose, paper §3.3): input checks (common/checks.h), output
 // allocation, and the choice of the generic or AVX2 build of the kernels
 // (cpu/vectorized/motion_field_pose_kernels.cpp, where the method is described).
@@ -19,6 +19,9 @@ const MotionFieldPoseKernels& motion_field_pose_kernels_for_this_cpu() {
   return kernels;
 }
 
+const KernelTableRegistration motion_field_pose_table(
+    "motion_field_pose", [] { return chosen_build(ASANET_KERNEL_BUILDS(motion_field_pose_kernels)); });
+
 //! The ego-motion's [R | t] rows, contiguous (B, 3, 4), of a (B, 3, 4) or (B, 4, 4) src_T_tgt.
 at::Tensor ego_motion_rows(const at::Tensor& src_T_tgt) { return src_T_tgt.narrow(1, 0, 3).contiguous(); }
 
@@ -32,7 +35,7 @@ at::Tensor motion_field_pose_cpu(const at::Tensor& residual, const at::Tensor& s
 std::tuple<at::Tensor, at::Tensor> motion_field_pose_backward_cpu(const at::Tensor& grad, const at::Tensor& residual,
                                                                   const at::Tensor& src_T_tgt,
                                                                   std::array<bool, 2> output_mask) {
-  constexpr const char* op = "asanet.motion_field_pose_backward";
+  constexpr const char* op = "asanet._motion_field_pose_backward";
   check_motion_field_pose_inputs(op, residual, src_T_tgt);
   check_gradient(op, "grad", grad, {residual.size(0), residual.size(2), residual.size(3), 3, 4}, "residual", residual,
                  "((B, H, W, 3, 4) of residual)");
@@ -60,5 +63,5 @@ std::tuple<at::Tensor, at::Tensor> motion_field_pose_backward_cpu(const at::Tens
 
 TORCH_LIBRARY_IMPL(asanet, CPU, m) {
   m.impl("motion_field_pose", &asanet::cpu::motion_field_pose_cpu);
-  m.impl("motion_field_pose_backward", &asanet::cpu::motion_field_pose_backward_cpu);
+  m.impl("_motion_field_pose_backward", &asanet::cpu::motion_field_pose_backward_cpu);
 }

@@ -1,4 +1,4 @@
-// CPU kernels of asanet::photometric_error and asanet::photometric_error_backward
+// CPU kernels of asanet::photometric_error and asanet::_photometric_error_backward
 // (docs/operators.md#photometric_error, paper eq. 3): SSIM and L1 terms computed in one pass over
 // the images, forward and backward (cpu/vectorized/ssim_kernels.cpp).
 #include <ATen/ATen.h>
@@ -25,7 +25,7 @@ at::Tensor photometric_error_cpu(const at::Tensor& pred, const at::Tensor& targe
 std::tuple<at::Tensor, at::Tensor> photometric_error_backward_cpu(const at::Tensor& grad, const at::Tensor& pred,
                                                                   const at::Tensor& target, double alpha,
                                                                   std::array<bool, 2> output_mask) {
-  constexpr const char* op = "asanet.photometric_error_backward";
+  constexpr const char* op = "asanet._photometric_error_backward";
   check_image_pair(op, "pred", pred, "target", target);
   check_alpha(op, alpha);
   check_gradient(op, "grad", grad, {pred.size(0), 1, pred.size(2), pred.size(3)}, "pred", pred,
@@ -50,5 +50,5 @@ std::tuple<at::Tensor, at::Tensor> photometric_error_backward_cpu(const at::Tens
 
 TORCH_LIBRARY_IMPL(asanet, CPU, m) {
   m.impl("photometric_error", &asanet::cpu::photometric_error_cpu);
-  m.impl("photometric_error_backward", &asanet::cpu::photometric_error_backward_cpu);
+  m.impl("_photometric_error_backward", &asanet::cpu::photometric_error_backward_cpu);
 }

@@ -1,4 +1,4 @@
-// CPU kernels of asanet::ssim and asanet::ssim_backward (docs/operators.md#ssim), and the run-time
+// CPU kernels of asanet::ssim and asanet::_ssim_backward (docs/operators.md#ssim), and the run-time
 // choice between the generic, the AVX2 and the AVX-512 build of the SSIM kernels
 // (cpu/vectorized/ssim_kernels.cpp).
 //
@@ -27,7 +27,7 @@ at::Tensor ssim_cpu(const at::Tensor& x, const at::Tensor& y) {
 
 std::tuple<at::Tensor, at::Tensor> ssim_backward_cpu(const at::Tensor& grad, const at::Tensor& x,
                                                      const at::Tensor& y, std::array<bool, 2> output_mask) {
-  constexpr const char* op = "asanet.ssim_backward";
+  constexpr const char* op = "asanet._ssim_backward";
   check_image_pair(op, "x", x, "y", y);
   check_gradient(op, "grad", grad, x.sizes(), "x", x, "(the shape of x)");
   const at::Tensor grad_contiguous = grad.contiguous();
@@ -49,9 +49,15 @@ const SsimKernels& ssim_kernels_for_this_cpu() {
   return kernels;
 }
 
+namespace {
+// One table serves ssim and photometric_error (photometric_error.cpp).
+const KernelTableRegistration ssim_table(
+    "ssim", [] { return chosen_build(ASANET_KERNEL_BUILDS_WITH_AVX512(ssim_kernels)); });
+}  // namespace
+
 }  // namespace asanet::cpu
 
 TORCH_LIBRARY_IMPL(asanet, CPU, m) {
   m.impl("ssim", &asanet::cpu::ssim_cpu);
-  m.impl("ssim_backward", &asanet::cpu::ssim_backward_cpu);
+  m.impl("_ssim_backward", &asanet::cpu::ssim_backward_cpu);
 }

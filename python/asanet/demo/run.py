@@ -26,7 +26,7 @@ import torch
 
 from .._atomic import write_json_atomic
 from .._progress import ProgressLine
-from ..eval.model import TrainedModel, load_model
+from ..eval.model import InferenceModel, load_model
 
 #: What the demo generates: the learning benchmark's data (docs/training.md).
 DEMO_SEQUENCES, DEMO_FRAMES, DEMO_SIZE = 3, 200, (160, 64)
@@ -95,7 +95,7 @@ def training_config(options: DemoOptions, data: Path, baseline: bool):
     return load_config("small", overrides)
 
 
-def evaluate(model: TrainedModel, data: Path, sequence: str) -> dict:
+def evaluate(model: InferenceModel, data: Path, sequence: str) -> dict:
     """Every demo metric of ``model`` on the held-out ``sequence`` (flat, JSON-ready)."""
     from ..data import KittiOdometryDataset
     from ..eval.odometry import evaluate_odometry
@@ -151,7 +151,7 @@ def run_demo(options: DemoOptions) -> dict:
     sequence = held_out[0]
 
     say(f"evaluating the untrained networks on held-out sequence {sequence}")
-    untrained = TrainedModel.untrained(config)
+    untrained = InferenceModel.untrained(config)
     results = {"untrained": evaluate(untrained, data, sequence)}
     runs = [("asanet", config)] + ([("baseline", training_config(options, data, True))] if options.baseline else [])
     models = {"untrained": untrained}

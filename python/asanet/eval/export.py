@@ -5,7 +5,7 @@ Two programs, each with a dynamic batch dimension, saved with ``torch.export.sav
 - ``depth.pt2``: ``images (B, 3, H, W)`` RGB in ``[0, 1]`` -> ``depth (B, 1, H, W)`` (metres up to
   the monocular scale, DepthNet's finest scale through ``disp_to_depth``);
 - ``vo.pt2``: ``earlier, later (B, 3, H, W)`` -> ``(later_T_earlier (B, 4, 4), pose_vector (B, 6))``:
-  :class:`~asanet.networks.EgoMotionPath`, the path :meth:`TrainedModel.relative_motion` runs, whose
+  :class:`~asanet.networks.EgoMotionPath`, the path :meth:`InferenceModel.relative_motion` runs, whose
   ``(target, source)`` are the pair stacked ``(earlier, later)`` as the trainer stacks it.
 
 Each is run against the eager networks on random inputs before it is written; a disagreement
@@ -24,7 +24,7 @@ from torch import nn
 from .._atomic import write_bytes_atomic, write_json_atomic
 from ..networks.depth import disp_to_depth
 from ..networks.motion import EgoMotionPath
-from .model import TrainedModel
+from .model import InferenceModel
 
 #: Largest absolute difference allowed between exported and eager outputs.
 EXPORT_TOLERANCE = 1e-4
@@ -64,7 +64,7 @@ def _export_checked(program: nn.Module, inputs: tuple, check_inputs: tuple, path
             "max_difference": difference}
 
 
-def export_model(model: TrainedModel, out: Path, size: Optional[Sequence[int]] = None) -> dict:
+def export_model(model: InferenceModel, out: Path, size: Optional[Sequence[int]] = None) -> dict:
     """Writes ``depth.pt2``, ``vo.pt2`` and ``export.json`` (what was exported, checked how) into ``out``.
 
     Args:

@@ -21,7 +21,7 @@ import torch.nn.functional as F
 
 from .._atomic import PathLike
 from ..metrics import DepthMetricAccumulator
-from .model import ProgressCallback, TrainedModel
+from .model import InferenceModel, ProgressCallback
 
 #: Valid ground truth and clamp range of the Eigen protocol, metres.
 EIGEN_MIN_DEPTH, EIGEN_MAX_DEPTH = 1e-3, 80.0
@@ -36,7 +36,7 @@ def _split_lines_of(path: Path) -> Optional[list[str]]:
 
 
 def evaluate_kitti_depth(
-    model: TrainedModel,
+    model: InferenceModel,
     data_root: PathLike,
     split: PathLike,
     gt_depth: Optional[PathLike] = None,

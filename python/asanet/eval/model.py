@@ -3,11 +3,11 @@ frame pairs, trajectories of sequences.
 
 :func:`load_model` reads the networks of a training checkpoint (``asanet train`` writes
 ``RUN/checkpoints/last.pt``) together with its configuration: the input size, the depth range
-and the pair order. :meth:`TrainedModel.untrained` builds the same networks at their
+and the pair order. :meth:`InferenceModel.untrained` builds the same networks at their
 initialisation, the reference every trained metric is shown against.
 
 Example:
-    >>> model = TrainedModel.untrained(size=(160, 64))
+    >>> model = InferenceModel.untrained(size=(160, 64))
     >>> frames = torch.rand(2, 3, 64, 160)
     >>> model.depth(frames).shape
     torch.Size([2, 1, 64, 160])
@@ -35,8 +35,10 @@ from ..train.config import config_from_dict, load_config
 ProgressCallback = Callable[[int, int], None]
 
 
-class TrainedModel:
-    """DepthNet and the ego-motion path of a :class:`~asanet.train.DepthMotionSystem`, in eval mode.
+class InferenceModel:
+    """DepthNet and the ego-motion path of a :class:`~asanet.networks.DepthMotionSystem`, in eval
+    mode: a checkpoint's networks (:func:`load_model`) or the same networks untrained
+    (:meth:`untrained`), run the same way.
 
     Args:
         system: the networks (moved to ``device`` and put in eval mode).
@@ -61,7 +63,7 @@ class TrainedModel:
     # --- construction ---------------------------------------------------------------------
     @classmethod
     def untrained(cls, config=None, size: Optional[Sequence[int]] = None, seed: int = 0,
-                  device: Union[str, torch.device] = "cpu") -> "TrainedModel":
+                  device: Union[str, torch.device] = "cpu") -> "InferenceModel":
         """The networks of ``config`` (default: the ``small`` preset) at their initialisation.
 
         The initialisation is the trainer's (``torch.manual_seed(config.seed)`` before the
@@ -174,11 +176,11 @@ class TrainedModel:
         return chain_relative_poses(next_T_current) if len(next_T_current) else np.eye(4)[None]
 
     def __repr__(self) -> str:
-        return (f"TrainedModel({self.source!r}, pose_network={self.system.pose_network!r}, "
+        return (f"InferenceModel({self.source!r}, pose_network={self.system.pose_network!r}, "
                 f"size={self.size[0]}x{self.size[1]}, device={self.device})")
 
 
-def load_model(checkpoint: Union[str, os.PathLike], device: Union[str, torch.device] = "cpu") -> TrainedModel:
+def load_model(checkpoint: Union[str, os.PathLike], device: Union[str, torch.device] = "cpu") -> InferenceModel:
     """The networks of a training checkpoint, ready for inference.
 
     Args:
@@ -208,7 +210,7 @@ def load_model(checkpoint: Union[str, os.PathLike], device: Union[str, torch.dev
         system.load_state_dict(models["system"])
     except RuntimeError as error:
         raise CheckpointError(f"{path}: its networks do not match its configuration: {str(error)[:300]}") from error
-    return TrainedModel(system, config, str(path), device)
+    return InferenceModel(system, config, str(path), device)
 
 
-__all__ = ["TrainedModel", "load_model"]
+__all__ = ["InferenceModel", "load_model"]

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from .._atomic import PathLike
-from .model import ProgressCallback, TrainedModel
+from .model import InferenceModel, ProgressCallback
 
 #: Frames per snippet of Monodepth2's / SfMLearner's ATE.
 SNIPPET_LENGTH = 5
@@ -127,7 +127,7 @@ def frame_tensors(paths, size):
 
 
 def evaluate_odometry(
-    model: TrainedModel,
+    model: InferenceModel,
     root: PathLike,
     sequence: Union[str, int],
     camera: int = 2,

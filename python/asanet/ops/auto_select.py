@@ -100,7 +100,7 @@ def _auto_select_fake(pe_rigid, pe_identity, pe_dynamic, ge_rigid, ge_dynamic, e
     return single, ge, torch.empty_like(single), dynamic_mask, index, ge_index, route
 
 
-@torch.library.register_fake("asanet::auto_select_backward")
+@torch.library.register_fake("asanet::_auto_select_backward")
 def _auto_select_backward_fake(grad_pe, grad_ge, route, sources, output_mask):
     batch, _, height, width = route.shape
     shape = (batch, sources, height, width)

@@ -48,7 +48,7 @@ def _geometric_error_fake(z, interpolated_depth):
     return z.new_empty(z.shape)
 
 
-@torch.library.register_fake("asanet::geometric_error_backward")
+@torch.library.register_fake("asanet::_geometric_error_backward")
 def _geometric_error_backward_fake(grad, z, interpolated_depth, output_mask):
     return empty_gradients((z, interpolated_depth), output_mask)
 

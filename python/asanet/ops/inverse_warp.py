@@ -145,7 +145,7 @@ def _inverse_warp_fake(src, depth, K, src_T_tgt, padding_mode):
     )
 
 
-@torch.library.register_fake("asanet::inverse_warp_backward")
+@torch.library.register_fake("asanet::_inverse_warp_backward")
 def _inverse_warp_backward_fake(grad_warped, grad_coords, grad_z, src, depth, K, src_T_tgt, padding_mode, output_mask):
     # Gradients not asked for by output_mask come back empty, as from the kernel.
     grad_src = empty_gradients(src, output_mask[: len(src)])

@@ -53,7 +53,7 @@ def _motion_field_pose_fake(residual, src_T_tgt):
     return residual.new_empty((batch, height, width, 3, 4))
 
 
-@torch.library.register_fake("asanet::motion_field_pose_backward")
+@torch.library.register_fake("asanet::_motion_field_pose_backward")
 def _motion_field_pose_backward_fake(grad, residual, src_T_tgt, output_mask):
     return empty_gradients((residual, src_T_tgt), output_mask)
 

@@ -20,7 +20,8 @@ def photometric_error(pred: torch.Tensor, target: torch.Tensor, alpha: float = 0
     Args:
         pred: ``(B, C, H, W)`` synthesised image in [0, 1].
         target: ``(B, C, H, W)`` target image.
-        alpha: weight of the SSIM term, in [0, 1].
+        alpha: weight of the SSIM term, in [0, 1] (the objective passes its
+            ``ObjectiveConfig.ssim_weight`` here, named for what it weighs).
 
     Returns:
         ``(B, 1, H, W)`` error per pixel, differentiable in ``pred`` and ``target``.
@@ -44,7 +45,7 @@ def _photometric_error_fake(pred, target, alpha):
     return pred.new_empty((batch, 1, height, width))
 
 
-@torch.library.register_fake("asanet::photometric_error_backward")
+@torch.library.register_fake("asanet::_photometric_error_backward")
 def _photometric_error_backward_fake(grad, pred, target, alpha, output_mask):
     return empty_gradients((pred, target), output_mask)
 

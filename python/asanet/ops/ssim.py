@@ -48,7 +48,7 @@ def _ssim_fake(x, y):
     return torch.empty_like(x, memory_format=torch.contiguous_format)
 
 
-@torch.library.register_fake("asanet::ssim_backward")
+@torch.library.register_fake("asanet::_ssim_backward")
 def _ssim_backward_fake(grad, x, y, output_mask):
     return empty_gradients((x, y), output_mask)
 

@@ -1,9 +1,10 @@
-"""Independent float64 numpy implementations of the geometry core, written from docs/conventions.md and
-docs/evaluation.md.
+"""Float64 numpy definitions of the geometry core, written from docs/conventions.md and
+docs/evaluation.md independently of the Eigen module: the readable definition of what
+:mod:`asanet.geometry` computes (as :mod:`asanet.ops.reference` is for the operators).
 
 The tests compare asanet.geometry against these; benchmarks/bench_geometry.py times them against
-the native module (this is the one copy of the numpy implementation). They are vectorised so that
-the benchmark compares against a fair numpy baseline, not Python loops.
+the native module. They are vectorised, so that the benchmark compares against a fair numpy
+baseline, not Python loops.
 """
 
 from __future__ import annotations

@@ -96,7 +96,7 @@ def test_eval_depth_without_ground_truth_says_how_to_export_it(checkpoint, tmp_p
 
 
 class ConstantDepthModel:
-    """A stand-in for TrainedModel predicting 10 m everywhere at the ground truth's own size."""
+    """A stand-in for InferenceModel predicting 10 m everywhere at the ground truth's own size."""
 
     size = (96, 40)
 

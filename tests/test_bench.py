@@ -7,7 +7,7 @@ import pytest
 import asanet
 from asanet import bench, cli
 
-REPOSITORY = Path(__file__).resolve().parents[2]
+REPOSITORY = Path(__file__).resolve().parents[1]
 
 
 def test_finds_the_benchmarks_of_this_checkout():
