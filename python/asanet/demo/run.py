@@ -127,13 +127,29 @@ def evaluate(model: InferenceModel, data: Path, sequence: str) -> dict:
     return {"metrics": metrics, "depth": depth, "trajectory": odometry}
 
 
+def train_run(name: str, run_config, options: DemoOptions) -> tuple[dict, InferenceModel]:
+    """Trains one of the demo's runs (``"asanet"`` or ``"baseline"``) with ``run_config``; returns
+    what the summary records of it (wall time, run folder, steps) and its trained networks."""
+    from ..train import train
+
+    budget = f"{sum(run_config.schedule.epochs_per_phase)} epochs of {options.steps_per_epoch or 'all'} steps"
+    if options.minutes:
+        budget += f", at most {options.minutes:g} min"
+    say(f"training {'ASANet (phases 1, 2, 3)' if name == 'asanet' else 'the Monodepth2-style baseline'} "
+        f"({budget}) into {run_config.logging.out}")
+    run_started = time.perf_counter()
+    last_validation = train(run_config, overwrite=True)
+    record = {"wall_s": time.perf_counter() - run_started, "run": run_config.logging.out,
+              "steps": int(last_validation.get("step", 0))}
+    return record, load_model(Path(run_config.logging.out))
+
+
 def run_demo(options: DemoOptions) -> dict:
     """Runs the whole demo (see the module docstring); returns what ``metrics.json`` holds.
 
     Raises:
         FileExistsError: ``options.out`` holds an earlier demo's report and ``overwrite`` is off.
     """
-    from ..train import train
     from ..train.data import held_out_split
     from .pictures import draw_pictures
     from .report import write_report
@@ -157,19 +173,9 @@ def run_demo(options: DemoOptions) -> dict:
     models = {"untrained": untrained}
     training = {}
     for name, run_config in runs:
-        budget = f"{sum(run_config.schedule.epochs_per_phase)} epochs of {options.steps_per_epoch or 'all'} steps"
-        if options.minutes:
-            budget += f", at most {options.minutes:g} min"
-        say(f"training {'ASANet (phases 1, 2, 3)' if name == 'asanet' else 'the Monodepth2-style baseline'} "
-            f"({budget}) into {run_config.logging.out}")
-        run_started = time.perf_counter()
-        last_validation = train(run_config, overwrite=True)
-        training[name] = {"wall_s": time.perf_counter() - run_started, "run": run_config.logging.out,
-                          "steps": int(last_validation.get("step", 0))}
-        model = load_model(Path(run_config.logging.out))
-        models[name] = model
+        training[name], models[name] = train_run(name, run_config, options)
         say(f"evaluating the trained {name} networks")
-        results[name] = evaluate(model, data, sequence)
+        results[name] = evaluate(models[name], data, sequence)
     say("drawing the pictures")
     pictures = draw_pictures(out / "pictures", models, results, data, sequence)
     summary = {

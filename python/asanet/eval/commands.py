@@ -6,11 +6,13 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from functools import partial
 from pathlib import Path
 from typing import Optional
 
 from .._arguments import parse_size, path_argument, positive_int, positive_number
 from .._progress import ProgressLine
+from ..geometry.commands import add_file_arguments
 from ..metrics import DEPTH_METRIC_NAMES
 
 #: Horizontal field of view assumed for a video without intrinsics, degrees (announced as a guess).
@@ -286,10 +288,12 @@ def run_export(args: argparse.Namespace) -> int:
 
 
 def register(subparsers) -> None:
-    from functools import partial
+    """Adds ``eval-depth``, ``eval-odometry``, ``predict``, ``odometry`` and ``export``."""
+    for add in (_add_eval_depth, _add_eval_odometry, _add_predict, _add_odometry, _add_export):
+        add(subparsers)
 
-    from ..geometry.commands import add_file_arguments
 
+def _add_eval_depth(subparsers) -> None:
     depth = subparsers.add_parser(
         "eval-depth", help="depth metrics of a checkpoint: KITTI Eigen split or synthetic / odometry-layout data",
         description=(
@@ -310,6 +314,8 @@ def register(subparsers) -> None:
     depth.add_argument("--quiet", action="store_true", help="no progress line")
     depth.set_defaults(run=run_eval_depth)
 
+
+def _add_eval_odometry(subparsers) -> None:
     odometry_eval = subparsers.add_parser(
         "eval-odometry", help="odometry errors: of trajectory files, or of a checkpoint on sequences",
         description=(
@@ -329,6 +335,8 @@ def register(subparsers) -> None:
     odometry_eval.add_argument("--quiet", action="store_true", help="no progress line")
     odometry_eval.set_defaults(run=run_eval_odometry)
 
+
+def _add_predict(subparsers) -> None:
     predict = subparsers.add_parser(
         "predict", help="depth of an image, a folder of frames or a video (colour PNG + .npy per frame)",
         description="Runs DepthNet on every frame and writes NAME_depth.png (disparity in magma) and "
@@ -337,6 +345,8 @@ def register(subparsers) -> None:
     _add_frames_in_and_out(predict, "an image, a folder of images, or a video file")
     predict.set_defaults(run=run_predict)
 
+
+def _add_odometry(subparsers) -> None:
     odometry = subparsers.add_parser(
         "odometry", help="camera trajectory of a video or a folder of frames (KITTI or TUM file + top view)",
         description=(
@@ -357,6 +367,8 @@ def register(subparsers) -> None:
                           help="frame rate for TUM timestamps (default 10, KITTI's)")
     odometry.set_defaults(run=run_odometry)
 
+
+def _add_export(subparsers) -> None:
     export = subparsers.add_parser(
         "export", help="torch.export DepthNet and the VO path of a checkpoint, checked against eager",
         description=(

@@ -20,6 +20,10 @@ import torch
 import torch.nn.functional as F
 
 from .._atomic import PathLike
+from ..data.ground_truth import load_ground_truth_depth
+from ..data.images import load_resized
+from ..data.kitti_raw import detect_extension, raw_image_path, read_split
+from ..data.snippets import to_tensor_image
 from ..metrics import DepthMetricAccumulator
 from .model import InferenceModel, ProgressCallback
 
@@ -62,11 +66,6 @@ def evaluate_kitti_depth(
         FileNotFoundError: a missing folder, split, ground-truth file or image (named).
         ValueError: a malformed split, or ground truth exported from another split.
     """
-    from ..data.ground_truth import load_ground_truth_depth
-    from ..data.images import load_resized
-    from ..data.kitti_raw import detect_extension, raw_image_path, read_split
-    from ..data.snippets import to_tensor_image
-
     root, split = Path(data_root), Path(split)
     if not root.is_dir():
         raise FileNotFoundError(f"KITTI raw folder not found: {root}")
@@ -74,6 +73,23 @@ def evaluate_kitti_depth(
     if not entries:
         raise ValueError(f"split file {split} lists no images")
     gt_path = Path(gt_depth) if gt_depth is not None else split.parent / GROUND_TRUTH_NAME
+    ground_truth = _ground_truth_of(gt_path, split, entries, root)
+    accumulator = DepthMetricAccumulator(EIGEN_MIN_DEPTH, EIGEN_MAX_DEPTH, garg_crop=True)
+    extensions: dict = {}
+    for start in range(0, len(entries), batch_size):
+        images = [_network_image(root, entry, extensions, model.size) for entry in entries[start : start + batch_size]]
+        with torch.inference_mode():
+            disparity = 1.0 / model.depth(torch.stack(images))  # the scaled disparity at the network size
+        for offset, gt in enumerate(ground_truth[start : start + batch_size]):
+            resized = F.interpolate(disparity[offset : offset + 1], size=gt.shape, mode="bilinear", align_corners=False)
+            accumulator.add((1.0 / resized).cpu().numpy(), gt[None, None])
+        if progress is not None:
+            progress(min(start + batch_size, len(entries)), len(entries))
+    return {**accumulator.result(), "split": str(split), "gt_depth": str(gt_path)}
+
+
+def _ground_truth_of(gt_path: Path, split: Path, entries: list, root: Path) -> list:
+    """The exported ground-truth depth maps of ``split``'s ``entries``, checked to be theirs."""
     if not gt_path.is_file():
         raise FileNotFoundError(
             f"ground-truth depth not found: {gt_path} (write it with `asanet export-gt-depth --data-path {root} "
@@ -91,27 +107,19 @@ def evaluate_kitti_depth(
                     f"{gt_path} was exported from another split: its entry {number} is {line!r}, "
                     f"{split} line {number} is '{entry.folder} {entry.frame}'"
                 )
-    accumulator = DepthMetricAccumulator(EIGEN_MIN_DEPTH, EIGEN_MAX_DEPTH, garg_crop=True)
-    extensions: dict = {}
-    for start in range(0, len(entries), batch_size):
-        chunk = entries[start : start + batch_size]
-        images = []
-        for entry in chunk:
-            key = (entry.folder, entry.camera)
-            if key not in extensions:
-                extensions[key] = detect_extension(root, entry)
-            path = raw_image_path(root, entry.folder, entry.camera, entry.frame, extensions[key])
-            if not path.is_file():
-                raise FileNotFoundError(f"image of split line '{entry.folder} {entry.frame}' not found: {path}")
-            images.append(to_tensor_image(load_resized(path, model.size)[0]))
-        with torch.inference_mode():
-            disparity = 1.0 / model.depth(torch.stack(images))  # the scaled disparity at the network size
-        for offset, gt in enumerate(ground_truth[start : start + batch_size]):
-            resized = F.interpolate(disparity[offset : offset + 1], size=gt.shape, mode="bilinear", align_corners=False)
-            accumulator.add((1.0 / resized).cpu().numpy(), gt[None, None])
-        if progress is not None:
-            progress(min(start + batch_size, len(entries)), len(entries))
-    return {**accumulator.result(), "split": str(split), "gt_depth": str(gt_path)}
+    return ground_truth
+
+
+def _network_image(root: Path, entry, extensions: dict, size) -> torch.Tensor:
+    """The ``(3, H, W)`` image of a split entry at the network ``size`` (``extensions`` caches each
+    drive's image file extension)."""
+    key = (entry.folder, entry.camera)
+    if key not in extensions:
+        extensions[key] = detect_extension(root, entry)
+    path = raw_image_path(root, entry.folder, entry.camera, entry.frame, extensions[key])
+    if not path.is_file():
+        raise FileNotFoundError(f"image of split line '{entry.folder} {entry.frame}' not found: {path}")
+    return to_tensor_image(load_resized(path, size)[0])
 
 
 __all__ = ["EIGEN_MAX_DEPTH", "EIGEN_MIN_DEPTH", "GROUND_TRUTH_NAME", "evaluate_kitti_depth"]

@@ -65,19 +65,9 @@ def odometry_metrics(
     """
     check_alignment(align)
     gt_array, est_array = trajectory_pair(gt, est)
-    length_values = [float(length) for length in lengths]
     if isinstance(step, bool) or not isinstance(step, int):
         raise TypeError(f"step must be an int (frames), got {type(step).__name__}")
-    raw = native.odometry_metrics(gt_array, est_array, align, length_values, step)
-    keys = {float(length): length for length in lengths}
-    per_length = {
-        keys[entry["length"]]: {
-            "t_err": entry["translation_error"] * _PERCENT,
-            "r_err": entry["rotation_error"] * _DEGREES_PER_100M,
-            "segments": entry["segments"],
-        }
-        for entry in raw["per_length"]
-    }
+    raw = native.odometry_metrics(gt_array, est_array, align, [float(length) for length in lengths], step)
     return {
         "t_err": raw["translation_error"] * _PERCENT,
         "r_err": raw["rotation_error"] * _DEGREES_PER_100M,
@@ -88,5 +78,19 @@ def odometry_metrics(
         "segments": raw["segments"],
         "frames": int(gt_array.shape[0]),
         "align": align,
-        "per_length": per_length,
+        "per_length": _per_length(raw["per_length"], lengths),
+    }
+
+
+def _per_length(entries: list, lengths: Sequence[float]) -> dict:
+    """The native module's per-length errors in the units of :func:`odometry_metrics`, keyed by
+    the lengths as the caller gave them."""
+    keys = {float(length): length for length in lengths}
+    return {
+        keys[entry["length"]]: {
+            "t_err": entry["translation_error"] * _PERCENT,
+            "r_err": entry["rotation_error"] * _DEGREES_PER_100M,
+            "segments": entry["segments"],
+        }
+        for entry in entries
     }

@@ -47,18 +47,7 @@ def draw_top_view(
     """
     import cv2  # only the plot needs OpenCV
 
-    if isinstance(positions, np.ndarray):
-        raise TypeError("positions must be a sequence of (N, 3) arrays, one per trajectory, not one array")
-    curves = [np.asarray(curve, dtype=np.float64) for curve in positions]
-    if not 1 <= len(curves) <= MAX_CURVES:
-        raise ValueError(f"positions must hold 1 to {MAX_CURVES} trajectories, got {len(curves)}")
-    if len(labels) != len(curves):
-        raise ValueError(f"labels must have one entry per trajectory ({len(curves)}), got {len(labels)}")
-    for index, curve in enumerate(curves):
-        if curve.ndim != 2 or curve.shape[1] != 3 or curve.shape[0] < 2:
-            raise ValueError(f"positions[{index}] must have shape (N, 3) with N >= 2, got {curve.shape}")
-        if not np.isfinite(curve).all():
-            raise ValueError(f"positions[{index}] must be finite")
+    curves = _checked_curves(positions, labels)
     horizontal, vertical = top_view_axes(curves[0])
     both = np.concatenate(curves)[:, [horizontal, vertical]]
     low, high = both.min(axis=0), both.max(axis=0)
@@ -77,21 +66,54 @@ def draw_top_view(
         cv2.polylines(image, [to_pixels(curve)], isClosed=False, color=colour, thickness=2, lineType=cv2.LINE_AA)
     start = to_pixels(curves[0][:1])[0, 0]
     cv2.circle(image, (int(start[0]), int(start[1])), 6, (0, 160, 0), thickness=-1, lineType=cv2.LINE_AA)
+    axes = f"{_AXIS_NAMES[horizontal]} right, {_AXIS_NAMES[vertical]} up (m)"
+    _draw_captions(image, labels, [axes, title] if title else [axes])
+    _draw_scale_bar(image, (size - 2 * margin) / metres_to_pixels / 4, metres_to_pixels)
+    write_png_atomic(path, image)
+
+
+def _checked_curves(positions: Sequence[np.ndarray], labels: Sequence[str]) -> list[np.ndarray]:
+    """The trajectories of :func:`draw_top_view` as float64 arrays, checked against its rules."""
+    if isinstance(positions, np.ndarray):
+        raise TypeError("positions must be a sequence of (N, 3) arrays, one per trajectory, not one array")
+    curves = [np.asarray(curve, dtype=np.float64) for curve in positions]
+    if not 1 <= len(curves) <= MAX_CURVES:
+        raise ValueError(f"positions must hold 1 to {MAX_CURVES} trajectories, got {len(curves)}")
+    if len(labels) != len(curves):
+        raise ValueError(f"labels must have one entry per trajectory ({len(curves)}), got {len(labels)}")
+    for index, curve in enumerate(curves):
+        if curve.ndim != 2 or curve.shape[1] != 3 or curve.shape[0] < 2:
+            raise ValueError(f"positions[{index}] must have shape (N, 3) with N >= 2, got {curve.shape}")
+        if not np.isfinite(curve).all():
+            raise ValueError(f"positions[{index}] must be finite")
+    return curves
+
+
+def _draw_captions(image: np.ndarray, labels: Sequence[str], lines: Sequence[str]) -> None:
+    """The legend (a line of each trajectory's colour and its label) at the bottom left, and
+    ``lines`` of text (the axes, the title) at the top left."""
+    import cv2
+
+    size = image.shape[0]
     font = cv2.FONT_HERSHEY_SIMPLEX
     for row, (label, colour) in enumerate(zip(labels, _COLOURS)):
-        y = size - 23 - 22 * (len(curves) - 1 - row)
+        y = size - 23 - 22 * (len(labels) - 1 - row)
         cv2.line(image, (20, y - 5), (50, y - 5), colour, 2, cv2.LINE_AA)
         cv2.putText(image, label, (58, y), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
-    axes = f"{_AXIS_NAMES[horizontal]} right, {_AXIS_NAMES[vertical]} up (m)"
-    cv2.putText(image, axes, (20, 24), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
-    if title:
-        cv2.putText(image, title, (20, 46), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
-    bar_metres = _round_length((size - 2 * margin) / metres_to_pixels / 4)
+    for row, text in enumerate(lines):
+        cv2.putText(image, text, (20, 24 + 22 * row), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+
+
+def _draw_scale_bar(image: np.ndarray, about_metres: float, metres_to_pixels: float) -> None:
+    """A bar of a round length near ``about_metres`` at the bottom right, with its length."""
+    import cv2
+
+    size = image.shape[0]
+    bar_metres = _round_length(about_metres)
     bar_pixels = int(round(bar_metres * metres_to_pixels))
     cv2.line(image, (size - 30 - bar_pixels, size - 30), (size - 30, size - 30), (0, 0, 0), 2)
-    cv2.putText(image, f"{bar_metres:g} m", (size - 30 - bar_pixels, size - 40), font, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
-
-    write_png_atomic(path, image)
+    cv2.putText(image, f"{bar_metres:g} m", (size - 30 - bar_pixels, size - 40), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
+                (0, 0, 0), 1, cv2.LINE_AA)
 
 
 def _round_length(length: float) -> float:

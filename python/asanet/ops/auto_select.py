@@ -50,21 +50,10 @@ def auto_select(
         ge_index)``; ``ge`` and ``ge_index`` are None without ``ge_rigid``. The masks carry no
         gradient; the gradient of ``pe``/``ge`` flows only into the selected entry.
     """
-    named = [
-        ("pe_rigid", pe_rigid),
-        ("pe_identity", pe_identity),
-        ("pe_dynamic", pe_dynamic),
-        ("ge_rigid", ge_rigid),
-        ("ge_dynamic", ge_dynamic),
-    ]
     op = "asanet.auto_select"
-    check_tensor("pe_rigid", pe_rigid, (4,), float32_or_float64=True, non_empty=True, op=op)
-    for name, tensor in named[1:]:
-        if tensor is not None:
-            check_tensor(name, tensor, (4,), float32_or_float64=True, non_empty=True, op=op)
-            check_shape(name, tensor, tuple(pe_rigid.shape), "(B, S, H, W) like pe_rigid", op=op)
-    check_same_device_and_dtype(named, op)
-    reference.check_dynamic_inputs(pe_dynamic, ge_rigid, ge_dynamic)
+    errors = {"pe_rigid": pe_rigid, "pe_identity": pe_identity, "pe_dynamic": pe_dynamic, "ge_rigid": ge_rigid,
+              "ge_dynamic": ge_dynamic}
+    _check_errors(op, errors)
     eta = check_real("eta", eta, 0, low_open=True, op=op)
     if not uses_native_kernel(pe_rigid):
         return reference.auto_select(pe_rigid, pe_identity, pe_dynamic, ge_rigid, ge_dynamic, eta)
@@ -81,6 +70,19 @@ def auto_select(
     if pe_dynamic is None:
         dynamic_mask = pe.new_zeros(()).expand(pe_rigid.shape)
     return AutoSelection(pe, ge, auto_mask, dynamic_mask, pe_index, ge_index)
+
+
+def _check_errors(op: str, errors: dict) -> None:
+    """The error maps of :func:`auto_select`: ``(B, S, H, W)`` like ``pe_rigid``, one dtype and
+    device, and the dynamic inputs given together as the rule needs them."""
+    pe_rigid = errors["pe_rigid"]
+    check_tensor("pe_rigid", pe_rigid, (4,), float32_or_float64=True, non_empty=True, op=op)
+    for name, tensor in errors.items():
+        if tensor is not None and name != "pe_rigid":
+            check_tensor(name, tensor, (4,), float32_or_float64=True, non_empty=True, op=op)
+            check_shape(name, tensor, tuple(pe_rigid.shape), "(B, S, H, W) like pe_rigid", op=op)
+    check_same_device_and_dtype(list(errors.items()), op)
+    reference.check_dynamic_inputs(errors["pe_dynamic"], errors["ge_rigid"], errors["ge_dynamic"])
 
 
 @torch.library.register_fake("asanet::auto_select")

@@ -64,6 +64,22 @@ def inverse_warp(
     """
     op = "asanet.inverse_warp"
     parts = _parts(op, src)
+    _check_inputs(op, parts, depth, K, src_T_tgt, padding_mode)
+    K = K.expand(parts[0].shape[0], 3, 3) if K.dim() == 2 else K
+    pose = src_T_tgt[..., :3, :]
+    if not uses_native_kernel(parts[0]):
+        if values_checkable():
+            _check_intrinsics_values(op, K)
+        return reference.inverse_warp(src if isinstance(src, torch.Tensor) else tuple(parts), depth, K, pose,
+                                      padding_mode)
+    _check_float32_size(op, parts[0])
+    warped, coords, z, valid = torch.ops.asanet.inverse_warp(parts, depth, K.detach(), pose, padding_mode)
+    return WarpResult(warped[0] if isinstance(src, torch.Tensor) else tuple(warped), coords, z, valid)
+
+
+def _check_inputs(op: str, parts: list, depth: torch.Tensor, K: torch.Tensor, src_T_tgt: torch.Tensor,
+                  padding_mode: str) -> None:
+    """The shapes, dtypes and devices of :func:`inverse_warp`'s inputs (docs/operators.md, inverse_warp)."""
     names = [part_name(len(parts), index) for index in range(len(parts))]
     check_tensor(names[0], parts[0], (4,), float32_or_float64=True, non_empty=True, op=op)
     batch, _, height, width = parts[0].shape
@@ -86,22 +102,18 @@ def inverse_warp(
     check_same_device_and_dtype([*zip(names, parts), ("depth", depth), ("K", K), ("src_T_tgt", src_T_tgt)], op)
     if padding_mode not in PADDING_MODES:
         raise ValueError(f"{op}: padding_mode must be one of {PADDING_MODES}, got {padding_mode!r}")
-    K = K.expand(batch, 3, 3) if K.dim() == 2 else K
-    pose = src_T_tgt[..., :3, :]
-    if not uses_native_kernel(parts[0]):
-        if values_checkable():
-            _check_intrinsics_values(op, K)
-        return reference.inverse_warp(src if isinstance(src, torch.Tensor) else tuple(parts), depth, K, pose,
-                                      padding_mode)
+
+
+def _check_float32_size(op: str, image: torch.Tensor) -> None:
+    """float32 images the native kernels can index: see :data:`MAX_FLOAT32_PIXELS`."""
+    height, width = image.shape[-2:]
     margin = TAP_PLANE_MARGIN
-    if parts[0].dtype == torch.float32 and (height + margin) * (width + margin) > MAX_FLOAT32_PIXELS:
+    if image.dtype == torch.float32 and (height + margin) * (width + margin) > MAX_FLOAT32_PIXELS:
         raise ValueError(
             f"{op}: src must have at most {MAX_FLOAT32_PIXELS} pixels with a {margin}-pixel margin "
             f"((H + {margin}) * (W + {margin})) in float32 (the CPU kernels index taps with int32), got "
             f"{height}x{width}; use float64"
         )
-    warped, coords, z, valid = torch.ops.asanet.inverse_warp(parts, depth, K.detach(), pose, padding_mode)
-    return WarpResult(warped[0] if isinstance(src, torch.Tensor) else tuple(warped), coords, z, valid)
 
 
 def _check_intrinsics_values(op: str, K: torch.Tensor) -> None:

@@ -222,6 +222,29 @@ def save_checkpoint(path: PathLike, state: dict, *, check_finite: bool = True) -
         OSError: writing failed (``errno.ENOSPC`` for a full disk), naming ``path``.
     """
     path = Path(path)
+    record = _checked_record(path, state, check_finite)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(path)
+    crc_was_off = not torch.serialization.get_crc32_options()
+    if crc_was_off:
+        torch.serialization.set_crc32_options(True)  # load_checkpoint verifies them
+    try:
+        _write_record(path, record)
+    except OSError as error:
+        if error.filename is not None:
+            raise
+        # A failed write names no file ("[Errno 28] No space left on device"): name the checkpoint.
+        if error.errno is None:
+            raise OSError(f"{path}: {error}") from error
+        raise OSError(error.errno, error.strerror, str(path)) from error
+    finally:
+        if crc_was_off:
+            torch.serialization.set_crc32_options(False)
+
+
+def _checked_record(path: Path, state: object, check_finite: bool) -> dict:
+    """``state`` with ``format`` and ``asanet_version``, once it is known that
+    ``torch.load(weights_only=True)`` can read it back (see :func:`save_checkpoint`)."""
     if not isinstance(state, dict):
         raise TypeError(f"save_checkpoint({path}): state must be a dict, got {type(state).__name__}")
     if "config" not in state:
@@ -240,33 +263,21 @@ def save_checkpoint(path: PathLike, state: dict, *, check_finite: bool = True) -
     _check_loadable(record, "", path)
     if check_finite:
         _check_models_finite(state.get("models"), path)
+    return record
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    remove_stale_temporaries(path)
-    crc_was_off = not torch.serialization.get_crc32_options()
-    if crc_was_off:
-        torch.serialization.set_crc32_options(True)  # load_checkpoint verifies them
-    try:
-        with open_atomic(path) as handle:
-            recorder = _WriteErrorRecorder(handle)
-            try:
-                torch.save(record, recorder)
-            except Exception as error:
-                # torch's zip writer swallows the file's own exception and raises an opaque
-                # RuntimeError ("unexpected pos ..."): surface the real one (e.g. ENOSPC).
-                if recorder.error is not None and recorder.error is not error:
-                    raise recorder.error from error
-                raise
-    except OSError as error:
-        if error.filename is not None:
+
+def _write_record(path: Path, record: dict) -> None:
+    """Streams ``record`` into ``path`` through :func:`asanet._atomic.open_atomic`."""
+    with open_atomic(path) as handle:
+        recorder = _WriteErrorRecorder(handle)
+        try:
+            torch.save(record, recorder)
+        except Exception as error:
+            # torch's zip writer swallows the file's own exception and raises an opaque
+            # RuntimeError ("unexpected pos ..."): surface the real one (e.g. ENOSPC).
+            if recorder.error is not None and recorder.error is not error:
+                raise recorder.error from error
             raise
-        # A failed write names no file ("[Errno 28] No space left on device"): name the checkpoint.
-        if error.errno is None:
-            raise OSError(f"{path}: {error}") from error
-        raise OSError(error.errno, error.strerror, str(path)) from error
-    finally:
-        if crc_was_off:
-            torch.serialization.set_crc32_options(False)
 
 
 class _WriteErrorRecorder:
@@ -398,6 +409,14 @@ def load_checkpoint(
     except Exception as error:
         raise CheckpointError(f"{unreadable}: {_reason(error)}") from error
 
+    _check_entries(path, checkpoint, required_keys)
+    if expected_config is not None:
+        check_same_config(checkpoint["config"], expected_config, path)
+    return checkpoint
+
+
+def _check_entries(path: Path, checkpoint: object, required_keys: Iterable[str]) -> None:
+    """A loaded checkpoint is a dict of this format and version with every entry required."""
     if not isinstance(checkpoint, dict):
         raise CheckpointError(f"{path}: not an asanet checkpoint: holds a {type(checkpoint).__name__}, expected a dict")
     missing = [key for key in (*_REQUIRED_KEYS, *required_keys) if key not in checkpoint]
@@ -420,9 +439,6 @@ def load_checkpoint(
         )
     if not isinstance(checkpoint["config"], dict):
         raise CheckpointError(f"{path}: 'config' is a {type(checkpoint['config']).__name__}, expected a dict")
-    if expected_config is not None:
-        check_same_config(checkpoint["config"], expected_config, path)
-    return checkpoint
 
 
 def _verify_archive(path: Path, unreadable: str) -> None:

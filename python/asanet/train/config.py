@@ -209,8 +209,21 @@ PRESETS = {"paper": dict, "small": _small_preset}
 
 
 def validate_config(config: TrainConfig) -> None:
-    """Raises ``ValueError`` naming the first field that is out of range."""
-    data, model, optim, schedule, logging = config.data, config.model, config.optim, config.schedule, config.logging
+    """Raises ``ValueError`` naming the first field that is out of range (sections in order)."""
+    _validate_data(config.data)
+    _validate_model(config.model)
+    _validate_optim(config.optim)
+    _validate_schedule(config.schedule, config.model)
+    logging = config.logging
+    _check_int("logging.log_every", logging.log_every, 1)
+    _check_int("logging.checkpoint_every", logging.checkpoint_every, 0)
+    _check_int("seed", config.seed, 0)
+    if not isinstance(config.device, str) or not (config.device == "cpu" or config.device.startswith("cuda")):
+        raise ValueError(f"device must be 'cpu' or 'cuda[:N]', got {config.device!r}")
+
+
+def _validate_data(data: DataConfig) -> None:
+    """``data``'s fields; the sequence names become strings (``9`` -> ``"09"``)."""
     if len(data.size) != 2 or any(isinstance(v, bool) or not isinstance(v, int) or v < 32 or v % 32 for v in data.size):
         raise ValueError(
             f"data.size must be [width, height], multiples of 32 (at least 64 for MotionNet), got {data.size!r}"
@@ -223,6 +236,9 @@ def validate_config(config: TrainConfig) -> None:
         if not isinstance(value, list):
             raise ValueError(f"data.{name} must be a list of sequence names, got {value!r}")
         setattr(data, name, [f"{item:02d}" if isinstance(item, int) else str(item) for item in value])
+
+
+def _validate_model(model: ModelConfig) -> None:
     if model.num_layers not in (18, 50):
         raise ValueError(f"model.num_layers must be 18 or 50, got {model.num_layers!r}")
     if model.pose_network not in ("asanet", "resnet"):
@@ -231,6 +247,9 @@ def validate_config(config: TrainConfig) -> None:
         raise ValueError(f"model.pair_order must be 'temporal' or 'target_first', got {model.pair_order!r}")
     if model.precision not in PRECISIONS:
         raise ValueError(f"model.precision must be one of {PRECISIONS}, got {model.precision!r}")
+
+
+def _validate_optim(optim: OptimConfig) -> None:
     if not isinstance(optim.learning_rate, (int, float)) or not optim.learning_rate > 0:
         raise ValueError(f"optim.learning_rate must be a positive number, got {optim.learning_rate!r}")
     if len(optim.betas) != 2 or not all(isinstance(b, (int, float)) and 0 <= b < 1 for b in optim.betas):
@@ -247,6 +266,10 @@ def validate_config(config: TrainConfig) -> None:
         raise ValueError(f"optim.ego_motion_lr_factor must be a positive number, got {optim.ego_motion_lr_factor!r}")
     if not isinstance(optim.grad_clip_norm, (int, float)) or optim.grad_clip_norm < 0:
         raise ValueError(f"optim.grad_clip_norm must be >= 0, got {optim.grad_clip_norm!r}")
+
+
+def _validate_schedule(schedule: ScheduleConfig, model: ModelConfig) -> None:
+    """``schedule``'s fields; the baseline (``model.pose_network == "resnet"``) trains phase 1 only."""
     phases = schedule.phases
     if not phases or any(p not in PHASES for p in phases) or list(phases) != sorted(set(phases)):
         raise ValueError(f"schedule.phases must be an increasing subsequence of [1, 2, 3], got {phases!r}")
@@ -268,11 +291,6 @@ def validate_config(config: TrainConfig) -> None:
         raise ValueError(f"schedule.auto_mask_phases must be a list of phases out of [1, 2, 3], got {masked!r}")
     if not isinstance(schedule.max_minutes, (int, float)) or schedule.max_minutes < 0:
         raise ValueError(f"schedule.max_minutes must be >= 0, got {schedule.max_minutes!r}")
-    _check_int("logging.log_every", logging.log_every, 1)
-    _check_int("logging.checkpoint_every", logging.checkpoint_every, 0)
-    _check_int("seed", config.seed, 0)
-    if not isinstance(config.device, str) or not (config.device == "cpu" or config.device.startswith("cuda")):
-        raise ValueError(f"device must be 'cpu' or 'cuda[:N]', got {config.device!r}")
 
 
 def _check_int(name: str, value: Any, minimum: int) -> None:

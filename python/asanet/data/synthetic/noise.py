@@ -169,27 +169,39 @@ class NoiseBank:
                     continue
                 if cell * coarsest < full:
                     weight = np.clip(inverse_footprint * np.float32(cell / empty) - 1.0, 0.0, 1.0)
-            cos_a, sin_a, offset_x, offset_y = self._octave_frame(salt, octave)
-            scale_a, scale_b = 1.0 / (cell * stretch), 1.0 / cell
-            shift_x = math.fmod(cos_a * a0 * scale_a - sin_a * b0 * scale_b + offset_x, LATTICE_SIZE)
-            shift_y = math.fmod(sin_a * a0 * scale_a + cos_a * b0 * scale_b + offset_y, LATTICE_SIZE)
-            subset = None
-            if weight is not None:
-                subset = np.flatnonzero(weight)
-                if 2 * subset.size > weight.size:
-                    subset = None  # cheaper to evaluate everywhere than to gather
-            part_a = local_a if subset is None else local_a[subset]
-            part_b = local_b if subset is None else local_b[subset]
-            x = part_a * np.float32(cos_a * scale_a) - part_b * np.float32(sin_a * scale_b) + np.float32(shift_x)
-            y = part_a * np.float32(sin_a * scale_a) + part_b * np.float32(cos_a * scale_b) + np.float32(shift_y)
-            values = self._sample(x, y) * np.float32(amplitude)
-            if weight is None:
-                total += values
-            elif subset is None:
-                total += weight * values
-            else:
-                total[subset] += weight[subset] * values
+            self._add_octave(total, (local_a, local_b), (a0, b0), (salt, octave), cell, stretch, amplitude, weight)
             amplitude *= gain
             cell *= 0.5
             octave += 1
         return total * np.float32(1.0 / math.sqrt(norm))
+
+    def _add_octave(self, total: np.ndarray, local: tuple, origin: tuple, field: tuple, cell: float, stretch: float,
+                    amplitude: float, weight: Optional[np.ndarray]) -> None:
+        """Adds one octave of :meth:`fbm` (cells of ``cell`` metres, ``stretch`` times longer
+        along ``a``) to ``total``, times ``weight`` where the footprint fades it.
+
+        ``local`` are the float32 coordinates relative to the integer ``origin`` ``(a0, b0)``;
+        ``field`` is ``(salt, octave)``, which picks the octave's rotation and offset.
+        """
+        local_a, local_b = local
+        a0, b0 = origin
+        cos_a, sin_a, offset_x, offset_y = self._octave_frame(*field)
+        scale_a, scale_b = 1.0 / (cell * stretch), 1.0 / cell
+        shift_x = math.fmod(cos_a * a0 * scale_a - sin_a * b0 * scale_b + offset_x, LATTICE_SIZE)
+        shift_y = math.fmod(sin_a * a0 * scale_a + cos_a * b0 * scale_b + offset_y, LATTICE_SIZE)
+        subset = None
+        if weight is not None:
+            subset = np.flatnonzero(weight)
+            if 2 * subset.size > weight.size:
+                subset = None  # cheaper to evaluate everywhere than to gather
+        part_a = local_a if subset is None else local_a[subset]
+        part_b = local_b if subset is None else local_b[subset]
+        x = part_a * np.float32(cos_a * scale_a) - part_b * np.float32(sin_a * scale_b) + np.float32(shift_x)
+        y = part_a * np.float32(sin_a * scale_a) + part_b * np.float32(cos_a * scale_b) + np.float32(shift_y)
+        values = self._sample(x, y) * np.float32(amplitude)
+        if weight is None:
+            total += values
+        elif subset is None:
+            total += weight * values
+        else:
+            total[subset] += weight[subset] * values

@@ -250,6 +250,13 @@ class FrameRenderer:
                 shader.facade(index, arc, -points[:, 1], footprint, across) * shader.lighting(normal)[:, None]
             )
 
+        self._shade_objects(colour, origin, rays, hits, instances)
+        return colour
+
+    def _shade_objects(self, colour: np.ndarray, origin: np.ndarray, rays: np.ndarray, hits: _Hits,
+                       instances: list[_Instance]) -> None:
+        """Shades the pixels of every object hit (poles one by one, the cars together) into ``colour``."""
+        shader, surface, depth = self.shader, hits.surface, hits.depth
         car_parts = []
         for number, window in hits.bounds.items():
             mine = surface[window] == FIRST_OBJECT + number
@@ -280,7 +287,6 @@ class FrameRenderer:
             rows = np.concatenate([part[0][0] for part in car_parts])
             columns = np.concatenate([part[0][1] for part in car_parts])
             colour[rows, columns] = shaded * shader.lighting(normal)[:, None]
-        return colour
 
     def _car_faces(self, instance: _Instance, origin, d, t, points):
         """Car-frame hit points, the face hit (axis, sign), cabin flags, scene normals, footprints."""
