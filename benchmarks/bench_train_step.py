@@ -34,7 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from asanet import ops  # noqa: E402
 from asanet.losses import Objective, ObjectiveConfig  # noqa: E402
 from asanet.train.config import OptimConfig, load_config  # noqa: E402
-from asanet.train.system import DepthMotionSystem, evaluate_objective, resolve_precision, run_networks  # noqa: E402
+from asanet.train.system import DepthMotionSystem, resolve_precision, run_networks  # noqa: E402
 from asanet.train.trainer import adam_optimizer  # noqa: E402
 from measure import (  # noqa: E402
     enable_memory_measurement,
@@ -75,7 +75,7 @@ class StepCase:
     def step(self, batch: dict, phase: int) -> None:
         self.system.configure_phase(phase)
         outputs = run_networks(self.system, batch, phase, augmented=False)
-        result = evaluate_objective(self.objective, phase, batch, outputs)
+        result = self.objective.of_batch(phase, batch, outputs)
         self.optimizer.zero_grad(set_to_none=True)
         result.loss.backward()
         self.optimizer.step()
@@ -98,7 +98,7 @@ def fixed_outputs(case: StepCase, batch: dict):
 
 
 def loss_only(objective: Objective, batch: dict, outputs) -> None:
-    evaluate_objective(objective, 3, batch, outputs).loss.backward()
+    objective.of_batch(3, batch, outputs).loss.backward()
 
 
 def networks_only(case: StepCase, batch: dict) -> None:

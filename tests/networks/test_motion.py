@@ -73,6 +73,11 @@ def test_phase1_gradients_reach_depth_encoder_and_ego_decoder():
     )
 
 
+def both_roles(per_role):
+    """The residuals of every role and scale of a motion-field decoder's output, as one list."""
+    return [residual for per_scale in per_role for residual in per_scale]
+
+
 def test_phase2_gradients_reach_motion_field_decoder():
     torch.manual_seed(5)
     motion_net = networks.MotionNet(18).train()
@@ -82,7 +87,7 @@ def test_phase2_gradients_reach_motion_field_decoder():
         _, dynamic_features = motion_net.encoder(torch.cat([target, source], dim=1))
     decoder = motion_net.motion_field_decoder
     # At initialisation (zero output layers) the output layers themselves receive gradients ...
-    weighted_sum(decoder(dynamic_features), generator).backward()
+    weighted_sum(both_roles(decoder(dynamic_features)), generator).backward()
     for output_conv in decoder.decoder.output_convs:
         assert bool(output_conv[1].weight.grad.abs().sum() > 0)
     # ... and once they have moved off zero, every motion-field parameter does.
@@ -90,7 +95,7 @@ def test_phase2_gradients_reach_motion_field_decoder():
     with torch.no_grad():
         for output_conv in decoder.decoder.output_convs:
             output_conv[1].weight.normal_(std=0.01)
-    weighted_sum(decoder(dynamic_features), generator).backward()
+    weighted_sum(both_roles(decoder(dynamic_features)), generator).backward()
     assert_all_gradients_nonzero({"motion_field_decoder": decoder}, "phase 2")
 
 

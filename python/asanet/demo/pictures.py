@@ -3,7 +3,6 @@ errors (the paper's Fig. 4), and the aligned trajectories seen from above."""
 
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -32,21 +31,19 @@ def pictured_indices(dataset, count: int = PICTURED_SNIPPETS, candidates: int = 
 def snippet_grid(models: dict, sample: dict) -> np.ndarray:
     """The grid of one snippet: frames; untrained, trained and true depth; ``M_auto``,
     ``M_dynamic`` and the true movers; the photometric error before and after auto-selecting."""
-    from ..losses import Objective
     from ..networks.depth import disp_to_depth
-    from ..train.system import evaluate_objective, run_networks
+    from ..train.validation import moving_object_masks
 
     trained = models["asanet"]
     batch = {key: value[None] if isinstance(value, torch.Tensor) else value for key, value in sample.items()}
-    # One scale, no geometric term, and the auto-mask on to show M_auto (training may run without it).
-    objective_config = replace(trained.config.objective, num_scales=1, geometric_weight=0.0, auto_mask=True)
-    outputs = run_networks(trained.system, batch, 3, with_source_depth=False, augmented=False)
-    result = evaluate_objective(Objective(objective_config), 3, batch, outputs)
+    # M_dynamic as the objective trains it; the auto-mask computed to show M_auto.
+    found = moving_object_masks(trained.system, trained.config.objective, batch)
+    outputs, result = found.outputs, found.result
     depth = disp_to_depth(outputs.target_disparities[0], trained.min_depth, trained.max_depth)[0, 0]
     untrained_depth = models["untrained"].depth(batch["image"])[0, 0]
     true_depth = batch["depth_gt"][0, 0] if "depth_gt" in batch else torch.zeros_like(depth)
     movers = batch["dynamic_mask_gt"][0, 0] if "dynamic_mask_gt" in batch else torch.zeros_like(depth)
-    dynamic = result.dynamic_mask[0].amax(dim=0)  # either source's warp chose the motion field
+    dynamic, attention = found.dynamic[0, 0].float(), found.attention_dynamic[0, 0]
     rigid, selected = result.pe_rigid[0, 0], result.pe_selected[0, 0]
     vmax = float(torch.quantile(rigid.flatten(), 0.98))
     rows = [
@@ -55,7 +52,7 @@ def snippet_grid(models: dict, sample: dict) -> np.ndarray:
         [(depth_picture(untrained_depth), "depth, untrained"), (depth_picture(depth), "depth, trained"),
          (depth_picture(true_depth), "depth, true")],
         [(mask_picture(result.auto_mask[0, 0]), "M_auto"), (mask_picture(dynamic), "M_dynamic"),
-         (mask_picture(movers), "true movers")],
+         (error_picture(attention, 1.0), "ASA 1 - M_S"), (mask_picture(movers), "true movers")],
         [(error_picture(rigid, vmax), f"pe rigid {float(rigid.mean()):.3f}"),
          (error_picture(selected, vmax), f"pe auto-selected {float(selected.mean()):.3f}"),
          (error_picture((rigid - selected).clamp(min=0), vmax), "rigid - selected")],

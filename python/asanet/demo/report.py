@@ -26,9 +26,15 @@ METRIC_ROWS = (
     ("r_err", "r_err", " deg/100 m", 2, True),
     ("ate", "ATE (7-DoF aligned)", " m", 3, True),
     ("ate_5frame", "ATE over 5-frame snippets (Monodepth2)", " m", 4, True),
+    ("movers_share", "true movers' share of the pixels", "", 3, False),
+    ("dynamic_share", "M_dynamic (as trained): share of the pixels it selects", "", 3, False),
     ("dynamic_precision", "M_dynamic precision vs true movers", "", 3, False),
     ("dynamic_recall", "M_dynamic recall", "", 3, False),
     ("dynamic_iou", "M_dynamic IoU", "", 3, False),
+    ("attention_share", "ASA attention (1 - M_S > 1/2): share of the pixels", "", 3, False),
+    ("attention_precision", "ASA attention precision vs true movers", "", 3, False),
+    ("attention_recall", "ASA attention recall", "", 3, False),
+    ("attention_iou", "ASA attention IoU", "", 3, False),
 )
 
 COLUMNS = (("untrained", "untrained"), ("asanet", "ASANet, trained"), ("baseline", "baseline, trained"))
@@ -57,12 +63,13 @@ def learning_curve(run_folder: Path) -> str:
     if not path.is_file():
         return ""
     validations = json.loads(path.read_text()).get("validations", [])
-    lines = ["| min | phase | step | AbsRel static | AbsRel moving | cos prev | cos next | IoU M_dynamic |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = ["| min | phase | step | AbsRel static | AbsRel moving | cos prev | cos next | IoU M_dynamic "
+             "| share M_dynamic | IoU attention |", "|---|---|---|---|---|---|---|---|---|---|"]
     for entry in validations:
         minutes = entry.get("elapsed_s", math.nan) / 60
         cells = [format_value(minutes, digits=1), str(entry.get("phase")), str(entry.get("step"))]
-        keys = ("abs_rel_static", "abs_rel_moving", "cosine_prev", "cosine_next", "dynamic_iou")
+        keys = ("abs_rel_static", "abs_rel_moving", "cosine_prev", "cosine_next", "dynamic_iou", "dynamic_share",
+                "attention_iou")
         cells += [format_value(entry.get(key)) for key in keys]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -77,8 +84,16 @@ def headline(summary: dict) -> str:
         f"({summary['training']['asanet']['wall_s'] / 60:.1f} min), held-out AbsRel went from "
         f"{format_value(before['abs_rel'])} to {format_value(after['abs_rel'])} ({100 * reduction:.0f} % lower), "
         f"t_err from {format_value(before['t_err'], ' %', 2)} to {format_value(after['t_err'], ' %', 2)}, and "
-        f"M_dynamic overlaps the true moving objects with IoU {format_value(after['dynamic_iou'])}."
+        f"M_dynamic overlaps the true moving objects with IoU {format_value(after['dynamic_iou'])} "
+        f"(precision {format_value(after.get('dynamic_precision'))}; it selects "
+        f"{_percent(after.get('dynamic_share'))} of the pixels, the movers cover {_percent(after.get('movers_share'))}), "
+        f"the ASA attention with IoU {format_value(after.get('attention_iou'))} (it selects "
+        f"{_percent(after.get('attention_share'))})."
     )
+
+
+def _percent(share) -> str:
+    return "n/a" if share is None or not math.isfinite(share) else f"{100 * share:.1f} %"
 
 
 def write_report(path: Path, summary: dict) -> None:
@@ -108,8 +123,9 @@ def write_report(path: Path, summary: dict) -> None:
         "## Pictures",
         "",
         "Each grid: the snippet's frames; depth of the untrained and trained networks and the truth (magma, "
-        "near is bright); `M_auto`, `M_dynamic` (pixels warped by the motion field) and the true moving "
-        "objects; the photometric error of the rigid warp, after auto-selecting, and what auto-selecting "
+        "near is bright); `M_auto`, `M_dynamic` (pixels whose loss the objective takes from the "
+        "motion-field warp, as trained), the ASA attention's dynamic share `1 - M_S` of the finest block "
+        "(bright: dynamic) and the true moving objects; the photometric error of the rigid warp, after auto-selecting, and what auto-selecting "
         "removed (the paper's Fig. 4).",
         "",
     ]

@@ -119,9 +119,9 @@ def evaluate(model: TrainedModel, data: Path, sequence: str) -> dict:
         "cosine_prev": summary["cosine_prev"],
         "cosine_next": summary["cosine_next"],
         **{key: odometry["metrics"][key] for key in ("t_err", "r_err", "ate", "ate_5frame", "rpe_trans", "rpe_rot")},
-        "dynamic_precision": summary["dynamic_precision"],
-        "dynamic_recall": summary["dynamic_recall"],
-        "dynamic_iou": summary["dynamic_iou"],
+        **{f"{name}_{key}": summary[f"{name}_{key}"] for name in ("dynamic", "attention")
+           for key in ("precision", "recall", "iou", "share")},
+        "movers_share": summary["movers_share"],
         "snippets": summary["snippets"],
     }
     return {"metrics": metrics, "depth": depth, "trajectory": odometry}

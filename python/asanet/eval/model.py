@@ -74,7 +74,7 @@ class TrainedModel:
             config = load_config("small", overrides)
         torch.manual_seed(config.seed)
         model = config.model
-        system = DepthMotionSystem(model.num_layers, model.pose_network, model.pair_order, model.channels_last)
+        system = DepthMotionSystem.from_config(model)
         return cls(system, config, "untrained", device)
 
     # --- inference ------------------------------------------------------------------------
@@ -204,7 +204,7 @@ def load_model(checkpoint: Union[str, os.PathLike], device: Union[str, torch.dev
         raise CheckpointError(f"{path}: its configuration is not valid here: {error}") from error
     model = config.model
     # Float32 whatever model.precision the run trained with: evaluation and inference stay exact.
-    system = DepthMotionSystem(model.num_layers, model.pose_network, model.pair_order, model.channels_last)
+    system = DepthMotionSystem.from_config(model)
     models = state["models"]
     if not isinstance(models, dict) or "system" not in models:
         raise CheckpointError(f"{path}: 'models' holds no 'system' entry (not written by asanet train?)")

@@ -8,7 +8,7 @@ from .asa import ASABlock, ASANetEncoder, SpatialAttention
 from .decoder import MultiScaleDecoder
 from .depth import DepthNet, disp_to_depth
 from .inference import compile_for_inference, fuse_for_inference
-from .motion import EgoMotionDecoder, EgoMotionPath, MotionFieldDecoder, MotionNet, PoseNet
+from .motion import FIELD_KINDS, FIELD_ROLES, EgoMotionDecoder, EgoMotionPath, MotionFieldDecoder, MotionNet, PoseNet
 from .pose import motion_field_src_T_tgt
 from .resnet import BasicBlock, Bottleneck, ResNetEncoder, read_torchvision_resnet
 
@@ -19,6 +19,8 @@ __all__ = [
     "Bottleneck",
     "DepthNet",
     "EgoMotionDecoder",
+    "FIELD_KINDS",
+    "FIELD_ROLES",
     "EgoMotionPath",
     "MotionFieldDecoder",
     "MotionNet",

@@ -46,27 +46,61 @@ class EgoMotionDecoder(nn.Module):
         return POSE_OUTPUT_SCALE * out.mean(dim=(2, 3))
 
 
-class MotionFieldDecoder(nn.Module):
-    """U-Net over the dynamic features giving a per-pixel pose residual at 4 scales.
+#: The two roles a stacked pair ``(I_a, I_b)`` can play for the motion field, in the decoder's
+#: output order: the field on ``I_a``'s pixels into ``I_b`` (the first frame is the target), and
+#: the field on ``I_b``'s pixels into ``I_a`` (the second frame is the target).
+FIELD_ROLES = ("first_is_target", "second_is_target")
 
-    Monodepth2's decoder layout (:class:`MultiScaleDecoder`) with 6 linear output channels scaled
-    by 0.01 like the ego-motion. The output convolutions start at zero, so ``ΔT = 0`` and the motion
-    field equals the ego-motion until training moves them (docs/method.md, networks).
+#: What a motion-field residual may hold: a full 6-DoF ``ΔT`` per pixel, or a translation only.
+FIELD_KINDS = ("se3", "translation")
+
+
+class MotionFieldDecoder(nn.Module):
+    """U-Net over the dynamic features giving a per-pixel pose residual at 4 scales, per role.
+
+    Monodepth2's decoder layout (:class:`MultiScaleDecoder`) with linear outputs scaled by 0.01 like
+    the ego-motion, one residual per role of :data:`FIELD_ROLES`: a pair ``(I_a, I_b)`` is the
+    next pair of target ``a`` (its field lives on ``I_a``'s pixels) and, in temporal order, the
+    previous pair of target ``b`` (its field lives on ``I_b``'s pixels). One output per role keeps
+    every field well-posed: no input is asked for two different fields (docs/method.md, networks).
+    With ``kind="translation"`` each residual is a translation ``(0, 0, 0, tx, ty, tz)`` (the
+    rotation part is zero: a residual translation field, as Li et al. 2020). The output
+    convolutions start at zero, so ``ΔT = 0`` and the motion field equals the ego-motion until
+    training moves them.
+
+    Args:
+        encoder_channels: channels of the 5 encoder features.
+        kind: ``"se3"`` (6-DoF residual) or ``"translation"``.
 
     Shapes:
-        forward: 5 dynamic features -> list of 4 residuals ``(B, 6, H/2^s, W/2^s)``, finest first.
+        forward: 5 dynamic features ``(B, C_k, ...)`` -> per role, a list of 4 residuals
+        ``(B, 6, H/2^s, W/2^s)`` (finest first): ``residuals[role][scale]``.
     """
 
-    def __init__(self, encoder_channels: Sequence[int]) -> None:
+    def __init__(self, encoder_channels: Sequence[int], kind: str = "se3") -> None:
         super().__init__()
-        self.decoder = MultiScaleDecoder(encoder_channels, output_channels=6)
+        if kind not in FIELD_KINDS:
+            raise ValueError(f"kind must be one of {FIELD_KINDS}, got {kind!r}")
+        self.kind = kind
+        self.channels_per_role = 6 if kind == "se3" else 3
+        self.decoder = MultiScaleDecoder(encoder_channels, output_channels=len(FIELD_ROLES) * self.channels_per_role)
         for output_conv in self.decoder.output_convs:
             conv = output_conv[1]
             nn.init.zeros_(conv.weight)
             nn.init.zeros_(conv.bias)
 
-    def forward(self, dynamic_features: Sequence[torch.Tensor]) -> list[torch.Tensor]:
-        return [POSE_OUTPUT_SCALE * raw for raw in self.decoder(dynamic_features)]
+    def _as_residual(self, raw: torch.Tensor) -> torch.Tensor:
+        """A role's raw output ``(B, 6 or 3, h, w)`` as a ``(B, 6, h, w)`` residual ``ΔT``."""
+        if self.kind == "se3":
+            return POSE_OUTPUT_SCALE * raw
+        return POSE_OUTPUT_SCALE * torch.cat([torch.zeros_like(raw), raw], dim=1)
+
+    def forward(self, dynamic_features: Sequence[torch.Tensor]) -> list[list[torch.Tensor]]:
+        outputs = self.decoder(dynamic_features)
+        return [
+            [self._as_residual(raw.narrow(1, role * self.channels_per_role, self.channels_per_role)) for raw in outputs]
+            for role in range(len(FIELD_ROLES))
+        ]
 
 
 class MotionNet(nn.Module):
@@ -78,20 +112,23 @@ class MotionNet(nn.Module):
 
     Args:
         num_layers: encoder depth, 18 or 50.
+        field_kind: what the motion field's residual holds, ``"se3"`` or ``"translation"``
+            (:class:`MotionFieldDecoder`).
 
     Shapes:
         forward: ``target, source (B, 3, H, W)`` in ``[0, 1]``, ``H, W`` multiples of 32 and at
         least 64 (32 suffice for ``ego_motion``, which has no U-Net decoder) ->
         ``(src_T_tgt (B, 4, 4), pose_vector (B, 6), residuals)`` with ``residuals`` a list of 4
-        ``(B, 6, H/2^s, W/2^s)`` motion-field residuals ``ΔT`` (finest first).
+        ``(B, 6, H/2^s, W/2^s)`` motion-field residuals ``ΔT`` on the target's pixels (finest
+        first; the decoder's ``"first_is_target"`` role, the pair being stacked target first).
         ego_motion: the same inputs -> ``(src_T_tgt (B, 4, 4), pose_vector (B, 6))``.
     """
 
-    def __init__(self, num_layers: int = 18) -> None:
+    def __init__(self, num_layers: int = 18, field_kind: str = "se3") -> None:
         super().__init__()
         self.encoder = ASANetEncoder(num_layers, num_input_images=2)
         self.ego_motion_decoder = EgoMotionDecoder(self.encoder.num_channels[-1])
-        self.motion_field_decoder = MotionFieldDecoder(self.encoder.num_channels)
+        self.motion_field_decoder = MotionFieldDecoder(self.encoder.num_channels, field_kind)
 
     def forward(
         self, target: torch.Tensor, source: torch.Tensor
@@ -99,7 +136,7 @@ class MotionNet(nn.Module):
         check_image_pair(target, source, DECODER_MIN_SIZE)
         static_features, dynamic_features = self.encoder(torch.cat([target, source], dim=1))
         pose_vector = self.ego_motion_decoder(static_features[-1])
-        residuals = self.motion_field_decoder(dynamic_features)
+        residuals = self.motion_field_decoder(dynamic_features)[FIELD_ROLES.index("first_is_target")]
         return pose_vector_to_matrix(pose_vector), pose_vector, residuals
 
     def ego_motion(self, target: torch.Tensor, source: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -19,6 +19,7 @@ from typing import Any, Optional, Union
 
 from .._validation import read_text
 from ..losses import PHASES, ObjectiveConfig
+from ..networks.motion import FIELD_KINDS
 
 
 @dataclass
@@ -61,7 +62,11 @@ class ModelConfig:
         pair_order: how a pair enters MotionNet. ``"temporal"`` stacks the earlier frame first,
             ``(I_{t-1}, I_t)`` and ``(I_t, I_{t+1})``, and inverts the first prediction, so both
             pairs are forward motions (Monodepth2); ``"target_first"`` stacks ``(I_t, I_s)``.
-            The motion field is defined on the target's pixels either way.
+            Either way the field used for a pair lives on that pair's target pixels: the
+            motion-field decoder has one output per role of a pair (first or second frame as the
+            target), and the system takes the pair's role (docs/method.md, networks).
+        motion_field: what the motion field's per-pixel residual holds: ``"se3"`` (the paper, a
+            6-DoF ``ΔT``) or ``"translation"`` (a residual translation only, Li et al. 2020).
         channels_last: run the networks in channels-last memory format (faster on CPUs).
         precision: ``"float32"``, ``"bfloat16"``: mixed precision, the networks' forward and
             backward under ``torch.autocast(bfloat16)`` while the weights, Adam's state and the
@@ -78,6 +83,7 @@ class ModelConfig:
     pose_network: str = "asanet"
     pretrained: str = ""
     pair_order: str = "temporal"
+    motion_field: str = "se3"
     channels_last: bool = True
     precision: str = "float32"
 
@@ -229,6 +235,8 @@ def validate_config(config: TrainConfig) -> None:
         raise ValueError(f"model.pose_network must be 'asanet' or 'resnet', got {model.pose_network!r}")
     if model.pair_order not in ("temporal", "target_first"):
         raise ValueError(f"model.pair_order must be 'temporal' or 'target_first', got {model.pair_order!r}")
+    if model.motion_field not in FIELD_KINDS:
+        raise ValueError(f"model.motion_field must be one of {FIELD_KINDS}, got {model.motion_field!r}")
     if model.precision not in PRECISIONS:
         raise ValueError(f"model.precision must be one of {PRECISIONS}, got {model.precision!r}")
     if not isinstance(optim.learning_rate, (int, float)) or not optim.learning_rate > 0:

@@ -25,7 +25,7 @@ import torch
 from torch import nn
 
 from ..geometry import invert_pose, pose_vector_to_matrix
-from ..networks import DepthNet, MotionNet, PoseNet
+from ..networks import FIELD_ROLES, DepthNet, MotionNet, PoseNet
 
 #: The precisions :class:`DepthMotionSystem` runs in (a configuration's ``"auto"`` resolves to one).
 NETWORK_PRECISIONS = ("float32", "bfloat16")
@@ -48,7 +48,11 @@ class NetworkOutputs:
         src_T_tgt: per source, ``(B, 4, 4)`` ego-motion target camera -> source camera.
         pose_vectors: per pair, the ``(B, 6)`` vector MotionNet predicted (before the inversion of
             the first pair in temporal order).
-        motion_residuals: per source, 4 motion-field residuals ``(B, 6, h, w)``; None in phase 1.
+        motion_residuals: per source, 4 motion-field residuals ``(B, 6, h, w)`` on the target's
+            pixels (the decoder's role that puts the target where this pair has it); None in
+            phase 1.
+        attention_maps: with ``with_attention``, per source, MotionNet's attention of every ASA
+            block ``(B, 2, h, w)`` (channel 0 ``M_S``, 1 ``M_D``; shallowest first); else None.
     """
 
     target_disparities: list
@@ -56,6 +60,7 @@ class NetworkOutputs:
     src_T_tgt: list
     pose_vectors: list
     motion_residuals: Optional[list]
+    attention_maps: Optional[list] = None
 
 
 def has_native_bfloat16(device: torch.device) -> bool:
@@ -91,6 +96,8 @@ class DepthMotionSystem(nn.Module):
         num_layers: ResNet depth of both encoders.
         pose_network: ``"asanet"`` or ``"resnet"``.
         pair_order: ``"temporal"`` or ``"target_first"`` (see :class:`~asanet.train.config.ModelConfig`).
+        field_kind: the motion field's residual, ``"se3"`` or ``"translation"``
+            (:class:`~asanet.networks.MotionFieldDecoder`).
         channels_last: feed the networks channels-last images (and keep their weights so).
         precision: ``"float32"``, or ``"bfloat16"``: the networks run under
             ``torch.autocast(bfloat16)`` (mixed precision; the weights stay float32) and their
@@ -108,6 +115,7 @@ class DepthMotionSystem(nn.Module):
         pair_order: str = "temporal",
         channels_last: bool = True,
         precision: str = "float32",
+        field_kind: str = "se3",
     ) -> None:
         super().__init__()
         if precision not in NETWORK_PRECISIONS:
@@ -121,9 +129,23 @@ class DepthMotionSystem(nn.Module):
         self.channels_last = bool(channels_last)
         self.precision = precision
         self.depth_net = DepthNet(num_layers)
-        self.motion_net = MotionNet(num_layers) if pose_network == "asanet" else PoseNet(num_layers)
+        self.motion_net = MotionNet(num_layers, field_kind) if pose_network == "asanet" else PoseNet(num_layers)
         if self.channels_last:
             self.to(memory_format=torch.channels_last)
+
+    @classmethod
+    def from_config(cls, model, precision: Optional[str] = None) -> "DepthMotionSystem":
+        """The system a :class:`~asanet.train.config.ModelConfig` describes, in ``precision``
+        (default ``"float32"``: evaluation and inference; training passes the resolved
+        ``model.precision``)."""
+        return cls(
+            model.num_layers,
+            model.pose_network,
+            model.pair_order,
+            model.channels_last,
+            precision or "float32",
+            model.motion_field,
+        )
 
     def parts(self) -> dict[str, nn.Module]:
         """The trainable parts by the names of :data:`PHASE_MODULES`."""
@@ -162,6 +184,7 @@ class DepthMotionSystem(nn.Module):
         following: torch.Tensor,
         phase: int,
         with_source_depth: bool = True,
+        with_attention: bool = False,
     ) -> NetworkOutputs:
         batch = target.shape[0]
         # DepthNet, the encoder and the ego-motion decoder train in phases 1 and 3 only.
@@ -174,20 +197,9 @@ class DepthMotionSystem(nn.Module):
         source_disparities = None
         if with_source_depth:
             source_disparities = [[d[batch : 2 * batch] for d in disparities], [d[2 * batch :] for d in disparities]]
-
-        if self.pair_order == "temporal":  # both pairs are forward motions: (earlier, later)
-            first, second = torch.cat([previous, target]), torch.cat([target, following])
-        else:
-            first, second = torch.cat([target, target]), torch.cat([previous, following])
-        pair = self._format(torch.cat([first, second], dim=1))
-        motion_net = self.motion_net
-        with torch.set_grad_enabled(rigid_trains), self._networks_precision(target.device):
-            if isinstance(motion_net, MotionNet):
-                static_features, dynamic_features = motion_net.encoder(pair)
-            else:
-                static_features, dynamic_features = motion_net.encoder(pair), None
-            pose_vector = motion_net.ego_motion_decoder(static_features[-1])
-        pose_vector = _from_bfloat16(pose_vector)
+        pose_vector, dynamic_features, attention = self._ego_motion(
+            target, previous, following, rigid_trains, with_attention
+        )
         matrices = pose_vector_to_matrix(pose_vector)
         previous_T_target = matrices[:batch]
         if self.pair_order == "temporal":  # the first pair predicted t_T_{t-1}; the warp takes {t-1}_T_t
@@ -195,15 +207,53 @@ class DepthMotionSystem(nn.Module):
         residuals = None
         if phase in (2, 3):
             with self._networks_precision(target.device):
-                raw = [_from_bfloat16(r) for r in motion_net.motion_field_decoder(dynamic_features)]
-            residuals = [[r[:batch] for r in raw], [r[batch:] for r in raw]]
+                per_role = self.motion_net.motion_field_decoder(dynamic_features)
+            residuals = [
+                [_from_bfloat16(r[pair * batch : (pair + 1) * batch]) for r in per_role[role]]
+                for pair, role in enumerate(self.field_roles())
+            ]
         return NetworkOutputs(
             target_disparities=target_disparities,
             source_disparities=source_disparities,
             src_T_tgt=[previous_T_target, matrices[batch:]],
             pose_vectors=[pose_vector[:batch], pose_vector[batch:]],
             motion_residuals=residuals,
+            attention_maps=attention,
         )
+
+    def field_roles(self) -> tuple[int, int]:
+        """The decoder role (index into :data:`~asanet.networks.FIELD_ROLES`) of the previous and
+        the next pair: the one whose field lives on the target's pixels and maps them into the
+        pair's source. In temporal order the target is the second frame of ``(I_{t-1}, I_t)``
+        and the first of ``(I_t, I_{t+1})``; stacked target first, it is always the first."""
+        first, second = FIELD_ROLES.index("first_is_target"), FIELD_ROLES.index("second_is_target")
+        return (second, first) if self.pair_order == "temporal" else (first, first)
+
+    def _ego_motion(self, target, previous, following, trains: bool, with_attention: bool):
+        """MotionNet's encoder and ego-motion decoder on both pairs as one batch of ``2B``.
+
+        Returns the ``(2B, 6)`` pose vectors (previous pair first), the dynamic features (None
+        for the PoseNet) and, with ``with_attention``, per pair the attention maps of every ASA
+        block ``(B, 2, h, w)``.
+        """
+        batch = target.shape[0]
+        if self.pair_order == "temporal":  # both pairs are forward motions: (earlier, later)
+            first, second = torch.cat([previous, target]), torch.cat([target, following])
+        else:
+            first, second = torch.cat([target, target]), torch.cat([previous, following])
+        pair = self._format(torch.cat([first, second], dim=1))
+        motion_net, attention = self.motion_net, None
+        with torch.set_grad_enabled(trains), self._networks_precision(target.device):
+            if isinstance(motion_net, MotionNet):
+                encoded = motion_net.encoder(pair, return_attention=with_attention)
+                static_features, dynamic_features = encoded[0], encoded[1]
+                if with_attention:
+                    maps = [_from_bfloat16(m) for m in encoded[2]]
+                    attention = [[m[:batch] for m in maps], [m[batch:] for m in maps]]
+            else:
+                static_features, dynamic_features = motion_net.encoder(pair), None
+            pose_vector = motion_net.ego_motion_decoder(static_features[-1])
+        return _from_bfloat16(pose_vector), dynamic_features, attention
 
 
 def _from_bfloat16(tensor: torch.Tensor) -> torch.Tensor:
@@ -213,11 +263,17 @@ def _from_bfloat16(tensor: torch.Tensor) -> torch.Tensor:
 
 
 def run_networks(
-    model, batch: dict, phase: int, with_source_depth: bool = True, augmented: bool = True
+    model,
+    batch: dict,
+    phase: int,
+    with_source_depth: bool = True,
+    augmented: bool = True,
+    with_attention: bool = False,
 ) -> NetworkOutputs:
     """The networks (a :class:`DepthMotionSystem`, or DDP around one) on a batch of snippets.
 
-    ``augmented`` feeds the colour-jittered frames (``*_aug``, training) instead of the plain ones.
+    ``augmented`` feeds the colour-jittered frames (``*_aug``, training) instead of the plain ones;
+    ``with_attention`` also returns MotionNet's ASA attention maps.
     """
     suffix = "_aug" if augmented else ""
     return model(
@@ -226,23 +282,8 @@ def run_networks(
         batch[f"image_next{suffix}"],
         phase,
         with_source_depth=with_source_depth,
+        with_attention=with_attention,
     )
 
 
-def evaluate_objective(objective, phase: int, batch: dict, outputs: NetworkOutputs, auto_mask=None):
-    """``objective`` (:class:`~asanet.losses.Objective`) of a batch on its network outputs; the
-    losses compare the un-augmented frames."""
-    return objective(
-        phase,
-        batch["image"],
-        [batch["image_prev"], batch["image_next"]],
-        batch["K"],
-        outputs.target_disparities,
-        outputs.source_disparities,
-        outputs.src_T_tgt,
-        outputs.motion_residuals,
-        auto_mask=auto_mask,
-    )
-
-
-__all__ = ["DepthMotionSystem", "NetworkOutputs", "PHASE_MODULES", "evaluate_objective", "run_networks"]
+__all__ = ["DepthMotionSystem", "NetworkOutputs", "PHASE_MODULES", "run_networks"]

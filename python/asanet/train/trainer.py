@@ -48,7 +48,7 @@ from .checkpoint import (
 )
 from .config import OptimConfig, TrainConfig, config_to_dict, identity_of
 from .data import ResumableSampler, build_datasets, evenly_spaced, loaded_batches
-from .system import DepthMotionSystem, evaluate_objective, resolve_precision, run_networks
+from .system import DepthMotionSystem, resolve_precision, run_networks
 from .validation import headline, validate
 
 
@@ -155,9 +155,7 @@ class Trainer:
         self.val_indices = evenly_spaced(len(self.val_set), config.data.val_max_snippets) if self.val_set else []
         self.objective = Objective(config.objective)
         model = config.model
-        self.system = DepthMotionSystem(
-            model.num_layers, model.pose_network, model.pair_order, model.channels_last, model.precision
-        )
+        self.system = DepthMotionSystem.from_config(model, model.precision)
         if model.pretrained:
             self.system.depth_net.load_pretrained(model.pretrained)
             self.system.motion_net.load_pretrained(model.pretrained)
@@ -356,7 +354,7 @@ class Trainer:
             and phase in schedule.auto_mask_phases
         )
         outputs = run_networks(model, batch, phase, with_source_depth=self.objective.uses_geometric)
-        result = evaluate_objective(self.objective, phase, batch, outputs, auto_mask=use_auto_mask)
+        result = self.objective.of_batch(phase, batch, outputs, auto_mask=use_auto_mask)
         where = f"step {self.step + 1} (phase {phase}, epoch {self.epoch + 1})"
         if not torch.isfinite(result.loss):
             bad = [name for name, value in result.terms.items() if not torch.isfinite(value)] or ["total"]
