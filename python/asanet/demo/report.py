@@ -86,7 +86,8 @@ def headline(summary: dict) -> str:
         f"t_err from {format_value(before['t_err'], ' %', 2)} to {format_value(after['t_err'], ' %', 2)}, and "
         f"M_dynamic overlaps the true moving objects with IoU {format_value(after['dynamic_iou'])} "
         f"(precision {format_value(after.get('dynamic_precision'))}; it selects "
-        f"{_percent(after.get('dynamic_share'))} of the pixels, the movers cover {_percent(after.get('movers_share'))}), "
+        f"{_percent(after.get('dynamic_share'))} of the pixels, the movers cover "
+        f"{_percent(after.get('movers_share'))}), "
         f"the ASA attention with IoU {format_value(after.get('attention_iou'))} (it selects "
         f"{_percent(after.get('attention_share'))})."
     )
@@ -125,8 +126,8 @@ def write_report(path: Path, summary: dict) -> None:
         "Each grid: the snippet's frames; depth of the untrained and trained networks and the truth (magma, "
         "near is bright); `M_auto`, `M_dynamic` (pixels whose loss the objective takes from the "
         "motion-field warp, as trained), the ASA attention's dynamic share `1 - M_S` of the finest block "
-        "(bright: dynamic) and the true moving objects; the photometric error of the rigid warp, after auto-selecting, and what auto-selecting "
-        "removed (the paper's Fig. 4).",
+        "(bright: dynamic) and the true moving objects; the photometric error of the rigid warp, after "
+        "auto-selecting, and what auto-selecting removed (the paper's Fig. 4).",
         "",
     ]
     parts += [f"![{Path(picture).stem}]({picture})" for picture in summary["pictures"]]
