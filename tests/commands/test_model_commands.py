@@ -46,7 +46,10 @@ def test_eval_depth_on_synthetic_sequences_reports_every_region(checkpoint, comm
             assert set(data[region][scaling]) == set(DEPTH_METRIC_NAMES)
             assert all(math.isfinite(value) for value in data[region][scaling].values())
     assert data["all"]["images"] == 8 and data["all"]["scale_ratio_median"] > 0
-    assert set(data["dynamic"]) == {"precision", "recall", "iou"}
+    for name in ("dynamic", "attention"):  # M_dynamic as trained and the ASA attention
+        assert set(data[name]) == {"precision", "recall", "iou", "share"}
+        assert 0 <= data[name]["share"] <= 1
+    assert 0 < data["movers_share"] < 1
 
 
 def write_kitti_raw(root, size=(96, 40), frames=(1, 3)):

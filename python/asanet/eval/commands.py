@@ -97,7 +97,9 @@ def run_eval_depth(args: argparse.Namespace) -> int:
             raise ValueError(f"{data}: the sequences have no ground-truth depth (sequences/NN/depth/*.png)")
         regions = {region: result for region, result in summary["depth"].items() if result["images"]}
         result = {"layout": "odometry", "sequences": dataset.sequences, "snippets": len(dataset), **regions,
-                  "dynamic": {key: summary[f"dynamic_{key}"] for key in ("precision", "recall", "iou")}}
+                  **{name: {key: summary[f"{name}_{key}"] for key in ("precision", "recall", "iou", "share")}
+                     for name in ("dynamic", "attention")},
+                  "movers_share": summary["movers_share"]}
     else:
         from .kitti_depth import evaluate_kitti_depth
 
@@ -111,10 +113,12 @@ def run_eval_depth(args: argparse.Namespace) -> int:
     print(f"unscaled abs_rel {all_pixels['unscaled']['abs_rel']:.4f}; scale ratio median "
           f"{all_pixels['scale_ratio_median']:.3f}, std {all_pixels['scale_ratio_std']:.3f}; "
           f"{all_pixels['images']} images")
-    if result.get("dynamic") and not math.isnan(result["dynamic"]["iou"]):
-        dynamic = result["dynamic"]
-        print(f"M_dynamic  precision {dynamic['precision']:.3f}  recall {dynamic['recall']:.3f}  "
-              f"IoU {dynamic['iou']:.3f}")
+    for name, label in (("dynamic", "M_dynamic"), ("attention", "ASA attention")):
+        if result.get(name) and not math.isnan(result[name]["iou"]):
+            found = result[name]
+            print(f"{label}  precision {found['precision']:.3f}  recall {found['recall']:.3f}  "
+                  f"IoU {found['iou']:.3f}  selects {100 * found['share']:.1f} % of the pixels "
+                  f"(true movers {100 * result['movers_share']:.1f} %)")
     _write_json(args.json, {"checkpoint": model.source, "data": str(data), **result})
     return 0
 
