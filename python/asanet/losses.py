@@ -419,7 +419,7 @@ class ObjectiveInputs:
     def of_batch(cls, batch: dict, outputs) -> "ObjectiveInputs":
         """A batch of snippets (``image``, ``image_prev``, ``image_next``, ``K``: the un-augmented
         frames the losses compare) and the networks' outputs on it (a
-        :class:`~asanet.train.system.NetworkOutputs`)."""
+        :class:`~asanet.networks.system.NetworkOutputs`)."""
         return cls(
             batch["image"],
             [batch["image_prev"], batch["image_next"]],

@@ -4,9 +4,9 @@ import math
 
 import torch
 
-from asanet.eval import mask_metrics
+from asanet.metrics import mask_metrics
 from asanet.losses import Objective, ObjectiveConfig, selected_dynamic_mask
-from asanet.train.system import DepthMotionSystem, run_networks
+from asanet.networks.system import DepthMotionSystem, run_networks
 from asanet.train.validation import moving_object_masks, validate
 
 HEIGHT, WIDTH = 64, 96

@@ -25,10 +25,10 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import DataLoader, Subset
 
-from ..eval import DepthMetricAccumulator, MaskMetricAccumulator, translation_direction_cosine
 from ..losses import Objective, ObjectiveConfig, ObjectiveResult, selected_dynamic_mask
+from ..metrics import DepthMetricAccumulator, MaskMetricAccumulator, translation_direction_cosine
 from ..networks.depth import disp_to_depth
-from .system import DepthMotionSystem, NetworkOutputs, run_networks
+from ..networks.system import DepthMotionSystem, NetworkOutputs, run_networks
 
 #: The ASA block whose attention is compared with the true movers: the last of ``layer1``
 #: (stride 4, the finest attention with two distinct paths).
@@ -100,7 +100,7 @@ def validate(
         A flat dict: ``loss`` (phase-3 objective of the training configuration, or phase 1 for the
         baseline, at the finest scale),
         ``abs_rel_all``/``_static``/``_moving`` (median-scaled AbsRel), ``depth`` (every
-        :class:`~asanet.eval.DepthMetricAccumulator` result by region), ``cosine_prev``,
+        :class:`~asanet.metrics.DepthMetricAccumulator` result by region), ``cosine_prev``,
         ``cosine_next`` (mean translation cosine of each pair; NaN without true poses),
         ``dynamic_precision``/``_recall``/``_iou``/``_share`` (``M_dynamic`` as trained, and the
         share of pixels it selects), ``attention_precision``/``_recall``/``_iou``/``_share`` (the

@@ -12,7 +12,7 @@ from asanet import ops
 from asanet.geometry import invert_pose, pose_vector_to_matrix
 from asanet.networks import FIELD_ROLES
 from asanet.networks.motion import POSE_OUTPUT_SCALE
-from asanet.train.system import DepthMotionSystem
+from asanet.networks.system import DepthMotionSystem
 
 ROLE_RESIDUALS = {"first_is_target": (0.01, -0.02, 0.03, 0.4, -0.1, 0.2),
                   "second_is_target": (-0.03, 0.01, 0.02, -0.3, 0.25, -0.15)}
