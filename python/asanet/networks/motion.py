@@ -71,17 +71,25 @@ class MotionFieldDecoder(nn.Module):
     Args:
         encoder_channels: channels of the 5 encoder features.
         kind: ``"se3"`` (6-DoF residual) or ``"translation"``.
+        translation_scale: metres per unit of the raw translation output (the rotation's is
+            :data:`POSE_OUTPUT_SCALE`, radians). The ego-motion's 0.01 (Monodepth2) suits a
+            camera's per-frame motion learned over many steps; a car's own motion is a residual of
+            up to metres per frame that the field learns from a zero start in a short phase 2.
 
     Shapes:
         forward: 5 dynamic features ``(B, C_k, ...)`` -> per role, a list of 4 residuals
         ``(B, 6, H/2^s, W/2^s)`` (finest first): ``residuals[role][scale]``.
     """
 
-    def __init__(self, encoder_channels: Sequence[int], kind: str = "se3") -> None:
+    def __init__(self, encoder_channels: Sequence[int], kind: str = "se3",
+                 translation_scale: float = POSE_OUTPUT_SCALE) -> None:
         super().__init__()
         if kind not in FIELD_KINDS:
             raise ValueError(f"kind must be one of {FIELD_KINDS}, got {kind!r}")
+        if not translation_scale > 0:
+            raise ValueError(f"translation_scale must be positive, got {translation_scale!r}")
         self.kind = kind
+        self.translation_scale = float(translation_scale)
         self.channels_per_role = 6 if kind == "se3" else 3
         self.decoder = MultiScaleDecoder(encoder_channels, output_channels=len(FIELD_ROLES) * self.channels_per_role)
         for output_conv in self.decoder.output_convs:
@@ -91,9 +99,9 @@ class MotionFieldDecoder(nn.Module):
 
     def _as_residual(self, raw: torch.Tensor) -> torch.Tensor:
         """A role's raw output ``(B, 6 or 3, h, w)`` as a ``(B, 6, h, w)`` residual ``ΔT``."""
-        if self.kind == "se3":
-            return POSE_OUTPUT_SCALE * raw
-        return POSE_OUTPUT_SCALE * torch.cat([torch.zeros_like(raw), raw], dim=1)
+        translation = self.translation_scale * raw[:, -3:]
+        rotation = POSE_OUTPUT_SCALE * raw[:, :3] if self.kind == "se3" else torch.zeros_like(translation)
+        return torch.cat([rotation, translation], dim=1)
 
     def forward(self, dynamic_features: Sequence[torch.Tensor]) -> list[list[torch.Tensor]]:
         outputs = self.decoder(dynamic_features)
@@ -114,6 +122,7 @@ class MotionNet(nn.Module):
         num_layers: encoder depth, 18 or 50.
         field_kind: what the motion field's residual holds, ``"se3"`` or ``"translation"``
             (:class:`MotionFieldDecoder`).
+        field_translation_scale: metres per unit of the field's raw translation output.
 
     Shapes:
         forward: ``target, source (B, 3, H, W)`` in ``[0, 1]``, ``H, W`` multiples of 32 and at
@@ -124,11 +133,12 @@ class MotionNet(nn.Module):
         ego_motion: the same inputs -> ``(src_T_tgt (B, 4, 4), pose_vector (B, 6))``.
     """
 
-    def __init__(self, num_layers: int = 18, field_kind: str = "se3") -> None:
+    def __init__(self, num_layers: int = 18, field_kind: str = "se3",
+                 field_translation_scale: float = POSE_OUTPUT_SCALE) -> None:
         super().__init__()
         self.encoder = ASANetEncoder(num_layers, num_input_images=2)
         self.ego_motion_decoder = EgoMotionDecoder(self.encoder.num_channels[-1])
-        self.motion_field_decoder = MotionFieldDecoder(self.encoder.num_channels, field_kind)
+        self.motion_field_decoder = MotionFieldDecoder(self.encoder.num_channels, field_kind, field_translation_scale)
 
     def forward(
         self, target: torch.Tensor, source: torch.Tensor

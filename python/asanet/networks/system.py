@@ -26,7 +26,7 @@ from torch import nn
 
 from ..geometry import invert_pose, pose_vector_to_matrix
 from .depth import DepthNet
-from .motion import FIELD_ROLES, MotionNet, PoseNet
+from .motion import FIELD_ROLES, POSE_OUTPUT_SCALE, MotionNet, PoseNet
 
 #: The precisions :class:`DepthMotionSystem` runs in (a configuration's ``"auto"`` resolves to one).
 NETWORK_PRECISIONS = ("float32", "bfloat16")
@@ -99,6 +99,7 @@ class DepthMotionSystem(nn.Module):
         pair_order: ``"temporal"`` or ``"target_first"`` (see :class:`~asanet.train.config.ModelConfig`).
         field_kind: the motion field's residual, ``"se3"`` or ``"translation"``
             (:class:`~asanet.networks.MotionFieldDecoder`).
+        field_translation_scale: metres per unit of the field's raw translation output.
         channels_last: feed the networks channels-last images (and keep their weights so).
         precision: ``"float32"``, or ``"bfloat16"``: the networks run under
             ``torch.autocast(bfloat16)`` (mixed precision; the weights stay float32) and their
@@ -117,6 +118,7 @@ class DepthMotionSystem(nn.Module):
         channels_last: bool = True,
         precision: str = "float32",
         field_kind: str = "se3",
+        field_translation_scale: float = POSE_OUTPUT_SCALE,
     ) -> None:
         super().__init__()
         if precision not in NETWORK_PRECISIONS:
@@ -130,7 +132,8 @@ class DepthMotionSystem(nn.Module):
         self.channels_last = bool(channels_last)
         self.precision = precision
         self.depth_net = DepthNet(num_layers)
-        self.motion_net = MotionNet(num_layers, field_kind) if pose_network == "asanet" else PoseNet(num_layers)
+        self.motion_net = (MotionNet(num_layers, field_kind, field_translation_scale) if pose_network == "asanet"
+                           else PoseNet(num_layers))
         if self.channels_last:
             self.to(memory_format=torch.channels_last)
 
@@ -140,7 +143,8 @@ class DepthMotionSystem(nn.Module):
 
         Args:
             model_config: any object with the ``ModelConfig`` fields ``num_layers``,
-                ``pose_network``, ``pair_order``, ``motion_field``, ``channels_last`` and ``precision``.
+                ``pose_network``, ``pair_order``, ``motion_field``, ``motion_field_translation_scale``,
+                ``channels_last`` and ``precision``.
             precision: overrides ``model_config.precision`` (whose ``"auto"`` must be resolved
                 first, :func:`resolve_precision`): inference passes ``"float32"`` whatever
                 precision the networks were trained in, so that its outputs are exact.
@@ -158,6 +162,7 @@ class DepthMotionSystem(nn.Module):
             channels_last=model_config.channels_last,
             precision=model_config.precision if precision is None else precision,
             field_kind=model_config.motion_field,
+            field_translation_scale=model_config.motion_field_translation_scale,
         )
 
     def parts(self) -> dict[str, nn.Module]:

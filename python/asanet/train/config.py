@@ -67,6 +67,8 @@ class ModelConfig:
             target), and the system takes the pair's role (docs/method.md, networks).
         motion_field: what the motion field's per-pixel residual holds: ``"se3"`` (the paper, a
             6-DoF ``ΔT``) or ``"translation"`` (a residual translation only, Li et al. 2020).
+        motion_field_translation_scale: metres per unit of the motion-field decoder's raw
+            translation output (0.01, the ego-motion decoder's scale, by default).
         channels_last: run the networks in channels-last memory format (faster on CPUs).
         precision: ``"float32"``, ``"bfloat16"``: mixed precision, the networks' forward and
             backward under ``torch.autocast(bfloat16)`` while the weights, Adam's state and the
@@ -84,6 +86,7 @@ class ModelConfig:
     pretrained: str = ""
     pair_order: str = "temporal"
     motion_field: str = "se3"
+    motion_field_translation_scale: float = 0.01
     channels_last: bool = True
     precision: str = "float32"
 
@@ -235,6 +238,9 @@ def validate_config(config: TrainConfig) -> None:
         raise ValueError(f"model.pose_network must be 'asanet' or 'resnet', got {model.pose_network!r}")
     if model.pair_order not in ("temporal", "target_first"):
         raise ValueError(f"model.pair_order must be 'temporal' or 'target_first', got {model.pair_order!r}")
+    scale = model.motion_field_translation_scale
+    if isinstance(scale, bool) or not (isinstance(scale, (int, float)) and scale > 0):
+        raise ValueError(f"model.motion_field_translation_scale must be a positive number, got {scale!r}")
     if model.motion_field not in FIELD_KINDS:
         raise ValueError(f"model.motion_field must be one of {FIELD_KINDS}, got {model.motion_field!r}")
     if model.precision not in PRECISIONS:
