@@ -4,8 +4,8 @@ import math
 
 import torch
 
-from asanet.metrics import mask_metrics
 from asanet.losses import Objective, ObjectiveConfig, selected_dynamic_mask
+from asanet.metrics import mask_metrics
 from asanet.networks.system import DepthMotionSystem, run_networks
 from asanet.train.validation import moving_object_masks, validate
 
