@@ -112,3 +112,29 @@ def test_regulariser_weights_are_checked():
         ObjectiveConfig(motion_sparsity_weight=-1.0)
     with pytest.raises(ValueError, match="motion_group_smoothness_weight"):
         ObjectiveConfig(motion_group_smoothness_weight=float("nan"))
+
+
+def test_auto_select_floor_is_eq_10_with_the_floor_added():
+    """``M_dyn = [pe_r + ε_p > η (pe_d + ε_p)] [ge_r + ε_g > η (ge_d + ε_g)]``; the minima, the auto-mask
+    and the selected errors are those of the paper's rule applied to that mask."""
+    from asanet.losses import PHASE_TERMS, ObjectiveInputs
+
+    inputs = ObjectiveInputs(*objective_inputs(torch.Generator().manual_seed(5), scales=1))
+    config = ObjectiveConfig(num_scales=1, eta=1.2, auto_select_pe_floor=0.05, auto_select_ge_floor=0.02)
+    objective = Objective(config)
+    result = objective.compute(3, inputs)
+    errors = objective._scale_errors(inputs, PHASE_TERMS[3], 0, objective._scale_depths(inputs, 0)).errors
+    pe_r, pe_d, ge_r, ge_d = (torch.cat(errors[key], 1) for key in ("pe_rigid", "pe_dynamic", "ge_rigid", "ge_dynamic"))
+    dynamic = (pe_r + 0.05 > 1.2 * (pe_d + 0.05)) & (ge_r + 0.02 > 1.2 * (ge_d + 0.02))
+    assert torch.equal(result.dynamic_mask > 0, dynamic)
+    plain = (pe_r > 1.2 * pe_d) & (ge_r > 1.2 * ge_d)
+    assert bool((plain & ~dynamic).any()) and not bool((dynamic & ~plain).any())  # the floor only removes
+    pe_selected = torch.where(dynamic, pe_d, pe_r).amin(1, keepdim=True)
+    identity = objective._identity_errors(inputs).amin(1, keepdim=True)
+    auto_mask = pe_selected < identity
+    torch.testing.assert_close(result.auto_mask > 0, auto_mask)
+    ge_selected = torch.where(dynamic, ge_d, ge_r).amin(1, keepdim=True)
+    expected_photometric = (auto_mask * pe_selected).mean()
+    expected_geometric = (auto_mask * ge_selected).mean()
+    torch.testing.assert_close(result.terms["photometric"], expected_photometric, rtol=1e-12, atol=1e-15)
+    torch.testing.assert_close(result.terms["geometric"], expected_geometric, rtol=1e-12, atol=1e-15)

@@ -65,6 +65,13 @@ class ObjectiveConfig:
             residuals (phases 2 and 3; not in the paper, 0 there): a piecewise-constant field,
             one motion per object.
         eta: margin of the auto-selecting test (eq. 10), > 0; 1.2 prefers the ego-motion.
+        auto_select_pe_floor, auto_select_ge_floor: ``ε_p, ε_g >= 0`` added to every error the
+            auto-selecting rule compares (phase 3; not in the paper, 0 there), so that eq. 10
+            reads ``[pe_r + ε_p > η (pe_d + ε_p)] · [ge_r + ε_g > η (ge_d + ε_g)]``: where both errors
+            are near zero (flat surfaces, whose error is rounding), a field that differs from the
+            ego-motion by a hair no longer counts as a 20 % better explanation. Errors well above
+            the floor keep the paper's test; the minima, the auto-mask and the loss are unchanged
+            (the floor is added to the identity error too and taken off the selected errors).
         num_scales: decoder scales that enter the loss (1-4), finest first.
         ssim_weight: ``α`` of the photometric error (eq. 2).
         auto_mask: use Monodepth2's auto-mask (pixels the unwarped source explains better are
@@ -85,6 +92,8 @@ class ObjectiveConfig:
     motion_sparsity_weight: float = 0.0
     motion_group_smoothness_weight: float = 0.0
     eta: float = 1.2
+    auto_select_pe_floor: float = 0.0
+    auto_select_ge_floor: float = 0.0
     num_scales: int = 4
     ssim_weight: float = 0.85
     auto_mask: bool = True
@@ -95,7 +104,8 @@ class ObjectiveConfig:
 
     def __post_init__(self) -> None:
         for name in ("geometric_weight", "motion_smoothness_weight", "disparity_smoothness_weight",
-                     "motion_sparsity_weight", "motion_group_smoothness_weight"):
+                     "motion_sparsity_weight", "motion_group_smoothness_weight", "auto_select_pe_floor",
+                     "auto_select_ge_floor"):
             check_real(name, getattr(self, name), 0)
         check_real("eta", self.eta, 0, low_open=True)
         if check_integer("num_scales", self.num_scales, 1) > 4:
@@ -273,6 +283,11 @@ def motion_field_group_smoothness(residual: torch.Tensor) -> torch.Tensor:
     d_x = normalised[..., : height - 1, 1:] - normalised[..., : height - 1, : width - 1]
     d_y = normalised[..., 1:, : width - 1] - normalised[..., : height - 1, : width - 1]
     return torch.sqrt(d_x.square() + d_y.square() + 1e-12).mean()
+
+
+def _plus(tensor: Optional[torch.Tensor], value: float) -> Optional[torch.Tensor]:
+    """``tensor + value`` (None stays None)."""
+    return None if tensor is None else tensor + value
 
 
 def selected_dynamic_mask(dynamic_mask: torch.Tensor, source_index: torch.Tensor) -> torch.Tensor:
@@ -576,13 +591,21 @@ class Objective:
         """The phase's selection (eq. 3-4, 10-13): per-pixel minimum over sources and auto-mask; in
         phase 2 the motion field alone plays the part of the rigid warp (eq. 15), in phase 3 the
         auto-selecting rule chooses per pixel between the two."""
-        operators = self.ops
+        operators, config = self.ops, self.config
         if not terms.dynamic:
             return operators.auto_select(stacked["pe_rigid"], pe_identity, ge_rigid=stacked["ge_rigid"])
         if not terms.rigid:
             return operators.auto_select(stacked["pe_dynamic"], pe_identity, ge_rigid=stacked["ge_dynamic"])
-        return operators.auto_select(stacked["pe_rigid"], pe_identity, stacked["pe_dynamic"], stacked["ge_rigid"],
-                                     stacked["ge_dynamic"], self.config.eta)
+        pe_floor, ge_floor = config.auto_select_pe_floor, config.auto_select_ge_floor
+        if pe_floor == 0 and ge_floor == 0:
+            return operators.auto_select(stacked["pe_rigid"], pe_identity, stacked["pe_dynamic"], stacked["ge_rigid"],
+                                         stacked["ge_dynamic"], config.eta)
+        raised = {key: _plus(value, pe_floor if key.startswith("pe") else ge_floor) for key, value in stacked.items()}
+        selection = operators.auto_select(raised["pe_rigid"], _plus(pe_identity, pe_floor), raised["pe_dynamic"],
+                                          raised["ge_rigid"], raised["ge_dynamic"], config.eta)
+        kept = selection.auto_mask.to(selection.pe.dtype)  # the floor off the selected errors again
+        return selection._replace(pe=selection.pe - pe_floor * kept,
+                                  ge=None if selection.ge is None else selection.ge - ge_floor * kept)
 
     def _add_scale_terms(self, totals, inputs, terms, scale, depth, selection, use_auto_mask) -> None:
         """Adds one scale's selected photometric and geometric means and, where the phase trains
