@@ -111,6 +111,9 @@ class OptimConfig:
         ego_motion_lr_factor: the ego-motion decoder learns at ``learning_rate`` times this (its
             output is scaled by 0.01, so an untrained network predicts translations of about
             1e-3 per frame). 10 was tried on the synthetic data: no better than 1 (docs/training.md).
+        motion_field_lr_factor: the motion-field decoder learns at ``learning_rate`` times this
+            (it starts from a zero output and, in a short schedule, has only phase 2 to learn
+            each moving object's motion).
     """
 
     learning_rate: float = 1e-4
@@ -120,6 +123,7 @@ class OptimConfig:
     lr_decay_factor: float = 0.1
     grad_clip_norm: float = 0.0
     ego_motion_lr_factor: float = 1.0
+    motion_field_lr_factor: float = 1.0
 
 
 @dataclass
@@ -253,12 +257,10 @@ def validate_config(config: TrainConfig) -> None:
     _check_int("optim.lr_decay_epochs", optim.lr_decay_epochs, 0)
     if not isinstance(optim.lr_decay_factor, (int, float)) or not 0 < optim.lr_decay_factor <= 1:
         raise ValueError(f"optim.lr_decay_factor must be in (0, 1], got {optim.lr_decay_factor!r}")
-    if (
-        isinstance(optim.ego_motion_lr_factor, bool)
-        or not isinstance(optim.ego_motion_lr_factor, (int, float))
-        or not optim.ego_motion_lr_factor > 0
-    ):
-        raise ValueError(f"optim.ego_motion_lr_factor must be a positive number, got {optim.ego_motion_lr_factor!r}")
+    for name in ("ego_motion_lr_factor", "motion_field_lr_factor"):
+        factor = getattr(optim, name)
+        if isinstance(factor, bool) or not isinstance(factor, (int, float)) or not factor > 0:
+            raise ValueError(f"optim.{name} must be a positive number, got {factor!r}")
     if not isinstance(optim.grad_clip_norm, (int, float)) or optim.grad_clip_norm < 0:
         raise ValueError(f"optim.grad_clip_norm must be >= 0, got {optim.grad_clip_norm!r}")
     phases = schedule.phases

@@ -65,15 +65,20 @@ def _copy_tensors(value):
 
 def adam_optimizer(system: DepthMotionSystem, optim: OptimConfig) -> torch.optim.Adam:
     """The run's Adam: every parameter at ``optim.learning_rate``, the ego-motion decoder at that
-    times ``optim.ego_motion_lr_factor``. PyTorch's fused implementation (one pass over each
+    times ``optim.ego_motion_lr_factor`` and the motion-field decoder times
+    ``optim.motion_field_lr_factor``. PyTorch's fused implementation (one pass over each
     tensor instead of about ten elementwise passes: Adam is bound by memory traffic, about 30 M
     parameters here: 52-54 against 80-96 ms a step on 2 cores)."""
     ego_motion = list(system.motion_net.ego_motion_decoder.parameters())
-    ego_ids = {id(p) for p in ego_motion}
+    field_decoder = getattr(system.motion_net, "motion_field_decoder", None)
+    field = list(field_decoder.parameters()) if field_decoder is not None else []
+    own_groups = {id(p) for p in ego_motion + field}
     groups = [
-        {"params": [p for p in system.parameters() if id(p) not in ego_ids]},
+        {"params": [p for p in system.parameters() if id(p) not in own_groups]},
         {"params": ego_motion, "lr": optim.learning_rate * optim.ego_motion_lr_factor},
     ]
+    if field:
+        groups.append({"params": field, "lr": optim.learning_rate * optim.motion_field_lr_factor})
     optimizer = torch.optim.Adam(groups, lr=optim.learning_rate, betas=tuple(optim.betas), fused=True)
     optimizer.register_step_pre_hook(_gradients_in_parameter_layout)
     return optimizer
