@@ -53,6 +53,7 @@ class Inputs:
 
 
 TRAIN = ("--size", "64x64", "--quiet", "--set", "logging.validate=false")
+ABLATE = ("--rows", "mine", "--steps", "9", "--seeds", "1", "--out", "new")
 SYNTH = ("--frames", "3", "--sequences", "1", "--size", "16x16", "--workers", "1")
 
 ROWS = [
@@ -162,6 +163,27 @@ ROWS = [
         "--out", status=2),
     Row("export-gt-depth", "wrong-typed", "trajectory-as-split", ("--data-path", "{folder}", "--split-file",
                                                                   "{trajectory}", "--out", "out.npz"), "line 1"),
+    # ablate --data DIR --rows ROWS --steps N --seeds K --out DIR
+    Row("ablate", "missing", "data-folder", ("--data", "{missing}", *ABLATE), "{missing}"),
+    Row("ablate", "missing", "row-file", ("--data", "{data}", *ABLATE, "--row", "mine={missing}"), "{missing}"),
+    Row("ablate", "missing", "budget", ("--data", "{data}", "--rows", "full", "--seeds", "1", "--out", "new"),
+        "--steps", status=2),
+    Row("ablate", "unreadable", "row-file-is-binary", ("--data", "{data}", *ABLATE, "--row", "mine={binary}"),
+        "{binary}"),
+    Row("ablate", "unreadable", "config-is-broken-yaml", ("--data", "{data}", *ABLATE, "--config", "{yaml}"),
+        "{yaml}"),
+    Row("ablate", "unreadable", "out-is-a-file", ("--data", "{data}", "--rows", "full", "--steps", "9", "--seeds", "1",
+                                                  "--out", "{keep}"), "{keep}"),
+    Row("ablate", "empty", "data-folder", ("--data", "{folder}", *ABLATE), "{folder}"),
+    Row("ablate", "empty", "row-file", ("--data", "{data}", *ABLATE, "--row", "mine={empty}"), "{empty}"),
+    Row("ablate", "empty", "out-path", ("--data", "{data}", "--rows", "full", "--steps", "9", "--seeds", "1",
+                                        "--out", ""), "--out", status=2),
+    Row("ablate", "wrong-typed", "unknown-row", ("--data", "{data}", "--rows", "fastest", "--steps", "9",
+                                                 "--seeds", "1", "--out", "new"), "fastest"),
+    Row("ablate", "wrong-typed", "seeds", ("--data", "{data}", "--rows", "full", "--steps", "9", "--seeds", "some",
+                                           "--out", "new"), "--seeds", status=2),
+    Row("ablate", "wrong-typed", "steps-not-split", ("--data", "{data}", "--rows", "full", "--steps", "10",
+                                                     "--seeds", "1", "--out", "new"), "--steps 10"),
     # train --data DIR
     Row("train", "missing", "data-option", ("--quiet",), "--data", status=2),
     Row("train", "missing", "data-folder", ("--data", "{missing}", "--out", "{run}", *TRAIN), "{missing}"),

@@ -21,6 +21,7 @@ COMMAND_MODULES: list[str] = [
     "asanet.data.commands",
     "asanet.train.commands",
     "asanet.eval.commands",
+    "asanet.ablation.commands",
     "asanet.bench",
 ]
 
