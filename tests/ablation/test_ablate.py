@@ -8,7 +8,8 @@ import math
 import cv2
 
 from asanet import cli
-from asanet.train import DepthMotionSystem, Trainer
+from asanet.networks.system import DepthMotionSystem
+from asanet.train import Trainer
 
 
 def mtimes(folder):

@@ -6,7 +6,7 @@ import argparse
 import shlex
 import sys
 
-from ..cli import parse_path, path_argument, positive_int, positive_number
+from .._arguments import parse_path, path_argument, positive_int, positive_number
 from .rows import BUILTIN_ROWS, Budget, parse_row_argument
 
 

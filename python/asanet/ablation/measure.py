@@ -18,7 +18,8 @@ import time
 from pathlib import Path
 
 from ..data import KittiOdometryDataset
-from ..eval import DEPTH_METRIC_NAMES, evaluate_odometry, load_model
+from ..eval import evaluate_odometry, load_model
+from ..metrics import DEPTH_METRIC_NAMES
 from ..train.validation import validate
 
 #: Depth regions of the validation summary (``summary["depth"][region]``).

@@ -23,11 +23,11 @@ import yaml
 
 from .._atomic import write_json_atomic
 from ..data import KittiOdometryDataset
+from ..networks.system import resolve_precision
 from ..train import Trainer
 from ..train.checkpoint import latest_checkpoint
 from ..train.config import TrainConfig, config_from_dict, config_to_dict, load_config
 from ..train.data import held_out_split
-from ..train.system import resolve_precision
 from .measure import evaluate_run, learning_curve, training_time
 from .report import result_line, write_reports
 from .rows import (

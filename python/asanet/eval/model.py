@@ -36,7 +36,7 @@ ProgressCallback = Callable[[int, int], None]
 
 
 class TrainedModel:
-    """DepthNet and the ego-motion path of a :class:`~asanet.train.DepthMotionSystem`, in eval mode.
+    """DepthNet and the ego-motion path of a :class:`~asanet.networks.system.DepthMotionSystem`, in eval mode.
 
     Args:
         system: the networks (moved to ``device`` and put in eval mode).
