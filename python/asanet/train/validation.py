@@ -200,11 +200,11 @@ def _summary(totals: _ValidationTotals, count: int) -> dict:
     return summary
 
 
-__all__ = ["MovingObjectMasks", "headline", "moving_object_masks", "validate"]
+__all__ = ["MovingObjectMasks", "moving_object_masks", "validate", "validation_headline"]
 
 
-def headline(summary: Optional[dict]) -> str:
-    """One line of the metrics that matter most (for logs and the progress bar)."""
+def validation_headline(summary: Optional[dict]) -> str:
+    """One line of a :func:`validate` summary's metrics that matter most (for the trainer's log lines)."""
     if not summary:
         return ""
     parts = []
