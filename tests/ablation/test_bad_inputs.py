@@ -95,3 +95,15 @@ def test_another_configuration_in_out_is_refused(ablation_data, tiny_base, tmp_p
     err = capsys.readouterr().err
     assert f"{run} holds a run of row full seed 0 with another configuration (schedule.max_steps_per_epoch 1 -> 2)" \
         in err and "remove that folder or give another --out" in err
+
+
+def test_an_unreadable_run_record_is_named(ablation_data, tiny_base, tmp_path, capsys):
+    out = tmp_path / "out"
+    run = out / "runs" / "full" / "seed_0"
+    run.mkdir(parents=True)
+    (run / "result.json").write_text('{"config": ')  # cut short
+    argv = ["ablate", "--data", str(ablation_data), "--rows", "full", "--steps", "3", "--seeds", "1", "--out",
+            str(out), "--config", str(tiny_base)]
+    assert cli.main(argv) == 1
+    err = capsys.readouterr().err
+    assert f"{run / 'result.json'}: not a readable run record" in err and f"remove {run} to train" in err

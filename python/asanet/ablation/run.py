@@ -141,11 +141,14 @@ def _check_folder_holds_this_run(run: PlannedRun) -> None:
         path = run.folder / name
         if not path.is_file():
             continue
-        if name == RESULT_FILE:
-            saved = json.loads(path.read_text(encoding="utf-8"))["config"]
-        else:
-            saved = yaml.safe_load(path.read_text(encoding="utf-8"))
-        differences = config_differences(run_identity(saved), run_identity(config_to_dict(run.config)))
+        try:
+            text = path.read_text(encoding="utf-8")
+            saved = json.loads(text)["config"] if name == RESULT_FILE else yaml.safe_load(text)
+            saved_identity = run_identity(saved)
+        except (ValueError, KeyError, TypeError, yaml.YAMLError) as error:
+            raise ValueError(f"{path}: not a readable run record ({type(error).__name__}: {error}); remove "
+                             f"{run.folder} to train that run again") from error
+        differences = config_differences(saved_identity, run_identity(config_to_dict(run.config)))
         if differences:
             listed = "; ".join(f"{key} {old!r} -> {new!r}" for key, old, new in differences[:4])
             more = f" and {len(differences) - 4} more" if len(differences) > 4 else ""
