@@ -119,5 +119,6 @@ def run_train(args: argparse.Namespace) -> int:
     summary = train(config, resume=args.resume, overwrite=args.overwrite)
     from .validation import validation_headline
 
-    print(f"trained {config.schedule.phases} into {config.logging.out}: {validation_headline(summary) or 'no validation'}")
+    headline = validation_headline(summary) or "no validation"
+    print(f"trained {config.schedule.phases} into {config.logging.out}: {headline}")
     return 0
