@@ -9,7 +9,7 @@ import torch
 
 from asanet import ops
 from asanet.ops import reference
-from asanet.ops.selection import MAX_SOURCES
+from asanet.ops.auto_select import MAX_SOURCES
 from op_testing import AUTO_SELECT_INPUTS, assert_all_bitwise_equal, error_inputs, results_for_thread_counts
 
 NAMES = AUTO_SELECT_INPUTS

@@ -10,7 +10,7 @@ from .decoder import MultiScaleDecoder
 from .depth import DepthNet, disp_to_depth
 from .inference import compile_for_inference, fuse_for_inference
 from .motion import FIELD_KINDS, FIELD_ROLES, EgoMotionDecoder, EgoMotionPath, MotionFieldDecoder, MotionNet, PoseNet
-from .pose import motion_field_src_T_tgt
+from .motion_field import motion_field_src_T_tgt
 from .resnet import BasicBlock, Bottleneck, ResNetEncoder, read_torchvision_resnet
 from .system import DepthMotionSystem, NetworkOutputs, run_networks
 

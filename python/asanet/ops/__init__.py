@@ -13,13 +13,13 @@ from .._native import load_ops_library
 load_ops_library()
 
 from . import reference  # noqa: E402
-from .geometric import geometric_error  # noqa: E402
-from .motion_field import motion_field_pose  # noqa: E402
-from .photometric import photometric_error  # noqa: E402
-from .selection import auto_select  # noqa: E402
+from .auto_select import auto_select  # noqa: E402
+from .geometric_error import geometric_error  # noqa: E402
+from .inverse_warp import inverse_warp  # noqa: E402
+from .motion_field_pose import motion_field_pose  # noqa: E402
+from .photometric_error import photometric_error  # noqa: E402
 from .ssim import ssim  # noqa: E402
 from .types import AutoSelection, WarpResult  # noqa: E402
-from .warp import inverse_warp  # noqa: E402
 
 __all__ = [
     "AutoSelection",
