@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from asanet.data.synthetic import SyntheticConfig, write_synthetic_dataset
+from kitti_layouts import write_kitti_raw, write_odometry, write_raw_splits, write_video_folder
 
 RAW_DATE = "2011_09_26"
 RAW_DRIVE = "2011_09_26_drive_0001_sync"
@@ -131,3 +132,24 @@ def synthetic_root(tmp_path_factory):
     root = tmp_path_factory.mktemp("synthetic")
     write_synthetic_dataset(root, SYNTHETIC_CONFIG)
     return root
+
+
+@pytest.fixture
+def raw_layout(tmp_path):
+    """KITTI raw in the download's layout (two dates, png and jpg drives, four cameras, Velodyne and
+    OXTS for one drive; see kitti_layouts.RAW_DRIVES) and Monodepth2-style split files."""
+    root = write_kitti_raw(tmp_path / "kitti_raw")
+    train, val = write_raw_splits(tmp_path / "splits" / "eigen_zhou")
+    return root, train, val
+
+
+@pytest.fixture
+def odometry_layout(tmp_path):
+    """KITTI odometry sequences 00-10 (image_2 and image_3, calib.txt, poses)."""
+    return write_odometry(tmp_path / "kitti_odometry")
+
+
+@pytest.fixture
+def video_layout(tmp_path):
+    """A folder of two MJPG videos, a frame folder and a stray text file (kitti_layouts.write_video_folder)."""
+    return write_video_folder(tmp_path / "videos")

@@ -1,4 +1,4 @@
-"""``asanet synth`` and ``asanet export-gt-depth``."""
+"""``asanet synth``, ``asanet export-gt-depth`` and ``asanet kitti-split``."""
 
 from __future__ import annotations
 
@@ -54,6 +54,76 @@ def run_export_gt_depth(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_kitti_split(args: argparse.Namespace) -> int:
+    from .splits import eigen_zhou_split, write_split_files
+
+    out = Path(args.out)
+    targets = [out / "train_files.txt", out / "val_files.txt"]
+    existing = [str(path) for path in targets if path.exists()]
+    if existing and not args.overwrite:
+        raise FileExistsError(f"{existing[0]} exists; pass --overwrite to replace it")
+    if out.exists() and not out.is_dir():
+        raise NotADirectoryError(f"--out {out} is a file; it must be a folder")
+    split = eigen_zhou_split(args.data, stride=args.stride, sides=args.cameras, val_fraction=args.val_fraction,
+                             min_speed=args.min_speed, progress=ProgressLine("kitti-split", "drives"))
+    train_path, val_path = write_split_files(out, split)
+    print(f"wrote {len(split.train)} training lines to {train_path} and {len(split.val)} validation lines to "
+          f"{val_path} ({len(split.drives)} drives; {len(split.test_drives)} Eigen test drives and "
+          f"{split.static_frames} static frames left out)")
+    if split.without_speed:
+        print(f"{len(split.without_speed)} drive(s) have no oxts/data: all their frames were kept "
+              f"(e.g. {split.without_speed[0]})")
+    return 0
+
+
+def _fraction(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1), got {text!r}") from None
+    if not 0 <= value < 1:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1), got {text!r}")
+    return value
+
+
+def _non_negative(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
+    return value
+
+
+def _sides(text: str) -> list[str]:
+    sides = [part.strip() for part in text.split(",") if part.strip()]
+    if not sides or any(side not in ("l", "r") for side in sides) or len(set(sides)) < len(sides):
+        raise argparse.ArgumentTypeError(f"cameras must be l, r or l,r, got {text!r}")
+    return sides
+
+
+def _register_kitti_split(subparsers) -> None:
+    split = subparsers.add_parser(
+        "kitti-split", help="write an Eigen-Zhou training split (train_files.txt, val_files.txt) of a KITTI raw folder",
+        description=(
+            "Lists every frame of the KITTI raw drives that has both neighbours, leaves out the 28 drives of the "
+            "Eigen test split and the frames where the car stands still (OXTS speed below --min-speed, where "
+            "oxts/data exists), and holds out a fixed --val-fraction of the lines (by a hash of each line). Writes "
+            "Monodepth2's split format, for `asanet train --train-split` (docs/training.md, data)."
+        ),
+    )
+    split.add_argument("--data", required=True, type=parse_path, help="KITTI raw folder (Monodepth2 layout)")
+    split.add_argument("--out", required=True, type=parse_path, help="folder for train_files.txt and val_files.txt")
+    split.add_argument("--cameras", type=_sides, default=["l", "r"], help="l, r or l,r (default l,r)")
+    split.add_argument("--stride", type=int, default=1, help="neighbours at frame +- stride (default 1)")
+    split.add_argument("--val-fraction", type=_fraction, default=0.1, help="share held out (default 0.1)")
+    split.add_argument("--min-speed", type=_non_negative, default=1.0,
+                       help="frames slower than this, m/s, are static and left out (default 1; 0 keeps all)")
+    split.add_argument("--overwrite", action="store_true", help="replace existing split files")
+    split.set_defaults(run=run_kitti_split)
+
+
 def register(subparsers) -> None:
     synth = subparsers.add_parser(
         "synth", help="generate synthetic dynamic driving scenes (KITTI odometry layout, exact ground truth)",
@@ -82,3 +152,4 @@ def register(subparsers) -> None:
     export.add_argument("--out", required=True, type=parse_path, help="output .npz file")
     export.add_argument("--overwrite", action="store_true", help="export again if --out exists")
     export.set_defaults(run=run_export_gt_depth)
+    _register_kitti_split(subparsers)

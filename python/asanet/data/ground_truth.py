@@ -14,10 +14,12 @@ from typing import Callable, Optional, Sequence, Union
 import numpy as np
 
 from .._atomic import PathLike, write_npz_atomic
-from .kitti_raw import raw_velodyne_path, read_split
+from .kitti_raw import SplitEntry, raw_velodyne_path, read_split
 from .velodyne import velodyne_depth
 
 GROUND_TRUTH_CAMERA = 2
+#: The file name Monodepth2 gives the exported ground truth, beside the split file.
+GROUND_TRUTH_NAME = "gt_depths.npz"
 
 
 def export_ground_truth_depth(
@@ -55,3 +57,43 @@ def load_ground_truth_depth(path: PathLike) -> list[np.ndarray]:
         if not keys:
             raise ValueError(f"{path} holds no 'depth_NNNNN' arrays (not written by export_ground_truth_depth)")
         return [stored[key] for key in keys]
+
+
+def exported_split_lines(path: PathLike) -> Optional[list[str]]:
+    """The ``split_lines`` an exported file was written from (None if it has none)."""
+    with np.load(path, allow_pickle=False) as stored:
+        return [str(line) for line in stored["split_lines"]] if "split_lines" in stored.files else None
+
+
+def ground_truth_for_split(path: PathLike, entries: Sequence[SplitEntry], split_name: str) -> list[np.ndarray]:
+    """The depth maps of an exported file, checked against the split they are to be used with.
+
+    Args:
+        path: the ``.npz`` of :func:`export_ground_truth_depth`.
+        entries: the split's lines (:func:`~asanet.data.kitti_raw.read_split`).
+        split_name: how messages name the split (its path).
+
+    Raises:
+        FileNotFoundError: no file at ``path``.
+        ValueError: another number of maps, a file exported from another split (the first
+            differing entry named), or a right-camera line (the exported maps are camera 2's).
+    """
+    path = Path(path)
+    ground_truth = load_ground_truth_depth(path)
+    if len(ground_truth) != len(entries):
+        raise ValueError(f"{path} holds {len(ground_truth)} depth maps but {split_name} lists {len(entries)} images")
+    exported_lines = exported_split_lines(path)
+    for number, entry in enumerate(entries, start=1):
+        if exported_lines is not None:
+            folder, frame = exported_lines[number - 1].split()[:2]
+            if folder != entry.folder or int(frame) != entry.frame:
+                raise ValueError(
+                    f"{path} was exported from another split: its entry {number} is {exported_lines[number - 1]!r}, "
+                    f"{split_name} line {entry.line or number} is '{entry.folder} {entry.frame}'"
+                )
+        if entry.camera != GROUND_TRUTH_CAMERA:
+            raise ValueError(
+                f"{split_name}, line {entry.line or number}: a right-camera line ('{entry.text()}'), but {path} holds "
+                "camera 2's depth (as Monodepth2's export); validate on left-camera lines or on the Velodyne scans"
+            )
+    return ground_truth

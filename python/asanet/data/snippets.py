@@ -25,16 +25,17 @@ original size); a :class:`~asanet.data.images.FrameCache` folder can keep the re
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Iterable, Optional, Sequence
 
 import numpy as np
 import torch
 from torch.utils.data import Dataset
 
 from .._atomic import PathLike
-from .._validation import check_integer, check_size
+from .._validation import check_integer, check_size, read_text
 from .images import FrameCache, Size, load_resized
 from .transforms import AUGMENTED_KEYS, IMAGE_KEYS, SnippetAugmentation, scale_intrinsics
 
@@ -48,12 +49,85 @@ class SnippetRecord:
         K: ``(3, 3)`` intrinsics of the original frames.
         world_T_camera: ``(3, 4, 4)`` poses of the three frames, or None.
         extras: dataset-specific ground-truth sources of the target frame.
+        origin: where the snippet was listed (``"split.txt, line 7: '...'"``, a sequence), for
+            the messages about its files; None where the dataset found the frames itself.
     """
 
     frames: tuple
     K: np.ndarray
     world_T_camera: Optional[np.ndarray] = None
     extras: Optional[dict] = None
+    origin: Optional[str] = None
+
+
+#: At most this many missing files are named in one :class:`MissingFilesError`.
+MISSING_FILES_NAMED = 5
+
+
+class MissingFilesError(FileNotFoundError):
+    """Files that the snippets of a dataset need do not exist (found before any is loaded).
+
+    Attributes:
+        missing: ``[(path, origin)]`` of every missing file, ``origin`` as in :class:`SnippetRecord`.
+    """
+
+    def __init__(self, missing: list[tuple[Path, Optional[str]]]) -> None:
+        self.missing = missing
+        named = "; ".join(
+            f"{path}" + (f" (needed by {origin})" if origin else "") for path, origin in missing[:MISSING_FILES_NAMED]
+        )
+        more = len(missing) - MISSING_FILES_NAMED
+        more_text = f"; and {more} more" if more > 0 else ""
+        super().__init__(f"{len(missing)} file(s) that the snippets need are missing: {named}{more_text}")
+
+
+def read_split_lines(split, what: str = "split file") -> tuple[str, list[tuple[int, list[str], str]]]:
+    """The non-empty lines of a split (a file path, or its lines) as ``(number, tokens, line)``.
+
+    Returns:
+        The split's name for messages (the path, or ``"split lines"``) and its lines, numbered
+        from 1 as in the file.
+
+    Raises:
+        FileNotFoundError: the split file does not exist.
+    """
+    if isinstance(split, (str, os.PathLike)):
+        source = Path(split)
+        if not source.is_file():
+            raise FileNotFoundError(f"{what} not found: {source}")
+        lines: Sequence[str] = read_text(source, what).splitlines()
+        name = str(source)
+    else:
+        lines, name = [str(line) for line in split], "split lines"
+    numbered = [(number, line.split(), line) for number, line in enumerate(lines, start=1) if line.strip()]
+    return name, numbered
+
+
+def existing_files(paths: Iterable[Path]) -> set[Path]:
+    """Those of ``paths`` that exist as files, found by listing each folder once (fast on
+    network file systems, where a ``stat`` per file is slow)."""
+    listings: dict[Path, set[str]] = {}
+    found = set()
+    for path in paths:
+        folder = path.parent
+        if folder not in listings:
+            try:
+                listings[folder] = {entry.name for entry in os.scandir(folder) if entry.is_file()}
+            except (FileNotFoundError, NotADirectoryError):
+                listings[folder] = set()
+        if path.name in listings[folder]:
+            found.add(path)
+    return found
+
+
+def field_of_view(K: np.ndarray, size: Sequence[int]) -> tuple[float, float]:
+    """Horizontal and vertical field of view, degrees, of an image of ``size = (W, H)`` pixels
+    whose pixel centres sit at integer coordinates: its edges are at ``-0.5`` and ``W - 0.5``."""
+    K = np.asarray(K, dtype=np.float64)
+    width, height = size
+    horizontal = np.arctan((K[0, 2] + 0.5) / K[0, 0]) + np.arctan((width - 0.5 - K[0, 2]) / K[0, 0])
+    vertical = np.arctan((K[1, 2] + 0.5) / K[1, 1]) + np.arctan((height - 0.5 - K[1, 2]) / K[1, 1])
+    return float(np.degrees(horizontal)), float(np.degrees(vertical))
 
 
 def check_stride(stride: int) -> int:
@@ -125,6 +199,56 @@ class SnippetDataset(Dataset):
     def ground_truth(self, record: SnippetRecord, original_size: Size, output_size: Size) -> dict:
         """Extra entries (``depth_gt``, ``dynamic_mask_gt``) of the target frame; none by default."""
         return {}
+
+    def required_files(self, record: SnippetRecord) -> Iterable[Path]:
+        """The files loading ``record`` reads: its frames where they are paths (subclasses add
+        their ground truth)."""
+        return [Path(key) for key in record.frames if isinstance(key, (str, os.PathLike))]
+
+    def check_files(self) -> None:
+        """Checks that every file of every snippet exists, before any is loaded.
+
+        Raises:
+            MissingFilesError: naming the missing files (the first few) and, for each, the split
+                line or sequence that needs it.
+        """
+        needed: dict[Path, Optional[str]] = {}
+        for record in self.records:
+            for path in self.required_files(record):
+                needed.setdefault(path, record.origin)
+        found = existing_files(needed)
+        missing = [(path, origin) for path, origin in needed.items() if path not in found]
+        if missing:
+            raise MissingFilesError(missing)
+
+    def camera(self, samples: int = 16) -> dict:
+        """The camera as the networks see it: the intrinsics at the output size.
+
+        Read from up to ``samples`` evenly spaced snippets (their target frames are decoded for
+        the original size); the median of each entry is taken.
+
+        Returns:
+            ``{"size": [W, H] output, "image_size": [W0, H0] original (median), "K": (3, 3) list,
+            pixels at the output size, "field_of_view_deg": [horizontal, vertical]}``.
+        """
+        if not self.records:
+            raise ValueError("a dataset without snippets has no camera")
+        count = min(len(self.records), max(1, int(samples)))
+        chosen = sorted({round(i * (len(self.records) - 1) / max(count - 1, 1)) for i in range(count)})
+        matrices, originals, output = [], [], None
+        for index in chosen:
+            record = self.records[index]
+            image, original = self.load_frame(record.frames[1])
+            output = (image.shape[1], image.shape[0])
+            matrices.append(scale_intrinsics(record.K, original, output))
+            originals.append(original)
+        K = np.median(np.stack(matrices), axis=0)
+        return {
+            "size": [int(output[0]), int(output[1])],
+            "image_size": [int(v) for v in np.median(np.array(originals), axis=0).round()],
+            "K": K.tolist(),
+            "field_of_view_deg": list(field_of_view(K, output)),
+        }
 
     def __getitem__(self, index: int) -> dict:
         if not 0 <= index < len(self.records):

@@ -40,6 +40,20 @@ def _add_frames_in_and_out(parser: argparse.ArgumentParser, what: str) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress line")
 
 
+def _add_intrinsics(parser: argparse.ArgumentParser, guess: bool) -> None:
+    """The camera arguments of ``predict`` and ``odometry`` (``guess``: and the field-of-view guess)."""
+    parser.add_argument("--intrinsics", type=path_argument, help="intrinsics file of the original frames "
+                        "(fx fy cx cy, a 3x3 K, or a KITTI calib)")
+    for name in ("fx", "fy", "cx", "cy"):
+        parser.add_argument(f"--{name}", type=float, help=f"intrinsic {name} of the original frames, pixels")
+    if guess:
+        parser.add_argument("--fov", type=positive_number, help="horizontal field of view in degrees for the guess "
+                            f"(default {GUESSED_FIELD_OF_VIEW:g})")
+    parser.add_argument("--match-training-camera", action="store_true",
+                        help="crop the frames so that, resized to the network input, their focal lengths and "
+                        "principal point are the training camera's (needs the intrinsics)")
+
+
 def _model(args: argparse.Namespace):
     from .model import load_model
 
@@ -93,7 +107,7 @@ def run_eval_depth(args: argparse.Namespace) -> int:
 
         dataset = KittiOdometryDataset(data, args.sequences or None, size=model.size)
         summary = validate(model.system, model.config.objective, dataset, range(len(dataset)), model.device)
-        if "depth" not in summary or summary["depth"]["all"]["images"] == 0:
+        if not summary["depth_ground_truth"]:
             raise ValueError(f"{data}: the sequences have no ground-truth depth (sequences/NN/depth/*.png)")
         regions = {region: result for region, result in summary["depth"].items() if result["images"]}
         result = {"layout": "odometry", "sequences": dataset.sequences, "snippets": len(dataset), **regions,
@@ -179,36 +193,9 @@ def _frames_of(source: Path, max_frames: Optional[int]):
     return [(f"frame_{index:06d}", lambda frame=frame: frame) for index, frame in enumerate(frames)]
 
 
-def run_predict(args: argparse.Namespace) -> int:
-    import numpy as np
-    import torch
-
-    from .._atomic import write_npy_atomic
-    from ..data.snippets import to_tensor_image
-    from .pictures import depth_picture, write_picture
-
-    frames = _frames_of(args.input, args.max_frames)
-    targets = [(args.out / f"{name}_depth.png", args.out / f"{name}_depth.npy") for name, _ in frames]
-    _refuse_existing([path for pair in targets for path in pair], args.overwrite)
-    model = _model(args)
-    args.out.mkdir(parents=True, exist_ok=True)
-    progress = _progress("predict", args.quiet)
-    for number, ((name, load), (png, npy)) in enumerate(zip(frames, targets), start=1):
-        image = load()
-        with torch.inference_mode():
-            depth = model.depth(to_tensor_image(image)[None])[0, 0].cpu().numpy().astype(np.float32)
-        write_npy_atomic(npy, depth)
-        write_picture(png, depth_picture(depth))
-        if progress is not None:
-            progress(number, len(frames))
-    print(f"wrote depth of {len(frames)} frame(s) at their own size to {args.out} (*_depth.png magma, "
-          "*_depth.npy float32 metres up to the monocular scale)")
-    return 0
-
-
-# --- odometry --------------------------------------------------------------------------------
-def resolve_intrinsics(args: argparse.Namespace, width: int, height: int) -> tuple:
-    """``(K (3, 3), how)`` from ``--intrinsics``, ``--fx --fy --cx --cy`` or a field-of-view guess."""
+def resolve_intrinsics(args: argparse.Namespace, width: int, height: int, guess: bool = True) -> tuple:
+    """``(K (3, 3), how)`` from ``--intrinsics``, ``--fx --fy --cx --cy``, or a field-of-view guess
+    (``guess``; else ``(None, "not given")``)."""
     import numpy as np
 
     from ..data.calibration import intrinsics_from_values, read_intrinsics_file
@@ -222,12 +209,84 @@ def resolve_intrinsics(args: argparse.Namespace, width: int, height: int) -> tup
         if any(value is None for value in values):
             raise ValueError("--fx, --fy, --cx and --cy go together: give all four")
         return intrinsics_from_values(values, "--fx/--fy/--cx/--cy"), "from --fx/--fy/--cx/--cy"
+    if not guess:
+        return None, "not given"
     fov = args.fov if args.fov is not None else GUESSED_FIELD_OF_VIEW
     focal = 0.5 * width / math.tan(math.radians(fov) / 2)
     K = np.array([[focal, 0.0, (width - 1) / 2], [0.0, focal, (height - 1) / 2], [0.0, 0.0, 1.0]])
     return K, f"GUESSED from a horizontal field of view of {fov:g} degrees"
 
 
+def _camera_of_frames(args: argparse.Namespace, model, frames, guess: bool) -> tuple:
+    """The frames' camera checked against the model's training camera, and the frames cropped to
+    its view with ``--match-training-camera``: ``(frames, K, how, CameraCheck, crop or None)``.
+
+    Prints each of the check's warnings to stderr.
+    """
+    from .camera import check_camera, crop_intrinsics, training_view_crop
+
+    first = frames[0][1]()
+    height, width = first.shape[:2]
+    K, how = resolve_intrinsics(args, width, height, guess)
+    guessed = how.startswith("GUESSED")
+    crop = None
+    if args.match_training_camera:
+        if K is None or guessed:
+            raise ValueError("--match-training-camera needs the frames' intrinsics: --intrinsics FILE or "
+                             "--fx --fy --cx --cy")
+        if model.camera is None:
+            raise ValueError(f"--match-training-camera: {model.source} records no training camera")
+        crop = training_view_crop(K, (width, height), model.size, model.camera["K"])
+        x0, y0, crop_width, crop_height = crop
+        frames = [(name, lambda load=load: load()[y0:y0 + crop_height, x0:x0 + crop_width]) for name, load in frames]
+        K, width, height = crop_intrinsics(K, x0, y0), crop_width, crop_height
+    check = check_camera(None if guessed else K, (width, height), model.size, model.camera)
+    for warning in check.warnings:
+        print(f"asanet {args.command}: warning: {warning}", file=sys.stderr)
+    return frames, K, how, check, crop
+
+
+def _camera_record(check, K, how: str, crop) -> dict:
+    """The camera entries of ``predict.json`` / ``odometry.json``."""
+    record = check.as_dict()
+    record.update({"intrinsics": None if K is None else K.tolist(), "intrinsics_source": how,
+                   "crop": None if crop is None else dict(zip(("x0", "y0", "width", "height"), crop))})
+    return record
+
+
+def run_predict(args: argparse.Namespace) -> int:
+    import numpy as np
+    import torch
+
+    from .._atomic import write_json_atomic, write_npy_atomic
+    from ..data.snippets import to_tensor_image
+    from .pictures import depth_picture, write_picture
+
+    frames = _frames_of(args.input, args.max_frames)
+    targets = [(args.out / f"{name}_depth.png", args.out / f"{name}_depth.npy") for name, _ in frames]
+    info_path = args.out / "predict.json"
+    _refuse_existing([path for pair in targets for path in pair] + [info_path], args.overwrite)
+    model = _model(args)
+    frames, K, how, check, crop = _camera_of_frames(args, model, frames, guess=False)
+    args.out.mkdir(parents=True, exist_ok=True)
+    progress = _progress("predict", args.quiet)
+    for number, ((name, load), (png, npy)) in enumerate(zip(frames, targets), start=1):
+        image = np.ascontiguousarray(load())
+        with torch.inference_mode():
+            depth = model.depth(to_tensor_image(image)[None])[0, 0].cpu().numpy().astype(np.float32)
+        write_npy_atomic(npy, depth)
+        write_picture(png, depth_picture(depth))
+        if progress is not None:
+            progress(number, len(frames))
+    write_json_atomic(info_path, {"input": str(args.input), "checkpoint": model.source, "frames": len(frames),
+                                  **_camera_record(check, K, how, crop)})
+    where = "the crop to the training view" if crop is not None else "their own size"
+    print(f"wrote depth of {len(frames)} frame(s) at {where} to {args.out} (*_depth.png magma, "
+          "*_depth.npy float32 metres up to the monocular scale)")
+    return 0
+
+
+# --- odometry --------------------------------------------------------------------------------
 def run_odometry(args: argparse.Namespace) -> int:
     import numpy as np
     import torch
@@ -243,18 +302,16 @@ def run_odometry(args: argparse.Namespace) -> int:
     trajectory_path, plot_path, info_path = (args.out / name for name in ("trajectory.txt", "trajectory.png",
                                                                            "odometry.json"))
     _refuse_existing([trajectory_path, plot_path, info_path], args.overwrite)
-    first = frames[0][1]()
-    height, width = first.shape[:2]
-    K, how = resolve_intrinsics(args, width, height)
+    model = _model(args)
+    frames, K, how, check, crop = _camera_of_frames(args, model, frames, guess=True)
     if how.startswith("GUESSED"):
         print(f"asanet odometry: no intrinsics given; {how}: fx = fy = {K[0, 0]:.1f} px, centre "
               f"({K[0, 2]:.1f}, {K[1, 2]:.1f}). Pass --intrinsics or --fx/--fy/--cx/--cy if you know them.",
               file=sys.stderr)
-    model = _model(args)
 
     def tensors():
         for _, load in frames:
-            yield to_tensor_image(load())
+            yield to_tensor_image(np.ascontiguousarray(load()))
 
     with torch.inference_mode():
         poses = model.trajectory(tensors(), progress=_progress("odometry", args.quiet), total=len(frames))
@@ -264,9 +321,7 @@ def run_odometry(args: argparse.Namespace) -> int:
     draw_top_view(plot_path, [poses[:, :3, 3]], labels=("estimate (monocular scale)",),
                   title=f"{args.input.name}: {len(poses)} frames")
     write_json_atomic(info_path, {"input": str(args.input), "checkpoint": model.source, "frames": len(poses),
-                                  "format": args.format, "fps": args.fps, "intrinsics": K.tolist(),
-                                  "intrinsics_source": how, "image_size": [width, height],
-                                  "network_size": list(model.size)})
+                                  "format": args.format, "fps": args.fps, **_camera_record(check, K, how, crop)})
     print(f"wrote {len(poses)} poses ({args.format}, camera-to-world, monocular scale) to {trajectory_path}, "
           f"the top view to {plot_path}")
     return 0
@@ -335,9 +390,13 @@ def register(subparsers) -> None:
     predict = subparsers.add_parser(
         "predict", help="depth of an image, a folder of frames or a video (colour PNG + .npy per frame)",
         description="Runs DepthNet on every frame and writes NAME_depth.png (disparity in magma) and "
-        "NAME_depth.npy (float32 depth, metres up to the monocular scale) at the input resolution.",
+        "NAME_depth.npy (float32 depth, metres up to the monocular scale) at the input resolution, and "
+        "OUT/predict.json. Given the camera's intrinsics, rescales them to the network input and warns where they "
+        "differ from the training camera's (the networks learn that camera); --match-training-camera crops the "
+        "frames to its view first.",
     )
     _add_frames_in_and_out(predict, "an image, a folder of images, or a video file")
+    _add_intrinsics(predict, guess=False)
     predict.set_defaults(run=run_predict)
 
     odometry = subparsers.add_parser(
@@ -345,16 +404,14 @@ def register(subparsers) -> None:
         description=(
             "Chains MotionNet's frame-to-frame ego-motion into camera-to-world poses (first frame = identity, "
             "monocular scale) and writes OUT/trajectory.txt, OUT/trajectory.png and OUT/odometry.json. The "
-            "ego-motion network itself needs no intrinsics; the camera's are recorded with the trajectory: a "
-            "file (3x3 K, or a KITTI calib), --fx --fy --cx --cy, or else a guess from --fov (announced)."
+            "ego-motion network takes no intrinsics but has learned its training camera: the frames' intrinsics (a "
+            "file: 3x3 K or a KITTI calib; --fx --fy --cx --cy; else a guess from --fov, announced) are rescaled "
+            "to the network input, compared with the training camera (a warning where they differ) and recorded; "
+            "--match-training-camera crops the frames to the training camera's view first."
         ),
     )
     _add_frames_in_and_out(odometry, "a video file or a folder of frames (sorted by name)")
-    odometry.add_argument("--intrinsics", type=path_argument, help="intrinsics file of the original frames")
-    for name in ("fx", "fy", "cx", "cy"):
-        odometry.add_argument(f"--{name}", type=float, help=f"intrinsic {name} of the original frames, pixels")
-    odometry.add_argument("--fov", type=positive_number,
-                          help=f"horizontal field of view in degrees for the guess (default {GUESSED_FIELD_OF_VIEW:g})")
+    _add_intrinsics(odometry, guess=True)
     odometry.add_argument("--format", choices=("kitti", "tum"), default="kitti", help="trajectory file format")
     odometry.add_argument("--fps", type=positive_number, default=10.0,
                           help="frame rate for TUM timestamps (default 10, KITTI's)")

@@ -15,24 +15,17 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Optional
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 
 from .._atomic import PathLike
+from ..data.ground_truth import GROUND_TRUTH_NAME
 from .depth import DepthMetricAccumulator
 from .model import ProgressCallback, TrainedModel
 
 #: Valid ground truth and clamp range of the Eigen protocol, metres.
 EIGEN_MIN_DEPTH, EIGEN_MAX_DEPTH = 1e-3, 80.0
 
-#: The file name Monodepth2 gives the exported ground truth, beside the split file.
-GROUND_TRUTH_NAME = "gt_depths.npz"
-
-
-def _split_lines_of(path: Path) -> Optional[list[str]]:
-    with np.load(path, allow_pickle=False) as stored:
-        return [str(line) for line in stored["split_lines"]] if "split_lines" in stored.files else None
 
 
 def evaluate_kitti_depth(
@@ -62,7 +55,7 @@ def evaluate_kitti_depth(
         FileNotFoundError: a missing folder, split, ground-truth file or image (named).
         ValueError: a malformed split, or ground truth exported from another split.
     """
-    from ..data.ground_truth import load_ground_truth_depth
+    from ..data.ground_truth import ground_truth_for_split
     from ..data.images import load_resized
     from ..data.kitti_raw import detect_extension, raw_image_path, read_split
     from ..data.snippets import to_tensor_image
@@ -79,18 +72,7 @@ def evaluate_kitti_depth(
             f"ground-truth depth not found: {gt_path} (write it with `asanet export-gt-depth --data-path {root} "
             f"--split-file {split} --out {gt_path}`)"
         )
-    ground_truth = load_ground_truth_depth(gt_path)
-    exported_lines = _split_lines_of(gt_path)
-    if len(ground_truth) != len(entries):
-        raise ValueError(f"{gt_path} holds {len(ground_truth)} depth maps but {split} lists {len(entries)} images")
-    if exported_lines is not None:
-        for number, (line, entry) in enumerate(zip(exported_lines, entries), start=1):
-            folder, frame = line.split()[:2]
-            if folder != entry.folder or int(frame) != entry.frame:
-                raise ValueError(
-                    f"{gt_path} was exported from another split: its entry {number} is {line!r}, "
-                    f"{split} line {number} is '{entry.folder} {entry.frame}'"
-                )
+    ground_truth = ground_truth_for_split(gt_path, entries, str(split))
     accumulator = DepthMetricAccumulator(EIGEN_MIN_DEPTH, EIGEN_MAX_DEPTH, garg_crop=True)
     extensions: dict = {}
     for start in range(0, len(entries), batch_size):

@@ -41,12 +41,19 @@ class TrainedModel:
         source: where they come from (a checkpoint path, or ``"untrained"``), for reports.
         device: where inference runs.
 
+        camera: the camera the networks were trained on, as the training data's
+            :meth:`~asanet.data.snippets.SnippetDataset.camera` (``K`` at the network input,
+            the original ``image_size``, ``field_of_view_deg``), or None where unknown.
+
     Attributes:
         size: the network input ``(width, height)`` of the configuration.
         min_depth, max_depth: DepthNet's depth range in metres (``disp_to_depth``).
+        camera: as given.
     """
 
-    def __init__(self, system, config, source: str = "untrained", device: Union[str, torch.device] = "cpu") -> None:
+    def __init__(self, system, config, source: str = "untrained", device: Union[str, torch.device] = "cpu",
+                 camera: Optional[dict] = None) -> None:
+        self.camera = camera
         self.device = torch.device(device)
         self.system = system.to(self.device).eval()
         self.config = config
@@ -212,7 +219,8 @@ def load_model(checkpoint: Union[str, os.PathLike], device: Union[str, torch.dev
         system.load_state_dict(models["system"])
     except RuntimeError as error:
         raise CheckpointError(f"{path}: its networks do not match its configuration: {str(error)[:300]}") from error
-    return TrainedModel(system, config, str(path), device)
+    camera = state.get("camera")
+    return TrainedModel(system, config, str(path), device, camera=camera if isinstance(camera, dict) else None)
 
 
 __all__ = ["TrainedModel", "load_model"]

@@ -23,21 +23,36 @@ def register(subparsers) -> None:
     parser = subparsers.add_parser(
         "train",
         help="train DepthNet and MotionNet (three phases)",
-        description="Self-supervised training of DepthNet and MotionNet on snippets of a folder in the KITTI "
-        "odometry layout (e.g. written by `asanet synth`). Writes config.yaml, log.jsonl, "
-        "metrics.json and checkpoints/last.pt into --out. Several processes: "
-        "`torchrun --nproc_per_node N -m asanet.cli train ...`.",
+        description="Self-supervised training of DepthNet and MotionNet on snippets of KITTI raw (split files in "
+        "Monodepth2's format, or an Eigen-Zhou split derived from the folder), of a folder in the KITTI odometry "
+        "layout (e.g. written by `asanet synth`), or of videos and frame folders with their intrinsics. Every "
+        "frame the snippets need is checked before the first step. Writes config.yaml, log.jsonl, metrics.json and "
+        "checkpoints/last.pt into --out. Several processes: `torchrun --nproc_per_node N -m asanet.cli train ...`.",
     )
     parser.add_argument("--data", required=True, type=parse_path,
-                        help="data folder (sequences/NN/image_2, calib.txt, poses/)")
+                        help="KITTI raw folder, KITTI odometry-layout folder, or a folder of videos / frame folders "
+                        "(or one video)")
     parser.add_argument("--config", type=parse_path,
-                        help="configuration: a YAML/JSON file or a preset (paper, small); default paper")
+                        help="configuration: a YAML/JSON file or a preset (paper, kitti-eigen-zhou, kitti-odometry, "
+                        "small); default paper")
+    parser.add_argument("--dataset", help="what --data holds: kitti_raw, kitti_odometry or videos (default: "
+                        "recognised from the folder)")
+    parser.add_argument("--train-split", type=parse_path, metavar="FILE",
+                        help="split file, Monodepth2's format ('<date>/<drive> <frame> l|r', or '<seq> <frame> l|r')")
+    parser.add_argument("--val-split", type=parse_path, metavar="FILE",
+                        help="held-out split file (default val_files.txt beside --train-split)")
+    parser.add_argument("--intrinsics", type=parse_path, metavar="FILE",
+                        help="videos: intrinsics file (one K, or a line 'NAME: fx fy cx cy' per video)")
+    for name in ("fx", "fy", "cx", "cy"):
+        parser.add_argument(f"--{name}", type=float, help=f"videos: intrinsic {name} of the original frames, pixels")
+    parser.add_argument("--cache-dir", type=parse_path, metavar="DIR",
+                        help="videos: where they are decoded once (default ~/.cache/asanet/frames)")
     parser.add_argument("--phases", type=_phases, help="phases to run, e.g. 1,2,3 (default from the configuration)")
     parser.add_argument("--epochs-per-phase", type=positive_int, help="epochs of every phase")
     parser.add_argument(
         "--size",
-        type=functools.partial(parse_size, multiple=32, minimum=32),
-        help="input WIDTHxHEIGHT, multiples of 32",
+        type=functools.partial(parse_size, multiple=32, minimum=64),
+        help="input WIDTHxHEIGHT, multiples of 32, at least 64",
     )
     parser.add_argument("--batch-size", type=positive_int, help="snippets per step (over all processes)")
     parser.add_argument("--max-minutes", type=positive_number, help="wall-time budget, split over the epochs")
@@ -92,13 +107,34 @@ def overrides_from_args(args: argparse.Namespace) -> list[dict]:
         overrides.append({"model": {"pretrained": args.pretrained}})
     if args.quiet:
         overrides.append({"logging": {"progress": False}})
+    overrides.extend(_data_overrides(args))
     overrides.extend(parse_override(text) for text in args.set)
     return overrides
+
+
+def _data_overrides(args: argparse.Namespace) -> list[dict]:
+    """The ``data`` fields of ``--dataset``, the split files, the intrinsics and the cache."""
+    data: dict = {}
+    for flag, key in (("dataset", "dataset"), ("train_split", "train_split"), ("val_split", "val_split"),
+                      ("cache_dir", "cache_dir")):
+        if getattr(args, flag) is not None:
+            data[key] = getattr(args, flag)
+    values = [args.fx, args.fy, args.cx, args.cy]
+    if any(value is not None for value in values):
+        if any(value is None for value in values):
+            raise ValueError("--fx, --fy, --cx and --cy go together: give all four")
+        if args.intrinsics is not None:
+            raise ValueError("give --intrinsics FILE or --fx --fy --cx --cy, not both")
+        data["intrinsics"] = values
+    elif args.intrinsics is not None:
+        data["intrinsics"] = args.intrinsics
+    return [{"data": data}] if data else []
 
 
 def resolve_config(args: argparse.Namespace):
     """The configuration the arguments describe (preset/file, then flags, then ``--set``)."""
     from .config import apply_overrides, config_from_dict, config_to_dict, load_config
+    from .data import detect_dataset
 
     base = config_to_dict(load_config(args.config))
     values = apply_overrides(copy.deepcopy(base), overrides_from_args(args))
@@ -109,13 +145,17 @@ def resolve_config(args: argparse.Namespace):
         # --phases chose a subset: keep each chosen phase's epochs from the configuration's plan
         by_phase = dict(zip(base["schedule"]["phases"], base["schedule"]["epochs_per_phase"]))
         schedule["epochs_per_phase"] = [by_phase.get(phase, 10) for phase in schedule["phases"]]
+    if values["data"]["dataset"] == "auto":  # the run saves what it trained on
+        values["data"]["dataset"] = detect_dataset(values["data"]["root"])
     return config_from_dict(values)
 
 
 def run_train(args: argparse.Namespace) -> int:
+    from .data import describe_data
     from .trainer import train
 
     config = resolve_config(args)
+    print(describe_data(config.data))
     summary = train(config, resume=args.resume, overwrite=args.overwrite)
     from .validation import headline
 

@@ -3,8 +3,9 @@
 :class:`TrainConfig` gathers :class:`DataConfig`, :class:`ModelConfig`,
 :class:`~asanet.losses.ObjectiveConfig`, :class:`OptimConfig`, :class:`ScheduleConfig` and
 :class:`LoggingConfig`. :func:`load_config` reads a file (``.yaml``/``.yml``/``.json``) or a
-preset name (:data:`PRESETS`: ``"paper"``, the paper's KITTI set-up, and ``"small"``, the
-CPU configuration that learns on synthetic data in minutes); :func:`apply_overrides` applies
+preset name (:data:`PRESETS`: ``"paper"``, the paper's KITTI set-up; ``"kitti-eigen-zhou"`` and
+``"kitti-odometry"``, its depth and odometry protocols; ``"small"``, the CPU configuration that
+learns on synthetic data in minutes); :func:`apply_overrides` applies
 ``section.field=value`` strings (values parsed as YAML); :func:`config_to_dict` gives the
 resolved configuration that each run saves.
 """
@@ -20,27 +21,63 @@ from typing import Any, Optional, Union
 from .._validation import read_text
 from ..losses import PHASES, ObjectiveConfig
 
+#: The values of :attr:`DataConfig.dataset` (besides ``"auto"``).
+DATASETS = ("kitti_odometry", "kitti_raw", "videos")
+#: Split-file sides and the KITTI cameras they stand for (``l`` = ``image_02``, ``r`` = ``image_03``).
+SIDES = ("l", "r")
+
 
 @dataclass
 class DataConfig:
-    """Where the snippets come from.
+    """Where the snippets come from (docs/training.md, data).
 
     Attributes:
-        root: folder in the KITTI odometry layout (``sequences/NN/image_2``, ``calib.txt``,
-            ``poses/NN.txt``; what ``asanet synth`` writes).
-        train_sequences: sequences to train on; empty = every sequence not held out.
-        val_sequences: held-out sequences for validation; empty = the last sequence (when there
-            are at least two), none otherwise.
-        size: network input ``[width, height]``, multiples of 32.
-        stride: frames between ``I_t`` and its neighbours.
+        root: the data: a folder in the KITTI odometry layout (``sequences/NN/image_2``,
+            ``calib.txt``, ``poses/NN.txt``; what ``asanet synth`` writes), a KITTI raw folder
+            (Monodepth2's layout), or a folder of videos / frame folders (or one video).
+        dataset: ``"kitti_odometry"``, ``"kitti_raw"``, ``"videos"``, or ``"auto"``: recognised
+            from ``root`` (``sequences/``: odometry; ``<date>/calib_cam_to_cam.txt``: raw; else
+            videos). ``asanet train`` saves the recognised name.
+        train_split: a split file in Monodepth2's format: KITTI raw lines
+            ``<date>/<drive> <frame> l|r``, odometry lines ``<sequence> <frame> l|r``; each line
+            is a target frame, its neighbours at ``frame ± stride``. Empty: KITTI raw derives an
+            Eigen-Zhou split from the folder (:func:`asanet.data.splits.eigen_zhou_split`), the
+            odometry layout takes ``train_sequences``.
+        val_split: the held-out split file; empty = ``val_files.txt`` beside ``train_split``
+            where it exists (Monodepth2's ``splits/<name>/`` folders).
+        val_depth_file: ground-truth depth of the ``val_split`` lines exported by
+            ``asanet export-gt-depth``; empty = the Velodyne scans where every line has one, else
+            ``gt_depths.npz`` beside ``val_split``, else none (validation then reports
+            ``depth_ground_truth: false`` and the pose metrics).
+        train_sequences: odometry layout, or videos (by file name or stem): what to train on;
+            empty = everything not held out.
+        val_sequences: held out for validation; empty = the last one (when there are at
+            least two), none otherwise.
+        cameras: without split files, the cameras whose frames make snippets, ``"l"``
+            (``image_2`` / ``image_02``) and/or ``"r"`` (``image_3`` / ``image_03``): of the
+            odometry layout's sequences, and of KITTI raw's derived split.
+        intrinsics: videos: the camera of the original frames, ``[fx, fy, cx, cy]`` in pixels, or
+            an intrinsics file (one K, or one line ``NAME: fx fy cx cy`` per video).
+        cache_dir: videos: where each video is decoded once (PNG frames at ``size``); empty =
+            ``$XDG_CACHE_HOME/asanet/frames`` (``~/.cache/asanet/frames``).
+        size: network input ``[width, height]``, multiples of 32, at least 64.
+        stride: frames between ``I_t`` and its neighbours (Monodepth2's ``frame_ids [0, -1, 1]``
+            is stride 1).
         augment: Monodepth2's colour jitter and flip (docs/method.md, training).
         workers: DataLoader worker processes (0 = load in the training process).
         val_max_snippets: validate on at most this many evenly spaced held-out snippets (0 = all).
     """
 
     root: str = ""
+    dataset: str = "auto"
+    train_split: str = ""
+    val_split: str = ""
+    val_depth_file: str = ""
     train_sequences: list = field(default_factory=list)
     val_sequences: list = field(default_factory=list)
+    cameras: list = field(default_factory=lambda: ["l"])
+    intrinsics: Any = ""
+    cache_dir: str = ""
     size: list = field(default_factory=lambda: [640, 192])
     stride: int = 1
     augment: bool = True
@@ -204,25 +241,51 @@ def _small_preset() -> dict:
     }
 
 
-#: Named configurations: ``paper`` is the paper's KITTI set-up (the dataclass defaults).
-PRESETS = {"paper": dict, "small": _small_preset}
+def _kitti_eigen_zhou_preset() -> dict:
+    """The paper's depth set-up (Table 1): KITTI raw, Eigen-Zhou training split, 640x192, batch 4,
+    the three phases of 10 epochs, lr 1e-4 and 1e-5 for the last 5 epochs (the defaults).
+
+    With no ``data.train_split`` the split is derived from the KITTI folder
+    (:func:`asanet.data.splits.eigen_zhou_split`); Monodepth2's ``splits/eigen_zhou`` files give
+    the paper's exact 39,810 training and 4,424 validation snippets.
+    """
+    return {"data": {"dataset": "kitti_raw", "cameras": list(SIDES)}}
+
+
+def _kitti_odometry_preset() -> dict:
+    """The paper's visual-odometry set-up (Table 2): KITTI odometry sequences 00-08, both colour
+    cameras (the paper's 36,671 + 4,075 snippets are those frames), phase 1 only, held-out 09
+    and 10 (validated on their poses; the odometry layout has no depth).
+
+    Phase 1 runs 20 epochs, the learning rate dropping to 1e-5 for the last 5: the 20 epochs that
+    the paper gives each network and its drop after 15 (its VO training is "the first phase"
+    of that schedule, without the epoch count; 20 is this project's reading).
+    """
+    return {
+        "data": {
+            "dataset": "kitti_odometry",
+            "train_sequences": [f"{n:02d}" for n in range(9)],
+            "val_sequences": ["09", "10"],
+            "cameras": list(SIDES),
+        },
+        "schedule": {"phases": [1], "epochs_per_phase": [20]},
+    }
+
+
+#: Named configurations: ``paper`` is the paper's KITTI set-up (the dataclass defaults);
+#: ``kitti-eigen-zhou`` and ``kitti-odometry`` its two protocols (docs/training.md, data).
+PRESETS = {
+    "paper": dict,
+    "small": _small_preset,
+    "kitti-eigen-zhou": _kitti_eigen_zhou_preset,
+    "kitti-odometry": _kitti_odometry_preset,
+}
 
 
 def validate_config(config: TrainConfig) -> None:
     """Raises ``ValueError`` naming the first field that is out of range."""
     data, model, optim, schedule, logging = config.data, config.model, config.optim, config.schedule, config.logging
-    if len(data.size) != 2 or any(isinstance(v, bool) or not isinstance(v, int) or v < 32 or v % 32 for v in data.size):
-        raise ValueError(
-            f"data.size must be [width, height], multiples of 32 (at least 64 for MotionNet), got {data.size!r}"
-        )
-    _check_int("data.stride", data.stride, 1)
-    _check_int("data.workers", data.workers, 0)
-    _check_int("data.val_max_snippets", data.val_max_snippets, 0)
-    for name in ("train_sequences", "val_sequences"):
-        value = getattr(data, name)
-        if not isinstance(value, list):
-            raise ValueError(f"data.{name} must be a list of sequence names, got {value!r}")
-        setattr(data, name, [f"{item:02d}" if isinstance(item, int) else str(item) for item in value])
+    _validate_data(data)
     if model.num_layers not in (18, 50):
         raise ValueError(f"model.num_layers must be 18 or 50, got {model.num_layers!r}")
     if model.pose_network not in ("asanet", "resnet"):
@@ -275,6 +338,42 @@ def validate_config(config: TrainConfig) -> None:
         raise ValueError(f"device must be 'cpu' or 'cuda[:N]', got {config.device!r}")
 
 
+def _validate_data(data: DataConfig) -> None:
+    """Raises ``ValueError`` naming the first ``data`` field out of range (and normalises names)."""
+    if len(data.size) != 2 or any(isinstance(v, bool) or not isinstance(v, int) or v < 64 or v % 32 for v in data.size):
+        raise ValueError(
+            f"data.size must be [width, height], multiples of 32 and at least 64 (the networks' 1/32 scale "
+            f"needs 2 pixels), got {data.size!r}"
+        )
+    _check_int("data.stride", data.stride, 1)
+    _check_int("data.workers", data.workers, 0)
+    _check_int("data.val_max_snippets", data.val_max_snippets, 0)
+    if data.dataset not in DATASETS + ("auto",):
+        raise ValueError(f"data.dataset must be one of {DATASETS + ('auto',)}, got {data.dataset!r}")
+    for name in ("root", "train_split", "val_split", "val_depth_file", "cache_dir"):
+        if not isinstance(getattr(data, name), str):
+            raise ValueError(f"data.{name} must be a path (a string, empty for none), got {getattr(data, name)!r}")
+    for name in ("train_sequences", "val_sequences"):
+        value = getattr(data, name)
+        if not isinstance(value, list):
+            raise ValueError(f"data.{name} must be a list of sequence names, got {value!r}")
+        setattr(data, name, [f"{item:02d}" if isinstance(item, int) else str(item) for item in value])
+    cameras = data.cameras
+    if not isinstance(cameras, list) or not cameras or any(c not in SIDES for c in cameras) or len(set(cameras)) < len(
+        cameras
+    ):
+        raise ValueError(f"data.cameras must be a list out of {list(SIDES)} without repeats, got {cameras!r}")
+    intrinsics = data.intrinsics
+    numbers = isinstance(intrinsics, list) and all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) for v in intrinsics
+    )
+    if not (isinstance(intrinsics, str) or (numbers and len(intrinsics) in (4, 9))):
+        raise ValueError(
+            f"data.intrinsics must be [fx, fy, cx, cy] (pixels), a 3x3 K as 9 numbers, or an intrinsics file, "
+            f"got {intrinsics!r}"
+        )
+
+
 def _check_int(name: str, value: Any, minimum: int) -> None:
     if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
         raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
@@ -292,7 +391,8 @@ def identity_of(config_dict: dict) -> dict:
     comparison names it as a difference instead of failing on it.
     """
     data, schedule = config_dict["data"], config_dict["schedule"]
-    data_keys = ("train_sequences", "val_sequences", "size", "stride", "augment")
+    data_keys = ("dataset", "train_split", "val_split", "train_sequences", "val_sequences", "cameras", "intrinsics",
+                 "size", "stride", "augment")
     schedule_keys = ("phases", "epochs_per_phase", "max_steps_per_epoch", "auto_mask_warmup_steps", "auto_mask_phases")
     return {
         "model": config_dict["model"],

@@ -242,6 +242,7 @@ class Trainer:
             "rng": capture_rng_state(),
             "metrics": {"validations": self.validations},
             "elapsed_s": self.elapsed_before + (time.perf_counter() - self.started),
+            "camera": self.train_set.camera,  # the training intrinsics at the network input (data.build_datasets)
         }
 
     def save(self, wait: bool = False) -> Path:

@@ -45,7 +45,9 @@ def validate(
         ``abs_rel_all``/``_static``/``_moving`` (median-scaled AbsRel), ``depth`` (every
         :class:`~asanet.eval.DepthMetricAccumulator` result by region), ``cosine_prev``,
         ``cosine_next`` (mean translation cosine of each pair; NaN without true poses),
-        ``dynamic_precision``/``_recall``/``_iou`` (NaN without masks or motion field), ``snippets``.
+        ``dynamic_precision``/``_recall``/``_iou`` (NaN without masks or motion field), ``snippets``,
+        ``depth_ground_truth``; without ground-truth depth the depth entries are left out
+        (:func:`without_absent_depth`).
     """
     modes = {name: module.training for name, module in system.named_modules()}
     system.eval()
@@ -105,6 +107,24 @@ def _validate(system, objective_config, dataset, indices, device, batch_size) ->
     mask_result = masks.result() if has_masks else {}
     for key in ("precision", "recall", "iou"):
         summary[f"dynamic_{key}"] = float(mask_result.get(key, math.nan))
+    return without_absent_depth(summary)
+
+
+#: What the logs and ``metrics.json`` say of held-out data without ground-truth depth.
+NO_DEPTH_GROUND_TRUTH = "no ground-truth depth"
+
+
+def without_absent_depth(summary: dict) -> dict:
+    """Marks a summary whose snippets had no ``depth_gt`` (KITTI odometry, videos): its depth
+    entries (``depth``, ``abs_rel_*``: undefined, NaN) are left out and ``depth_ground_truth``
+    is False, with :data:`NO_DEPTH_GROUND_TRUTH` as ``note``; the pose and loss entries stay.
+    With ground truth, ``depth_ground_truth`` is True and nothing else changes."""
+    has_depth = summary["depth"]["all"]["images"] > 0
+    summary["depth_ground_truth"] = has_depth
+    if not has_depth:
+        for key in ("depth", "abs_rel_all", "abs_rel_static", "abs_rel_moving"):
+            summary.pop(key, None)
+        summary["note"] = NO_DEPTH_GROUND_TRUTH
     return summary
 
 
@@ -115,9 +135,12 @@ def headline(summary: Optional[dict]) -> str:
     """One line of the metrics that matter most (for logs and the progress bar)."""
     if not summary:
         return ""
-    parts = []
+    parts = [NO_DEPTH_GROUND_TRUTH] if summary.get("depth_ground_truth") is False else []
+    static = summary.get("abs_rel_static")
+    # static pixels where the data has moving-object masks; all pixels where it has none (KITTI raw)
+    depth_key = "abs_rel_static" if isinstance(static, float) and math.isfinite(static) else "abs_rel_all"
     for key, label in (
-        ("abs_rel_static", "AbsRel"),
+        (depth_key, "AbsRel"),
         ("cosine_prev", "cos-"),
         ("cosine_next", "cos+"),
         ("dynamic_iou", "IoU"),
