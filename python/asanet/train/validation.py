@@ -105,7 +105,9 @@ def validate(
         ``dynamic_precision``/``_recall``/``_iou``/``_share`` (``M_dynamic`` as trained, and the
         share of pixels it selects), ``attention_precision``/``_recall``/``_iou``/``_share`` (the
         ASA attention), ``movers_share`` (the true movers' share of the pixels; all NaN without
-        masks or motion field), ``snippets``.
+        masks or motion field), ``snippets``,
+        ``depth_ground_truth``; without ground-truth depth the depth entries are left out
+        (:func:`without_absent_depth`).
     """
     modes = {name: module.training for name, module in system.named_modules()}
     system.eval()
@@ -197,6 +199,24 @@ def _summary(totals: _ValidationTotals, count: int) -> dict:
             summary[f"{name}_{key}"] = float(mask_result.get(key, math.nan))
         summary[f"{name}_share"] = totals.selected[name] / totals.pixels if totals.has_masks else math.nan
     summary["movers_share"] = totals.moving_pixels / totals.pixels if totals.has_masks else math.nan
+    return without_absent_depth(summary)
+
+
+#: What the logs and ``metrics.json`` say of held-out data without ground-truth depth.
+NO_DEPTH_GROUND_TRUTH = "no ground-truth depth"
+
+
+def without_absent_depth(summary: dict) -> dict:
+    """Marks a summary whose snippets had no ``depth_gt`` (KITTI odometry, videos): its depth
+    entries (``depth``, ``abs_rel_*``: undefined, NaN) are left out and ``depth_ground_truth``
+    is False, with :data:`NO_DEPTH_GROUND_TRUTH` as ``note``; the pose and loss entries stay.
+    With ground truth, ``depth_ground_truth`` is True and nothing else changes."""
+    has_depth = summary["depth"]["all"]["images"] > 0
+    summary["depth_ground_truth"] = has_depth
+    if not has_depth:
+        for key in ("depth", "abs_rel_all", "abs_rel_static", "abs_rel_moving"):
+            summary.pop(key, None)
+        summary["note"] = NO_DEPTH_GROUND_TRUTH
     return summary
 
 
@@ -207,9 +227,12 @@ def validation_headline(summary: Optional[dict]) -> str:
     """One line of a :func:`validate` summary's metrics that matter most (for the trainer's log lines)."""
     if not summary:
         return ""
-    parts = []
+    parts = [NO_DEPTH_GROUND_TRUTH] if summary.get("depth_ground_truth") is False else []
+    static = summary.get("abs_rel_static")
+    # static pixels where the data has moving-object masks; all pixels where it has none (KITTI raw)
+    depth_key = "abs_rel_static" if isinstance(static, float) and math.isfinite(static) else "abs_rel_all"
     for key, label in (
-        ("abs_rel_static", "AbsRel"),
+        (depth_key, "AbsRel"),
         ("cosine_prev", "cos-"),
         ("cosine_next", "cos+"),
         ("dynamic_iou", "IoU"),
