@@ -3,8 +3,9 @@
 :class:`TrainConfig` gathers :class:`DataConfig`, :class:`ModelConfig`,
 :class:`~asanet.losses.ObjectiveConfig`, :class:`OptimConfig`, :class:`ScheduleConfig` and
 :class:`LoggingConfig`. :func:`load_config` reads a file (``.yaml``/``.yml``/``.json``) or a
-preset name (:data:`PRESETS`: ``"paper"``, the paper's KITTI set-up, and ``"small"``, the
-CPU configuration that learns on synthetic data in minutes); :func:`apply_overrides` applies
+preset name (:data:`PRESETS`: ``"paper"``, the paper's KITTI set-up; ``"kitti-eigen-zhou"`` and
+``"kitti-odometry"``, its depth and odometry protocols; ``"small"``, the CPU configuration that
+learns on synthetic data in minutes); :func:`apply_overrides` applies
 ``section.field=value`` strings (values parsed as YAML); :func:`config_to_dict` gives the
 resolved configuration that each run saves.
 """
@@ -19,28 +20,65 @@ from typing import Any, Optional, Union
 
 from .._validation import read_text
 from ..losses import PHASES, ObjectiveConfig
+from ..networks.motion import FIELD_KINDS
+
+#: The values of :attr:`DataConfig.dataset` (besides ``"auto"``).
+DATASETS = ("kitti_odometry", "kitti_raw", "videos")
+#: Split-file sides and the KITTI cameras they stand for (``l`` = ``image_02``, ``r`` = ``image_03``).
+SIDES = ("l", "r")
 
 
 @dataclass
 class DataConfig:
-    """Where the snippets come from.
+    """Where the snippets come from (docs/training.md, data).
 
     Attributes:
-        root: folder in the KITTI odometry layout (``sequences/NN/image_2``, ``calib.txt``,
-            ``poses/NN.txt``; what ``asanet synth`` writes).
-        train_sequences: sequences to train on; empty = every sequence not held out.
-        val_sequences: held-out sequences for validation; empty = the last sequence (when there
-            are at least two), none otherwise.
-        size: network input ``[width, height]``, multiples of 32.
-        stride: frames between ``I_t`` and its neighbours.
+        root: the data: a folder in the KITTI odometry layout (``sequences/NN/image_2``,
+            ``calib.txt``, ``poses/NN.txt``; what ``asanet synth`` writes), a KITTI raw folder
+            (Monodepth2's layout), or a folder of videos / frame folders (or one video).
+        dataset: ``"kitti_odometry"``, ``"kitti_raw"``, ``"videos"``, or ``"auto"``: recognised
+            from ``root`` (``sequences/``: odometry; ``<date>/calib_cam_to_cam.txt``: raw; else
+            videos). ``asanet train`` saves the recognised name.
+        train_split: a split file in Monodepth2's format: KITTI raw lines
+            ``<date>/<drive> <frame> l|r``, odometry lines ``<sequence> <frame> l|r``; each line
+            is a target frame, its neighbours at ``frame ± stride``. Empty: KITTI raw derives an
+            Eigen-Zhou split from the folder (:func:`asanet.data.splits.eigen_zhou_split`), the
+            odometry layout takes ``train_sequences``.
+        val_split: the held-out split file; empty = ``val_files.txt`` beside ``train_split``
+            where it exists (Monodepth2's ``splits/<name>/`` folders).
+        val_depth_file: ground-truth depth of the ``val_split`` lines exported by
+            ``asanet export-gt-depth``; empty = the Velodyne scans where every line has one, else
+            ``gt_depths.npz`` beside ``val_split``, else none (validation then reports
+            ``depth_ground_truth: false`` and the pose metrics).
+        train_sequences: odometry layout, or videos (by file name or stem): what to train on;
+            empty = everything not held out.
+        val_sequences: held out for validation; empty = the last one (when there are at
+            least two), none otherwise.
+        cameras: without split files, the cameras whose frames make snippets, ``"l"``
+            (``image_2`` / ``image_02``) and/or ``"r"`` (``image_3`` / ``image_03``): of the
+            odometry layout's sequences, and of KITTI raw's derived split.
+        intrinsics: videos: the camera of the original frames, ``[fx, fy, cx, cy]`` in pixels, or
+            an intrinsics file (one K, or one line ``NAME: fx fy cx cy`` per video).
+        cache_dir: videos: where each video is decoded once (PNG frames at ``size``); empty =
+            ``$XDG_CACHE_HOME/asanet/frames`` (``~/.cache/asanet/frames``).
+        size: network input ``[width, height]``, multiples of 32, at least 64.
+        stride: frames between ``I_t`` and its neighbours (Monodepth2's ``frame_ids [0, -1, 1]``
+            is stride 1).
         augment: Monodepth2's colour jitter and flip (docs/method.md, training).
         workers: DataLoader worker processes (0 = load in the training process).
         val_max_snippets: validate on at most this many evenly spaced held-out snippets (0 = all).
     """
 
     root: str = ""
+    dataset: str = "auto"
+    train_split: str = ""
+    val_split: str = ""
+    val_depth_file: str = ""
     train_sequences: list = field(default_factory=list)
     val_sequences: list = field(default_factory=list)
+    cameras: list = field(default_factory=lambda: ["l"])
+    intrinsics: Any = ""
+    cache_dir: str = ""
     size: list = field(default_factory=lambda: [640, 192])
     stride: int = 1
     augment: bool = True
@@ -61,7 +99,13 @@ class ModelConfig:
         pair_order: how a pair enters MotionNet. ``"temporal"`` stacks the earlier frame first,
             ``(I_{t-1}, I_t)`` and ``(I_t, I_{t+1})``, and inverts the first prediction, so both
             pairs are forward motions (Monodepth2); ``"target_first"`` stacks ``(I_t, I_s)``.
-            The motion field is defined on the target's pixels either way.
+            Either way the field used for a pair lives on that pair's target pixels: the
+            motion-field decoder has one output per role of a pair (first or second frame as the
+            target), and the system takes the pair's role (docs/method.md, networks).
+        motion_field: what the motion field's per-pixel residual holds: ``"se3"`` (the paper, a
+            6-DoF ``ΔT``) or ``"translation"`` (a residual translation only, Li et al. 2020).
+        motion_field_translation_scale: metres per unit of the motion-field decoder's raw
+            translation output (0.01, the ego-motion decoder's scale, by default).
         channels_last: run the networks in channels-last memory format (faster on CPUs).
         precision: ``"float32"``, ``"bfloat16"``: mixed precision, the networks' forward and
             backward under ``torch.autocast(bfloat16)`` while the weights, Adam's state and the
@@ -78,6 +122,8 @@ class ModelConfig:
     pose_network: str = "asanet"
     pretrained: str = ""
     pair_order: str = "temporal"
+    motion_field: str = "se3"
+    motion_field_translation_scale: float = 0.01
     channels_last: bool = True
     precision: str = "float32"
 
@@ -102,6 +148,9 @@ class OptimConfig:
         ego_motion_lr_factor: the ego-motion decoder learns at ``learning_rate`` times this (its
             output is scaled by 0.01, so an untrained network predicts translations of about
             1e-3 per frame). 10 was tried on the synthetic data: no better than 1 (docs/training.md).
+        motion_field_lr_factor: the motion-field decoder learns at ``learning_rate`` times this
+            (it starts from a zero output and, in a short schedule, has only phase 2 to learn
+            each moving object's motion).
     """
 
     learning_rate: float = 1e-4
@@ -111,6 +160,7 @@ class OptimConfig:
     lr_decay_factor: float = 0.1
     grad_clip_norm: float = 0.0
     ego_motion_lr_factor: float = 1.0
+    motion_field_lr_factor: float = 1.0
 
 
 @dataclass
@@ -204,8 +254,45 @@ def _small_preset() -> dict:
     }
 
 
-#: Named configurations: ``paper`` is the paper's KITTI set-up (the dataclass defaults).
-PRESETS = {"paper": dict, "small": _small_preset}
+def _kitti_eigen_zhou_preset() -> dict:
+    """The paper's depth set-up (Table 1): KITTI raw, Eigen-Zhou training split, 640x192, batch 4,
+    the three phases of 10 epochs, lr 1e-4 and 1e-5 for the last 5 epochs (the defaults).
+
+    With no ``data.train_split`` the split is derived from the KITTI folder
+    (:func:`asanet.data.splits.eigen_zhou_split`); Monodepth2's ``splits/eigen_zhou`` files give
+    the paper's exact 39,810 training and 4,424 validation snippets.
+    """
+    return {"data": {"dataset": "kitti_raw", "cameras": list(SIDES)}}
+
+
+def _kitti_odometry_preset() -> dict:
+    """The paper's visual-odometry set-up (Table 2): KITTI odometry sequences 00-08, both colour
+    cameras (the paper's 36,671 + 4,075 snippets are those frames), phase 1 only, held-out 09
+    and 10 (validated on their poses; the odometry layout has no depth).
+
+    Phase 1 runs 20 epochs, the learning rate dropping to 1e-5 for the last 5: the 20 epochs that
+    the paper gives each network and its drop after 15 (its VO training is "the first phase"
+    of that schedule, without the epoch count; 20 is this project's reading).
+    """
+    return {
+        "data": {
+            "dataset": "kitti_odometry",
+            "train_sequences": [f"{n:02d}" for n in range(9)],
+            "val_sequences": ["09", "10"],
+            "cameras": list(SIDES),
+        },
+        "schedule": {"phases": [1], "epochs_per_phase": [20]},
+    }
+
+
+#: Named configurations: ``paper`` is the paper's KITTI set-up (the dataclass defaults);
+#: ``kitti-eigen-zhou`` and ``kitti-odometry`` its two protocols (docs/training.md, data).
+PRESETS = {
+    "paper": dict,
+    "small": _small_preset,
+    "kitti-eigen-zhou": _kitti_eigen_zhou_preset,
+    "kitti-odometry": _kitti_odometry_preset,
+}
 
 
 def validate_config(config: TrainConfig) -> None:
@@ -222,22 +309,6 @@ def validate_config(config: TrainConfig) -> None:
         raise ValueError(f"device must be 'cpu' or 'cuda[:N]', got {config.device!r}")
 
 
-def _validate_data(data: DataConfig) -> None:
-    """``data``'s fields; the sequence names become strings (``9`` -> ``"09"``)."""
-    if len(data.size) != 2 or any(isinstance(v, bool) or not isinstance(v, int) or v < 32 or v % 32 for v in data.size):
-        raise ValueError(
-            f"data.size must be [width, height], multiples of 32 (at least 64 for MotionNet), got {data.size!r}"
-        )
-    _check_int("data.stride", data.stride, 1)
-    _check_int("data.workers", data.workers, 0)
-    _check_int("data.val_max_snippets", data.val_max_snippets, 0)
-    for name in ("train_sequences", "val_sequences"):
-        value = getattr(data, name)
-        if not isinstance(value, list):
-            raise ValueError(f"data.{name} must be a list of sequence names, got {value!r}")
-        setattr(data, name, [f"{item:02d}" if isinstance(item, int) else str(item) for item in value])
-
-
 def _validate_model(model: ModelConfig) -> None:
     if model.num_layers not in (18, 50):
         raise ValueError(f"model.num_layers must be 18 or 50, got {model.num_layers!r}")
@@ -245,6 +316,11 @@ def _validate_model(model: ModelConfig) -> None:
         raise ValueError(f"model.pose_network must be 'asanet' or 'resnet', got {model.pose_network!r}")
     if model.pair_order not in ("temporal", "target_first"):
         raise ValueError(f"model.pair_order must be 'temporal' or 'target_first', got {model.pair_order!r}")
+    scale = model.motion_field_translation_scale
+    if isinstance(scale, bool) or not (isinstance(scale, (int, float)) and scale > 0):
+        raise ValueError(f"model.motion_field_translation_scale must be a positive number, got {scale!r}")
+    if model.motion_field not in FIELD_KINDS:
+        raise ValueError(f"model.motion_field must be one of {FIELD_KINDS}, got {model.motion_field!r}")
     if model.precision not in PRECISIONS:
         raise ValueError(f"model.precision must be one of {PRECISIONS}, got {model.precision!r}")
 
@@ -258,12 +334,10 @@ def _validate_optim(optim: OptimConfig) -> None:
     _check_int("optim.lr_decay_epochs", optim.lr_decay_epochs, 0)
     if not isinstance(optim.lr_decay_factor, (int, float)) or not 0 < optim.lr_decay_factor <= 1:
         raise ValueError(f"optim.lr_decay_factor must be in (0, 1], got {optim.lr_decay_factor!r}")
-    if (
-        isinstance(optim.ego_motion_lr_factor, bool)
-        or not isinstance(optim.ego_motion_lr_factor, (int, float))
-        or not optim.ego_motion_lr_factor > 0
-    ):
-        raise ValueError(f"optim.ego_motion_lr_factor must be a positive number, got {optim.ego_motion_lr_factor!r}")
+    for name in ("ego_motion_lr_factor", "motion_field_lr_factor"):
+        factor = getattr(optim, name)
+        if isinstance(factor, bool) or not isinstance(factor, (int, float)) or not factor > 0:
+            raise ValueError(f"optim.{name} must be a positive number, got {factor!r}")
     if not isinstance(optim.grad_clip_norm, (int, float)) or optim.grad_clip_norm < 0:
         raise ValueError(f"optim.grad_clip_norm must be >= 0, got {optim.grad_clip_norm!r}")
 
@@ -293,6 +367,42 @@ def _validate_schedule(schedule: ScheduleConfig, model: ModelConfig) -> None:
         raise ValueError(f"schedule.max_minutes must be >= 0, got {schedule.max_minutes!r}")
 
 
+def _validate_data(data: DataConfig) -> None:
+    """Raises ``ValueError`` naming the first ``data`` field out of range (and normalises names)."""
+    if len(data.size) != 2 or any(isinstance(v, bool) or not isinstance(v, int) or v < 64 or v % 32 for v in data.size):
+        raise ValueError(
+            f"data.size must be [width, height], multiples of 32 and at least 64 (the networks' 1/32 scale "
+            f"needs 2 pixels), got {data.size!r}"
+        )
+    _check_int("data.stride", data.stride, 1)
+    _check_int("data.workers", data.workers, 0)
+    _check_int("data.val_max_snippets", data.val_max_snippets, 0)
+    if data.dataset not in DATASETS + ("auto",):
+        raise ValueError(f"data.dataset must be one of {DATASETS + ('auto',)}, got {data.dataset!r}")
+    for name in ("root", "train_split", "val_split", "val_depth_file", "cache_dir"):
+        if not isinstance(getattr(data, name), str):
+            raise ValueError(f"data.{name} must be a path (a string, empty for none), got {getattr(data, name)!r}")
+    for name in ("train_sequences", "val_sequences"):
+        value = getattr(data, name)
+        if not isinstance(value, list):
+            raise ValueError(f"data.{name} must be a list of sequence names, got {value!r}")
+        setattr(data, name, [f"{item:02d}" if isinstance(item, int) else str(item) for item in value])
+    cameras = data.cameras
+    if not isinstance(cameras, list) or not cameras or any(c not in SIDES for c in cameras) or len(set(cameras)) < len(
+        cameras
+    ):
+        raise ValueError(f"data.cameras must be a list out of {list(SIDES)} without repeats, got {cameras!r}")
+    intrinsics = data.intrinsics
+    numbers = isinstance(intrinsics, list) and all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) for v in intrinsics
+    )
+    if not (isinstance(intrinsics, str) or (numbers and len(intrinsics) in (4, 9))):
+        raise ValueError(
+            f"data.intrinsics must be [fx, fy, cx, cy] (pixels), a 3x3 K as 9 numbers, or an intrinsics file, "
+            f"got {intrinsics!r}"
+        )
+
+
 def _check_int(name: str, value: Any, minimum: int) -> None:
     if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
         raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
@@ -310,7 +420,8 @@ def identity_of(config_dict: dict) -> dict:
     comparison names it as a difference instead of failing on it.
     """
     data, schedule = config_dict["data"], config_dict["schedule"]
-    data_keys = ("train_sequences", "val_sequences", "size", "stride", "augment")
+    data_keys = ("dataset", "train_split", "val_split", "train_sequences", "val_sequences", "cameras", "intrinsics",
+                 "size", "stride", "augment")
     schedule_keys = ("phases", "epochs_per_phase", "max_steps_per_epoch", "auto_mask_warmup_steps", "auto_mask_phases")
     return {
         "model": config_dict["model"],

@@ -38,7 +38,7 @@ from tqdm import tqdm
 
 from .._atomic import write_json_atomic, write_text_atomic
 from ..losses import Objective
-from ..networks.system import DepthMotionSystem, evaluate_objective, resolve_precision, run_networks
+from ..networks.system import DepthMotionSystem, resolve_precision, run_networks
 from .checkpoint import (
     RESUME_KEYS,
     capture_rng_state,
@@ -66,15 +66,20 @@ def _copy_tensors(value):
 
 def adam_optimizer(system: DepthMotionSystem, optim: OptimConfig) -> torch.optim.Adam:
     """The run's Adam: every parameter at ``optim.learning_rate``, the ego-motion decoder at that
-    times ``optim.ego_motion_lr_factor``. PyTorch's fused implementation (one pass over each
+    times ``optim.ego_motion_lr_factor`` and the motion-field decoder times
+    ``optim.motion_field_lr_factor``. PyTorch's fused implementation (one pass over each
     tensor instead of about ten elementwise passes: Adam is bound by memory traffic, about 30 M
     parameters here: 52-54 against 80-96 ms a step on 2 cores)."""
     ego_motion = list(system.motion_net.ego_motion_decoder.parameters())
-    ego_ids = {id(p) for p in ego_motion}
+    field_decoder = getattr(system.motion_net, "motion_field_decoder", None)
+    field = list(field_decoder.parameters()) if field_decoder is not None else []
+    own_groups = {id(p) for p in ego_motion + field}
     groups = [
-        {"params": [p for p in system.parameters() if id(p) not in ego_ids]},
+        {"params": [p for p in system.parameters() if id(p) not in own_groups]},
         {"params": ego_motion, "lr": optim.learning_rate * optim.ego_motion_lr_factor},
     ]
+    if field:
+        groups.append({"params": field, "lr": optim.learning_rate * optim.motion_field_lr_factor})
     optimizer = torch.optim.Adam(groups, lr=optim.learning_rate, betas=tuple(optim.betas), fused=True)
     optimizer.register_step_pre_hook(_gradients_in_parameter_layout)
     return optimizer
@@ -255,6 +260,7 @@ class Trainer:
             "rng": capture_rng_state(),
             "metrics": {"validations": self.validations},
             "elapsed_s": self.elapsed_before + (time.perf_counter() - self.started),
+            "camera": self.train_set.camera,  # the training intrinsics at the network input (data.build_datasets)
         }
 
     def save(self, wait: bool = False) -> Path:
@@ -369,7 +375,7 @@ class Trainer:
             and phase in schedule.auto_mask_phases
         )
         outputs = run_networks(model, batch, phase, with_source_depth=self.objective.uses_geometric)
-        result = evaluate_objective(self.objective, phase, batch, outputs, auto_mask=use_auto_mask)
+        result = self.objective.of_batch(phase, batch, outputs, auto_mask=use_auto_mask)
         where = f"step {self.step + 1} (phase {phase}, epoch {self.epoch + 1})"
         if not torch.isfinite(result.loss):
             bad = [name for name, value in result.terms.items() if not torch.isfinite(value)] or ["total"]
