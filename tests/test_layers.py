@@ -31,6 +31,7 @@ LAYERS = (
     ("asanet.train",),
     ("asanet.eval",),
     ("asanet.demo",),
+    ("asanet.ablation",),
     ("asanet.cli", "asanet.bench"),
 )
 

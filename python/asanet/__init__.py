@@ -14,6 +14,8 @@ The layers, each using only the ones above it in this list (tests/test_layers.py
     train      configuration, the trainer, validation, checkpoints
     eval       trained models for inference, the KITTI depth and odometry protocols, export
     demo       the main job: synthetic data, three-phase training, evaluation, report
+    ablation   the paper's ablation over seeds: rows of configuration overlays, trained and
+               evaluated with one budget, reported as a table and learning curves
     cli        the ``asanet`` command (each layer adds its subcommands from its ``commands`` module;
                ``bench`` adds ``asanet bench``)
 
