@@ -8,8 +8,9 @@
 // outputs, an output the loss does not use arrives as an undefined gradient, which the backward
 // ops read as zeros (an empty tensor), instead of a zero-filled one.
 //
-// (Registered from Python with torch.library.register_autograd, the same logic cost 0.1-0.4 ms
-// more per op and forward + backward: 0.34 against 0.17 ms for inverse_warp on a tiny image.)
+// Registered in C++ rather than with torch.library.register_autograd: a forward and its
+// backward then cross into Python for neither (the cost per op of the Python route:
+// docs/performance.md, operator overhead).
 #include <ATen/core/dispatch/Dispatcher.h>
 #include <torch/csrc/autograd/custom_function.h>
 #include <torch/library.h>

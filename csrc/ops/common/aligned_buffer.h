@@ -1,8 +1,8 @@
 // Scratch memory that starts on a cache line (64 bytes), for the kernels' row buffers.
-// std::vector's memory comes from malloc, aligned to 16 bytes only: every 64-byte AVX-512 load
-// or store at a vector boundary of such a row then spans two cache lines. Measured (in-process
-// A/B, 640x192, B*S = 8, 2 threads), the training-shaped photometric path took 0.94-0.97x the
-// time with its scratch rows on cache lines than 16, 32 or 48 bytes past one.
+// std::vector's memory comes from malloc, aligned to 16 bytes only, so a 64-byte AVX-512 load or
+// store at a vector boundary of such a row would span two cache lines; in an AlignedBuffer every
+// row starts on a line (row_stride), and each such access touches one line (timings:
+// docs/performance.md, kernel memory layout).
 #pragma once
 
 #include <cstddef>

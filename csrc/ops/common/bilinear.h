@@ -6,9 +6,9 @@
 // Every pixel takes the same vector path, whether its taps lie inside the image or not: each
 // tap has a flat index clamped into the image (always safe to read) and a mask that is set only
 // where the tap really lies inside and the sample is finite. Outside taps are selected away, not
-// multiplied by 0, so a NaN or Inf elsewhere in the image cannot leak into them. (A per-pixel
-// path for the blocks with a tap outside had cost more than the vector path of all the others:
-// a quarter of the blocks take it under strong motion.)
+// multiplied by 0, so a NaN or Inf elsewhere in the image cannot leak into them. No block of
+// pixels leaves the vector path, however many of them sample near or beyond the border (under
+// strong motion many do).
 //
 // Pixel centres sit at integer coordinates (align_corners=True): sampling at (u, v) = (3, 2)
 // reads exactly src[2][3]. Out-of-image taps read 0; "border" first clamps the coordinate into

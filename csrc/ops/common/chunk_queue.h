@@ -1,11 +1,10 @@
 // Parallel loops whose work is handed out in chunks, in order, to whichever thread asks next,
 // for the kernels in csrc/ops/cpu/vectorized/.
 //
-// at::parallel_for splits a range into one contiguous share per thread, fixed in advance. On
-// these machines (virtual CPUs that the host also runs other work on) one thread often runs
-// slower than the other for a while, and the faster one then waits at the end of the share for
-// the slower one. Here each thread takes the next chunk of the range when it has finished its
-// last one, so a slowed thread takes fewer chunks.
+// at::parallel_for splits a range into one contiguous share per thread, fixed in advance, so a
+// thread slowed by other work on its core (a virtual CPU shared with the host's other guests)
+// holds up the end of the loop. Here each thread takes the next chunk of the range when it has
+// finished its last one, so a slowed thread takes fewer chunks and no thread waits for a share.
 //
 // Which thread runs a chunk may change from run to run, never what a chunk computes: kernels
 // that use this write every output value from a function of the input and of its own chunk

@@ -200,10 +200,9 @@ struct ColumnRange {
   int64_t begin, end;
 };
 
-//! The strips of columns the backward processes a row in, one after the other: at least
+//! The strips of columns the backward processes a row in, one after the other: about
 //! kStripColumns wide, so that the ~20 rows of scratch a strip works on stay in the L1 cache
-//! (measured: 640-wide rows ran the backward ~25 % slower per pixel than 160-wide ones; two
-//! strips of 320 made it 0.8-0.9x the time; the forward, with less scratch, gained nothing).
+//! however wide the image (the forward works on less scratch and goes by whole rows).
 //! Strip k is [k W / n, (k + 1) W / n) with n = max(1, W / kStripColumns): far wider than a
 //! vector, so the columns a strip computes with vectors are those the whole row would (bitwise
 //! the same results).
@@ -301,9 +300,9 @@ inline Vec16 shifted_left(const Vec16& current, const Vec16& after) {
 //! registers: instead of writing the five column-sum rows to scratch and reading each back at
 //! j-1, j and j+1 (two of the three loads spanning two cache lines), each vector of column sums
 //! is computed once from aligned loads and its neighbours' lanes are shifted in from the vectors
-//! before and after it (valignd). Measured on the photometric forward (in-process A/B, 2
-//! threads): 0.72x the time at 640x192 (B = 8), 0.75x at 160x64. The sums are added in the same
-//! order as there, and the reflected border columns read the same values ((s[1] + s[0]) + s[1]
+//! before and after it (valignd), so each input row is read once, from aligned loads that stay
+//! within a cache line (timings: docs/performance.md, kernel memory layout). The sums are added
+//! in the same order as there, and the reflected border columns read the same values ((s[1] + s[0]) + s[1]
 //! at column 0); the compiler fuses the products into multiply-adds in its own way in each
 //! loop, so results agree with the scratch loop's to rounding (1 ulp), not bit for bit.
 //! Calls fn(j, sum_x, sum_y, sum_xx, sum_yy, sum_xy) for j = 0, 16, ..., width - 16 in order.
@@ -315,9 +314,8 @@ inline void for_each_window_in_registers(const float* x, const float* y, int64_t
   const int64_t centre = row * width;
   const int64_t down = reflect_index(row + 1, height) * width;
   // The input row that the next output row's window adds (row + 2) is fetched into the cache a
-  // row ahead, a vector to the right of the columns read here (a software prefetch; in-process
-  // A/B, training-shaped photometric path at 640x192, 2 threads: 0.89-1.00x the time, median
-  // 0.96x, in nine runs). Values are unchanged.
+  // row ahead, a vector to the right of the columns read here (a software prefetch), so that
+  // row is in the cache when the next output row reads it. Values are unchanged.
   const int64_t next_new_row = row + 2 < height ? (row + 2) * width : -1;
   // The five column sums of the 16 columns at j (the arithmetic of column_sums).
   auto column = [&](int64_t j, Vec (&out)[5]) {

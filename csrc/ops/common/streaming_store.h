@@ -2,12 +2,11 @@
 //
 // A plain store to memory that is not in the cache first reads the line it writes (the CPU must
 // own it), so writing a tensor costs about twice its size in memory traffic. A streaming store
-// writes whole lines around the cache: on this project's 2-core machines, filling 128 MB ran at
-// 15.8 GB/s with aligned 64-byte vector stores and 39.8 GB/s with streaming ones (2 threads; 9.4
-// and 24.5 GB/s on one). Our ops write outputs of tens of MB that the next op reads long after
-// they would have left the cache, so streaming costs nothing there. Small outputs (a few
-// hundred kB at the demo size) are read from the cache by the next op: streaming them would send
-// that read to memory, so kernels stream only outputs larger than kStreamingBytes.
+// writes whole lines around the cache, without that read (the fill rates of both:
+// docs/performance.md, kernel memory layout). Outputs of tens of MB are read by the next op long
+// after they would have left the cache, so streaming them loses nothing; small outputs (a few
+// hundred kB at the demo size) are read from the cache by the next op, and streaming them would
+// send that read to memory, so kernels stream only outputs of kStreamingBytes and more.
 //
 // Streaming stores are weakly ordered: each task ends with stream_fence() before another thread
 // may read what it wrote. Aligned vectors only (the full vector at a multiple of its size);
@@ -34,10 +33,8 @@ namespace asanet::cpu {
 namespace CPU_CAPABILITY {
 
 //! Outputs (all of one op call's written tensors together) from this size on are streamed: above
-//! a core's L2 cache (1.25-2 MB on these machines), so the next op reads them from memory anyway.
-//! Measured at 640x192, B*S = 8 (in-process A/B): streaming the training-form warp's 7.8 MB of
-//! gradients took 2-4 % off the warp's forward + backward (hence 4 MB, not 8); streaming the
-//! photometric error's 3.9 MB output changed nothing (so its forward has no streaming stores).
+//! a core's L2 cache (1.25-2 MB on the x86-64 server CPUs of today), so the next op reads them
+//! from memory anyway and is not slowed by finding them outside the cache.
 constexpr int64_t kStreamingBytes = int64_t{4} << 20;
 
 //! True where this build has streaming vector stores for scalar_t (float, double, and the int32

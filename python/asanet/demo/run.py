@@ -31,7 +31,8 @@ from ..eval.model import InferenceModel, load_model
 #: What the demo generates: the learning benchmark's data (docs/training.md).
 DEMO_SEQUENCES, DEMO_FRAMES, DEMO_SIZE = 3, 200, (160, 64)
 
-#: Steps of each of the small configuration's 9 epochs: about 10 minutes on 2 cores.
+#: Steps of each of the small configuration's 9 epochs: a budget sized for about 10 minutes on two
+#: cores (docs/performance.md, demo).
 DEMO_STEPS_PER_EPOCH = 80
 
 
@@ -41,9 +42,9 @@ class DemoOptions:
 
     Each training run takes the ``small`` configuration's 9 epochs of ``steps_per_epoch`` steps
     (0 = whole epochs): a step budget, so the result does not depend on the machine's speed or
-    load. The default, 80 (720 steps with the validations), takes about 10 minutes on 2 idle
-    cores (0.8 s per step measured by the learning benchmark, docs/training.md). ``minutes``
-    (0 = none) caps each run's wall time as well.
+    load. The default, 80 (720 steps), is sized for about 10 minutes on two idle cores (the time
+    a step takes: docs/performance.md, demo). ``minutes`` (0 = none) caps each run's wall time as
+    well.
     """
 
     out: Path = Path("runs/demo")

@@ -109,9 +109,9 @@ class ModelConfig:
         channels_last: run the networks in channels-last memory format (faster on CPUs).
         precision: ``"float32"``, ``"bfloat16"``: mixed precision, the networks' forward and
             backward under ``torch.autocast(bfloat16)`` while the weights, Adam's state and the
-            objective stay float32. A 160x64 step in about two thirds of the float32 time on a
-            CPU with AMX (measured; CPUs without AMX or AVX-512 BF16 have no fast bfloat16
-            convolutions), or ``"auto"`` (the ``small`` preset): ``"bfloat16"`` where the
+            objective stay float32 (faster only on CPUs with AMX or AVX-512 BF16, which compute
+            bfloat16 convolutions natively: docs/performance.md, training step), or ``"auto"``
+            (the ``small`` preset): ``"bfloat16"`` where the
             training device computes it natively, else ``"float32"``
             (:func:`asanet.networks.system.resolve_precision`; the run saves the resolved value).
             Training only: evaluation and inference run in float32. Its learning curve:
@@ -147,7 +147,8 @@ class OptimConfig:
         grad_clip_norm: clip the global gradient norm to this value (0 = off).
         ego_motion_lr_factor: the ego-motion decoder learns at ``learning_rate`` times this (its
             output is scaled by 0.01, so an untrained network predicts translations of about
-            1e-3 per frame). 10 was tried on the synthetic data: no better than 1 (docs/training.md).
+            1e-3 per frame); a larger factor learns no faster on the synthetic data
+            (docs/training.md).
         motion_field_lr_factor: the motion-field decoder learns at ``learning_rate`` times this
             (it starts from a zero output and, in a short schedule, has only phase 2 to learn
             each moving object's motion).

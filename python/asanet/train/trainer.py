@@ -67,9 +67,9 @@ def _copy_tensors(value):
 def adam_optimizer(system: DepthMotionSystem, optim: OptimConfig) -> torch.optim.Adam:
     """The run's Adam: every parameter at ``optim.learning_rate``, the ego-motion decoder at that
     times ``optim.ego_motion_lr_factor`` and the motion-field decoder times
-    ``optim.motion_field_lr_factor``. PyTorch's fused implementation (one pass over each
-    tensor instead of about ten elementwise passes: Adam is bound by memory traffic, about 30 M
-    parameters here: 52-54 against 80-96 ms a step on 2 cores)."""
+    ``optim.motion_field_lr_factor``. PyTorch's fused implementation: one pass over each tensor
+    instead of about ten elementwise ones, as Adam over some 30 M parameters is bound by memory
+    traffic (its time a step: docs/performance.md, training step)."""
     ego_motion = list(system.motion_net.ego_motion_decoder.parameters())
     field_decoder = getattr(system.motion_net, "motion_field_decoder", None)
     field = list(field_decoder.parameters()) if field_decoder is not None else []
@@ -89,8 +89,8 @@ def _gradients_in_parameter_layout(optimizer: torch.optim.Optimizer, args, kwarg
     """Before each step: every gradient in its parameter's memory layout. The fused CPU Adam of
     torch 2.13 reads a gradient in its parameter's memory order, so a gradient with other strides
     (a contiguous gradient of a channels-last weight, set by hand) would be applied scrambled
-    (measured: tests/train/test_precision.py). Autograd already gives gradients their parameter's
-    layout; any other is copied into it here."""
+    (tests/train/test_precision.py shows both). Autograd already gives gradients their
+    parameter's layout; any other is copied into it here."""
     for group in optimizer.param_groups:
         for parameter in group["params"]:
             gradient = parameter.grad
