@@ -7,6 +7,7 @@ tensors in [0, 1]. Sizes are ``(width, height)`` tuples, as OpenCV takes them.
 from __future__ import annotations
 
 import hashlib
+import os
 from pathlib import Path
 from typing import Optional
 
@@ -14,6 +15,9 @@ import cv2
 import numpy as np
 
 from .._atomic import PathLike, write_npz_atomic
+
+#: The frame formats the KITTI loaders read, the default first.
+IMAGE_EXTENSIONS = (".png", ".jpg")
 
 Size = tuple[int, int]
 
@@ -132,3 +136,14 @@ def load_resized(path: PathLike, size: Optional[Size], cache: Optional[FrameCach
         return cache.load(path, size)
     image = read_image(path)
     return resize_image(image, size), image_size(image)
+
+
+def folder_image_extension(folder: Path) -> str:
+    """The image extension of a camera folder's frames (the first frame found decides;
+    ``.png`` if it holds none or does not exist)."""
+    if folder.is_dir():
+        for item in os.scandir(folder):
+            suffix = Path(item.name).suffix.lower()
+            if suffix in IMAGE_EXTENSIONS:
+                return suffix
+    return IMAGE_EXTENSIONS[0]

@@ -24,11 +24,9 @@ import numpy as np
 
 from .._atomic import PathLike
 from .calibration import odometry_projection
-from .images import Size, read_depth_png, read_mask_png, resize_nearest
+from .images import IMAGE_EXTENSIONS, Size, folder_image_extension, read_depth_png, read_mask_png, resize_nearest
 from .snippets import SnippetDataset, SnippetRecord, check_stride, read_split_lines, to_tensor_map
 from .transforms import SnippetAugmentation
-
-IMAGE_EXTENSIONS = (".png", ".jpg")
 
 
 def sequence_frames(folder: Path) -> list[Path]:
@@ -195,7 +193,7 @@ class KittiOdometryDataset(SnippetDataset):
                     raise FileNotFoundError(f"{name}, line {entry.line}: sequence folder {folder} does not exist")
                 projections[key] = odometry_projection(folder / "calib.txt", entry.camera)
                 poses[key] = self._sequence_poses(entry.sequence, entry.camera, None)
-                extensions[key] = _folder_extension(folder / f"image_{entry.camera}")
+                extensions[key] = folder_image_extension(folder / f"image_{entry.camera}")
             numbers = (entry.frame - stride, entry.frame, entry.frame + stride)
             frames = tuple(folder / f"image_{entry.camera}" / f"{n:06d}{extensions[key]}" for n in numbers)
             world_T_camera = poses[key]
@@ -226,11 +224,3 @@ class KittiOdometryDataset(SnippetDataset):
         return result
 
 
-def _folder_extension(folder: Path) -> str:
-    """The image extension of a camera folder's frames (``.png`` if it holds none)."""
-    if folder.is_dir():
-        for item in os.scandir(folder):
-            suffix = Path(item.name).suffix.lower()
-            if suffix in IMAGE_EXTENSIONS:
-                return suffix
-    return IMAGE_EXTENSIONS[0]

@@ -21,14 +21,13 @@ import numpy as np
 
 from .._atomic import PathLike
 from .calibration import raw_projection
-from .images import Size, resize_sparse_depth
+from .images import IMAGE_EXTENSIONS, Size, folder_image_extension, resize_sparse_depth
 from .snippets import SnippetDataset, SnippetRecord, check_stride, read_split_lines, to_tensor_map
 from .transforms import SnippetAugmentation
 from .velodyne import velodyne_depth
 
 SIDE_TO_CAMERA = {"l": 2, "r": 3}
 CAMERA_TO_SIDE = {camera: side for side, camera in SIDE_TO_CAMERA.items()}
-IMAGE_EXTENSIONS = (".png", ".jpg")
 
 
 @dataclass(frozen=True)
@@ -95,13 +94,7 @@ def detect_extension(root: PathLike, entry: SplitEntry) -> str:
     for extension in IMAGE_EXTENSIONS:
         if raw_image_path(root, entry.folder, entry.camera, entry.frame, extension).is_file():
             return extension
-    folder = raw_image_path(root, entry.folder, entry.camera, entry.frame, "").parent
-    if folder.is_dir():
-        for item in os.scandir(folder):
-            suffix = Path(item.name).suffix.lower()
-            if suffix in IMAGE_EXTENSIONS:
-                return suffix
-    return IMAGE_EXTENSIONS[0]
+    return folder_image_extension(raw_image_path(root, entry.folder, entry.camera, entry.frame, "").parent)
 
 
 class KittiRawDataset(SnippetDataset):

@@ -31,7 +31,8 @@ from pathlib import Path
 from typing import Callable, Optional, Sequence
 
 from .._atomic import PathLike, write_text_atomic
-from .kitti_raw import IMAGE_EXTENSIONS, SIDE_TO_CAMERA
+from .images import IMAGE_EXTENSIONS
+from .kitti_raw import SIDE_TO_CAMERA
 
 #: The drives of Eigen et al.'s 697 test images (SfMLearner's ``test_scenes_eigen.txt``).
 EIGEN_TEST_DRIVES = frozenset(
