@@ -147,7 +147,7 @@ def test_raw_auto_select_refuses_zero_sources():
     with pytest.raises(ValueError, match="asanet.auto_select: pe_rigid must not be empty"):
         raw.auto_select(empty, None, None, None, None, 1.2)
     with pytest.raises(ValueError, match="asanet._auto_select_backward: sources must be in"):
-        raw.auto_select_backward(torch.rand(2, 1, 4, 5), torch.rand(0), torch.zeros(2, 1, 4, 5, dtype=torch.int32),
+        raw._auto_select_backward(torch.rand(2, 1, 4, 5), torch.rand(0), torch.zeros(2, 1, 4, 5, dtype=torch.int32),
                                  0, [True, False, False, False])
     with pytest.raises((ValueError, IndexError, RuntimeError)):
         reference.auto_select(empty)
@@ -179,50 +179,50 @@ RAW_ONLY_CASES = [
     # The ops take 3x4 poses only (the wrapper drops the last row of a 4x4).
     (raw.inverse_warp, tuple(warp_arguments(src_T_tgt=torch.eye(4).expand(2, 4, 4)).values()), ValueError,
      "asanet.inverse_warp: src_T_tgt must have shape (2, 3, 4)"),
-    (raw.inverse_warp_backward,
+    (raw._inverse_warp_backward,
      ([image(2, 3, 4, 6)], torch.rand(0), torch.rand(0)) + tuple(warp_arguments(K=torch.zeros(3, 3)).values())
      + ([True, True, True],), ValueError, "asanet._inverse_warp_backward: K must be invertible"),
-    (raw.inverse_warp_backward,
+    (raw._inverse_warp_backward,
      ([image(2, 3, 4, 5)], torch.rand(0), torch.rand(0)) + tuple(warp_arguments().values()) + ([True, True, True],),
      ValueError, "asanet._inverse_warp_backward: grad_warped must have shape (2, 3, 4, 6)"),
-    (raw.inverse_warp_backward,
+    (raw._inverse_warp_backward,
      ([torch.rand(0), image(2, 2, 4, 6)], torch.rand(0), torch.rand(0))
      + tuple(warp_arguments(src=[image(2, 3, 4, 6), image(2, 1, 4, 6)]).values()) + ([True, True, True, True],),
      ValueError, "asanet._inverse_warp_backward: grad_warped[1] must have shape (2, 1, 4, 6)"),
-    (raw.inverse_warp_backward,
+    (raw._inverse_warp_backward,
      ([torch.rand(0), torch.rand(0)], torch.rand(0), torch.rand(0)) + tuple(warp_arguments().values())
      + ([True, True, True],), ValueError,
      "asanet._inverse_warp_backward: grad_warped must hold one gradient per part of src (1), got 2"),
-    (raw.inverse_warp_backward,
+    (raw._inverse_warp_backward,
      ([torch.rand(0)], torch.rand(0), torch.rand(0)) + tuple(warp_arguments().values()) + ([True, True],),
      ValueError, "asanet._inverse_warp_backward: output_mask must hold one entry per part of src, then depth and "
      "src_T_tgt (3), got 2"),
-    (raw.inverse_warp_backward,
+    (raw._inverse_warp_backward,
      ([torch.rand(0)], image(2, 2, 4, 6, dtype=torch.float64), torch.rand(0)) + tuple(warp_arguments().values())
      + ([True, True, True],), TypeError, "asanet._inverse_warp_backward: grad_coords has dtype torch.float64"),
-    (raw.ssim_backward, (image(1, 3, 4, 4), image(1, 3, 4, 5), image(1, 3, 4, 5), [True, True]), ValueError,
+    (raw._ssim_backward, (image(1, 3, 4, 4), image(1, 3, 4, 5), image(1, 3, 4, 5), [True, True]), ValueError,
      "asanet._ssim_backward: grad must have shape (1, 3, 4, 5)"),
-    (raw.ssim_backward, (image(1, 3, 4, 5).double(), image(1, 3, 4, 5), image(1, 3, 4, 5), [True, True]), TypeError,
+    (raw._ssim_backward, (image(1, 3, 4, 5).double(), image(1, 3, 4, 5), image(1, 3, 4, 5), [True, True]), TypeError,
      "asanet._ssim_backward: grad has dtype torch.float64 but x has torch.float32"),
-    (raw.photometric_error_backward, (image(1, 3, 4, 5), image(1, 3, 4, 5), image(1, 3, 4, 5), 0.85, [True, True]),
+    (raw._photometric_error_backward, (image(1, 3, 4, 5), image(1, 3, 4, 5), image(1, 3, 4, 5), 0.85, [True, True]),
      ValueError, "asanet._photometric_error_backward: grad must have shape (1, 1, 4, 5)"),
-    (raw.photometric_error_backward, (image(1, 1, 4, 5), image(1, 3, 4, 5), image(1, 3, 4, 5), -0.5, [True, True]),
+    (raw._photometric_error_backward, (image(1, 1, 4, 5), image(1, 3, 4, 5), image(1, 3, 4, 5), -0.5, [True, True]),
      ValueError, "asanet._photometric_error_backward: alpha must be a finite number in [0, 1]"),
-    (raw.motion_field_pose_backward, (image(2, 4, 5, 3, 3), image(2, 6, 4, 5), POSE, [True, True]), ValueError,
+    (raw._motion_field_pose_backward, (image(2, 4, 5, 3, 3), image(2, 6, 4, 5), POSE, [True, True]), ValueError,
      "asanet._motion_field_pose_backward: grad must have shape (2, 4, 5, 3, 4)"),
-    (raw.motion_field_pose_backward, (image(2, 4, 5, 3, 4).double(), image(2, 6, 4, 5), POSE, [True, True]),
+    (raw._motion_field_pose_backward, (image(2, 4, 5, 3, 4).double(), image(2, 6, 4, 5), POSE, [True, True]),
      TypeError, "asanet._motion_field_pose_backward: grad has dtype torch.float64 but residual has torch.float32"),
-    (raw.geometric_error_backward, (image(1, 1, 4, 5).half(), image(1, 1, 4, 5), image(1, 1, 4, 5), [True, True]),
+    (raw._geometric_error_backward, (image(1, 1, 4, 5).half(), image(1, 1, 4, 5), image(1, 1, 4, 5), [True, True]),
      TypeError, "asanet._geometric_error_backward: grad has dtype torch.float16"),
     (raw.auto_select, tuple(selection_arguments(pe_rigid=torch.rand(1, (1 << 14) + 1, 1, 1), pe_identity=None,
                                                 pe_dynamic=None, ge_rigid=None, ge_dynamic=None).values()),
      ValueError, "asanet.auto_select: pe_rigid must have at most 16384 sources"),
-    (raw.auto_select_backward, (torch.rand(2, 1, 4, 5), torch.rand(0), torch.zeros(2, 1, 4, 5), 2, [True] * 4),
+    (raw._auto_select_backward, (torch.rand(2, 1, 4, 5), torch.rand(0), torch.zeros(2, 1, 4, 5), 2, [True] * 4),
      TypeError, "asanet._auto_select_backward: route must be int32, got torch.float32"),
-    (raw.auto_select_backward,
+    (raw._auto_select_backward,
      (torch.rand(2, 1, 4, 4), torch.rand(0), torch.zeros(2, 1, 4, 5, dtype=torch.int32), 2, [True] * 4),
      ValueError, "asanet._auto_select_backward: grad_pe must have shape (2, 1, 4, 5)"),
-    (raw.auto_select_backward,
+    (raw._auto_select_backward,
      (torch.rand(2, 1, 4, 5), torch.rand(2, 1, 4, 5).double(), torch.zeros(2, 1, 4, 5, dtype=torch.int32), 2,
       [True] * 4), TypeError, "asanet._auto_select_backward: grad_ge has dtype torch.float64 but grad_pe has"),
 ]
