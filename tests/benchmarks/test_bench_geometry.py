@@ -29,8 +29,8 @@ def test_missing_trajectories_are_named_with_the_option_to_give_them(tmp_path):
     assert str(tmp_path / "KITTI_00_gt.txt") in result.stderr and "--trajectories" in result.stderr
 
 
-def straight_trajectory(path: Path, poses: int, step: float, drift: float = 0.0) -> None:
-    """A KITTI file of ``poses`` camera-to-world poses along z, ``step`` metres apart (x drifting)."""
+def curved_trajectory(path: Path, poses: int, step: float, drift: float) -> None:
+    """A KITTI file of ``poses`` camera-to-world poses along z, ``step`` metres apart, x drifting quadratically."""
     lines = [f"1 0 0 {drift * index * index:.6f} 0 1 0 0 0 0 1 {step * index:.6f}" for index in range(poses)]
     path.write_text("\n".join(lines) + "\n")
 
@@ -40,8 +40,9 @@ def test_the_benchmarks_folder_runs_beside_the_package_alone(tmp_path):
     shutil.copytree(ROOT / "benchmarks", tmp_path / "benchmarks", ignore=shutil.ignore_patterns("__pycache__"))
     trajectories = tmp_path / "trajectories"
     trajectories.mkdir()
-    straight_trajectory(trajectories / "KITTI_00_gt.txt", 120, 2.0)
-    straight_trajectory(trajectories / "KITTI_00_ORB.txt", 120, 2.1, drift=1e-4)
+    # Curved (not collinear: the 7-DoF alignment needs the rotation about the path determined).
+    curved_trajectory(trajectories / "KITTI_00_gt.txt", 120, 2.0, drift=2e-3)
+    curved_trajectory(trajectories / "KITTI_00_ORB.txt", 120, 2.1, drift=2.2e-3)
     result = run_benchmark(tmp_path / "benchmarks" / "bench_geometry.py", "--trajectories", str(trajectories),
                            "--rounds", "1", "--native-repeats", "1")
     assert result.returncode == 0, result.stderr[-2000:]
