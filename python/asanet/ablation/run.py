@@ -144,7 +144,9 @@ def _check_folder_holds_this_run(run: PlannedRun) -> None:
         try:
             text = path.read_text(encoding="utf-8")
             saved = json.loads(text)["config"] if name == RESULT_FILE else yaml.safe_load(text)
-            saved_identity = run_identity(saved)
+            # Fields the saved configuration lacks (added since that run) take their defaults,
+            # which keep the behaviour from before they existed.
+            saved_identity = run_identity(config_to_dict(config_from_dict(saved)))
         except (ValueError, KeyError, TypeError, yaml.YAMLError) as error:
             raise ValueError(f"{path}: not a readable run record ({type(error).__name__}: {error}); remove "
                              f"{run.folder} to train that run again") from error
