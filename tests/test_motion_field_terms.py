@@ -1,5 +1,5 @@
 """The motion-field regularisers and the as-trained M_dynamic: each against a direct evaluation of
-its formula (docs/method.md, the motion field)."""
+its formula (docs/method.md, losses)."""
 
 import math
 
