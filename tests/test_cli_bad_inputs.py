@@ -149,6 +149,11 @@ ROWS = [
     Row("synth", "wrong-typed", "size", ("--out", "new", *SYNTH, "--size", "0x0"), "width"),
     Row("synth", "wrong-typed", "workers", ("--out", "new", *SYNTH, "--workers", "0"), "workers"),
     # export-gt-depth --data-path DIR --split-file FILE --out NPZ
+    Row("kitti-split", "missing", "data-folder", ("--data", "{missing}", "--out", "new"), "{missing}"),
+    Row("kitti-split", "unreadable", "data-is-a-file", ("--data", "{binary}", "--out", "new"), "{binary}"),
+    Row("kitti-split", "empty", "data-folder", ("--data", "{folder}", "--out", "new"), "no KITTI raw drives"),
+    Row("kitti-split", "wrong-typed", "val-fraction", ("--data", "{folder}", "--out", "new", "--val-fraction", "half"),
+        "--val-fraction", status=2),
     Row("export-gt-depth", "missing", "split-file", ("--data-path", "{folder}", "--split-file", "{missing}",
                                                       "--out", "{keep}", "--overwrite"), "{missing}"),
     Row("export-gt-depth", "missing", "data-path", ("--split-file", "{empty}", "--out", "out.npz"), "--data-path",

@@ -20,12 +20,15 @@ def frames(seed=0, batch=2, height=64, width=96):
 
 def test_adam_is_fused_and_the_ego_motion_decoder_has_its_own_rate():
     system = DepthMotionSystem()
-    optimizer = adam_optimizer(system, OptimConfig(learning_rate=2e-4, ego_motion_lr_factor=3.0))
+    config = OptimConfig(learning_rate=2e-4, ego_motion_lr_factor=3.0, motion_field_lr_factor=5.0)
+    optimizer = adam_optimizer(system, config)
     assert optimizer.defaults["fused"] is True
     rates = [group["lr"] for group in optimizer.param_groups]
-    assert rates == [2e-4, pytest.approx(6e-4)]
+    assert rates == [2e-4, pytest.approx(6e-4), pytest.approx(1e-3)]
     decoder = {id(p) for p in system.motion_net.ego_motion_decoder.parameters()}
     assert {id(p) for p in optimizer.param_groups[1]["params"]} == decoder
+    field = {id(p) for p in system.motion_net.motion_field_decoder.parameters()}
+    assert {id(p) for p in optimizer.param_groups[2]["params"]} == field
     assert sum(len(group["params"]) for group in optimizer.param_groups) == len(list(system.parameters()))
 
 

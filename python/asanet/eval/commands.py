@@ -306,6 +306,8 @@ def run_odometry(args: argparse.Namespace) -> int:
     trajectory_path, plot_path, info_path = (args.out / name for name in ("trajectory.txt", "trajectory.png",
                                                                            "odometry.json"))
     _refuse_existing([trajectory_path, plot_path, info_path], args.overwrite)
+    height, width = frames[0][1]().shape[:2]
+    resolve_intrinsics(args, width, height, True)  # bad intrinsics refused before the checkpoint is read
     model = _model(args)
     frames, K, how, check, crop = _camera_of_frames(args, model, frames, guess=True)
     if how.startswith("GUESSED"):
