@@ -13,8 +13,8 @@ Example:
     >>> import numpy as np
     >>> K = np.array([[700.0, 0, 620.5], [0, 700.0, 187.5], [0, 0, 1]])
     >>> check = check_camera(K, (1242, 375), (640, 192), trained=None)
-    >>> [round(v, 2) for v in check.network_K[0]]
-    [360.71, 0.0, 319.99]
+    >>> [round(float(v), 2) for v in check.network_K[0]]  # cx' = (620.5 + 0.5) * 640 / 1242 - 0.5
+    [360.71, 0.0, 319.5]
 """
 
 from __future__ import annotations
