@@ -204,3 +204,30 @@ def test_movers_drive_on_their_own():
             step = np.linalg.norm(there - here)
             assert step == pytest.approx(abs(crossing.speed) * camera_step, rel=1e-6)
     assert on_road > 10
+
+
+def test_mover_correspondence_follows_the_cars():
+    """The true correspondence of mover pixels warps the next frame onto the target there far better
+    than the camera's motion alone with the true depth does, and is NaN off the movers."""
+    config = replace(SYNTHETIC_CONFIG, frames=8, seed=5)
+    sequence = SyntheticSequence(config, 0)
+    K = torch.from_numpy(sequence.K).float()
+    world_T_camera = torch.from_numpy(sequence.world_T_camera())
+    true_errors, rigid_errors = [], []
+    for target in range(config.frames - 1):
+        here, there = sequence.render(target), sequence.render(target + 1)
+        coords = sequence.mover_correspondence(target, target + 1)
+        assert not np.isfinite(coords[~here.dynamic_mask]).any()
+        image, image_next = (torch.from_numpy(f.image).permute(2, 0, 1)[None] for f in (here, there))
+        depth = torch.from_numpy(np.where(here.depth > 0, here.depth, 1e3)).float()[None, None]
+        next_T_target = (torch.linalg.inv(world_T_camera[target + 1]) @ world_T_camera[target]).float()
+        rigid = ops.photometric_error(ops.inverse_warp(image_next, depth, K, next_T_target[None, :3]).warped, image)
+        grid = torch.from_numpy(coords).float()
+        grid = torch.stack([2 * grid[..., 0] / (config.width - 1) - 1, 2 * grid[..., 1] / (config.height - 1) - 1], -1)
+        seen = erode(torch.isfinite(grid).all(-1)[None, None] & (grid.abs() <= 1).all(-1)[None, None])
+        warped = torch.nn.functional.grid_sample(image_next, torch.nan_to_num(grid, 0.0)[None], align_corners=True)
+        true_errors.append(ops.photometric_error(warped, image)[seen])
+        rigid_errors.append(rigid[seen])
+    true_errors, rigid_errors = torch.cat(true_errors), torch.cat(rigid_errors)
+    assert true_errors.numel() > 200, "the sequence should see moving cars"
+    assert float(true_errors.mean()) < 0.3 * float(rigid_errors.mean())

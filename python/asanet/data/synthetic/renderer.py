@@ -17,7 +17,7 @@ from typing import Optional
 import cv2
 import numpy as np
 
-from .layout import FACADE_OFFSET, CarShape, Pole, StreetLayout
+from .layout import FACADE_OFFSET, CarShape, Mover, Pole, StreetLayout
 from .raycast import box_corners, box_hit, facade_hit, ground_hit, screen_bounds, vertical_cylinder_hit
 from .shading import StreetShader
 from .trajectory import CameraPath, ObjectPose, mover_pose, parked_pose
@@ -50,6 +50,7 @@ class _Instance:
     moving: bool
     car: Optional[CarShape] = None
     pole: Optional[Pole] = None
+    mover: Optional[Mover] = None  # the moving car this instance is (None for static objects)
 
     def corners(self) -> np.ndarray:
         """``(8, 3)`` scene corners of a box around the object."""
@@ -125,7 +126,7 @@ class FrameRenderer:
         for mover in self.layout.movers:
             pose = mover_pose(self.layout, mover, frame, camera_s)
             if pose is not None:
-                result.append(_Instance(pose, True, car=mover.shape))
+                result.append(_Instance(pose, True, car=mover.shape, mover=mover))
         return result
 
     # -- rays ----------------------------------------------------------------------------------
@@ -339,3 +340,37 @@ class FrameRenderer:
         dynamic = np.isin(surface, moving_ids)
         depth = np.where(surface == SKY, 0.0, centre_hits.depth)
         return RenderedFrame(image=image, depth=depth, dynamic_mask=dynamic)
+
+    def mover_correspondence(self, frame: int, other: int) -> np.ndarray:
+        """Where each pixel of ``frame`` that sees a moving car lands in frame ``other``.
+
+        The point seen at the pixel centre moves with its car (the car's pose at ``frame``, then at
+        ``other``) and is projected into the camera of ``other``: the true correspondence that a
+        motion field has to find, occlusions ignored.
+
+        Returns:
+            ``(H, W, 2)`` float64 pixel coordinates ``(u, v)`` in ``other``; NaN where ``frame``
+            does not see a moving car, where the car is out of play at ``other``, or where the point
+            is behind that camera.
+        """
+        pose = self.path.pose(frame)
+        instances = self.instances(frame)
+        rays = self._rays(pose.rotation, 0.0, 0.0)  # camera z = 1, so depth is the distance along them
+        hits = self._trace(pose.translation, pose.rotation, rays, instances, float(self.path.arc_length[frame]))
+        other_camera = self.path.pose(other)
+        result = np.full((self.height, self.width, 2), np.nan)
+        for number, instance in enumerate(instances):
+            rows, columns = np.nonzero(hits.surface == FIRST_OBJECT + number)
+            if instance.mover is None or rows.size == 0:
+                continue
+            later = mover_pose(self.layout, instance.mover, other, float(self.path.arc_length[other]))
+            if later is None:
+                continue
+            points = pose.translation + rays[rows, columns] * hits.depth[rows, columns, None]
+            on_car = (points - instance.pose.translation) @ instance.pose.rotation
+            moved = on_car @ later.rotation.T + later.translation
+            in_camera = (moved - other_camera.translation) @ other_camera.rotation
+            ahead = in_camera[:, 2] > 1e-6
+            projected = in_camera[ahead] @ self.K.T
+            result[rows[ahead], columns[ahead]] = projected[:, :2] / projected[:, 2:]
+        return result

@@ -85,6 +85,15 @@ class SyntheticSequence:
             raise ValueError(f"frame must be in [0, {len(self) - 1}], got {frame}")
         return self._renderer.render(frame)
 
+    def mover_correspondence(self, target: int, source: int) -> np.ndarray:
+        """``(H, W, 2)`` pixel ``(u, v)`` in frame ``source`` of every pixel of frame ``target`` that
+        sees a moving car, following the car's and the camera's motion (NaN elsewhere): the
+        correspondence a motion field should find (:meth:`FrameRenderer.mover_correspondence`)."""
+        for name, frame in (("target", target), ("source", source)):
+            if not 0 <= frame < len(self):
+                raise ValueError(f"{name} must be a frame in [0, {len(self) - 1}], got {frame}")
+        return self._renderer.mover_correspondence(target, source)
+
     def world_T_camera(self) -> np.ndarray:
         """``(N, 4, 4)`` camera-to-world poses, world = the first camera (KITTI ``poses/NN.txt``)."""
         scene_T_camera = np.tile(np.eye(4), (len(self), 1, 1))
