@@ -1,11 +1,56 @@
 #!/usr/bin/env bash
 # Sets up (scripts/setup.sh), then checks the tree against the installed package:
-#   bash scripts/test.sh           ruff, the whole test suite, then the docstring examples
-#   bash scripts/test.sh ARGS...   pytest ARGS only (e.g. tests/ops -k warp)
+#   bash scripts/test.sh                  ruff, the whole test suite, the docstring examples, then the
+#                                         tests whose results depend on the CPU's vector instructions
+#                                         once more as each CPU below this one (AVX-512: as AVX2 and
+#                                         as a generic x86-64; AVX2: as a generic one)
+#   bash scripts/test.sh ARGS...          pytest ARGS only (e.g. tests/ops -k warp)
+#   bash scripts/test.sh --isa CPU [...]  the same as a CPU of that kind: avx512, avx2 or default
+#                                         (torch's and asanet's generic builds)
+# Running as another CPU sets what torch reads at start-up: ATEN_CPU_CAPABILITY (torch's vectorised
+# kernels and asanet's, csrc/ops/common/cpu_dispatch.h) and ONEDNN_MAX_CPU_ISA (oneDNN's
+# convolutions), an AVX2 CPU's AVX2 and a generic CPU's SSE4.1.
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
+
+# The ONEDNN_MAX_CPU_ISA of the CPU each ATEN_CPU_CAPABILITY stands for.
+onednn_isa() {
+  case "$1" in
+    avx512) echo AVX512_CORE ;;
+    avx2) echo AVX2 ;;
+    default) echo SSE41 ;;
+  esac
+}
+
+# Exports what makes torch and asanet run as CPU $1 (avx512, avx2 or default).
+run_as() {
+  case "$1" in
+    avx512 | avx2 | default) ;;
+    *) echo "[test] --isa takes avx512, avx2 or default, not '$1'" >&2; exit 2 ;;
+  esac
+  export ATEN_CPU_CAPABILITY="$1" ONEDNN_MAX_CPU_ISA
+  ONEDNN_MAX_CPU_ISA="$(onednn_isa "$1")"
+}
+
+if [ "${1:-}" = "--isa" ]; then
+  [ "$#" -ge 2 ] || { echo "[test] --isa needs a CPU: avx512, avx2 or default" >&2; exit 2; }
+  run_as "$2"
+  shift 2
+fi
+
 bash "$root/scripts/setup.sh"
 cd "$root"
+# ATen's capability as torch runs now (ATEN_CPU_CAPABILITY lowers it; it cannot raise it).
+capability="$(.venv/bin/python -c "import torch; print(torch.backends.cpu.get_cpu_capability().lower())")"
+if [ -n "${ATEN_CPU_CAPABILITY:-}" ] && [ "$capability" != "$ATEN_CPU_CAPABILITY" ]; then
+  echo "[test] asked to run as $ATEN_CPU_CAPABILITY, but this CPU runs torch as $capability at most" >&2
+  exit 2
+fi
+kernel_builds() {
+  .venv/bin/python -c "import asanet.ops as ops; print(' '.join(f'{k}={v}' for k, v in sorted(ops.kernel_builds().items())))"
+}
+echo "[test] as CPU: ATen $capability, oneDNN ${ONEDNN_MAX_CPU_ISA:-(its own)}; asanet kernels: $(kernel_builds)"
+
 if [ "$#" -gt 0 ]; then
   exec .venv/bin/python -m pytest -q "$@"
 fi
@@ -15,4 +60,25 @@ echo "[test] tests"
 .venv/bin/python -m pytest -q
 echo "[test] docstring examples"
 # --pyargs: the examples of the installed package, the one the tests ran against.
-exec .venv/bin/python -m pytest -q --doctest-modules --pyargs asanet
+.venv/bin/python -m pytest -q --doctest-modules --pyargs asanet
+
+# Where the results depend on the vector instructions: the kernels against their references
+# (tests/ops, the property tests of the ops and losses) and the networks (oneDNN's convolution
+# algorithms). The "slow" tests (pytest.ini's markers) and the subprocess reruns that
+# tests/ops/test_generic_kernels.py makes of the reference tests (this does them whole) stay out.
+isa_tests=(tests/ops tests/networks tests/property/test_ops_properties.py tests/test_losses.py)
+case "$capability" in
+  avx512) lower=(avx2 default) ;;
+  default) lower=() ;;
+  *) lower=(default) ;;
+esac
+for cpu in "${lower[@]}"; do
+  (
+    run_as "$cpu"
+    echo "[test] as CPU $cpu (ATEN_CPU_CAPABILITY=$ATEN_CPU_CAPABILITY ONEDNN_MAX_CPU_ISA=$ONEDNN_MAX_CPU_ISA):" \
+      "${isa_tests[*]}; asanet kernels: $(kernel_builds)"
+    .venv/bin/python -m pytest -q -p no:cacheprovider "${isa_tests[@]}" -m "not slow" \
+      --deselect tests/ops/test_generic_kernels.py::test_generic_kernels_match_the_references \
+      --deselect tests/ops/test_generic_kernels.py::test_avx2_kernels_match_the_references
+  )
+done

@@ -106,13 +106,14 @@ def test_a_shared_weight_changes_both_paths(encoder):
 
 
 def test_identical_paths_shortcut_equals_stacked_pass(encoder):
-    features = torch.rand(2, 64, 16, 24, generator=torch.Generator().manual_seed(3))
-    block = encoder.layer1[0]
+    # In float64, as above: the shortcut convolves a batch of 2, the stacked pass one of 4.
+    features = torch.rand(2, 64, 16, 24, generator=torch.Generator().manual_seed(3), dtype=torch.float64)
+    block = copy.deepcopy(encoder.layer1[0]).double()
     with torch.no_grad():
         once, once_mask = block(features, identical_paths=True)
         stacked, stacked_mask = block(torch.cat([features, features]), identical_paths=False)
-    torch.testing.assert_close(once, stacked)
-    torch.testing.assert_close(once_mask, stacked_mask)
+    torch.testing.assert_close(once, stacked, rtol=1e-10, atol=1e-12)
+    torch.testing.assert_close(once_mask, stacked_mask, rtol=1e-10, atol=1e-12)
 
 
 def test_asa_block_rejects_odd_stack_and_wrong_block():

@@ -34,9 +34,12 @@ def test_vo_path_exports_and_matches(motion_net):
 
 
 def test_fused_inference_copies_match_eval_outputs(motion_net, depth_net):
+    # In float64, where folding the BatchNorms into the convolutions is exact up to 1e-16: in
+    # float32 the folded weights round differently and channels-last convolutions sum in another
+    # order (oneDNN's algorithm depends on the layout and the CPU's ISA).
     generator = torch.Generator().manual_seed(2)
-    target, source = torch.rand(1, 3, 64, 64, generator=generator), torch.rand(1, 3, 64, 64, generator=generator)
-    motion = copy.deepcopy(motion_net)
+    target, source = (torch.rand(1, 3, 64, 64, generator=generator, dtype=torch.float64) for _ in range(2))
+    motion = copy.deepcopy(motion_net).double()
     randomise_batch_norm(motion, seed=3)
     motion.eval()
     fused = networks.fuse_for_inference(motion)
@@ -47,12 +50,13 @@ def test_fused_inference_copies_match_eval_outputs(motion_net, depth_net):
         expected = motion(target, source)
         got = fused(*channels_last)
         vo = fused.ego_motion(*channels_last)
-    torch.testing.assert_close(got[0], expected[0], rtol=1e-4, atol=1e-5)
-    torch.testing.assert_close(vo[1], expected[1], rtol=1e-4, atol=1e-6)
-    depth = networks.fuse_for_inference(depth_net.eval(), channels_last=False)
+    torch.testing.assert_close(got[0], expected[0], rtol=1e-10, atol=1e-12)
+    torch.testing.assert_close(vo[1], expected[1], rtol=1e-10, atol=1e-12)
+    unfused = copy.deepcopy(depth_net).double().eval()
+    depth = networks.fuse_for_inference(unfused, channels_last=False)
     with torch.no_grad():
-        for got_disp, want_disp in zip(depth(target), depth_net(target)):
-            torch.testing.assert_close(got_disp, want_disp, rtol=1e-4, atol=1e-5)
+        for got_disp, want_disp in zip(depth(target), unfused(target)):
+            torch.testing.assert_close(got_disp, want_disp, rtol=1e-10, atol=1e-12)
 
 
 # Importing Inductor touches torch.jit internals that warn about their own deprecation.

@@ -62,8 +62,11 @@ def test_each_pair_gets_the_field_of_its_role(pair_order, kind):
 def test_field_poses_map_target_pixels_into_each_source(pair_order):
     """``T^F = exp(ΔT) · src_T_tgt`` per pair, with ``src_T_tgt`` predicted independently from
     the pair as the network sees it (and inverted where the target is the second frame)."""
-    system = system_with_known_field(pair_order)
-    target, previous, following = frames(2)
+    # In float64: the system runs both pairs through the encoder in one batch, the prediction
+    # below one pair at a time, and float32 convolutions of other batch sizes sum in other orders
+    # (the algorithm oneDNN picks depends on the batch and the CPU's ISA).
+    system = system_with_known_field(pair_order).double()
+    target, previous, following = (frame.double() for frame in frames(2))
     motion_net = system.motion_net
     with torch.no_grad():
         outputs = system(target, previous, following, phase=3, with_source_depth=False)
@@ -75,8 +78,9 @@ def test_field_poses_map_target_pixels_into_each_source(pair_order):
         predicted[0] = invert_pose(predicted[0])  # t_T_{t-1} predicted; the warp takes {t-1}_T_t
     roles = ("second_is_target", "first_is_target") if pair_order == "temporal" else ("first_is_target",) * 2
     for source, role in enumerate(roles):
-        torch.testing.assert_close(outputs.src_T_tgt[source], predicted[source], rtol=1e-5, atol=1e-6)
-        delta = pose_vector_to_matrix(expected_residual(role, "se3")[None])
+        torch.testing.assert_close(outputs.src_T_tgt[source], predicted[source], rtol=1e-10, atol=1e-12)
+        # (The decoder's bias holds the residual rounded to float32: 1e-5 is far below the roles' difference.)
+        delta = pose_vector_to_matrix(expected_residual(role, "se3")[None].double())
         want = (delta @ predicted[source])[:, :3]
         got = ops.motion_field_pose(outputs.motion_residuals[source][0], outputs.src_T_tgt[source])
         torch.testing.assert_close(got[:, 5, 7], want, rtol=1e-5, atol=1e-6)

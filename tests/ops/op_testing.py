@@ -16,7 +16,11 @@ import torch
 from asanet import ops
 from asanet.ops import reference
 
-#: Agreement with the pure-PyTorch references (the issue's bar).
+#: Agreement with the pure-PyTorch references (:func:`assert_close`): a float64 result against the
+#: float64 reference; a float32 result against the reference evaluated in float64 on the same
+#: inputs. 1e-5 is 84 float32 ulps of 1: a few ulps of rounding in each of the 10-30 steps of
+#: arithmetic between the inputs and an output (SSIM's 3x3 window sums, its quotient), and
+#: nothing a kernel that is wrong (a constant, a border, a half-precision sum) stays within.
 TOLERANCE = {torch.float32: 1e-5, torch.float64: 1e-10}
 
 # 2x2 and 3-wide images exercise every reflection border case; odd and wider sizes leave vector
@@ -297,6 +301,17 @@ def sample_inputs(op: str, dtype: torch.dtype = torch.float64, device="cpu") -> 
 AUTO_SELECT_INPUTS = ("pe_rigid", "pe_identity", "pe_dynamic", "ge_rigid", "ge_dynamic")
 
 
+def in_float64(sample: SampleInput) -> SampleInput:
+    """``sample`` with its tensors in float64, the same values: the exact evaluation of a float32 sample."""
+
+    def widened(argument):
+        if isinstance(argument, tuple):
+            return tuple(widened(part) for part in argument)
+        return argument.double() if isinstance(argument, torch.Tensor) else argument
+
+    return SampleInput(sample.name, widened(sample.args), sample.requires_grad, sample.details)
+
+
 def sample_names(op: str) -> list[str]:
     """The names of ``op``'s samples, for ``pytest.mark.parametrize``."""
     return [sample.name for sample in sample_inputs(op)]
@@ -361,8 +376,9 @@ def forward_and_gradients(op: str, function: Callable, sample: SampleInput, seed
         return outputs
     generator = torch.Generator().manual_seed(seed)
     differentiable = differentiable_outputs(op, result)
-    weights = [torch.randn(output.shape, dtype=output.dtype, generator=generator).to(output.device)
-               for output in differentiable]
+    # Drawn in float32 whatever the dtype, so that the float64 evaluation of a float32 sample
+    # weighs its outputs alike (randn draws other numbers in float64).
+    weights = [torch.randn(output.shape, generator=generator).to(output) for output in differentiable]
     loss = sum((output * weight).sum() for output, weight in zip(differentiable, weights))
     gradients = torch.autograd.grad(loss, inputs, allow_unused=True)
     return outputs + [
@@ -395,11 +411,29 @@ def threads(count: int):
 # -- comparisons ---------------------------------------------------------------------------------
 
 
-def assert_close(actual, expected, dtype, relative_to=None, rtol=0.0):
-    """Absolute tolerance per dtype, scaled by the largest magnitude of ``relative_to`` (gradients)."""
-    tolerance = TOLERANCE[dtype]
+def assert_close(actual, expected, dtype, relative_to=None, rtol=0.0, exact=None):
+    """``actual`` against the reference's result ``expected``: within ``TOLERANCE[dtype]`` times the
+    largest magnitude of ``relative_to`` (at least 1; gradients), plus ``rtol`` of each entry.
+
+    A float32 result is held to ``exact``, the reference evaluated in float64 on the same inputs,
+    not to the float32 reference: two float32 evaluations of one formula round differently on CPUs
+    of other vector widths (AVX-512, AVX2, none: ATen's kernels and asanet's builds; sums in another
+    order, fused multiply-adds or not), while the float64 one is the same on all of them to 1e-16.
+    Beyond the tolerance, the result may be off by as much as the float32 reference is at worst on
+    this tensor (``max |expected - exact|``): what float32 can promise for these inputs. That is a
+    few ulps where the formula is well conditioned, a thousandfold more where inverse_warp divides
+    by ``z`` at its 1e-3 clamp behind the camera.
+    """
+    if dtype == torch.float32 and exact is None:
+        raise TypeError("a float32 result is compared with exact, the reference evaluated in float64")
     scale = 1.0 if relative_to is None else max(1.0, float(relative_to.abs().max()))
-    torch.testing.assert_close(actual, expected, rtol=rtol, atol=tolerance * scale)
+    tolerance = TOLERANCE[dtype] * scale
+    if exact is None:
+        torch.testing.assert_close(actual, expected, rtol=rtol, atol=tolerance)
+        return
+    finite = torch.isfinite(exact)
+    reference_error = float((expected.double() - exact)[finite].abs().max()) if bool(finite.any()) else 0.0
+    torch.testing.assert_close(actual.double(), exact, rtol=rtol, atol=tolerance + reference_error)
 
 
 def gradients(function, first, second, grad_output):
@@ -409,6 +443,22 @@ def gradients(function, first, second, grad_output):
     output = function(first, second)
     grad_first, grad_second = torch.autograd.grad(output, (first, second), grad_output)
     return output.detach(), grad_first, grad_second
+
+
+def reference_gradients(reference_function, first, second, grad_output) -> tuple[tuple, tuple]:
+    """:func:`gradients` of the reference, and for float32 inputs the same evaluated in float64 on
+    the same values (``exact`` of :func:`assert_close`; Nones for float64 inputs)."""
+    expected = gradients(reference_function, first, second, grad_output)
+    if first.dtype != torch.float32:
+        return expected, (None,) * len(expected)
+    return expected, gradients(reference_function, first.double(), second.double(), grad_output.double())
+
+
+def assert_all_close(native: Sequence, expected: Sequence, exact: Sequence, dtype) -> None:
+    """Outputs and gradients pairwise with :func:`assert_close`, each relative to its own magnitude."""
+    assert len(native) == len(expected) == len(exact)
+    for got, want, exactly in zip(native, expected, exact):
+        assert_close(got, want, dtype, relative_to=want, exact=exactly)
 
 
 #: (B, C, H, W) of rows wide enough that the SSIM backward runs them in several column strips
@@ -427,9 +477,7 @@ def assert_matches_reference_on_wide_rows(native_function, reference_function, s
     output_shape = native_function(first, second).shape
     grad_output = torch.randn(output_shape, dtype=dtype, generator=torch.Generator().manual_seed(12))
     native = gradients(native_function, first, second, grad_output)
-    expected = gradients(reference_function, first, second, grad_output)
-    for got, want in zip(native, expected):
-        assert_close(got, want, dtype, relative_to=want)
+    assert_all_close(native, *reference_gradients(reference_function, first, second, grad_output), dtype)
     assert_one_input_gradients_unchanged(native_function, first, second, grad_output)
 
 
@@ -443,7 +491,8 @@ def assert_non_finite_border_columns_propagate(native_function, reference_functi
     native, expected = native_function(first, second), reference_function(first, second)
     assert torch.equal(torch.isnan(native), torch.isnan(expected))
     finite = torch.isfinite(expected)
-    assert_close(native[finite], expected[finite], torch.float32)
+    exact = reference_function(first.double(), second.double())
+    assert_close(native[finite], expected[finite], torch.float32, exact=exact[finite])
 
 
 def assert_one_input_gradients_unchanged(function, first, second, grad_output):

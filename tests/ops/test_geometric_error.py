@@ -43,7 +43,8 @@ def test_non_finite_inputs_propagate_as_nan():
     assert torch.equal(torch.isnan(native), torch.isnan(expected))
     assert int(torch.isnan(native).sum()) == 2
     finite = torch.isfinite(expected)
-    assert_close(native[finite], expected[finite], torch.float32)
+    exact = reference.geometric_error(z.double(), sampled.double())
+    assert_close(native[finite], expected[finite], torch.float32, exact=exact[finite])
 
 
 @pytest.mark.parametrize(

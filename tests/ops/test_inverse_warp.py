@@ -41,14 +41,17 @@ def test_any_channel_count_matches_reference(dtype, channels):
         counted = (exact.z > reference.MIN_SOURCE_Z).to(dtype)
         assert 0 < counted.mean() < 1  # the sample holds points behind the camera, and they are left out
     for padding_mode in ("border", "zeros"):
-        def run(function, mode=padding_mode):
-            inputs = [tensor.clone().requires_grad_() for tensor in (src, depth, pose)]
-            warped, _, z, _ = function(inputs[0], inputs[1], K, inputs[2][..., :3, :], mode)
-            loss = (warped * weights * counted).sum() + (z * counted).sum()
-            return [warped.detach() * counted, *torch.autograd.grad(loss, inputs)]
+        def run(function, widen=False, mode=padding_mode):
+            cast = (lambda tensor: tensor.double()) if widen else (lambda tensor: tensor)
+            inputs = [cast(tensor).clone().requires_grad_() for tensor in (src, depth, pose)]
+            warped, _, z, _ = function(inputs[0], inputs[1], cast(K), inputs[2][..., :3, :], mode)
+            loss = (warped * cast(weights) * cast(counted)).sum() + (z * cast(counted)).sum()
+            return [warped.detach() * cast(counted), *torch.autograd.grad(loss, inputs)]
 
-        for native, expected in zip(run(ops.inverse_warp), run(reference.inverse_warp)):
-            assert_close(native, expected, dtype, relative_to=expected, rtol=TOLERANCE[dtype])
+        # float32 against the float64 evaluation on the same inputs (op_testing.assert_close).
+        exact = run(reference.inverse_warp, widen=True) if dtype == torch.float32 else [None] * 4
+        for native, expected, exactly in zip(run(ops.inverse_warp), run(reference.inverse_warp), exact):
+            assert_close(native, expected, dtype, relative_to=expected, rtol=TOLERANCE[dtype], exact=exactly)
 
 
 def test_non_contiguous_inputs():

@@ -88,7 +88,9 @@ def test_non_finite_residuals_propagate_to_their_own_pixel_only():
     per_pixel = ops.motion_field_pose(residual, pose)
     bad = torch.isnan(per_pixel).flatten(3).any(-1)
     assert bool(bad[0, 1, 4]) and int(bad.sum()) == 1
-    torch.testing.assert_close(per_pixel[~bad], reference.motion_field_pose(residual, pose)[~bad], rtol=0, atol=1e-6)
+    # Against the float64 evaluation (op_testing.assert_close): 1e-6 is 8 ulps of the poses' entries.
+    exact = reference.motion_field_pose(residual.double(), pose.double())
+    torch.testing.assert_close(per_pixel[~bad].double(), exact[~bad], rtol=0, atol=1e-6)
 
 
 @pytest.mark.parametrize(

@@ -9,9 +9,11 @@ from asanet import ops
 from asanet.ops import reference
 from op_testing import (
     TOLERANCE,
+    SampleInput,
     assert_close,
     differentiable_function,
     forward_and_gradients,
+    in_float64,
     registered_op_arguments,
     sample_inputs,
     sample_named,
@@ -35,15 +37,26 @@ COMPILE_SAMPLES = [
 IDS = [f"{op}-{name}" for op, name in CASES]
 
 
-def assert_matches(op, actual, expected, dtype):
-    """auto_select is exact (it selects); the others agree to the tolerance of their dtype."""
+def assert_matches(op, actual, expected, dtype, exact=None):
+    """auto_select is exact in every dtype and on every CPU (it selects its inputs and compares
+    ``a > eta * b``, a product rounded once: bitwise the same by design); the others agree to the
+    tolerance of their dtype, float32 results with the float64 evaluation ``exact``."""
     if op == "auto_select":
         assert (actual is None) == (expected is None)
         if actual is not None:
             assert actual.dtype == expected.dtype and torch.equal(actual, expected)
         return
     rtol = TOLERANCE[dtype] if op == "inverse_warp" else 0.0  # coordinates behind the camera are huge
-    assert_close(actual, expected, dtype, relative_to=expected, rtol=rtol)
+    assert_close(actual, expected, dtype, relative_to=expected, rtol=rtol, exact=exact)
+
+
+def reference_results(op, sample, dtype):
+    """The reference's outputs and gradients on ``sample``, and in float32 their float64 evaluation
+    on the same inputs (None in float64)."""
+    expected = forward_and_gradients(op, getattr(reference, op), sample)
+    if dtype != torch.float32:
+        return expected, [None] * len(expected)
+    return expected, forward_and_gradients(op, getattr(reference, op), in_float64(sample))
 
 
 @pytest.mark.reference
@@ -51,12 +64,12 @@ def assert_matches(op, actual, expected, dtype):
 def test_matches_reference(op, name, dtype, device):
     sample = sample_named(op, name, dtype, device)
     native = forward_and_gradients(op, getattr(ops, op), sample)
-    expected = forward_and_gradients(op, getattr(reference, op), sample)
+    expected, exact = reference_results(op, sample, dtype)
     assert len(native) == len(expected)
-    for actual, wanted in zip(native, expected):
+    for actual, wanted, exactly in zip(native, expected, exact):
         if op == "auto_select" and actual is not None and actual.stride() == (0,) * actual.dim():
             actual = actual.contiguous()  # the CPU's broadcast zero dynamic_mask without pe_dynamic
-        assert_matches(op, actual, wanted, dtype)
+        assert_matches(op, actual, wanted, dtype, exactly)
         assert actual is None or actual.device.type == device.type
 
 
@@ -116,3 +129,49 @@ def test_the_samples_reach_the_special_cases():
     for op in OPS:
         patterns = {sample.requires_grad for sample in sample_inputs(op)}
         assert () in patterns and len(patterns) >= 3, op  # opcheck sees grad, no-grad and mixed inputs
+
+
+def fails_float32_comparison(op, sample, results) -> bool:
+    """Whether ``results`` (all outputs and gradients on the float32 ``sample``) fail test_matches_reference's check."""
+    expected, exact = reference_results(op, sample, torch.float32)
+    try:
+        for actual, wanted, exactly in zip(results, expected, exact):
+            assert_matches(op, actual, wanted, torch.float32, exactly)
+    except AssertionError:
+        return True
+    return False
+
+
+@pytest.mark.parametrize("op", [op for op in OPS if op != "auto_select"])
+def test_the_float32_comparison_fails_a_kernel_of_half_precision(op):
+    """A kernel that keeps a value in bfloat16 (3 significant digits, its results rounded so
+    here) fails on every sample: the bound is float32's rounding, not that of less precision."""
+    for sample in sample_inputs(op, torch.float32):
+        native = forward_and_gradients(op, getattr(ops, op), sample)
+        halved = [None if r is None else r.to(torch.bfloat16).to(r.dtype) for r in native]
+        assert fails_float32_comparison(op, sample, halved), sample.name
+
+
+def test_the_float32_comparison_fails_small_bugs(monkeypatch):
+    """Bugs as small as such bugs come fail on every sample they touch: the principal point
+    1/1000 pixel off, alpha 1e-4 off, SSIM's C2 1 % off (the reference's float32 run with the bug
+    stands in for the kernel)."""
+    for sample in sample_inputs("inverse_warp", torch.float32):
+        src, depth, K, pose, padding_mode = sample.args
+        shifted = K + torch.tensor([[0, 0, 1e-3], [0, 0, 0], [0, 0, 0]])
+        wrong = SampleInput(sample.name, (src, depth, shifted, pose, padding_mode), sample.requires_grad)
+        assert fails_float32_comparison("inverse_warp", sample, forward_and_gradients(
+            "inverse_warp", reference.inverse_warp, wrong)), sample.name
+    for sample in sample_inputs("photometric_error", torch.float32):
+        pred, target, alpha = sample.args
+        wrong = SampleInput(sample.name, (pred, target, alpha + 1e-4), sample.requires_grad)
+        assert fails_float32_comparison("photometric_error", sample, forward_and_gradients(
+            "photometric_error", reference.photometric_error, wrong)), sample.name
+    touched = [("ssim", sample) for sample in sample_inputs("ssim", torch.float32)] + [
+        ("photometric_error", sample) for sample in sample_inputs("photometric_error", torch.float32)
+        if sample.args[2] > 0]  # alpha = 0 leaves SSIM out
+    with monkeypatch.context() as patch:
+        patch.setattr(reference, "SSIM_C2", reference.SSIM_C2 * 1.01)
+        wrong_results = [forward_and_gradients(op, getattr(reference, op), sample) for op, sample in touched]
+    for (op, sample), results in zip(touched, wrong_results):
+        assert fails_float32_comparison(op, sample, results), sample.name

@@ -11,12 +11,14 @@ from op_testing import (
     VECTOR_ROW_SHAPES,
     WIDE_ROW_SHAPES,
     assert_all_bitwise_equal,
+    assert_all_close,
     assert_close,
     assert_matches_reference_on_wide_rows,
     assert_non_finite_border_columns_propagate,
     assert_one_input_gradients_unchanged,
     gradients,
     image_pair,
+    reference_gradients,
     results_for_thread_counts,
 )
 
@@ -32,12 +34,9 @@ def compare_with_reference(pred, target, alpha):
     def reference_function(p, t):
         return reference.photometric_error(p, t, alpha)
 
-    native, native_grad_pred, native_grad_target = gradients(native_function, pred, target, grad_output)
-    expected, expected_grad_pred, expected_grad_target = gradients(reference_function, pred, target, grad_output)
-    assert native.shape == (batch, 1, height, width)
-    assert_close(native, expected, dtype)
-    assert_close(native_grad_pred, expected_grad_pred, dtype, relative_to=expected_grad_pred)
-    assert_close(native_grad_target, expected_grad_target, dtype, relative_to=expected_grad_target)
+    native = gradients(native_function, pred, target, grad_output)
+    assert native[0].shape == (batch, 1, height, width)
+    assert_all_close(native, *reference_gradients(reference_function, pred, target, grad_output), dtype)
 
 
 def test_gradient_conventions_at_kinks():
@@ -80,7 +79,8 @@ def test_non_finite_inputs_propagate_as_nan():
     assert bool(torch.isnan(native[1, 0, 2:5, 6:9]).all()) and bool(torch.isnan(native[0, 0, 4:, 18:]).all())
     finite = torch.isfinite(expected)
     assert int(finite.sum()) == native.numel() - 9 - 4
-    assert_close(native[finite], expected[finite], torch.float32)
+    exact = reference.photometric_error(pred.double(), target.double())
+    assert_close(native[finite], expected[finite], torch.float32, exact=exact[finite])
     pred.requires_grad_()
     grad_pred, = torch.autograd.grad(ops.photometric_error(pred, target).sum(), pred)
     assert bool(torch.isnan(grad_pred[1]).any()) and bool(torch.isfinite(grad_pred[0, :, :3]).all())
@@ -138,9 +138,8 @@ def test_channel_slices_are_read_in_place(dtype):
     assert not pred.is_contiguous() and not target.is_contiguous()
     grad_output = torch.randn(3, 1, 10, 17, dtype=dtype, generator=generator)
     native = gradients(ops.photometric_error, pred, target, grad_output)
-    expected = gradients(reference.photometric_error, pred.contiguous(), target.contiguous(), grad_output)
-    for got, want in zip(native, expected):
-        assert_close(got, want, dtype, relative_to=want)
+    expected = reference_gradients(reference.photometric_error, pred.contiguous(), target.contiguous(), grad_output)
+    assert_all_close(native, *expected, dtype)
 
 
 @pytest.mark.reference

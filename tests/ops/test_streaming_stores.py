@@ -17,7 +17,7 @@ import torch
 
 from asanet import ops
 from asanet.ops import reference
-from op_testing import TOLERANCE, assert_close, image_pair, warp_inputs
+from op_testing import TOLERANCE, assert_all_close, assert_close, image_pair, reference_gradients, warp_inputs
 
 #: kStreamingBytes of streaming_store.h.
 STREAMING_BYTES = 4 << 20
@@ -124,11 +124,9 @@ def test_ssim_and_photometric_streamed_gradients_are_the_plain_ones(dtype, width
         alone_streamed, alone_plain = streamed_and_plain(one_gradient)
         assert_bitwise_equal(alone_streamed, alone_plain)
         assert torch.equal(alone_streamed[0], streamed[index])
-    if dtype == torch.float32:
-        return  # (float32 at 2 M values a gradient: a few differ from the reference's by more than 1e-5)
-    expected = image_gradients(reference_function, first, second, grad_output)
-    for got, want in zip(streamed, expected):
-        assert_close(got, want, dtype, relative_to=want, rtol=TOLERANCE[dtype])
+    expected, exact = reference_gradients(reference_function, first, second, grad_output)
+    for got, want, exactly in zip(streamed, expected, exact):
+        assert_close(got, want, dtype, relative_to=want, rtol=TOLERANCE[dtype], exact=exactly)
 
 
 @pytest.mark.reference
@@ -165,6 +163,4 @@ def test_geometric_error_streamed_gradients_are_the_plain_ones(dtype):
     assert 2 * z.numel() * z.element_size() >= STREAMING_BYTES
     streamed, plain = streamed_and_plain(lambda: image_gradients(ops.geometric_error, z, depth, grad_output))
     assert_bitwise_equal(streamed, plain)
-    expected = image_gradients(reference.geometric_error, z, depth, grad_output)
-    for got, want in zip(streamed, expected):
-        assert_close(got, want, dtype, relative_to=want)
+    assert_all_close(streamed, *reference_gradients(reference.geometric_error, z, depth, grad_output), dtype)

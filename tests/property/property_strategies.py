@@ -293,8 +293,8 @@ def leaves(*tensors: Optional[torch.Tensor]) -> list:
 def grads(output_terms: Sequence[torch.Tensor], inputs: Sequence[torch.Tensor], seed: int = 7) -> list:
     """Gradients of a fixed random weighting of ``output_terms`` with respect to ``inputs`` (zeros when unused)."""
     generator = torch.Generator().manual_seed(seed)
-    loss = sum(
-        (term * torch.randn(term.shape, dtype=term.dtype, generator=generator)).sum() for term in output_terms
-    )
+    # Drawn in float32 whatever the dtype: the float64 evaluation of float32 inputs (the exact
+    # gradients of compare_with_reference) weighs the outputs alike (randn draws other numbers in float64).
+    loss = sum((term * torch.randn(term.shape, generator=generator).to(term.dtype)).sum() for term in output_terms)
     found = torch.autograd.grad(loss, inputs, allow_unused=True)
     return [torch.zeros_like(x) if g is None else g for x, g in zip(inputs, found)]
