@@ -1,59 +1,14 @@
 """scripts/setup.sh skips the package build when none of its inputs changed since the last one.
 
-setup.sh runs in a copy of the project's skeleton with a stand-in ``.venv/bin/python``: ``pip``
-commands are logged instead of run (an install of the package marks it installed), the checks for
-torch and the tools succeed at once (importing torch each time would take seconds), and every
-other command runs on this interpreter, so the script's decisions are observed without building.
+setup.sh runs in a copy of the project's skeleton with a stand-in ``.venv/bin/python``
+(conftest.py, ``project``), so the script's decisions are observed without building.
 """
 
 import os
-import shutil
-import stat
 import subprocess
-import sys
-import textwrap
 from pathlib import Path
 
-import pytest
-
-ROOT = Path(__file__).resolve().parents[2]
 BUILD = "pip install --no-build-isolation --no-deps ."
-
-
-@pytest.fixture
-def project(tmp_path):
-    shutil.copytree(ROOT / "scripts", tmp_path / "scripts", ignore=shutil.ignore_patterns("__pycache__"))
-    (tmp_path / "csrc" / "ops").mkdir(parents=True)
-    (tmp_path / "csrc" / "ops" / "kernel.cpp").write_text("int kernel();\n")
-    (tmp_path / "python" / "asanet").mkdir(parents=True)
-    (tmp_path / "python" / "asanet" / "__init__.py").write_text('"""asanet."""\n')
-    (tmp_path / "CMakeLists.txt").write_text("project(asanet)\n")
-    (tmp_path / "pyproject.toml").write_text('[project]\nname = "asanet"\n')
-    bin_folder = tmp_path / ".venv" / "bin"
-    bin_folder.mkdir(parents=True)
-    fake_python = bin_folder / "python"
-    fake_python.write_text(textwrap.dedent(f"""\
-        #!/usr/bin/env bash
-        venv="$(cd "$(dirname "$0")/.." && pwd)"
-        if [ "$1" = "-m" ] && [ "$2" = "pip" ]; then
-          shift 2
-          echo "pip $*" | sed 's/ --disable-pip-version-check -q//' >> "$venv/pip.log"
-          case "$*" in *"--no-deps ."*) touch "$venv/asanet-installed" ;; esac
-          exit 0
-        fi
-        if [ "$1" = "-c" ] && [[ "$2" == *"version('asanet')"* ]]; then
-          [ -f "$venv/asanet-installed" ]; exit $?
-        fi
-        if [ "$1" = "-c" ] && [[ "$2" == "import torch, sys;"* || "$2" == "import numpy, cv2,"* ]]; then
-          exit 0
-        fi
-        exec {sys.executable} "$@"
-        """))
-    ruff = bin_folder / "ruff"
-    ruff.write_text("#!/usr/bin/env bash\necho ruff 0.17.7\n")
-    for executable in (fake_python, ruff):
-        executable.chmod(executable.stat().st_mode | stat.S_IXUSR)
-    return tmp_path
 
 
 def setup(project: Path) -> list[str]:
