@@ -8,28 +8,24 @@
 #   bash scripts/test.sh --isa CPU [...]  the same as a CPU of that kind: avx512, avx2 or default
 #                                         (torch's and asanet's generic builds)
 # Running as another CPU sets what torch reads at start-up: ATEN_CPU_CAPABILITY (torch's vectorised
-# kernels and asanet's, csrc/ops/common/cpu_dispatch.h) and ONEDNN_MAX_CPU_ISA (oneDNN's
-# convolutions), an AVX2 CPU's AVX2 and a generic CPU's SSE4.1.
+# kernels and asanet's, csrc/ops/common/cpu_dispatch.h) and, for a smaller CPU than an AVX-512
+# one, ONEDNN_MAX_CPU_ISA (oneDNN's convolutions): an AVX2 CPU's AVX2, a generic CPU's SSE4.1.
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
-
-# The ONEDNN_MAX_CPU_ISA of the CPU each ATEN_CPU_CAPABILITY stands for.
-onednn_isa() {
-  case "$1" in
-    avx512) echo AVX512_CORE ;;
-    avx2) echo AVX2 ;;
-    default) echo SSE41 ;;
-  esac
-}
 
 # Exports what makes torch and asanet run as CPU $1 (avx512, avx2 or default).
 run_as() {
   case "$1" in
-    avx512 | avx2 | default) ;;
+    avx512) ;;  # oneDNN keeps its own choice (with AMX or AVX-512 BF16 where the CPU has them)
+    avx2) export ONEDNN_MAX_CPU_ISA=AVX2 ;;
+    default) export ONEDNN_MAX_CPU_ISA=SSE41 ;;
     *) echo "[test] --isa takes avx512, avx2 or default, not '$1'" >&2; exit 2 ;;
   esac
-  export ATEN_CPU_CAPABILITY="$1" ONEDNN_MAX_CPU_ISA
-  ONEDNN_MAX_CPU_ISA="$(onednn_isa "$1")"
+  export ATEN_CPU_CAPABILITY="$1"
+  # Inductor's caches do not tell code compiled for one capability from another's (a kernel
+  # of AVX2 vector code built without AVX2 fails to compile): one cache folder per CPU.
+  TORCHINDUCTOR_CACHE_DIR="${TORCHINDUCTOR_CACHE_DIR:-${TMPDIR:-/tmp}/torchinductor_$(id -un)}-as-$1"
+  export TORCHINDUCTOR_CACHE_DIR
 }
 
 if [ "${1:-}" = "--isa" ]; then
@@ -54,30 +50,31 @@ echo "[test] as CPU: ATen $capability, oneDNN ${ONEDNN_MAX_CPU_ISA:-(its own)}; 
 if [ "$#" -gt 0 ]; then
   exec .venv/bin/python -m pytest -q "$@"
 fi
-echo "[test] ruff check"
-.venv/bin/ruff check .
-echo "[test] tests"
-.venv/bin/python -m pytest -q
-echo "[test] docstring examples"
-# --pyargs: the examples of the installed package, the one the tests ran against.
-.venv/bin/python -m pytest -q --doctest-modules --pyargs asanet
-
-# Where the results depend on the vector instructions: the kernels against their references
-# (tests/ops, the property tests of the ops and losses) and the networks (oneDNN's convolution
-# algorithms). The "slow" tests (pytest.ini's markers) and the subprocess reruns that
-# tests/ops/test_generic_kernels.py makes of the reference tests (this does them whole) stay out.
-isa_tests=(tests/ops tests/networks tests/property/test_ops_properties.py tests/test_losses.py)
+# The CPUs below this one, as which the CPU-dependent tests run again at the end.
 case "$capability" in
   avx512) lower=(avx2 default) ;;
   default) lower=() ;;
   *) lower=(default) ;;
 esac
-for cpu in "${lower[@]}"; do
+echo "[test] ruff check"
+.venv/bin/ruff check .
+echo "[test] tests"
+# The reruns below run the reference tests as each smaller CPU: tests/ops/test_generic_kernels.py
+# need not run them too.
+ASANET_ISA_RERUNS="${lower[*]:-none}" .venv/bin/python -m pytest -q
+echo "[test] docstring examples"
+# --pyargs: the examples of the installed package, the one the tests ran against.
+.venv/bin/python -m pytest -q --doctest-modules --pyargs asanet
+
+# The tests whose results depend on the vector instructions (pyproject.toml's markers): the
+# kernels against their references, and those marked isa (the networks' convolutions, the
+# kernels' property tests).
+for cpu in ${lower[@]+"${lower[@]}"}; do
   (
     run_as "$cpu"
-    echo "[test] as CPU $cpu (ATEN_CPU_CAPABILITY=$ATEN_CPU_CAPABILITY ONEDNN_MAX_CPU_ISA=$ONEDNN_MAX_CPU_ISA):" \
-      "${isa_tests[*]}; asanet kernels: $(kernel_builds)"
-    .venv/bin/python -m pytest -q -p no:cacheprovider "${isa_tests[@]}" -m "not slow" \
+    echo "[test] as CPU $cpu (ATEN_CPU_CAPABILITY=$ATEN_CPU_CAPABILITY ONEDNN_MAX_CPU_ISA=${ONEDNN_MAX_CPU_ISA:-}):" \
+      "the tests marked reference or isa; asanet kernels: $(kernel_builds)"
+    .venv/bin/python -m pytest -q -p no:cacheprovider tests/ops tests/networks tests/property -m "reference or isa" \
       --deselect tests/ops/test_generic_kernels.py::test_generic_kernels_match_the_references \
       --deselect tests/ops/test_generic_kernels.py::test_avx2_kernels_match_the_references
   )

@@ -9,6 +9,9 @@ import asanet.networks as networks
 from asanet.networks.resnet import normalise_images
 from network_testing import HEIGHT, WIDTH, randomise_batch_norm
 
+#: The convolutions run oneDNN's algorithms for the CPU (scripts/test.sh reruns these as smaller CPUs).
+pytestmark = pytest.mark.isa
+
 
 def two_path_reference(encoder: networks.ASANetEncoder, images: torch.Tensor):
     """Paper §3.1 written path by path, with no batching, for comparison."""

@@ -8,6 +8,10 @@ import torch
 import asanet.networks as networks
 from network_testing import randomise_batch_norm
 
+#: Exported, fused and Inductor-compiled networks against eager ones: oneDNN's algorithms and Inductor's
+#: vector code follow the CPU (scripts/test.sh reruns these as smaller CPUs).
+pytestmark = pytest.mark.isa
+
 
 def test_depth_net_exports_and_matches(depth_net):
     images = torch.rand(1, 3, 64, 64, generator=torch.Generator().manual_seed(0))

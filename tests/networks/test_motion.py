@@ -7,6 +7,9 @@ import asanet.networks as networks
 from asanet import geometry
 from network_testing import HEIGHT, WIDTH
 
+#: The convolutions run oneDNN's algorithms for the CPU (scripts/test.sh reruns these as smaller CPUs).
+pytestmark = pytest.mark.isa
+
 
 def test_forward_shapes_and_zero_initial_residual(motion_net, image_pair):
     src_T_tgt, pose_vector, residuals = motion_net.eval()(*image_pair)

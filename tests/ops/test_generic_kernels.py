@@ -6,7 +6,9 @@ ATEN_CPU_CAPABILITY=avx2 the AVX2 ones), so the tests marked ``reference`` (the 
 the pure-PyTorch references: every operator's sample inputs and the special cases of each) run
 again in a subprocess with it set; among them the check that every kernel table chose the build
 asked for (``asanet.ops.kernel_builds()``), so a passing run is a run of those builds. This is the
-one way those builds are tested.
+one way those builds are tested in a plain ``pytest`` run; ``scripts/test.sh`` runs the same tests
+as each smaller CPU itself (with oneDNN held to that CPU too) and tells these so
+(``ASANET_ISA_RERUNS``), and a run as AVX2 needs no second one.
 """
 
 import os
@@ -43,6 +45,10 @@ def expected_builds(capability: str) -> dict[str, str]:
 
 
 def run_reference_tests_with_capability(capability, selection):
+    if capability.upper() == torch.backends.cpu.get_cpu_capability():
+        pytest.skip(f"the {capability} builds are the ones this run tests")
+    if capability in os.environ.get("ASANET_ISA_RERUNS", "").split():
+        pytest.skip(f"scripts/test.sh runs the reference tests as a CPU of {capability} itself, after these")
     command = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(HERE), "-m", "reference",
                "-k", selection]
     environment = dict(os.environ, ATEN_CPU_CAPABILITY=capability)

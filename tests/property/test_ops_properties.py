@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 
+import pytest
 import torch
 import torch.nn.functional as F
 from hypothesis import assume, given
@@ -49,6 +50,10 @@ from property_strategies import (
     ssim_rounding,
     tensors,
 )
+
+#: The kernels against their references on drawn inputs, in the build for the CPU (scripts/test.sh
+#: reruns these as smaller CPUs).
+pytestmark = pytest.mark.isa
 
 #: Which inputs auto_select is given, in the order (pe_rigid, pe_identity, pe_dynamic, ge_rigid,
 #: ge_dynamic): every combination its rule allows, and those it refuses.

@@ -3,7 +3,8 @@
 The stand-in ``.venv/bin/python`` logs ``pip`` commands instead of running them (an install of the
 package marks it installed), answers the checks for torch and the tools at once (importing torch
 each time would take seconds), logs each ``-m pytest`` run with the CPU settings it ran under
-instead of running it (failing as the CPU ``FAKE_PYTEST_FAILS_AS`` names, ``native`` for none asked), answers torch's CPU capability as a CPU of ``FAKE_CPU`` (avx512, avx2 or
+instead of running it (and fails it where ``ATEN_CPU_CAPABILITY`` is ``FAKE_PYTEST_FAILS_AS``,
+``native`` when unset), answers torch's CPU capability as a CPU of ``FAKE_CPU`` (avx512, avx2 or
 default) lowered by ``ATEN_CPU_CAPABILITY`` would, and runs every other command on this
 interpreter.
 """
@@ -28,8 +29,9 @@ if [ "$1" = "-m" ] && [ "$2" = "pip" ]; then
 fi
 if [ "$1" = "-m" ] && [ "$2" = "pytest" ]; then
   shift 2
-  echo "ATEN_CPU_CAPABILITY=${{ATEN_CPU_CAPABILITY:-}} ONEDNN_MAX_CPU_ISA=${{ONEDNN_MAX_CPU_ISA:-}} pytest $*" \\
-    >> "$venv/pytest.log"
+  echo "ATEN_CPU_CAPABILITY=${{ATEN_CPU_CAPABILITY:-}} ONEDNN_MAX_CPU_ISA=${{ONEDNN_MAX_CPU_ISA:-}}" \\
+    "ASANET_ISA_RERUNS=${{ASANET_ISA_RERUNS:-}} pytest $*" >> "$venv/pytest.log"
+  [ -z "${{TORCHINDUCTOR_CACHE_DIR:-}}" ] || echo "$TORCHINDUCTOR_CACHE_DIR" >> "$venv/inductor.log"
   [ "${{ATEN_CPU_CAPABILITY:-native}}" != "${{FAKE_PYTEST_FAILS_AS:-}}" ]; exit $?
 fi
 if [ "$1" = "-c" ] && [[ "$2" == *"get_cpu_capability"* ]]; then

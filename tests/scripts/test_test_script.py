@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-ISA_TESTS = "tests/ops tests/networks tests/property/test_ops_properties.py tests/test_losses.py"
+ISA_TESTS = "tests/ops tests/networks tests/property -m reference or isa"
 
 
 def run_test_script(project: Path, *arguments: str, cpu: str = "avx2", **environment) -> subprocess.CompletedProcess:
@@ -34,13 +34,16 @@ def test_the_whole_run_repeats_the_isa_tests_as_each_cpu_below_this_one(project)
     result = run_test_script(project, cpu="avx512")
     assert result.returncode == 0, result.stderr
     runs = pytest_runs(project)
-    assert runs[0] == "ATEN_CPU_CAPABILITY= ONEDNN_MAX_CPU_ISA= pytest -q"
+    # The suite knows which reruns follow (tests/ops/test_generic_kernels.py leaves them to these).
+    assert runs[0] == "ATEN_CPU_CAPABILITY= ONEDNN_MAX_CPU_ISA= ASANET_ISA_RERUNS=avx2 default pytest -q"
     assert runs[1].endswith("pytest -q --doctest-modules --pyargs asanet")
-    assert [run.split(" pytest")[0] for run in runs[2:]] == [
+    assert [run.split(" ASANET")[0] for run in runs[2:]] == [
         "ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2", "ATEN_CPU_CAPABILITY=default ONEDNN_MAX_CPU_ISA=SSE41"]
-    assert all(ISA_TESTS in run and "-m not slow" in run for run in runs[2:])
+    assert all(ISA_TESTS in run for run in runs[2:])
     assert "[test] as CPU avx2" in result.stdout and "[test] as CPU default" in result.stdout
     assert "asanet kernels: ssim=AS-ASKED" in result.stdout  # the builds that ran are printed
+    caches = (project / ".venv" / "inductor.log").read_text().split()
+    assert [cache.rsplit("-as-", 1)[1] for cache in caches] == ["avx2", "default"]  # one Inductor cache per CPU
 
 
 @pytest.mark.parametrize("cpu, below", [("avx2", ["default"]), ("default", [])])
@@ -54,7 +57,8 @@ def test_fewer_reruns_on_smaller_cpus(project, cpu, below):
 def test_isa_runs_the_arguments_as_that_cpu(project):
     result = run_test_script(project, "--isa", "default", "tests/ops", "-k", "warp", cpu="avx512")
     assert result.returncode == 0, result.stderr
-    assert pytest_runs(project) == ["ATEN_CPU_CAPABILITY=default ONEDNN_MAX_CPU_ISA=SSE41 pytest -q tests/ops -k warp"]
+    assert pytest_runs(project) == [
+        "ATEN_CPU_CAPABILITY=default ONEDNN_MAX_CPU_ISA=SSE41 ASANET_ISA_RERUNS= pytest -q tests/ops -k warp"]
     result = run_test_script(project, "--isa", "avx2", cpu="avx512")  # no arguments: the whole run, as an AVX2 CPU
     runs = pytest_runs(project)
     assert result.returncode == 0 and len(runs) == 3, result.stderr
@@ -65,7 +69,8 @@ def test_isa_runs_the_arguments_as_that_cpu(project):
 def test_plain_arguments_run_pytest_only(project):
     result = run_test_script(project, "tests/ops", "-x")
     assert result.returncode == 0, result.stderr
-    assert pytest_runs(project) == ["ATEN_CPU_CAPABILITY= ONEDNN_MAX_CPU_ISA= pytest -q tests/ops -x"]
+    assert pytest_runs(project) == [
+        "ATEN_CPU_CAPABILITY= ONEDNN_MAX_CPU_ISA= ASANET_ISA_RERUNS= pytest -q tests/ops -x"]
 
 
 @pytest.mark.parametrize("arguments, cpu, message", [
