@@ -22,8 +22,8 @@ run_as() {
     *) echo "[test] --isa takes avx512, avx2 or default, not '$1'" >&2; exit 2 ;;
   esac
   export ATEN_CPU_CAPABILITY="$1"
-  # Inductor's caches do not tell code compiled for one capability from another's (a kernel
-  # of AVX2 vector code built without AVX2 fails to compile): one cache folder per CPU.
+  # One Inductor cache folder per CPU: a run as a generic CPU that shared the folder with AVX2
+  # runs once compiled a kernel of AVX2 vector code without AVX2's flags, and failed.
   TORCHINDUCTOR_CACHE_DIR="${TORCHINDUCTOR_CACHE_DIR:-${TMPDIR:-/tmp}/torchinductor_$(id -un)}-as-$1"
   export TORCHINDUCTOR_CACHE_DIR
 }
