@@ -9,9 +9,6 @@ import asanet.networks as networks
 from asanet.networks.resnet import normalise_images
 from network_testing import HEIGHT, WIDTH, randomise_batch_norm
 
-#: The convolutions run oneDNN's algorithms for the CPU (scripts/test.sh reruns these as smaller CPUs).
-pytestmark = pytest.mark.isa
-
 
 def two_path_reference(encoder: networks.ASANetEncoder, images: torch.Tensor):
     """Paper §3.1 written path by path, with no batching, for comparison."""
@@ -46,6 +43,7 @@ def encoder():
     return model.eval()
 
 
+@pytest.mark.isa  # convolutions of two batch sizes
 def test_batched_pass_matches_two_explicit_paths(encoder):
     # In float64: the batched and the unbatched convolutions sum in different orders (the kernel
     # oneDNN picks depends on the batch and the CPU's ISA), and float32 rounding, amplified
@@ -108,6 +106,7 @@ def test_a_shared_weight_changes_both_paths(encoder):
     assert not torch.allclose(new_dynamics[3], dynamics[3])
 
 
+@pytest.mark.isa  # convolutions of two batch sizes
 def test_identical_paths_shortcut_equals_stacked_pass(encoder):
     # In float64, as above: the shortcut convolves a batch of 2, the stacked pass one of 4.
     features = torch.rand(2, 64, 16, 24, generator=torch.Generator().manual_seed(3), dtype=torch.float64)

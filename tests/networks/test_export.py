@@ -8,10 +8,6 @@ import torch
 import asanet.networks as networks
 from network_testing import randomise_batch_norm
 
-#: Exported, fused and Inductor-compiled networks against eager ones: oneDNN's algorithms and Inductor's
-#: vector code follow the CPU (scripts/test.sh reruns these as smaller CPUs).
-pytestmark = pytest.mark.isa
-
 
 def test_depth_net_exports_and_matches(depth_net):
     images = torch.rand(1, 3, 64, 64, generator=torch.Generator().manual_seed(0))
@@ -65,6 +61,7 @@ def test_fused_inference_copies_match_eval_outputs(motion_net, depth_net):
 
 # Importing Inductor touches torch.jit internals that warn about their own deprecation.
 @pytest.mark.filterwarnings("ignore::DeprecationWarning")
+@pytest.mark.isa  # Inductor's vector code follows the CPU
 def test_compile_for_inference_matches_eager():
     torch.manual_seed(4)
     block = networks.ASABlock(networks.BasicBlock(8, 16, stride=2))

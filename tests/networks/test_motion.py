@@ -7,9 +7,6 @@ import asanet.networks as networks
 from asanet import geometry
 from network_testing import HEIGHT, WIDTH
 
-#: The convolutions run oneDNN's algorithms for the CPU (scripts/test.sh reruns these as smaller CPUs).
-pytestmark = pytest.mark.isa
-
 
 def test_forward_shapes_and_zero_initial_residual(motion_net, image_pair):
     src_T_tgt, pose_vector, residuals = motion_net.eval()(*image_pair)
@@ -32,6 +29,7 @@ def test_zero_residual_motion_field_equals_ego_motion_everywhere(motion_net, ima
         assert torch.equal(per_pixel, src_T_tgt[:, None, None, :3].expand_as(per_pixel))
 
 
+@pytest.mark.isa  # two paths through oneDNN's convolutions
 def test_ego_motion_path_matches_full_forward(motion_net, image_pair):
     with torch.no_grad():
         full = motion_net.eval()(*image_pair)
@@ -146,6 +144,7 @@ def test_pairs_of_wrong_dtype_or_device_raise(motion_net, source, error, message
         motion_net.ego_motion(target, source)
 
 
+@pytest.mark.isa  # the warp kernel's per-pixel and global paths
 def test_zero_residual_warp_equals_rigid_warp(motion_net, image_pair):
     from asanet.ops import inverse_warp
 

@@ -107,8 +107,9 @@ def image_gradients(function, first, second, grad_output):
 def test_ssim_and_photometric_streamed_gradients_are_the_plain_ones(dtype, width, op):
     """Rows of 1000 and 1003 columns run the backward in three strips that start inside a vector;
     rows of 1024 (float32, AVX-512) in registers (ssim_window.h rows_in_registers)."""
-    height = 360 if dtype == torch.float32 else 180
-    first, second = image_pair((2, 3, height, width), dtype, seed=4)
+    # 180 rows: just over STREAMING_BYTES in float32 (the float64 evaluation that float32 results
+    # are held to is the costly part of the test).
+    first, second = image_pair((2, 3, 180, width), dtype, seed=4)
     assert first.numel() * first.element_size() >= STREAMING_BYTES
     function, reference_function = getattr(ops, op), getattr(reference, op)
     grad_output = torch.randn(function(first, second).shape, dtype=dtype, generator=torch.Generator().manual_seed(5))
