@@ -36,12 +36,14 @@ fi
 
 bash "$root/scripts/setup.sh"
 cd "$root"
-# ATen's capability as torch runs now (ATEN_CPU_CAPABILITY lowers it; it cannot raise it).
-capability="$(.venv/bin/python -c "import torch; print(torch.backends.cpu.get_cpu_capability().lower())")"
-if [ -n "${ATEN_CPU_CAPABILITY:-}" ] && [ "$capability" != "$ATEN_CPU_CAPABILITY" ]; then
-  echo "[test] asked to run as $ATEN_CPU_CAPABILITY, but this CPU runs torch as $capability at most" >&2
-  exit 2
-fi
+# ATen's capability on this CPU, and the one asked for: a smaller one, never a larger one (torch
+# takes ATEN_CPU_CAPABILITY=avx512 on faith, and an AVX2 CPU would stop at the first AVX-512 instruction).
+native="$(env -u ATEN_CPU_CAPABILITY .venv/bin/python -c "import torch; print(torch.backends.cpu.get_cpu_capability().lower())")"
+capability="${ATEN_CPU_CAPABILITY:-$native}"
+case "$native:$capability" in
+  "$capability:$capability" | *:default | avx512:avx2) ;;
+  *) echo "[test] asked to run as $capability, but this CPU runs torch as $native at most" >&2; exit 2 ;;
+esac
 kernel_builds() {
   .venv/bin/python -c "import asanet.ops as ops; print(' '.join(f'{k}={v}' for k, v in sorted(ops.kernel_builds().items())))"
 }

@@ -89,3 +89,12 @@ def test_a_failing_run_fails_the_whole_run(project, fails_as, runs):
     result = run_test_script(project, cpu="avx512", FAKE_PYTEST_FAILS_AS=fails_as)
     assert result.returncode != 0
     assert len(pytest_runs(project)) == runs  # nothing after the failing run
+
+
+def test_a_capability_in_the_environment_counts_as_asked(project):
+    """``ATEN_CPU_CAPABILITY=avx2 bash scripts/test.sh`` on an AVX-512 CPU: the suite as AVX2, the rerun as generic."""
+    result = run_test_script(project, cpu="avx512", ATEN_CPU_CAPABILITY="avx2")
+    assert result.returncode == 0, result.stderr
+    runs = pytest_runs(project)
+    assert runs[0].startswith("ATEN_CPU_CAPABILITY=avx2 ") and "ASANET_ISA_RERUNS=default " in runs[0]
+    assert [run.split()[0] for run in runs[2:]] == ["ATEN_CPU_CAPABILITY=default"]
