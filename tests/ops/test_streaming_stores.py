@@ -17,7 +17,7 @@ import torch
 
 from asanet import ops
 from asanet.ops import reference
-from op_testing import TOLERANCE, assert_close, image_pair, warp_inputs
+from op_testing import TOLERANCE, assert_all_close, assert_close, image_pair, reference_gradients, warp_inputs
 
 #: kStreamingBytes of streaming_store.h.
 STREAMING_BYTES = 4 << 20
@@ -107,8 +107,9 @@ def image_gradients(function, first, second, grad_output):
 def test_ssim_and_photometric_streamed_gradients_are_the_plain_ones(dtype, width, op):
     """Rows of 1000 and 1003 columns run the backward in three strips that start inside a vector;
     rows of 1024 (float32, AVX-512) in registers (ssim_window.h rows_in_registers)."""
-    height = 360 if dtype == torch.float32 else 180
-    first, second = image_pair((2, 3, height, width), dtype, seed=4)
+    # 180 rows: just over STREAMING_BYTES in float32 (the float64 evaluation that float32 results
+    # are held to is the costly part of the test).
+    first, second = image_pair((2, 3, 180, width), dtype, seed=4)
     assert first.numel() * first.element_size() >= STREAMING_BYTES
     function, reference_function = getattr(ops, op), getattr(reference, op)
     grad_output = torch.randn(function(first, second).shape, dtype=dtype, generator=torch.Generator().manual_seed(5))
@@ -124,11 +125,9 @@ def test_ssim_and_photometric_streamed_gradients_are_the_plain_ones(dtype, width
         alone_streamed, alone_plain = streamed_and_plain(one_gradient)
         assert_bitwise_equal(alone_streamed, alone_plain)
         assert torch.equal(alone_streamed[0], streamed[index])
-    if dtype == torch.float32:
-        return  # (float32 at 2 M values a gradient: a few differ from the reference's by more than 1e-5)
-    expected = image_gradients(reference_function, first, second, grad_output)
-    for got, want in zip(streamed, expected):
-        assert_close(got, want, dtype, relative_to=want, rtol=TOLERANCE[dtype])
+    expected, exact = reference_gradients(reference_function, first, second, grad_output)
+    for got, want, exactly in zip(streamed, expected, exact):
+        assert_close(got, want, dtype, relative_to=want, rtol=TOLERANCE[dtype], exact=exactly)
 
 
 @pytest.mark.reference
@@ -165,6 +164,4 @@ def test_geometric_error_streamed_gradients_are_the_plain_ones(dtype):
     assert 2 * z.numel() * z.element_size() >= STREAMING_BYTES
     streamed, plain = streamed_and_plain(lambda: image_gradients(ops.geometric_error, z, depth, grad_output))
     assert_bitwise_equal(streamed, plain)
-    expected = image_gradients(reference.geometric_error, z, depth, grad_output)
-    for got, want in zip(streamed, expected):
-        assert_close(got, want, dtype, relative_to=want)
+    assert_all_close(streamed, *reference_gradients(reference.geometric_error, z, depth, grad_output), dtype)
