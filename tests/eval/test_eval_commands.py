@@ -282,3 +282,55 @@ def test_export_agrees_with_eager(checkpoint, tmp_path, capsys):
     torch.testing.assert_close(matrix.double(), model.relative_motion(images, later), rtol=1e-4, atol=1e-5)
     status, _, err = run(capsys, "export", "--checkpoint", checkpoint, "--out", tmp_path)
     assert_one_line_error(status, err, "depth.pt2", "--overwrite")
+
+
+# --- the camera of the user's frames ---------------------------------------------------------
+def test_predict_rescales_the_intrinsics_and_warns_where_the_camera_differs(checkpoint, tmp_path, capsys):
+    trained = load_model(checkpoint).camera
+    (fx, _, cx), (_, fy, cy) = trained["K"][0], trained["K"][1]
+    width, height = trained["size"]
+    image = tmp_path / "big.png"  # the training camera's view at twice the resolution
+    cv2.imwrite(str(image), np.random.default_rng(3).integers(0, 256, (2 * height, 2 * width, 3), dtype=np.uint8))
+    same = ["--fx", 2 * fx, "--fy", 2 * fy, "--cx", 2 * cx + 0.5, "--cy", 2 * cy + 0.5]
+    status, _, err = run(capsys, "predict", "--checkpoint", checkpoint, image, "--out", tmp_path / "a", *same)
+    assert status == 0 and "warning" not in err
+    info = json.loads((tmp_path / "a" / "predict.json").read_text())
+    np.testing.assert_allclose(info["network_intrinsics"], trained["K"], atol=1e-9)
+    assert info["camera_warnings"] == [] and info["trained_camera"]["size"] == [width, height]
+
+    narrow = ["--fx", 3 * fx, "--fy", 3 * fy, "--cx", 2 * cx + 0.5, "--cy", 2 * cy + 0.5]
+    status, _, err = run(capsys, "predict", "--checkpoint", checkpoint, image, "--out", tmp_path / "b", *narrow,
+                         "--quiet")
+    (warning,) = err.strip().splitlines()
+    assert status == 0 and warning.startswith("asanet predict: warning: the network was trained at ")
+    assert f"fx {1.5 * fx:.1f}, fy {1.5 * fy:.1f} px at the network input" in warning
+    assert json.loads((tmp_path / "b" / "predict.json").read_text())["camera_warnings"] == [warning.split(": ", 2)[2]]
+
+    small = tmp_path / "small.png"  # half the network input, and twice as wide as high
+    cv2.imwrite(str(small), np.zeros((height // 4, width // 2, 3), np.uint8))
+    status, _, err = run(capsys, "predict", "--checkpoint", checkpoint, small, "--out", tmp_path / "c", "--quiet")
+    warnings = err.strip().splitlines()
+    assert status == 0 and len(warnings) == 2
+    assert f"frames are smaller than the {width}x{height} network input" in warnings[0]
+    assert "aspect ratio 2.00 differs from 1.00" in warnings[1]
+
+
+def test_match_training_camera_crops_a_wider_view_to_the_training_camera(checkpoint, tmp_path, capsys):
+    trained = load_model(checkpoint).camera
+    (fx, _, cx), (_, fy, cy) = trained["K"][0], trained["K"][1]
+    width, height = trained["size"]
+    video = write_video(tmp_path / "wide.avi", frames=3, size=(2 * width, 2 * height))
+    wide = ["--fx", fx, "--fy", 2 * fy, "--cx", width - 0.5, "--cy", height - 0.5]  # twice the horizontal view
+    status, _, err = run(capsys, "odometry", "--checkpoint", checkpoint, video, "--out", tmp_path / "w", *wide,
+                         "--quiet")
+    assert status == 0 and "the network was trained at" in err
+    status, _, err = run(capsys, "odometry", "--checkpoint", checkpoint, video, "--out", tmp_path / "m", *wide,
+                         "--match-training-camera", "--quiet")
+    assert status == 0 and "warning" not in err
+    info = json.loads((tmp_path / "m" / "odometry.json").read_text())
+    x0 = round(width - 0.5 - cx)  # the crop's principal point at the training camera's
+    assert info["crop"] == {"x0": x0, "y0": 0, "width": width, "height": 2 * height}
+    np.testing.assert_allclose(info["network_intrinsics"], trained["K"], atol=1e-9)
+    status, _, err = run(capsys, "odometry", "--checkpoint", checkpoint, video, "--out", tmp_path / "x",
+                         "--match-training-camera")
+    assert_one_line_error(status, err, "--match-training-camera needs the frames' intrinsics")

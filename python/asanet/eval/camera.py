@@ -85,8 +85,9 @@ def check_camera(
 
     Returns:
         A :class:`CameraCheck`; ``warnings`` names each difference: frames smaller than the
-        network input (upsampled), another aspect ratio than the training frames' (stretched
-        differently), focal lengths at the network input off the training ones.
+        network input (upsampled); without ``K``, another aspect ratio than the training frames'
+        (stretched differently); with ``K``, focal lengths at the network input off the training
+        ones.
     """
     image_size, network_size = tuple(int(v) for v in image_size), tuple(int(v) for v in network_size)
     network_K = None if K is None else scale_intrinsics(K, image_size, network_size)
@@ -97,7 +98,10 @@ def check_camera(
                               "input: they are upsampled, and fine detail is missing")
     reference_size = tuple(trained["image_size"]) if trained else network_size
     aspect, reference_aspect = width / height, reference_size[0] / reference_size[1]
-    if _relative_difference(aspect, reference_aspect) > CAMERA_TOLERANCE and (trained or K is None):
+    # Without K the aspect ratio is all there is to compare; with K (and a training camera) the
+    # focal lengths below are: a crop to the training view (--match-training-camera) has another
+    # aspect ratio than the training frames, and its resize gives exactly the training camera.
+    if _relative_difference(aspect, reference_aspect) > CAMERA_TOLERANCE and K is None:
         what = f"the {reference_size[0]}x{reference_size[1]} training frames" if trained else "the network input"
         check.warnings.append(f"the frames' aspect ratio {aspect:.2f} differs from {reference_aspect:.2f} of {what}: "
                               f"resized to {net_width}x{net_height}, they are stretched differently")
