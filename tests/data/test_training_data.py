@@ -14,7 +14,7 @@ import pytest
 import asanet
 from asanet.data.snippets import MissingFilesError
 from asanet.train.config import load_config
-from asanet.train.data import build_datasets, describe_data, detect_dataset
+from asanet.train.data import build_datasets, describe_data, detect_dataset, video_split
 
 PYTHON_DIR = __import__("pathlib").Path(asanet.__file__).resolve().parents[1]
 #: A 64x64 run of batch 2 without a progress bar, each validation on at most 4 snippets.
@@ -144,3 +144,15 @@ def test_videos_train_from_the_command_line_and_refuse_missing_intrinsics(video_
     assert_no_nan_written(run)
     assert len(list(cache.glob("*/frames.json"))) == 2  # both videos decoded once, the frame folder read directly
     assert "dataset: videos" in (run / "config.yaml").read_text()
+
+
+def test_the_held_out_default_is_the_last_source_not_trained_on(video_layout):
+    def split(**fields):
+        return video_split(load_config(None, {"data": {"root": str(video_layout), **fields}}).data)
+
+    assert split() == (["drive_a.avi", "drive_b.avi"], ["walk"])
+    assert split(train_sequences=["drive_a", "walk"]) == (["drive_a", "walk"], ["drive_b.avi"])
+    assert split(train_sequences=["drive_a", "drive_b", "walk"]) == (["drive_a", "drive_b", "walk"], [])
+    assert split(val_sequences=["drive_a"]) == (["drive_b.avi", "walk"], ["drive_a"])
+    with pytest.raises(ValueError, match=r"sequence 'drive_c' not a video or frame folder in .* \(found drive_a.avi"):
+        split(train_sequences=["drive_c"])

@@ -317,7 +317,7 @@ def test_predict_rescales_the_intrinsics_and_warns_where_the_camera_differs(chec
 
 def test_match_training_camera_crops_a_wider_view_to_the_training_camera(checkpoint, tmp_path, capsys):
     trained = load_model(checkpoint).camera
-    (fx, _, cx), (_, fy, cy) = trained["K"][0], trained["K"][1]
+    (fx, _, cx), (_, fy, _) = trained["K"][0], trained["K"][1]
     width, height = trained["size"]
     video = write_video(tmp_path / "wide.avi", frames=3, size=(2 * width, 2 * height))
     wide = ["--fx", fx, "--fy", 2 * fy, "--cx", width - 0.5, "--cy", height - 0.5]  # twice the horizontal view

@@ -52,8 +52,9 @@ class DataConfig:
             ``depth_ground_truth: false`` and the pose metrics).
         train_sequences: odometry layout, or videos (by file name or stem): what to train on;
             empty = everything not held out.
-        val_sequences: held out for validation; empty = the last one (when there are at
-            least two), none otherwise.
+        val_sequences: held out for validation; empty = the last one that ``train_sequences``
+            does not name (with ``train_sequences`` empty: the last one, when there are at least
+            two), none where every one is trained on.
         cameras: without split files, the cameras whose frames make snippets, ``"l"``
             (``image_2`` / ``image_02``) and/or ``"r"`` (``image_3`` / ``image_03``): of the
             odometry layout's sequences, and of KITTI raw's derived split.

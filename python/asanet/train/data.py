@@ -164,12 +164,13 @@ def held_out_split(data: DataConfig) -> tuple[list[str], list[str]]:
 
 
 def _train_and_held_out(available: list[str], data: DataConfig, where: str, matches=None) -> tuple[list, list]:
-    """``data.train_sequences`` / ``val_sequences`` of ``available`` (defaults: the last held out)."""
+    """``data.train_sequences`` / ``val_sequences`` of ``available`` (default held out: the last
+    one not trained on, none where all are; default trained on: everything not held out)."""
     matches = matches or str.__eq__  # (a name given, an available name)
-    validation = list(data.val_sequences) or (available[-1:] if len(available) > 1 else [])
-    training = list(data.train_sequences) or [
-        name for name in available if not any(matches(held_out, name) for held_out in validation)
-    ]
+    training = list(data.train_sequences)
+    untrained = [name for name in available if not any(matches(given, name) for given in training)]
+    validation = list(data.val_sequences) or (untrained[-1:] if training or len(available) > 1 else [])
+    training = training or [name for name in available if not any(matches(held_out, name) for held_out in validation)]
     for name in training + validation:
         if not any(matches(name, item) for item in available):
             raise ValueError(f"sequence {name!r} not {where} (found {', '.join(available)})")
