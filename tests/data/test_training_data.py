@@ -156,3 +156,21 @@ def test_the_held_out_default_is_the_last_source_not_trained_on(video_layout):
     assert split(val_sequences=["drive_a"]) == (["drive_b.avi", "walk"], ["drive_a"])
     with pytest.raises(ValueError, match=r"sequence 'drive_c' not a video or frame folder in .* \(found drive_a.avi"):
         split(train_sequences=["drive_c"])
+
+
+def test_the_frame_offsets_follow_data_stride(raw_layout, video_layout, tmp_path):
+    root, _, _ = raw_layout
+    split = tmp_path / "stride.txt"
+    split.write_text("2011_09_26/2011_09_26_drive_0001_sync 2 l\n2011_09_28/2011_09_28_drive_0016_sync 3 r\n")
+    data = load_config(None, {"data": {"root": str(root), "dataset": "kitti_raw", "train_split": str(split),
+                                       "size": [64, 64], "stride": 2}}).data
+    train_set, _ = build_datasets(data, seed=0)
+    frames = [[(path.parent.parent.name, path.stem) for path in record.frames] for record in train_set.dataset.records]
+    assert frames == [[("image_02", f"{n:010d}") for n in (0, 2, 4)], [("image_03", f"{n:010d}") for n in (1, 3, 5)]]
+    split.write_text("2011_09_26/2011_09_26_drive_0001_sync 6 l\n")  # 6 + 2 is past the drive's 8 frames
+    with pytest.raises(MissingFilesError, match=rf"0000000008.png \(needed by {split}, line 1: "):
+        build_datasets(data, seed=0)
+    videos = load_config(None, {"data": {"root": str(video_layout), "intrinsics": [50, 50, 47.3, 19.6],
+                                         "size": [64, 64], "stride": 2, "cache_dir": str(tmp_path / "cache")}}).data
+    train_set, val_set = build_datasets(videos, seed=0)
+    assert len(train_set) == (7 - 4) + (5 - 4) and len(val_set) == 5 - 4
