@@ -1,17 +1,23 @@
 """Latency of ASANet's visual-odometry path against a plain Monodepth2 PoseNet (docs/evaluation.md, latency).
 
-The VO path is what ``asanet odometry``, ``asanet eval-odometry`` and the exported ``vo.pt2`` run:
+The VO path is what ``asanet odometry`` and ``asanet eval-odometry`` run:
 :meth:`asanet.eval.InferenceModel.relative_motion` on one 640x192 pair (batch 1), i.e. MotionNet's
-ASANet encoder and ego-motion decoder on channels-last float32 images, eval mode, under
-``torch.inference_mode`` with 2 threads. The reference is a plain ResNet-18 PoseNet written here
-(Monodepth2's pose encoder over the 6-channel stacked pair, then its pose decoder) run as
-Monodepth2 runs it (eager, eval mode), measured in the same run, interleaved with the ASANet runs
-so that load on the machine hits both alike.
+ASANet encoder and ego-motion decoder as a :class:`asanet.networks.PackedEgoMotionPath` (BatchNorm
+folded, oneDNN-prepacked weights, the computation VO leaves unused skipped), float32, under
+``torch.inference_mode`` with 2 threads. Beside it, ``motion_net_ego_motion`` is the training
+network's own ``MotionNet.ego_motion`` (eager, eval mode, channels-last: what the exported
+``vo.pt2`` traces). The reference is a plain ResNet-18 PoseNet written here (Monodepth2's pose
+encoder over the 6-channel stacked pair, then its pose decoder) run as Monodepth2 runs it (eager,
+eval mode), measured in the same run, interleaved with the ASANet runs so that load on the machine
+hits both alike.
 
 Each variant is timed in rounds: one call of every variant per round, in a rotating order; the
 reported latency is the median over rounds, and the ratio is the median of the per-round ratios.
+The CPU, ATen's CPU capability and oneDNN's ISA are printed with the ratios; both sides run in
+this one process, so ``ATEN_CPU_CAPABILITY`` / ``ONEDNN_MAX_CPU_ISA`` set for it hold for both.
 
-    PYTHONPATH=python .venv/bin/python benchmarks/bench_vo_latency.py [--rounds 30] [--json PATH]
+    ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2 \\
+        PYTHONPATH=python .venv/bin/python benchmarks/bench_vo_latency.py [--rounds 30] [--json PATH]
 """
 
 from __future__ import annotations
@@ -22,13 +28,16 @@ import os
 import statistics
 import sys
 import time
+from pathlib import Path
 from typing import Callable
 
 import torch
 from torch import nn
 
-from asanet._atomic import write_json_atomic
-from asanet.eval import InferenceModel
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from asanet._atomic import write_json_atomic  # noqa: E402
+from asanet.eval import InferenceModel  # noqa: E402
+from measure import machine_description, machine_line  # noqa: E402
 
 TARGET_RATIO = 1.3
 
@@ -125,18 +134,24 @@ def parse_arguments(argv) -> argparse.Namespace:
     return args
 
 
-def report(args: argparse.Namespace, times: dict[str, list[float]], load: tuple[float, float]) -> dict:
-    """Prints the medians and the ratio; returns the JSON payload."""
+def report(args: argparse.Namespace, times: dict[str, list[float]], load: tuple[float, float],
+           machine: dict) -> dict:
+    """Prints the medians and the ratios with the machine they were measured on; returns the JSON payload."""
     medians_ms = {name: 1e3 * statistics.median(values) for name, values in times.items()}
-    ratio = statistics.median(a / b for a, b in zip(times["asanet_vo"], times["plain_posenet"]))
-    print(f"VO latency, {args.width}x{args.height}, batch 1, {args.threads} threads, inference mode, "
-          f"median of {args.rounds} interleaved rounds (1-min load average {load[0]:.1f} before, "
-          f"{load[1]:.1f} after, on {os.cpu_count()} CPUs)")
+    ratios = {
+        name: statistics.median(a / b for a, b in zip(values, times["plain_posenet"]))
+        for name, values in times.items() if name != "plain_posenet"
+    }
+    ratio = ratios["asanet_vo"]
+    print(f"VO latency, {args.width}x{args.height}, batch 1, inference mode, median of {args.rounds} "
+          f"interleaved rounds (1-min load average {load[0]:.1f} before, {load[1]:.1f} after)")
+    print(f"  {machine_line(machine)}")
     for name, value in medians_ms.items():
-        suffix = "" if name == "plain_posenet" else f"   {ratio:.2f}x plain PoseNet"
+        suffix = "" if name == "plain_posenet" else f"   {ratios[name]:.2f}x plain PoseNet"
         print(f"  {name:<24} {value:8.1f} ms{suffix}")
     verdict = "meets" if ratio <= TARGET_RATIO else "misses"
-    print(f"  ASANet's VO path at {ratio:.2f}x the eager plain PoseNet ({verdict} the {TARGET_RATIO}x target)")
+    print(f"  ASANet's VO path at {ratio:.2f}x the eager plain PoseNet ({verdict} the {TARGET_RATIO}x target; "
+          f"ATen {machine['aten_cpu_capability']}, oneDNN {machine['onednn_isa']}, {machine['cpu']})")
     return {
         "benchmark": "vo_latency",
         "image_size": [args.height, args.width],
@@ -145,9 +160,11 @@ def report(args: argparse.Namespace, times: dict[str, list[float]], load: tuple[
         "rounds": args.rounds,
         "median_ms": medians_ms,
         "ratio_to_plain_posenet": ratio,
+        "ratios_to_plain_posenet": ratios,
         "target_ratio": TARGET_RATIO,
         "meets_target": ratio <= TARGET_RATIO,
         "load_average_before_after": list(load),
+        "machine": machine,
         "cpu_count": os.cpu_count(),
         "torch": torch.__version__,
     }
@@ -165,13 +182,18 @@ def main(argv=None) -> int:
     model = InferenceModel.untrained(size=(args.width, args.height))
     randomise_batch_norm(plain)
     randomise_batch_norm(model.system.motion_net)
+    motion_net = model.system.motion_net
+    earlier_channels_last, later_channels_last = (x.contiguous(memory_format=torch.channels_last)
+                                                  for x in (earlier, later))
     variants = {
         "plain_posenet": lambda: plain(earlier, later),
         "asanet_vo": lambda: model.relative_motion(earlier, later),
+        "motion_net_ego_motion": lambda: motion_net.ego_motion(earlier_channels_last, later_channels_last),
     }
+    machine = machine_description()
     load_before = os.getloadavg()[0]
     times = time_rounds(variants, args.rounds, args.warmup)
-    payload = report(args, times, (load_before, os.getloadavg()[0]))
+    payload = report(args, times, (load_before, os.getloadavg()[0]), machine)
     print(json.dumps(payload))
     if args.json:
         write_json_atomic(args.json, payload)

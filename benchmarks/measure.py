@@ -12,7 +12,10 @@ from __future__ import annotations
 import ctypes
 import gc
 import os
+import re
 import statistics
+import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Callable, Optional
@@ -111,3 +114,67 @@ def write_json_atomically(path: str, payload: dict) -> None:
     """:func:`asanet._atomic.write_json_atomic`, creating the folder of ``path`` first."""
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     write_json_atomic(path, payload)
+
+
+#: Run in a child process with ``ONEDNN_VERBOSE=1``: one channels-last convolution, whose first
+#: use makes oneDNN print the instruction set it dispatches to (``isa:...``).
+_ONEDNN_PROBE = (
+    "import torch\n"
+    "x = torch.rand(1, 64, 32, 32).contiguous(memory_format=torch.channels_last)\n"
+    "torch.nn.functional.conv2d(x, torch.rand(64, 64, 3, 3))\n"
+)
+
+
+def onednn_isa() -> str:
+    """The instruction set oneDNN runs on here under this environment (e.g. ``Intel AVX2``),
+    as oneDNN itself reports it, or ``"unknown"``."""
+    environment = dict(os.environ, ONEDNN_VERBOSE="1")
+    try:
+        probe = subprocess.run([sys.executable, "-c", _ONEDNN_PROBE], env=environment, capture_output=True,
+                               text=True, timeout=120)
+    except (OSError, subprocess.TimeoutExpired):
+        return "unknown"
+    found = re.search(r"onednn_verbose,(?:v1,)?info,cpu,isa:([^\n,]+)", probe.stdout + probe.stderr)
+    return found.group(1).strip() if found else "unknown"
+
+
+def cpu_model() -> str:
+    """The CPU's model name with its family and model numbers, from ``/proc/cpuinfo``."""
+    fields: dict = {}
+    try:
+        with open("/proc/cpuinfo") as cpuinfo:
+            for line in cpuinfo:
+                key, _, value = line.partition(":")
+                fields.setdefault(key.strip(), value.strip())
+                if not line.strip():
+                    break
+    except OSError:
+        return "unknown CPU"
+    name = fields.get("model name", "unknown CPU")
+    if "cpu family" in fields and "model" in fields:
+        name += f" (family {fields['cpu family']}, model {fields['model']})"
+    return name
+
+
+def machine_description() -> dict:
+    """What a ratio was measured on: CPU model, ATen's CPU capability and oneDNN's ISA (with the
+    environment variables that cap them, as set), threads and logical CPUs."""
+    import torch
+
+    return {
+        "cpu": cpu_model(),
+        "aten_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "onednn_isa": onednn_isa(),
+        "ATEN_CPU_CAPABILITY": os.environ.get("ATEN_CPU_CAPABILITY"),
+        "ONEDNN_MAX_CPU_ISA": os.environ.get("ONEDNN_MAX_CPU_ISA"),
+        "threads": torch.get_num_threads(),
+        "cpu_count": os.cpu_count(),
+    }
+
+
+def machine_line(machine: dict) -> str:
+    """:func:`machine_description` as one line to print beside the ratios."""
+    caps = [f"{name}={machine[name]}" for name in ("ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA") if machine[name]]
+    return (f"CPU {machine['cpu']}; ATen capability {machine['aten_cpu_capability']}, oneDNN ISA "
+            f"{machine['onednn_isa']}" + (f" ({', '.join(caps)})" if caps else "")
+            + f"; {machine['threads']} threads on {machine['cpu_count']} logical CPUs")

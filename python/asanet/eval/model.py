@@ -28,6 +28,8 @@ import torch.nn.functional as F
 from .._validation import check_shape, check_size, check_tensor
 from ..geometry import chain_relative_poses, pose_vector_to_matrix
 from ..networks.depth import disp_to_depth
+from ..networks.motion import MotionNet
+from ..networks.packed import PackedEgoMotionPath
 from ..networks.system import DepthMotionSystem
 from ..train.checkpoint import CheckpointError, checkpoint_path, load_checkpoint
 from ..train.config import config_from_dict, load_config
@@ -50,6 +52,11 @@ class InferenceModel:
             :meth:`~asanet.data.snippets.SnippetDataset.camera` (``K`` at the network input,
             the original ``image_size``, ``field_of_view_deg``), or None where unknown.
 
+    The ego-motion of an ASANet MotionNet runs as a :class:`~asanet.networks.PackedEgoMotionPath`
+    (BatchNorm folded, oneDNN-prepacked weights, none of the computation visual odometry leaves
+    unused), built from ``system``'s weights at the first :meth:`relative_motion`; a PoseNet runs
+    as it trains. Build a new InferenceModel after changing the weights.
+
     Attributes:
         size: the network input ``(width, height)`` of the configuration.
         min_depth, max_depth: DepthNet's depth range in metres (``disp_to_depth``).
@@ -66,6 +73,7 @@ class InferenceModel:
         self.size = tuple(int(side) for side in config.data.size)
         self.min_depth = float(config.objective.min_depth)
         self.max_depth = float(config.objective.max_depth)
+        self._ego_motion_path: Optional[Callable] = None
 
     # --- construction ---------------------------------------------------------------------
     @classmethod
@@ -134,9 +142,22 @@ class InferenceModel:
         earlier, later = self._images(earlier, "earlier"), self._images(later, "later")
         if earlier.shape != later.shape:
             raise ValueError(f"later: expected the shape of earlier {tuple(earlier.shape)}, got {tuple(later.shape)}")
-        motion_net = self.system.motion_net
-        _, pose_vector = motion_net.ego_motion(earlier, later)
+        _, pose_vector = self.ego_motion_path()(earlier, later)
         return pose_vector_to_matrix(pose_vector.double())
+
+    def ego_motion_path(self) -> Callable[[torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]:
+        """What :meth:`relative_motion` runs: ``(target, source) -> (src_T_tgt, pose_vector)``.
+
+        For a MotionNet, its :class:`~asanet.networks.PackedEgoMotionPath` (built at the first
+        call); for a PoseNet, its ``ego_motion``.
+        """
+        if self._ego_motion_path is None:
+            motion_net = self.system.motion_net
+            if isinstance(motion_net, MotionNet):
+                self._ego_motion_path = PackedEgoMotionPath(motion_net).to(self.device)
+            else:
+                self._ego_motion_path = motion_net.ego_motion
+        return self._ego_motion_path
 
     def trajectory(self, frames: Iterable[torch.Tensor], progress: Optional[ProgressCallback] = None,
                    total: Optional[int] = None, batch_size: int = 16) -> np.ndarray:

@@ -11,6 +11,7 @@ from .depth import DepthNet, disp_to_depth
 from .inference import compile_for_inference, fuse_for_inference
 from .motion import FIELD_KINDS, FIELD_ROLES, EgoMotionDecoder, EgoMotionPath, MotionFieldDecoder, MotionNet, PoseNet
 from .motion_field import motion_field_src_T_tgt
+from .packed import FoldedConvolution, PackedASABlock, PackedEgoMotionPath
 from .resnet import BasicBlock, Bottleneck, ResNetEncoder, read_torchvision_resnet
 from .system import DepthMotionSystem, NetworkOutputs, run_networks
 
@@ -25,10 +26,13 @@ __all__ = [
     "FIELD_KINDS",
     "FIELD_ROLES",
     "EgoMotionPath",
+    "FoldedConvolution",
     "MotionFieldDecoder",
     "MotionNet",
     "MultiScaleDecoder",
     "NetworkOutputs",
+    "PackedASABlock",
+    "PackedEgoMotionPath",
     "PoseNet",
     "ResNetEncoder",
     "SpatialAttention",
