@@ -53,8 +53,9 @@ class FoldedConvolution(nn.Module):
 
     The BatchNorm (eval mode) is folded into the weight and bias. Where :func:`onednn_usable`,
     the weight is reordered into oneDNN's layout once per input shape (at the first call with
-    it; the last :data:`MAX_PACKED_SHAPES` shapes are kept) and the activation runs inside oneDNN's convolution; elsewhere (other dtypes, devices)
-    ``F.conv2d`` with the folded weight and the activation run.
+    it; up to :data:`MAX_PACKED_SHAPES` shapes are kept) and the activation runs inside oneDNN's
+    convolution; elsewhere (other dtypes, devices) ``F.conv2d`` with the folded weight and the
+    activation run.
 
     Args:
         conv: the convolution (its weights are copied).
