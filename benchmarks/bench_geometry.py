@@ -30,7 +30,7 @@ import torch  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from asanet import geometry  # noqa: E402
 from asanet.geometry.reference import odometry_metrics as numpy_odometry_metrics  # noqa: E402
-from measure import SOURCE_ROOT, write_json_atomically  # noqa: E402
+from measure import SOURCE_ROOT, machine_description, machine_line, write_json_atomically  # noqa: E402
 
 #: Where CI keeps the real trajectories: ../shared/data/trajectories beside the clone.
 TRAJECTORIES = SOURCE_ROOT.parent / "shared" / "data" / "trajectories"
@@ -90,6 +90,7 @@ def main() -> int:
         "r_err": native["r_err"],
         "cpu_count": os.cpu_count(),
         "load_average_1min": os.getloadavg()[0],
+        "machine": machine_description(),
     }
     print(f"KITTI-00 odometry evaluation, {len(gt)} poses, 7-DoF ({native['segments']} segments, "
           f"t_err {native['t_err']:.3f} %, r_err {native['r_err']:.3f} deg/100m)")
@@ -97,6 +98,7 @@ def main() -> int:
     print(f"  numpy           {numpy_ms:8.3f} ms  (median of {len(numpy_times)})")
     print(f"  speedup         {speedup:8.1f}x  (target {TARGET_SPEEDUP:.0f}x; "
           f"load average {results['load_average_1min']:.2f})")
+    print(f"  {machine_line(results['machine'])}")
     if args.json is not None:
         write_json_atomically(args.json, results)
     return 0

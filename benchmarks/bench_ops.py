@@ -15,13 +15,14 @@ target depth and the pose get gradients, and the warp takes (image, source depth
 Timings run on a steady-state heap (measure.use_steady_state_heap), peak memory afterwards
 (median over three calls of the resident-memory high-water mark).
 Each line prints the median time of the native op and of the reference, measured in alternation
-in the same run, their ratio, and the peak memory each made resident.
+in the same run, their ratio, and the peak memory each made resident; the CPU, ATen's CPU
+capability and oneDNN's ISA head the table (``ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2``
+set for the process holds for the native ops and the composite alike).
 """
 
 from __future__ import annotations
 
 import argparse
-import platform
 import sys
 from pathlib import Path
 
@@ -34,6 +35,8 @@ from asanet.ops import reference  # noqa: E402
 from measure import (  # noqa: E402
     enable_memory_measurement,
     interleaved_median_seconds,
+    machine_description,
+    machine_line,
     median_peak_memory_bytes,
     use_steady_state_heap,
     write_json_atomically,
@@ -194,7 +197,10 @@ def main() -> int:
     for row, label, run in runs:
         row[label]["peak_bytes"] = median_peak_memory_bytes(run)
 
-    print(f"B={BATCH} S={SOURCES} float32, {args.threads} threads, median of {args.repeats}")
+    machine = machine_description()
+    print(f"B={BATCH} S={SOURCES} float32, {args.threads} threads, median of {args.repeats}; "
+          "both sides in this process, so under the same ATen capability")
+    print(machine_line(machine))
     header = (f"{'computation':<26} {'size':<8} {'pass':<16} {'native ms':>10} {'reference ms':>13} {'speed-up':>9} "
               f"{'native MB':>10} {'reference MB':>13} {'memory':>7}")
     print(header)
@@ -214,7 +220,7 @@ def main() -> int:
                       "sizes": [f"{width}x{height}" for height, width in TRAINING_SIZES]},
             "threads": args.threads,
             "torch": torch.__version__,
-            "machine": platform.processor() or platform.machine(),
+            "machine": machine,
             "results": results,
         })
     return 0

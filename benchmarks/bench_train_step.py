@@ -39,6 +39,8 @@ from asanet.train.trainer import adam_optimizer  # noqa: E402
 from measure import (  # noqa: E402
     enable_memory_measurement,
     interleaved_median_seconds,
+    machine_description,
+    machine_line,
     median_peak_memory_bytes,
     use_steady_state_heap,
     write_json_atomically,
@@ -183,6 +185,8 @@ def main() -> int:
                 "step (native)": median_peak_memory_bytes(lambda: native.step(batch, 3)),
                 "step (reference)": median_peak_memory_bytes(lambda: reference.step(batch, 3)),
             }
+    machine = machine_description()
+    print(machine_line(machine))
     print(f"{'size':>8}  {'case':<20} {'median s':>9} {'min s':>7} {'max s':>7}")
     for row in results:
         print(f"{row['size']:>8}  {row['case']:<20} {row['median_s']:9.3f} {row['min_s']:7.3f} {row['max_s']:7.3f}")
@@ -211,7 +215,7 @@ def main() -> int:
             )
         print(line)
     if args.json:
-        write_json_atomically(args.json, {"timings": results, "peak_memory_bytes": memory})
+        write_json_atomically(args.json, {"timings": results, "peak_memory_bytes": memory, "machine": machine})
     return 0
 
 
