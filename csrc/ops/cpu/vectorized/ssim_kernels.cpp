@@ -28,8 +28,6 @@ namespace asanet::cpu {
 namespace CPU_CAPABILITY {
 namespace {
 
-using namespace ::asanet::ssim_window;
-
 //! Data of an output gradient, or nullptr for an undefined tensor (a gradient not asked for).
 template <typename S>
 S* optional_output(const at::Tensor& tensor) {
