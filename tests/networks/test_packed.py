@@ -108,6 +108,16 @@ def test_packed_block_static_output_is_the_block_static_output(identical_paths):
     torch.testing.assert_close(static, want[:batch], rtol=1e-12, atol=1e-14)
 
 
+def test_a_training_motion_net_stays_in_training_mode(motion_net, image_pair):
+    model = trained_like(motion_net).train()
+    path = networks.PackedEgoMotionPath(model)
+    assert all(module.training for module in model.modules())
+    with torch.no_grad():
+        want = model.eval().ego_motion(*image_pair)[1]
+        got = path(*image_pair)[1]
+    torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-6)
+
+
 def test_bad_inputs_are_named():
     with pytest.raises(TypeError, match="motion_net must be a MotionNet, got PoseNet"):
         networks.PackedEgoMotionPath(networks.PoseNet(18))

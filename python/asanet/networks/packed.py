@@ -23,7 +23,7 @@ from typing import Optional, Union
 import torch
 import torch.nn.functional as F
 from torch import nn
-from torch.nn.utils.fusion import fuse_conv_bn_eval
+from torch.nn.utils.fusion import fuse_conv_bn_weights
 
 from ..geometry._torch_poses import pose_vector_to_matrix
 from ._validation import check_image_pair
@@ -75,9 +75,12 @@ class FoldedConvolution(nn.Module):
         if conv.padding_mode != "zeros" or isinstance(conv.padding, str):
             raise ValueError(f"conv must use numeric zero padding, got {conv.padding!r} ({conv.padding_mode})")
         with torch.no_grad():
-            folded = fuse_conv_bn_eval(conv.eval(), batch_norm.eval()) if batch_norm is not None else conv
-            self.register_buffer("weight", folded.weight.detach().clone().contiguous())
-            self.register_buffer("bias", None if folded.bias is None else folded.bias.detach().clone())
+            weight, bias = conv.weight, conv.bias
+            if batch_norm is not None:  # its running statistics, whatever mode the modules are in
+                weight, bias = fuse_conv_bn_weights(weight, bias, batch_norm.running_mean, batch_norm.running_var,
+                                                    batch_norm.eps, batch_norm.weight, batch_norm.bias)
+            self.register_buffer("weight", weight.detach().clone().contiguous())
+            self.register_buffer("bias", None if bias is None else bias.detach().clone())
         self.stride, self.padding = list(conv.stride), list(conv.padding)
         self.dilation, self.groups = list(conv.dilation), conv.groups
         self.activation = activation
