@@ -193,8 +193,10 @@ Trajectory map_poses(const PoseMap& map, const PoseSequence& poses) {
   return mapped;
 }
 
-OdometryMetrics odometry_metrics(const PoseSequence& gt, const PoseSequence& est, AlignmentMode mode,
-                                 const std::vector<double>& lengths, std::size_t step) {
+namespace {
+
+//! Refuses a step of 0 frames and segment lengths that are not positive and finite.
+void check_segments(const std::vector<double>& lengths, std::size_t step) {
   if (step == 0) fail("step must be at least 1 frame, got 0");
   for (double length : lengths) {
     if (!(length > 0.0) || !std::isfinite(length)) {
@@ -203,23 +205,16 @@ OdometryMetrics odometry_metrics(const PoseSequence& gt, const PoseSequence& est
       fail(message.str());
     }
   }
-  const TrajectoryAlignment aligned = align_trajectories(gt, est, mode);
+}
+
+//! KITTI segment errors (devkit calcSequenceErrors) into metrics: segments, per_length,
+//! translation_error and rotation_error. The devkit's last frame of a segment is the first frame
+//! whose distance is strictly greater than distances[first] + length; as the distances never
+//! decrease, that frame never moves back when `first` advances, so one cursor per length walks
+//! the sequence once instead of a search per segment.
+void add_segment_errors(const PoseSequence& gt, const PoseSequence& est, double scale,
+                        const std::vector<double>& lengths, std::size_t step, OdometryMetrics& metrics) {
   const std::size_t count = gt.size();
-  const double scale = aligned.alignment.scale;
-
-  OdometryMetrics metrics;
-  metrics.alignment = aligned.alignment;
-
-  // Motions inv(X_a) X_b do not see a transform applied on the left of every pose, which is what
-  // re-expression (c0_T_w X) and a similarity of the world ([R | t] X with translations scaled
-  // by s) are: the motions of the aligned estimate are those of the raw estimate with its
-  // translations scaled by s, and the ground truth's are its raw ones. The segment errors and
-  // RPE therefore read the raw poses (as the devkit does), with no per-pose re-expression.
-
-  // KITTI segment errors (devkit calcSequenceErrors). The devkit's last frame of a segment is
-  // the first frame whose distance is strictly greater than distances[first] + length; as the
-  // distances never decrease, that frame never moves back when `first` advances, so one cursor
-  // per length walks the sequence once instead of a search per segment.
   const std::vector<double> distances = travelled_distances(gt);
   std::vector<std::size_t> last_cursor(lengths.size(), 0);
   std::vector<LengthErrors> per_length(lengths.size());
@@ -256,16 +251,12 @@ OdometryMetrics odometry_metrics(const PoseSequence& gt, const PoseSequence& est
   const double nan = std::numeric_limits<double>::quiet_NaN();
   metrics.translation_error = metrics.segments ? translation_sum / static_cast<double>(metrics.segments) : nan;
   metrics.rotation_error = metrics.segments ? rotation_sum / static_cast<double>(metrics.segments) : nan;
+}
 
-  // ATE: RMSE of the aligned positions.
-  double squared_sum = 0.0;
-  for (std::size_t i = 0; i < count; ++i) {
-    squared_sum +=
-        (aligned.gt_map.position(gt.translation(i)) - aligned.est_map.position(est.translation(i))).squaredNorm();
-  }
-  metrics.ate = std::sqrt(squared_sum / static_cast<double>(count));
-
-  // RPE: frame-to-frame errors, averaged.
+//! RPE into metrics: the frame-to-frame errors, averaged.
+void add_relative_pose_errors(const PoseSequence& gt, const PoseSequence& est, double scale,
+                              OdometryMetrics& metrics) {
+  const std::size_t count = gt.size();
   double rpe_translation_sum = 0.0;
   double rpe_rotation_sum = 0.0;
   for (std::size_t i = 0; i + 1 < count; ++i) {
@@ -276,6 +267,36 @@ OdometryMetrics odometry_metrics(const PoseSequence& gt, const PoseSequence& est
   }
   metrics.rpe_translation = rpe_translation_sum / static_cast<double>(count - 1);
   metrics.rpe_rotation = rpe_rotation_sum / static_cast<double>(count - 1);
+}
+
+}  // namespace
+
+OdometryMetrics odometry_metrics(const PoseSequence& gt, const PoseSequence& est, AlignmentMode mode,
+                                 const std::vector<double>& lengths, std::size_t step) {
+  check_segments(lengths, step);
+  const TrajectoryAlignment aligned = align_trajectories(gt, est, mode);
+  const std::size_t count = gt.size();
+  const double scale = aligned.alignment.scale;
+
+  OdometryMetrics metrics;
+  metrics.alignment = aligned.alignment;
+
+  // Motions inv(X_a) X_b do not see a transform applied on the left of every pose, which is what
+  // re-expression (c0_T_w X) and a similarity of the world ([R | t] X with translations scaled
+  // by s) are: the motions of the aligned estimate are those of the raw estimate with its
+  // translations scaled by s, and the ground truth's are its raw ones. The segment errors and
+  // RPE therefore read the raw poses (as the devkit does), with no per-pose re-expression.
+  add_segment_errors(gt, est, scale, lengths, step, metrics);
+
+  // ATE: RMSE of the aligned positions.
+  double squared_sum = 0.0;
+  for (std::size_t i = 0; i < count; ++i) {
+    squared_sum +=
+        (aligned.gt_map.position(gt.translation(i)) - aligned.est_map.position(est.translation(i))).squaredNorm();
+  }
+  metrics.ate = std::sqrt(squared_sum / static_cast<double>(count));
+
+  add_relative_pose_errors(gt, est, scale, metrics);
   return metrics;
 }
 

@@ -415,7 +415,7 @@ def gradients(function, first, second, grad_output):
 #: (csrc/ops/common/ssim_window.h, strip_count: two strips of 265, four of 257-258 columns).
 WIDE_ROW_SHAPES = [(2, 3, 5, 530), (1, 2, 4, 1031)]
 #: (B, C, H, W) of float rows of a whole number of AVX-512 vectors, whose window sums, forward and
-#: backward, are held in registers (ssim_window.h, rows_in_registers): two vectors (first and last
+#: backward, are held in registers (ssim_window_avx512.h, rows_in_registers): two vectors (first and last
 #: only), three (an interior one), and the training width.
 VECTOR_ROW_SHAPES = [(1, 3, 4, 32), (2, 2, 3, 48), (1, 3, 6, 640)]
 

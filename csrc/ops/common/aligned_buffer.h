@@ -3,7 +3,15 @@
 // store at a vector boundary of such a row would span two cache lines; in an AlignedBuffer every
 // row starts on a line (row_stride), and each such access touches one line (timings:
 // docs/performance.md, kernel memory layout).
+//
+// Built per CPU capability with the kernels that use it (csrc/ops/cpu/vectorized/), in their
+// namespace: an inline function of a unit built with vector flags must not be the copy the
+// linker keeps for the generic build.
 #pragma once
+
+#ifndef CPU_CAPABILITY
+#error "aligned_buffer.h is built per CPU capability: include it only from csrc/ops/cpu/vectorized/"
+#endif
 
 #include <cstddef>
 #include <cstdint>
@@ -13,7 +21,8 @@
 #include <new>
 #include <type_traits>
 
-namespace asanet {
+namespace asanet::cpu {
+namespace CPU_CAPABILITY {
 
 //! Bytes of a cache line: the alignment of every AlignedBuffer.
 constexpr std::size_t kCacheLineBytes = 64;
@@ -55,4 +64,5 @@ constexpr int64_t aligned_row_pitch(int64_t width) {
   return (width + per_line - 1) / per_line * per_line;
 }
 
-}  // namespace asanet
+}  // namespace CPU_CAPABILITY
+}  // namespace asanet::cpu

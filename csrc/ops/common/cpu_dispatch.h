@@ -4,11 +4,12 @@
 // CMakeLists.txt compiles every vectorized/*.cpp twice: with CPU_CAPABILITY=DEFAULT, and on x86-64
 // with CPU_CAPABILITY=AVX2 and -mavx2 -mfma (some also a third time, with CPU_CAPABILITY=AVX512).
 // Each copy lives in its own namespace (asanet::cpu::DEFAULT / AVX2 / AVX512) and hands out its
-// kernels as a table of function pointers from a factory function (e.g. warp_kernels()); an op
-// file picks the table for this CPU once, and registers the choice under the table's name for
-// asanet._C.kernel_builds() (common/kernel_builds.h):
-//   static const WarpKernels kernels = choose_kernels(ASANET_KERNEL_BUILDS(warp_kernels));
-//   const KernelTableRegistration registered("inverse_warp", [] { return chosen_build(...); });
+// kernels as a table of function pointers from a factory function (e.g. warp_kernels()), declared
+// for every build by the kernels' header (cpu/vectorized/<op>_kernels.h). cpu/kernel_tables.h
+// names every table's builds, picks the copy for this CPU once (chosen_kernels) and registers the
+// choice under the table's name for asanet._C.kernel_builds() (common/kernel_builds.h):
+//   inline KernelBuilds<WarpKernels> warp_builds() { return ASANET_KERNEL_BUILDS_WITH_AVX512(warp_kernels); }
+//   inline const WarpKernels& warp_kernels_for_this_cpu() { return chosen_kernels(warp_builds()); }
 #pragma once
 
 // The choice must run on every CPU: an inline function of a unit built with AVX2 flags may be
@@ -83,6 +84,14 @@ Kernels choose_kernels(const KernelBuilds<Kernels>& builds) {
   if (build == "AVX512") return builds.avx512();
   if (build == "AVX2") return builds.avx2();
   return builds.generic();
+}
+
+//! The copy of the table Kernels for this CPU, chosen on the first call (thread-safe) from
+//! `builds`: there is one table of each type, so later calls pass the same builds.
+template <typename Kernels>
+const Kernels& chosen_kernels(const KernelBuilds<Kernels>& builds) {
+  static const Kernels kernels = choose_kernels(builds);
+  return kernels;
 }
 
 }  // namespace asanet::cpu

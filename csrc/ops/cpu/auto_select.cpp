@@ -9,10 +9,9 @@
 #include <vector>
 
 #include "common/checks.h"
-#include "common/cpu_dispatch.h"
-#include "cpu/vectorized/auto_select_kernels.h"
+#include "cpu/kernel_tables.h"
 
-namespace asanet {
+namespace asanet::cpu {
 namespace {
 
 const at::Tensor* optional_ptr(const c10::optional<at::Tensor>& tensor) {
@@ -24,20 +23,11 @@ at::Tensor contiguous_or_undefined(const c10::optional<at::Tensor>& tensor) {
   return ptr ? ptr->contiguous() : at::Tensor();
 }
 
-const cpu::AutoSelectKernels& auto_select_kernels_for_this_cpu() {
-  static const cpu::AutoSelectKernels kernels =
-      cpu::choose_kernels(ASANET_KERNEL_BUILDS_WITH_AVX512(auto_select_kernels));
-  return kernels;
-}
-
-const cpu::KernelTableRegistration auto_select_table(
-    "auto_select", [] { return cpu::chosen_build(ASANET_KERNEL_BUILDS_WITH_AVX512(auto_select_kernels)); });
-
 std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor, at::Tensor> auto_select_cpu(
     const at::Tensor& pe_rigid_in, const c10::optional<at::Tensor>& pe_identity_in,
     const c10::optional<at::Tensor>& pe_dynamic_in, const c10::optional<at::Tensor>& ge_rigid_in,
     const c10::optional<at::Tensor>& ge_dynamic_in, double eta) {
-  cpu::check_auto_select_inputs("asanet.auto_select", pe_rigid_in, optional_ptr(pe_identity_in),
+  check_auto_select_inputs("asanet.auto_select", pe_rigid_in, optional_ptr(pe_identity_in),
                                 optional_ptr(pe_dynamic_in), optional_ptr(ge_rigid_in), optional_ptr(ge_dynamic_in),
                                 eta);
   const at::Tensor pe_rigid = pe_rigid_in.contiguous();
@@ -82,7 +72,7 @@ at::Tensor contiguous_gradient(const at::Tensor& grad) {
 std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> auto_select_backward_cpu(
     const at::Tensor& grad_pe_in, const at::Tensor& grad_ge_in, const at::Tensor& route_in, int64_t sources,
     std::array<bool, 4> output_mask) {
-  cpu::check_auto_select_gradients("asanet._auto_select_backward", grad_pe_in, grad_ge_in, route_in, sources);
+  check_auto_select_gradients("asanet._auto_select_backward", grad_pe_in, grad_ge_in, route_in, sources);
   const bool has_ge = grad_ge_in.numel() > 0;
   const at::Tensor grad_pe = contiguous_gradient(grad_pe_in), route = route_in.contiguous();
   const at::Tensor grad_ge = has_ge ? contiguous_gradient(grad_ge_in) : at::Tensor();
@@ -101,10 +91,9 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> auto_select_backward_
 }
 
 }  // namespace
+}  // namespace asanet::cpu
 
 TORCH_LIBRARY_IMPL(asanet, CPU, m) {
-  m.impl("auto_select", &auto_select_cpu);
-  m.impl("_auto_select_backward", &auto_select_backward_cpu);
+  m.impl("auto_select", &asanet::cpu::auto_select_cpu);
+  m.impl("_auto_select_backward", &asanet::cpu::auto_select_backward_cpu);
 }
-
-}  // namespace asanet

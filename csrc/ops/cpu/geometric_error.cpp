@@ -8,19 +8,10 @@
 #include <array>
 
 #include "common/checks.h"
-#include "common/cpu_dispatch.h"
-#include "cpu/vectorized/geometric_error_kernels.h"
+#include "cpu/kernel_tables.h"
 
 namespace asanet::cpu {
 namespace {
-
-const GeometricErrorKernels& geometric_error_kernels_for_this_cpu() {
-  static const GeometricErrorKernels kernels = choose_kernels(ASANET_KERNEL_BUILDS(geometric_error_kernels));
-  return kernels;
-}
-
-const KernelTableRegistration geometric_error_table(
-    "geometric_error", [] { return chosen_build(ASANET_KERNEL_BUILDS(geometric_error_kernels)); });
 
 at::Tensor geometric_error_cpu(const at::Tensor& z, const at::Tensor& interpolated_depth) {
   check_depth_pair("asanet.geometric_error", z, interpolated_depth);

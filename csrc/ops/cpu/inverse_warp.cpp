@@ -10,10 +10,9 @@
 #include <vector>
 
 #include "common/checks.h"
-#include "common/cpu_dispatch.h"
-#include "cpu/vectorized/inverse_warp_kernels.h"
+#include "cpu/kernel_tables.h"
 
-namespace asanet {
+namespace asanet::cpu {
 namespace {
 
 // K and K^-1 per batch element as (B, 18) float64: K^-1 in double precision as the adjugate over
@@ -37,14 +36,6 @@ at::Tensor camera_table(const at::Tensor& K, int64_t batch) {
   }
   return table;
 }
-
-const cpu::WarpKernels& warp_kernels_for_this_cpu() {
-  static const cpu::WarpKernels kernels = cpu::choose_kernels(ASANET_KERNEL_BUILDS_WITH_AVX512(warp_kernels));
-  return kernels;
-}
-
-const cpu::KernelTableRegistration warp_table(
-    "inverse_warp", [] { return cpu::chosen_build(ASANET_KERNEL_BUILDS_WITH_AVX512(warp_kernels)); });
 
 //! Each part of src with contiguous memory (a copy only where it is not).
 std::vector<at::Tensor> contiguous_parts(at::TensorList parts) {
@@ -80,7 +71,7 @@ std::tuple<std::vector<at::Tensor>, at::Tensor, at::Tensor, at::Tensor> inverse_
     c10::string_view padding_mode) {
   // Checks first: a bad (e.g. expanded, huge) input must not be copied out before it is refused.
   constexpr const char* op = "asanet.inverse_warp";
-  const bool border = cpu::check_warp_inputs(op, src_in, depth_in, K_in, src_T_tgt_in, padding_mode);
+  const bool border = check_warp_inputs(op, src_in, depth_in, K_in, src_T_tgt_in, padding_mode);
   const int64_t batch = src_in[0].size(0), height = src_in[0].size(2), width = src_in[0].size(3);
   const std::vector<at::Tensor> src = contiguous_parts(src_in);
   const at::Tensor depth = depth_in.contiguous();
@@ -100,7 +91,7 @@ std::tuple<std::vector<at::Tensor>, at::Tensor, at::Tensor> inverse_warp_backwar
     at::TensorList src_in, const at::Tensor& depth_in, const at::Tensor& K_in, const at::Tensor& src_T_tgt_in,
     c10::string_view padding_mode, const c10::List<bool>& output_mask) {
   constexpr const char* op = "asanet._inverse_warp_backward";
-  const bool border = cpu::check_warp_inputs(op, src_in, depth_in, K_in, src_T_tgt_in, padding_mode);
+  const bool border = check_warp_inputs(op, src_in, depth_in, K_in, src_T_tgt_in, padding_mode);
   const size_t parts = src_in.size();
   const int64_t batch = src_in[0].size(0), height = src_in[0].size(2), width = src_in[0].size(3);
   TORCH_CHECK_VALUE(grad_warped_in.size() == parts, op, ": grad_warped must hold one gradient per part of src (",
@@ -112,17 +103,17 @@ std::tuple<std::vector<at::Tensor>, at::Tensor, at::Tensor> inverse_warp_backwar
   for (size_t i = 0; i < parts; ++i) {
     if (grad_warped_in[i].numel() > 0) {
       const std::string name = parts == 1 ? std::string("grad_warped") : "grad_warped[" + std::to_string(i) + "]";
-      const std::string part = cpu::warp_part_name(parts, i);
-      cpu::check_gradient(op, name.c_str(), grad_warped_in[i], src_in[i].sizes(), part.c_str(), src_in[i],
+      const std::string part = warp_part_name(parts, i);
+      check_gradient(op, name.c_str(), grad_warped_in[i], src_in[i].sizes(), part.c_str(), src_in[i],
                           "(the shape of warped)");
     }
   }
   if (grad_coords_in.numel() > 0) {
-    cpu::check_gradient(op, "grad_coords", grad_coords_in, {batch, 2, height, width}, "src", src_in[0],
+    check_gradient(op, "grad_coords", grad_coords_in, {batch, 2, height, width}, "src", src_in[0],
                         "(the shape of coords, (B, 2, H, W))");
   }
   if (grad_z_in.numel() > 0) {
-    cpu::check_gradient(op, "grad_z", grad_z_in, depth_in.sizes(), "src", src_in[0], "(the shape of z, (B, 1, H, W))");
+    check_gradient(op, "grad_z", grad_z_in, depth_in.sizes(), "src", src_in[0], "(the shape of z, (B, 1, H, W))");
   }
   const std::vector<at::Tensor> src = contiguous_parts(src_in), grad_warped = with_readable_rows(grad_warped_in);
   const at::Tensor depth = depth_in.contiguous();
@@ -150,10 +141,9 @@ std::tuple<std::vector<at::Tensor>, at::Tensor, at::Tensor> inverse_warp_backwar
 }
 
 }  // namespace
+}  // namespace asanet::cpu
 
 TORCH_LIBRARY_IMPL(asanet, CPU, m) {
-  m.impl("inverse_warp", &inverse_warp_cpu);
-  m.impl("_inverse_warp_backward", &inverse_warp_backward_cpu);
+  m.impl("inverse_warp", &asanet::cpu::inverse_warp_cpu);
+  m.impl("_inverse_warp_backward", &asanet::cpu::inverse_warp_backward_cpu);
 }
-
-}  // namespace asanet

@@ -8,19 +8,10 @@
 #include <array>
 
 #include "common/checks.h"
-#include "common/cpu_dispatch.h"
-#include "cpu/vectorized/motion_field_pose_kernels.h"
+#include "cpu/kernel_tables.h"
 
 namespace asanet::cpu {
 namespace {
-
-const MotionFieldPoseKernels& motion_field_pose_kernels_for_this_cpu() {
-  static const MotionFieldPoseKernels kernels = choose_kernels(ASANET_KERNEL_BUILDS(motion_field_pose_kernels));
-  return kernels;
-}
-
-const KernelTableRegistration motion_field_pose_table(
-    "motion_field_pose", [] { return chosen_build(ASANET_KERNEL_BUILDS(motion_field_pose_kernels)); });
 
 //! The ego-motion's [R | t] rows, contiguous (B, 3, 4), of a (B, 3, 4) or (B, 4, 4) src_T_tgt.
 at::Tensor ego_motion_rows(const at::Tensor& src_T_tgt) { return src_T_tgt.narrow(1, 0, 3).contiguous(); }

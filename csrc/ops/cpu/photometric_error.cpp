@@ -7,7 +7,7 @@
 #include <array>
 
 #include "common/checks.h"
-#include "cpu/vectorized/ssim_kernels.h"
+#include "cpu/kernel_tables.h"
 
 namespace asanet::cpu {
 namespace {

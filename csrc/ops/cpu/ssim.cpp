@@ -1,6 +1,6 @@
-// CPU kernels of asanet::ssim and asanet::_ssim_backward (docs/operators.md#ssim), and the run-time
-// choice between the generic, the AVX2 and the AVX-512 build of the SSIM kernels
-// (cpu/vectorized/ssim_kernels.cpp).
+// asanet::ssim and asanet::_ssim_backward on the CPU (docs/operators.md#ssim): input checks, output
+// allocation, and the call into the build of the SSIM kernels chosen for this CPU
+// (cpu/kernel_tables.h; the kernels: cpu/vectorized/ssim_kernels.cpp).
 //
 // The checks (common/checks.h, shared with photometric_error.cpp) are those of the Python wrapper
 // (python/asanet/ops/ssim.py), with its messages: a direct torch.ops.asanet call fails as the
@@ -11,8 +11,7 @@
 #include <array>
 
 #include "common/checks.h"
-#include "common/cpu_dispatch.h"
-#include "cpu/vectorized/ssim_kernels.h"
+#include "cpu/kernel_tables.h"
 
 namespace asanet::cpu {
 namespace {
@@ -42,17 +41,6 @@ std::tuple<at::Tensor, at::Tensor> ssim_backward_cpu(const at::Tensor& grad, con
   return {grad_x, grad_y};
 }
 
-}  // namespace
-
-const SsimKernels& ssim_kernels_for_this_cpu() {
-  static const SsimKernels kernels = choose_kernels(ASANET_KERNEL_BUILDS_WITH_AVX512(ssim_kernels));
-  return kernels;
-}
-
-namespace {
-// One table serves ssim and photometric_error (photometric_error.cpp).
-const KernelTableRegistration ssim_table(
-    "ssim", [] { return chosen_build(ASANET_KERNEL_BUILDS_WITH_AVX512(ssim_kernels)); });
 }  // namespace
 
 }  // namespace asanet::cpu

@@ -1,6 +1,6 @@
 // Entry points of the auto_select CPU kernels (docs/operators.md#auto_select), built once per CPU
 // capability like ssim_kernels.h, and for AVX-512 too; csrc/ops/cpu/auto_select.cpp checks the
-// inputs, allocates the outputs and picks the copy for this CPU (common/cpu_dispatch.h).
+// inputs, allocates the outputs and calls the copy for this CPU (cpu/kernel_tables.h).
 //
 // All tensors are contiguous CPU tensors; error inputs (B, S, H, W) of one floating dtype, with
 // undefined tensors for the inputs not given (ge_dynamic is given exactly when pe_dynamic and

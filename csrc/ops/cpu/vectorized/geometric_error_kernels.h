@@ -1,6 +1,6 @@
 // Entry points of the geometric_error CPU kernels (docs/operators.md#geometric_error, paper eq. 5),
 // built once per CPU capability like ssim_kernels.h; csrc/ops/cpu/geometric_error.cpp checks the
-// inputs, allocates the outputs and picks the copy for this CPU (common/cpu_dispatch.h).
+// inputs, allocates the outputs and calls the copy for this CPU (cpu/kernel_tables.h).
 //
 // z, interpolated_depth: (B, 1, H, W) CPU tensors of one floating dtype whose image planes are
 // contiguous (batch stride free, so that a channel slice such as warped[:, 3:4] is read in place).

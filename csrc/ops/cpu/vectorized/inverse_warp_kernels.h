@@ -1,6 +1,6 @@
 // Entry points of the inverse_warp CPU kernels (docs/operators.md#inverse_warp), built once per CPU
 // capability like ssim_kernels.h; csrc/ops/cpu/inverse_warp.cpp checks the inputs, allocates the
-// outputs and picks the copy for this CPU (common/cpu_dispatch.h).
+// outputs and calls the copy for this CPU (cpu/kernel_tables.h).
 //
 // All tensors are CPU tensors of one floating dtype, contiguous but for the output gradients:
 //   src: one or more parts (B, C_i, H, W), sampled together as the channels of one image;

@@ -155,6 +155,81 @@ void forward_kernel(const at::Tensor& residual, const at::Tensor& src_T_tgt, con
   });
 }
 
+//! The incoming gradient of the vector of pixels from x (count of them; the others 0), read
+//! pixel-major (12 values a pixel) through `lanes`: G_R row-major and g.
+template <typename S>
+inline void load_pose_gradients(const S* incoming, int64_t x, int64_t count, S (&lanes)[kPoseValues][Vec<S>::size()],
+                                Vec<S> (&g_rotation)[9], Vec<S> (&g_translation)[3]) {
+  constexpr int64_t kLanes = Vec<S>::size();
+  for (int64_t lane = 0; lane < kLanes; ++lane) {
+    const S* pixel = incoming + (x + lane) * kPoseValues;
+    for (int k = 0; k < kPoseValues; ++k) lanes[k][lane] = lane < count ? pixel[k] : S(0);
+  }
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) g_rotation[3 * i + j] = Vec<S>::loadu(lanes[4 * i + j]);
+    g_translation[i] = Vec<S>::loadu(lanes[4 * i + 3]);
+  }
+}
+
+//! Adds the vector of pixels' share of dL/dR (9, row-major) and dL/dt (3) of the ego-motion to
+//! ego_sums: dR(r)^T G_R and dR(r)^T g.
+template <typename S>
+inline void add_ego_motion_gradient(const Vec<S> (&r)[3], const Vec<S>& theta_squared, const Coefficients<S>& c,
+                                    const Vec<S> (&g_rotation)[9], const Vec<S> (&g_translation)[3],
+                                    Vec<S> (&ego_sums)[kPoseValues]) {
+  Vec<S> delta[9];
+  delta_rotation(r, theta_squared, c, delta);
+  for (int k = 0; k < 3; ++k) {
+    for (int j = 0; j < 3; ++j) {
+      ego_sums[3 * k + j] = ego_sums[3 * k + j] + delta[k] * g_rotation[j] + delta[3 + k] * g_rotation[3 + j] +
+                            delta[6 + k] * g_rotation[6 + j];
+    }
+    ego_sums[9 + k] = ego_sums[9 + k] + delta[k] * g_translation[0] + delta[3 + k] * g_translation[1] +
+                      delta[6 + k] * g_translation[2];
+  }
+}
+
+//! dL/dr, the gradient of the residual's rotation vector, of a vector of pixels, from
+//! M = G_R R^T + g t^T (R, t: the ego-motion).
+template <typename S>
+inline void rotation_vector_gradient(const Vec<S> (&r)[3], const Vec<S>& theta_squared, const Coefficients<S>& c,
+                                     const Vec<S> (&g_rotation)[9], const Vec<S> (&g_translation)[3],
+                                     const Vec<S> (&rotation)[9], const Vec<S> (&translation)[3],
+                                     Vec<S> (&grad_r)[3]) {
+  Vec<S> m[9];  // M = G_R Rᵀ + g tᵀ
+  for (int i = 0; i < 3; ++i) {
+    for (int k = 0; k < 3; ++k) {
+      m[3 * i + k] = g_rotation[3 * i] * rotation[3 * k] + g_rotation[3 * i + 1] * rotation[3 * k + 1] +
+                     g_rotation[3 * i + 2] * rotation[3 * k + 2] + g_translation[i] * translation[k];
+    }
+  }
+  const Vec<S> w[3] = {m[7] - m[5], m[2] - m[6], m[3] - m[1]};
+  const Vec<S> trace = m[0] + m[4] + m[8];
+  Vec<S> symmetric_r[3];  // (M + Mᵀ) r
+  for (int i = 0; i < 3; ++i) {
+    symmetric_r[i] = (m[3 * i] + m[i]) * r[0] + (m[3 * i + 1] + m[3 + i]) * r[1] + (m[3 * i + 2] + m[6 + i]) * r[2];
+  }
+  const Vec<S> r_dot_w = r[0] * w[0] + r[1] * w[1] + r[2] * w[2];
+  const Vec<S> r_m_r = Vec<S>(S(0.5)) * (r[0] * symmetric_r[0] + r[1] * symmetric_r[1] + r[2] * symmetric_r[2]);
+  const Vec<S> radial = Vec<S>(S(2)) * (c.da * r_dot_w + c.db * (r_m_r - theta_squared * trace));
+  const Vec<S> two_trace = Vec<S>(S(2)) * trace;
+  for (int i = 0; i < 3; ++i) grad_r[i] = c.a * w[i] + c.b * (symmetric_r[i] - two_trace * r[i]) + radial * r[i];
+}
+
+//! The ego-motion's (B, 3, 4) gradient from the row sums of each image, in row order.
+template <typename S>
+void sum_ego_motion_gradient(const std::vector<double>& row_sums, int64_t batch, int64_t height, S* grad_ego_ptr) {
+  for (int64_t b = 0; b < batch; ++b) {
+    for (int k = 0; k < kPoseValues; ++k) {
+      double total = 0;
+      for (int64_t y = 0; y < height; ++y) total += row_sums[(b * height + y) * kPoseValues + k];
+      // k < 9: dL/dR[k / 3][k % 3] -> (k / 3, k % 3) of the (3, 4) gradient; k >= 9: dL/dt.
+      const int64_t at = k < 9 ? 4 * (k / 3) + k % 3 : 4 * (k - 9) + 3;
+      grad_ego_ptr[b * kPoseValues + at] = static_cast<S>(total);
+    }
+  }
+}
+
 template <typename S>
 void backward_kernel(const at::Tensor& grad, const at::Tensor& residual, const at::Tensor& src_T_tgt,
                      const at::Tensor& grad_residual, const at::Tensor& grad_src_T_tgt) {
@@ -179,52 +254,18 @@ void backward_kernel(const at::Tensor& grad, const at::Tensor& residual, const a
     alignas(64) S lanes[kPoseValues][kLanes];
     for (int64_t x = 0; x < width; x += kLanes) {
       const int64_t count = std::min<int64_t>(kLanes, width - x);
-      for (int64_t lane = 0; lane < kLanes; ++lane) {
-        const S* pixel = incoming + (x + lane) * kPoseValues;
-        for (int k = 0; k < kPoseValues; ++k) lanes[k][lane] = lane < count ? pixel[k] : S(0);
-      }
       Vec<S> g_rotation[9], g_translation[3];  // G_R row-major, g
-      for (int i = 0; i < 3; ++i) {
-        for (int j = 0; j < 3; ++j) g_rotation[3 * i + j] = Vec<S>::loadu(lanes[4 * i + j]);
-        g_translation[i] = Vec<S>::loadu(lanes[4 * i + 3]);
-      }
+      load_pose_gradients(incoming, x, count, lanes, g_rotation, g_translation);
       Vec<S> r[3];
       for (int i = 0; i < 3; ++i) r[i] = Vec<S>::loadu(channels + i * plane + x, count);
       const Vec<S> theta_squared = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
       const Coefficients<S> c = rodrigues_coefficients<S, true>(theta_squared);
-      if (wants_ego_motion) {
-        Vec<S> delta[9];
-        delta_rotation(r, theta_squared, c, delta);
-        for (int k = 0; k < 3; ++k) {
-          for (int j = 0; j < 3; ++j) {
-            ego_sums[3 * k + j] = ego_sums[3 * k + j] + delta[k] * g_rotation[j] + delta[3 + k] * g_rotation[3 + j] +
-                                  delta[6 + k] * g_rotation[6 + j];
-          }
-          ego_sums[9 + k] =
-              ego_sums[9 + k] + delta[k] * g_translation[0] + delta[3 + k] * g_translation[1] + delta[6 + k] * g_translation[2];
-        }
-      }
+      if (wants_ego_motion) add_ego_motion_gradient(r, theta_squared, c, g_rotation, g_translation, ego_sums);
       if (grad_channels == nullptr) continue;
-      Vec<S> m[9];  // M = G_R Rᵀ + g tᵀ
+      Vec<S> grad_r[3];
+      rotation_vector_gradient(r, theta_squared, c, g_rotation, g_translation, rotation, translation, grad_r);
       for (int i = 0; i < 3; ++i) {
-        for (int k = 0; k < 3; ++k) {
-          m[3 * i + k] = g_rotation[3 * i] * rotation[3 * k] + g_rotation[3 * i + 1] * rotation[3 * k + 1] +
-                         g_rotation[3 * i + 2] * rotation[3 * k + 2] + g_translation[i] * translation[k];
-        }
-      }
-      const Vec<S> w[3] = {m[7] - m[5], m[2] - m[6], m[3] - m[1]};
-      const Vec<S> trace = m[0] + m[4] + m[8];
-      Vec<S> symmetric_r[3];  // (M + Mᵀ) r
-      for (int i = 0; i < 3; ++i) {
-        symmetric_r[i] = (m[3 * i] + m[i]) * r[0] + (m[3 * i + 1] + m[3 + i]) * r[1] + (m[3 * i + 2] + m[6 + i]) * r[2];
-      }
-      const Vec<S> r_dot_w = r[0] * w[0] + r[1] * w[1] + r[2] * w[2];
-      const Vec<S> r_m_r = Vec<S>(S(0.5)) * (r[0] * symmetric_r[0] + r[1] * symmetric_r[1] + r[2] * symmetric_r[2]);
-      const Vec<S> radial = Vec<S>(S(2)) * (c.da * r_dot_w + c.db * (r_m_r - theta_squared * trace));
-      const Vec<S> two_trace = Vec<S>(S(2)) * trace;
-      for (int i = 0; i < 3; ++i) {
-        const Vec<S> grad_r = c.a * w[i] + c.b * (symmetric_r[i] - two_trace * r[i]) + radial * r[i];
-        grad_r.store(grad_channels + i * plane + x, count);
+        grad_r[i].store(grad_channels + i * plane + x, count);
         g_translation[i].store(grad_channels + (3 + i) * plane + x, count);
       }
     }
@@ -238,17 +279,7 @@ void backward_kernel(const at::Tensor& grad, const at::Tensor& residual, const a
       }
     }
   });
-  if (!wants_ego_motion) return;
-  S* grad_ego_ptr = grad_src_T_tgt.mutable_data_ptr<S>();
-  for (int64_t b = 0; b < batch; ++b) {
-    for (int k = 0; k < kPoseValues; ++k) {
-      double total = 0;
-      for (int64_t y = 0; y < height; ++y) total += row_sums[(b * height + y) * kPoseValues + k];
-      // k < 9: dL/dR[k / 3][k % 3] -> (k / 3, k % 3) of the (3, 4) gradient; k >= 9: dL/dt.
-      const int64_t at = k < 9 ? 4 * (k / 3) + k % 3 : 4 * (k - 9) + 3;
-      grad_ego_ptr[b * kPoseValues + at] = static_cast<S>(total);
-    }
-  }
+  if (wants_ego_motion) sum_ego_motion_gradient(row_sums, batch, height, grad_src_T_tgt.mutable_data_ptr<S>());
 }
 
 void motion_field_pose_forward(const at::Tensor& residual, const at::Tensor& src_T_tgt, const at::Tensor& pose) {

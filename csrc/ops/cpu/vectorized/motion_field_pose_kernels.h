@@ -1,6 +1,6 @@
 // Entry points of the motion_field_pose CPU kernels (docs/operators.md#motion_field_pose), built
 // once per CPU capability like ssim_kernels.h; csrc/ops/cpu/motion_field_pose.cpp checks the
-// inputs, allocates the outputs and picks the copy for this CPU (common/cpu_dispatch.h).
+// inputs, allocates the outputs and calls the copy for this CPU (cpu/kernel_tables.h).
 //
 // residual: (B, 6, H, W) contiguous; src_T_tgt: (B, 3, 4) contiguous (the rows [R | t]); one
 // floating dtype.

@@ -330,8 +330,6 @@ void photometric_error_backward_impl(const S* grad, const S* pred, PlaneStrides 
   });
 }
 
-}  // namespace
-
 void ssim_forward(const at::Tensor& x, const at::Tensor& y, const at::Tensor& ssim) {
   AT_DISPATCH_FLOATING_TYPES(x.scalar_type(), "asanet::ssim", [&] {
     ssim_forward_impl(x.const_data_ptr<scalar_t>(), y.const_data_ptr<scalar_t>(),
@@ -369,6 +367,8 @@ void photometric_error_backward(const at::Tensor& grad, const at::Tensor& pred, 
                                     pred.size(2), pred.size(3));
   });
 }
+
+}  // namespace
 
 SsimKernels ssim_kernels() {
   return {&ssim_forward, &ssim_backward, &photometric_error_forward, &photometric_error_backward};
