@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import copy
 import functools
+import sys
 
 from .._arguments import parse_path, parse_size, positive_int, positive_number
 
@@ -150,12 +151,28 @@ def resolve_config(args: argparse.Namespace):
     return config_from_dict(values)
 
 
+def decay_covers_the_run(config) -> str:
+    """A warning where ``optim.lr_decay_epochs`` spans every epoch of the run (a short run with
+    ``--epochs-per-phase``): then no step trains at ``optim.learning_rate``; else ``""``."""
+    optim = config.optim
+    epochs = sum(config.schedule.epochs_per_phase)
+    if optim.lr_decay_epochs < epochs or optim.lr_decay_factor == 1.0:
+        return ""
+    return (f"optim.lr_decay_epochs ({optim.lr_decay_epochs}) covers all {epochs} epochs of the run, so every step "
+            f"trains at the decayed learning rate ({optim.learning_rate * optim.lr_decay_factor:g}, not "
+            f"{optim.learning_rate:g}); --set optim.lr_decay_epochs=N with N below {epochs} keeps the first epochs "
+            "at the full rate")
+
+
 def run_train(args: argparse.Namespace) -> int:
     from .data import describe_data
     from .trainer import train
 
     config = resolve_config(args)
     print(describe_data(config.data))
+    warning = decay_covers_the_run(config)
+    if warning:
+        print(f"asanet train: warning: {warning}", file=sys.stderr)
     summary = train(config, resume=args.resume, overwrite=args.overwrite)
     from .validation import validation_headline
 
