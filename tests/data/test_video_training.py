@@ -25,9 +25,9 @@ from kitti_layouts import write_video
 #: depth then measures the trained networks.
 SEQUENCES, FRAMES = 3, 100
 HELD_OUT = f"{SEQUENCES - 1:02d}"
-#: Phase 1 for 2 epochs of the two training videos' 196 snippets at batch 4: 98 steps, all at the
+#: Phase 1 for one epoch of the two training videos' 196 snippets at batch 2: 98 steps, all at the
 #: ``small`` configuration's learning rate (its drop for the last 3 epochs would cover the run).
-EPOCHS = 2
+EPOCHS, BATCH = 1, 2
 
 
 def write_street_videos(synthetic: Path, folder: Path) -> list[Path]:
@@ -60,6 +60,7 @@ def test_training_on_videos_lowers_the_held_out_abs_rel(tmp_path, capsys):
         "train", "--data", str(tmp_path / "videos"), "--config", "small", "--size", f"{width}x{height}",
         "--fx", fx, "--fy", fy, "--cx", cx, "--cy", cy, "--cache-dir", str(tmp_path / "cache"),
         "--out", str(run), "--quiet", "--phases", "1", "--epochs-per-phase", str(EPOCHS),
+        "--batch-size", str(BATCH),
         "--set", "optim.lr_decay_epochs=0",
     ])
     assert status == 0

@@ -12,14 +12,16 @@ from pathlib import Path
 import pytest
 
 ISA_TESTS = "tests/ops tests/networks tests/property -m reference or isa"
+SET_BY_THE_SUITE = ("PYTHONPATH", "ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA", "ASANET_ISA_RERUNS",
+                    "TORCHINDUCTOR_CACHE_DIR")
 
 
 def run_test_script(project: Path, *arguments: str, cpu: str = "avx2", **environment) -> subprocess.CompletedProcess:
     """Runs ``bash scripts/test.sh ARGUMENTS`` as a CPU of kind ``cpu``."""
     log = project / ".venv" / "pytest.log"
     log.unlink(missing_ok=True)
-    env = {key: value for key, value in os.environ.items()
-           if key not in ("PYTHONPATH", "ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA")}
+    # What an outer test.sh run, or Inductor in the suite's own process, put in the environment.
+    env = {key: value for key, value in os.environ.items() if key not in SET_BY_THE_SUITE}
     env.update(FAKE_CPU=cpu, **environment)
     return subprocess.run(["bash", str(project / "scripts" / "test.sh"), *arguments], capture_output=True,
                           text=True, env=env, timeout=120)
