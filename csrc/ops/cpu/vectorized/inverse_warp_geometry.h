@@ -7,7 +7,8 @@
 //
 // In this file: the camera and image shape (Camera, Shape), the row buffers of one image row
 // (ProjectionRows), the projection (RowRays, project_row) and the chain rule of a row
-// (chain_rule_row: whole vectors with a global pose, the other pixels one by one). Built per CPU
+// (chain_rule_row: written once for a pixel or a vector of pixels, run on whole vectors with a
+// global pose and on the other pixels one by one). Built per CPU
 // capability with the kernels (inverse_warp_kernels.cpp), in the namespace CPU_CAPABILITY.
 #pragma once
 
@@ -138,11 +139,15 @@ void project_row(const Shape& s, const Camera<scalar_t>& camera, const RowRays<s
 // ---------------------------------------------------------------------------------------------
 // The chain rule from (u', v') and z back to depth and pose:
 // (u', v') = P_xy / z with P = K X', z = max(X'_z, 1e-3), X' = R X + t, X = depth K^-1 p.
-// Written twice with the same formulas, for whole vectors of a row with a global pose
-// (chain_rule_vectors) and for one pixel (chain_rule_pixel). One template over scalar_t or
-// at::vec::Vectorized of it (the way of common/ssim_window.h) gave the AVX2 build other roundings
-// of some depth and pose gradients (the compiler contracts products into multiply-adds by how the
-// expressions reach it), so the two stay as they are, and so do their results, bit for bit.
+// Written once (point_gradient, depth_gradient) over T = scalar_t for one pixel or
+// at::vec::Vectorized<scalar_t> for a vector of pixels of a row, the way of common/ssim_window.h,
+// and inlined into both loops. The loops differ only in what they do with the result: whole
+// vectors of a row with a global pose sum the pose's gradient in vector accumulators
+// (chain_rule_vectors), the other pixels one by one in double or into a per-pixel pose's
+// gradient (chain_rule_pixel). Where the build has FMA the compiler contracts products into
+// multiply-adds by the shape of the code around them, so the one-pixel form keeps the clamp's
+// term of z in a branch (where_z_passes_clamp): evaluated unconditionally, it was contracted
+// otherwise and some depth and pose gradients were rounded differently.
 // ---------------------------------------------------------------------------------------------
 
 //! One row of the chain rule: what it reads (the projection's rows, with d(loss)/d(u', v') in
@@ -166,71 +171,120 @@ struct ChainRuleRow {
   bool stream_output;
 };
 
+//! The lanes of T (scalar_t: one pixel; Vectorized<scalar_t>: a vector of pixels) at pointer.
+template <typename T, typename scalar_t>
+__attribute__((always_inline)) inline T load_lanes(const scalar_t* pointer) {
+  if constexpr (std::is_same_v<T, scalar_t>) {
+    return *pointer;
+  } else {
+    return T::loadu(pointer);
+  }
+}
+
+//! value() where the unclamped z passes the clamp of z (torch.clamp passes the gradient where
+//! the input is >= the bound), else 0; a NaN z fails it, and makes everything NaN through 1/z
+//! already. One pixel evaluates value() only where z passes, as a branch.
+template <typename scalar_t, typename Value>
+__attribute__((always_inline)) inline scalar_t where_z_passes_clamp(scalar_t z_unclamped, Value&& value) {
+  return z_unclamped >= static_cast<scalar_t>(kMinSourceZ) ? value() : scalar_t(0);
+}
+template <typename scalar_t, typename Value>
+__attribute__((always_inline)) inline at::vec::Vectorized<scalar_t> where_z_passes_clamp(
+    const at::vec::Vectorized<scalar_t>& z_unclamped, Value&& value) {
+  using Vec = at::vec::Vectorized<scalar_t>;
+  return Vec::blendv(Vec(scalar_t(0)), value(), z_unclamped >= Vec(static_cast<scalar_t>(kMinSourceZ)));
+}
+
+//! The column coordinate u of the pixel at u, or of each lane of the vector of pixels from u.
+template <typename T, typename scalar_t>
+__attribute__((always_inline)) inline T pixel_columns(int64_t u) {
+  if constexpr (std::is_same_v<T, scalar_t>) {
+    return static_cast<scalar_t>(u);
+  } else {
+    return T(static_cast<scalar_t>(u)) + T::arange(scalar_t(0), scalar_t(1));
+  }
+}
+
+//! The row's camera and rays as T: K's first two rows, and K^-1 p = step * u + base.
+template <typename T>
+struct ChainRuleCamera {
+  T k[6], step[3], base[3];
+  template <typename scalar_t>
+  ChainRuleCamera(const Camera<scalar_t>& camera, const RowRays<scalar_t>& rays) {
+    for (int i = 0; i < 6; ++i) k[i] = T(camera.k[i]);
+    for (int i = 0; i < 3; ++i) {
+      step[i] = T(rays.step[i]);
+      base[i] = T(rays.base[i]);
+    }
+  }
+};
+
+//! d(loss)/dX' (`g`, the source-camera point) and the ray K^-1 p at pixel u, or at the vector of
+//! pixels from u.
+template <typename T>
+struct PointGradient {
+  T g[3], ray[3];
+};
+
+template <typename T, typename scalar_t>
+__attribute__((always_inline)) inline PointGradient<T> point_gradient(const ChainRuleRow<scalar_t>& row,
+                                                                      const ChainRuleCamera<T>& camera, int64_t u) {
+  const ProjectionRows<scalar_t>& rows = row.rows;
+  const T gu = load_lanes<T>(rows.grad_u + u), gv = load_lanes<T>(rows.grad_v + u);
+  const T inv_z = T(scalar_t(1)) / load_lanes<T>(rows.z_clamped + u);
+  const T grad_px = gu * inv_z, grad_py = gv * inv_z;
+  const T grad_zc = where_z_passes_clamp(load_lanes<T>(rows.z_unclamped + u), [&]() __attribute__((always_inline)) {
+    const T incoming_z = row.grad_z ? load_lanes<T>(row.grad_z + u) : T(scalar_t(0));
+    return T(incoming_z - (gu * load_lanes<T>(rows.u_src + u) + gv * load_lanes<T>(rows.v_src + u)) * inv_z);
+  });
+  const T* k = camera.k;
+  const T pu = pixel_columns<T, scalar_t>(u);
+  return {{k[0] * grad_px + k[3] * grad_py, k[1] * grad_px + k[4] * grad_py,
+           k[2] * grad_px + k[5] * grad_py + grad_zc},
+          {camera.step[0] * pu + camera.base[0], camera.step[1] * pu + camera.base[1],
+           camera.step[2] * pu + camera.base[2]}};
+}
+
+//! d(loss)/d(depth) = (R^T g) . K^-1 p, with R the first three columns of `pose` (3 x 4, row-major).
+template <typename T>
+__attribute__((always_inline)) inline T depth_gradient(const PointGradient<T>& p, const T* pose) {
+  const T* g = p.g;
+  return (pose[0] * g[0] + pose[4] * g[1] + pose[8] * g[2]) * p.ray[0] +
+         (pose[1] * g[0] + pose[5] * g[1] + pose[9] * g[2]) * p.ray[1] +
+         (pose[2] * g[0] + pose[6] * g[1] + pose[10] * g[2]) * p.ray[2];
+}
+
 //! The chain rule of whole vectors of a row with a global pose: the depth's gradient written,
-//! the pose's summed into row.row_sum (12 vector accumulators, then their lanes in order, in
-//! double). Returns how many pixels it handled.
+//! the pose's (d/dT[i][j] = g_i X_j, d/dt_i = g_i) summed into row.row_sum (12 vector
+//! accumulators, then their lanes in order, in double). Returns how many pixels it handled.
 template <typename scalar_t>
 int64_t chain_rule_vectors(const ChainRuleRow<scalar_t>& row) {
   using Vec = at::vec::Vectorized<scalar_t>;
   constexpr int64_t kLanes = Vec::size();
-  const Camera<scalar_t>& camera = row.camera;
-  const RowRays<scalar_t>& rays = row.rays;
-  const scalar_t* pose = row.pose;
-  const scalar_t* depth = row.depth;
-  const scalar_t* grad_u = row.rows.grad_u;
-  const scalar_t* grad_v = row.rows.grad_v;
-  const scalar_t* u_src = row.rows.u_src;
-  const scalar_t* v_src = row.rows.v_src;
-  const scalar_t* z_clamped = row.rows.z_clamped;
-  const scalar_t* z_unclamped = row.rows.z_unclamped;
-  const scalar_t* grad_z = row.grad_z;
-  const int64_t width = row.width;
-  scalar_t* grad_depth = row.grad_depth;
-  double* row_sum = row.row_sum;
-  const Vec zero(scalar_t(0)), one(scalar_t(1)), min_depth(static_cast<scalar_t>(kMinSourceZ));
-  Vec k[6], T[12], step[3], base[3], sums[12];
-  for (int i = 0; i < 6; ++i) k[i] = Vec(camera.k[i]);
+  const ChainRuleCamera<Vec> camera(row.camera, row.rays);
+  Vec pose[12], sums[12];
   for (int i = 0; i < 12; ++i) {
-    T[i] = Vec(pose[i]);
-    sums[i] = zero;
+    pose[i] = Vec(row.pose[i]);
+    sums[i] = Vec(scalar_t(0));
   }
-  for (int i = 0; i < 3; ++i) {
-    step[i] = Vec(rays.step[i]);
-    base[i] = Vec(rays.base[i]);
-  }
-  const Vec lane_offsets = Vec::arange(scalar_t(0), scalar_t(1));
   int64_t u = 0;
-  for (; u + kLanes <= width; u += kLanes) {
-    const Vec gu = Vec::loadu(grad_u + u), gv = Vec::loadu(grad_v + u);
-    const Vec inv_z = one / Vec::loadu(z_clamped + u);
-    const Vec grad_px = gu * inv_z, grad_py = gv * inv_z;
-    const Vec incoming_z = grad_z ? Vec::loadu(grad_z + u) : zero;
-    const Vec passes_clamp = Vec::loadu(z_unclamped + u) >= min_depth;
-    const Vec grad_zc =
-        Vec::blendv(zero, incoming_z - (gu * Vec::loadu(u_src + u) + gv * Vec::loadu(v_src + u)) * inv_z, passes_clamp);
-    const Vec g[3] = {k[0] * grad_px + k[3] * grad_py, k[1] * grad_px + k[4] * grad_py,
-                      k[2] * grad_px + k[5] * grad_py + grad_zc};
-    const Vec pu = Vec(static_cast<scalar_t>(u)) + lane_offsets, d = Vec::loadu(depth + u);
-    const Vec ray[3] = {step[0] * pu + base[0], step[1] * pu + base[1], step[2] * pu + base[2]};
-    if (grad_depth) {
-      const Vec value = (T[0] * g[0] + T[4] * g[1] + T[8] * g[2]) * ray[0] +
-                        (T[1] * g[0] + T[5] * g[1] + T[9] * g[2]) * ray[1] +
-                        (T[2] * g[0] + T[6] * g[1] + T[10] * g[2]) * ray[2];
-      store_output(grad_depth + u, value, row.stream_output);
-    }
-    if (row_sum) {
-      const Vec point[3] = {d * ray[0], d * ray[1], d * ray[2]};
+  for (; u + kLanes <= row.width; u += kLanes) {
+    const PointGradient<Vec> p = point_gradient(row, camera, u);
+    if (row.grad_depth) store_output(row.grad_depth + u, depth_gradient(p, pose), row.stream_output);
+    if (row.row_sum) {
+      const Vec d = Vec::loadu(row.depth + u);
+      const Vec point[3] = {d * p.ray[0], d * p.ray[1], d * p.ray[2]};
       for (int i = 0; i < 3; ++i) {
-        for (int j = 0; j < 3; ++j) sums[4 * i + j] = sums[4 * i + j] + g[i] * point[j];
-        sums[4 * i + 3] = sums[4 * i + 3] + g[i];
+        for (int j = 0; j < 3; ++j) sums[4 * i + j] = sums[4 * i + j] + p.g[i] * point[j];
+        sums[4 * i + 3] = sums[4 * i + 3] + p.g[i];
       }
     }
   }
-  if (row_sum) {
+  if (row.row_sum) {
     for (int i = 0; i < 12; ++i) {
       scalar_t lanes[kLanes];
       sums[i].store(lanes);
-      for (int64_t lane = 0; lane < kLanes; ++lane) row_sum[i] += static_cast<double>(lanes[lane]);
+      for (int64_t lane = 0; lane < kLanes; ++lane) row.row_sum[i] += static_cast<double>(lanes[lane]);
     }
   }
   return u;
@@ -239,51 +293,24 @@ int64_t chain_rule_vectors(const ChainRuleRow<scalar_t>& row) {
 //! The chain rule of the pixel at column u: the depth's gradient written, the pose's written
 //! (per-pixel pose) or added to row.row_sum in double (global pose).
 template <typename scalar_t>
-inline void chain_rule_pixel(const ChainRuleRow<scalar_t>& row, int64_t u) {
-  const scalar_t* grad_u = row.rows.grad_u;
-  const scalar_t* grad_v = row.rows.grad_v;
-  const scalar_t* u_src = row.rows.u_src;
-  const scalar_t* v_src = row.rows.v_src;
-  const scalar_t* z_clamped = row.rows.z_clamped;
-  const scalar_t* z_unclamped = row.rows.z_unclamped;
-  const scalar_t* gz_row = row.grad_z;
-  const scalar_t* k = row.camera.k;
-  const RowRays<scalar_t>& rays = row.rays;
-  const scalar_t min_depth = static_cast<scalar_t>(kMinSourceZ);
-  const scalar_t gu = grad_u[u], gv = grad_v[u];
-  const scalar_t inv_z = scalar_t(1) / z_clamped[u];
-  const scalar_t grad_px = gu * inv_z, grad_py = gv * inv_z;
-  // torch.clamp passes the gradient where the input is >= the bound (a NaN z makes
-  // everything NaN through inv_z already).
-  const scalar_t grad_zc = z_unclamped[u] >= min_depth
-                               ? (gz_row ? gz_row[u] : scalar_t(0)) - (gu * u_src[u] + gv * v_src[u]) * inv_z
-                               : scalar_t(0);
-  const scalar_t g0 = k[0] * grad_px + k[3] * grad_py;
-  const scalar_t g1 = k[1] * grad_px + k[4] * grad_py;
-  const scalar_t g2 = k[2] * grad_px + k[5] * grad_py + grad_zc;
-  const scalar_t pu = static_cast<scalar_t>(u), d = row.depth[u];
-  const scalar_t ray0 = rays.step[0] * pu + rays.base[0];
-  const scalar_t ray1 = rays.step[1] * pu + rays.base[1];
-  const scalar_t ray2 = rays.step[2] * pu + rays.base[2];
-  const scalar_t* T = row.per_pixel_pose ? row.pose + 12 * u : row.pose;
-  if (row.grad_depth) {
-    // d/d(depth) = (R^T g) . K^-1 p
-    row.grad_depth[u] = (T[0] * g0 + T[4] * g1 + T[8] * g2) * ray0 + (T[1] * g0 + T[5] * g1 + T[9] * g2) * ray1 +
-                        (T[2] * g0 + T[6] * g1 + T[10] * g2) * ray2;
-  }
+inline void chain_rule_pixel(const ChainRuleRow<scalar_t>& row, const ChainRuleCamera<scalar_t>& camera,
+                             int64_t u) {
+  const PointGradient<scalar_t> p = point_gradient(row, camera, u);
+  const scalar_t* pose = row.per_pixel_pose ? row.pose + 12 * u : row.pose;
+  if (row.grad_depth) row.grad_depth[u] = depth_gradient(p, pose);
   if (!row.grad_pose && !row.row_sum) return;
-  const scalar_t point[3] = {d * ray0, d * ray1, d * ray2};
-  const scalar_t grad_point_src[3] = {g0, g1, g2};
+  const scalar_t d = row.depth[u];
+  const scalar_t point[3] = {d * p.ray[0], d * p.ray[1], d * p.ray[2]};
   if (row.grad_pose) {
     scalar_t* out = row.grad_pose + 12 * u;
     for (int i = 0; i < 3; ++i) {
-      for (int j = 0; j < 3; ++j) out[4 * i + j] = grad_point_src[i] * point[j];
-      out[4 * i + 3] = grad_point_src[i];
+      for (int j = 0; j < 3; ++j) out[4 * i + j] = p.g[i] * point[j];
+      out[4 * i + 3] = p.g[i];
     }
   } else {
     for (int i = 0; i < 3; ++i) {
-      for (int j = 0; j < 3; ++j) row.row_sum[4 * i + j] += static_cast<double>(grad_point_src[i] * point[j]);
-      row.row_sum[4 * i + 3] += static_cast<double>(grad_point_src[i]);
+      for (int j = 0; j < 3; ++j) row.row_sum[4 * i + j] += static_cast<double>(p.g[i] * point[j]);
+      row.row_sum[4 * i + 3] += static_cast<double>(p.g[i]);
     }
   }
 }
@@ -293,7 +320,8 @@ inline void chain_rule_pixel(const ChainRuleRow<scalar_t>& row, int64_t u) {
 template <typename scalar_t>
 void chain_rule_row(const ChainRuleRow<scalar_t>& row) {
   int64_t u = row.per_pixel_pose ? 0 : chain_rule_vectors(row);
-  for (; u < row.width; ++u) chain_rule_pixel(row, u);
+  const ChainRuleCamera<scalar_t> camera(row.camera, row.rays);
+  for (; u < row.width; ++u) chain_rule_pixel(row, camera, u);
 }
 
 }  // namespace CPU_CAPABILITY
