@@ -19,6 +19,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cstdlib>
 #include <cstdint>
 
 namespace asanet::cpu {
@@ -49,6 +50,19 @@ class ChunkQueue {
   int64_t count_, chunk_;
   std::atomic<int64_t> next_{0};
 };
+
+//! Chunks per thread that balanced_chunk aims for: with one or two chunks each, a thread that
+//! takes one chunk more than the others holds up the end of the loop by a large share of it.
+constexpr int64_t kChunksPerThread = 4;
+
+//! Items per chunk for a loop over [0, count): `chunk` (the size that pays for a chunk's set-up),
+//! made smaller, down to `smallest`, where [0, count) would otherwise give each of
+//! at::get_num_threads() threads fewer than kChunksPerThread chunks (small images).
+inline int64_t balanced_chunk(int64_t count, int64_t chunk, int64_t smallest) {
+  const int64_t shares = kChunksPerThread * std::max<int64_t>(at::get_num_threads(), 1);
+  const int64_t even_share = (count + shares - 1) / shares;
+  return std::max(smallest, std::min(chunk, even_share));
+}
 
 //! Runs thread_body(chunks) once on each of at most at::get_num_threads() threads (no more
 //! than there are chunks of `chunk` items in [0, count)): each body sets up its per-thread

@@ -193,8 +193,13 @@ inline void column_sums(const S* x, const S* y, int64_t height, int64_t width, i
   const int64_t up = reflect_index(row - 1, height) * width;
   const int64_t centre = row * width;
   const int64_t down = reflect_index(row + 1, height) * width;
+  // The row below `down` is the one the next output row reads first: asked for now, it arrives
+  // from memory while this row is summed.
+  const int64_t ahead = row + 2 < height ? (row + 2) * width : down;
   for_each_column<S>(columns.begin, columns.end, [&](int64_t j, auto lane) {
     using T = typename decltype(lane)::type;
+    __builtin_prefetch(x + ahead + j);
+    __builtin_prefetch(y + ahead + j);
     const T x0 = load<T>(x + up + j), x1 = load<T>(x + centre + j), x2 = load<T>(x + down + j);
     const T y0 = load<T>(y + up + j), y1 = load<T>(y + centre + j), y2 = load<T>(y + down + j);
     store(out.x + j, T((x0 + x1) + x2));

@@ -170,7 +170,8 @@ inline typename Lanes::Mask replaces_minimum(const typename Lanes::Value& candid
 template <typename scalar_t, typename Body>
 void for_each_pixel(int64_t batch, int64_t plane, const Body& body) {
   const int64_t blocks_per_plane = (plane + kBlock - 1) / kBlock;
-  parallel_for_chunks(batch * blocks_per_plane, kBlocksPerChunk, [&](ChunkQueue& chunks) {
+  const int64_t blocks = batch * blocks_per_plane;
+  parallel_for_chunks(blocks, balanced_chunk(blocks, kBlocksPerChunk, 1), [&](ChunkQueue& chunks) {
     for (int64_t begin, end; chunks.next(begin, end);) {
       for (int64_t block = begin; block < end; ++block) {
         const int64_t b = block / blocks_per_plane, first = (block % blocks_per_plane) * kBlock;

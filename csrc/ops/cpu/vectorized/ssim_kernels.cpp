@@ -34,9 +34,12 @@ S* optional_output(const at::Tensor& tensor) {
   return tensor.defined() ? tensor.mutable_data_ptr<S>() : nullptr;
 }
 
-//! Rows per chunk of parallel work (common/chunk_queue.h), at least 16: the backward recomputes
-//! two halo rows per chunk.
-int64_t rows_per_chunk(int64_t width) { return std::max<int64_t>(16, 32768 / width); }
+//! Rows per chunk of parallel work over `rows` rows of `width` (common/chunk_queue.h): about
+//! 32768 values, fewer where the image is small (balanced_chunk), and at least 16 rows: the
+//! backward recomputes two halo rows per chunk.
+int64_t rows_per_chunk(int64_t rows, int64_t width) {
+  return balanced_chunk(rows, std::max<int64_t>(16, 32768 / width), 16);
+}
 
 //! Takes chunks of the unit range (unit = plane * height + row) from `chunks` until none is
 //! left, splits each into runs of rows of one plane and calls run(plane, row_begin, row_end) for
@@ -186,7 +189,7 @@ class SsimPlaneBackward {
 template <typename S>
 void ssim_forward_impl(const S* x, const S* y, S* out, int64_t planes, int64_t height, int64_t width) {
   const int64_t plane_size = height * width;
-  parallel_for_chunks(planes * height, rows_per_chunk(width), [&](ChunkQueue& chunks) {
+  parallel_for_chunks(planes * height, rows_per_chunk(planes * height, width), [&](ChunkQueue& chunks) {
     ColumnSumRows<S> scratch(width);
     for_each_plane_run(chunks, height, [&](int64_t plane, int64_t row_begin, int64_t row_end) {
       const S* x_plane = x + plane * plane_size;
@@ -208,7 +211,7 @@ void ssim_backward_impl(const S* grad, const S* x, const S* y, S* grad_x, S* gra
   const int64_t plane_size = height * width;
   const int64_t output_bytes = ((grad_x != nullptr) + (grad_y != nullptr)) * planes * plane_size * int64_t(sizeof(S));
   const bool stream_output = streams_output<S>(output_bytes);
-  parallel_for_chunks(planes * height, rows_per_chunk(width), [&](ChunkQueue& chunks) {
+  parallel_for_chunks(planes * height, rows_per_chunk(planes * height, width), [&](ChunkQueue& chunks) {
     SsimPlaneBackward<S> backward(width, stream_output);
     for_each_plane_run(chunks, height, [&](int64_t plane, int64_t row_begin, int64_t row_end) {
       const int64_t offset = plane * plane_size;
@@ -248,7 +251,7 @@ void photometric_error_forward_impl(const S* pred, PlaneStrides pred_strides, co
                                     PlaneStrides target_strides, S alpha, S* error, int64_t batch,
                                     int64_t channels, int64_t height, int64_t width) {
   const int64_t plane_size = height * width;
-  parallel_for_chunks(batch * height, rows_per_chunk(width), [&](ChunkQueue& chunks) {
+  parallel_for_chunks(batch * height, rows_per_chunk(batch * height, width), [&](ChunkQueue& chunks) {
     ColumnSumRows<S> scratch(width);
     // Two pairs of rows (SSIM and L1 sums), one written per channel while the other is read: the
     // window loop stores only values computed from its inputs (see for_each_column).
@@ -303,7 +306,7 @@ void photometric_error_backward_impl(const S* grad, const S* pred, PlaneStrides 
   const int64_t output_bytes =
       ((grad_pred != nullptr) + (grad_target != nullptr)) * batch * channels * plane_size * int64_t(sizeof(S));
   const bool stream_output = streams_output<S>(output_bytes);
-  parallel_for_chunks(batch * height, rows_per_chunk(width), [&](ChunkQueue& chunks) {
+  parallel_for_chunks(batch * height, rows_per_chunk(batch * height, width), [&](ChunkQueue& chunks) {
     SsimPlaneBackward<S> backward(width, stream_output);
     for_each_plane_run(chunks, height, [&](int64_t image, int64_t row_begin, int64_t row_end) {
       const S* grad_image = grad + image * plane_size;
