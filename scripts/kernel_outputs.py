@@ -32,7 +32,7 @@ from asanet.geometry import so3_exp
 DTYPES = (torch.float32, torch.float64)
 
 
-def random(generator: torch.Generator, shape, dtype, low: float = 0.0, high: float = 1.0) -> torch.Tensor:
+def uniform(generator: torch.Generator, shape, dtype, low: float = 0.0, high: float = 1.0) -> torch.Tensor:
     return low + (high - low) * torch.rand(shape, generator=generator, dtype=dtype)
 
 
@@ -50,9 +50,9 @@ def warp_results(generator: torch.Generator, dtype, kind: str, width: int, parts
     batch, height = 3, 11
     K = torch.tensor([[0.58 * width, 0, 0.5 * width - 0.5], [0, 1.92 * height, 0.5 * height - 0.5], [0, 0, 1]],
                      dtype=dtype)
-    image = random(generator, (batch, 3, height, width), dtype)
-    source_depth = random(generator, (batch, 1, height, width), dtype, 1, 31)
-    depth = random(generator, (batch, 1, height, width), dtype, 0.5, 30.5).requires_grad_()
+    image = uniform(generator, (batch, 3, height, width), dtype)
+    source_depth = uniform(generator, (batch, 1, height, width), dtype, 1, 31)
+    depth = uniform(generator, (batch, 1, height, width), dtype, 0.5, 30.5).requires_grad_()
     pose = warp_poses(generator, kind, batch, height, width, dtype).requires_grad_()
     if parts:
         leaves = [source_depth.requires_grad_()]
@@ -63,17 +63,17 @@ def warp_results(generator: torch.Generator, dtype, kind: str, width: int, parts
         result = ops.inverse_warp(leaves[0], depth, K, pose, padding)
         warped = [result.warped]
     outputs = warped + [result.coords, result.z]
-    loss = sum((output * random(generator, output.shape, dtype)).sum() for output in outputs)
+    loss = sum((output * uniform(generator, output.shape, dtype)).sum() for output in outputs)
     gradients = torch.autograd.grad(loss, leaves + [depth, pose])
     return [output.detach() for output in outputs] + [result.valid, *gradients]
 
 
 def image_results(generator: torch.Generator, dtype, op, width: int) -> list:
     """An image op's output and the gradients of a random weighting of it to both inputs."""
-    pred = random(generator, (2, 3, 9, width), dtype).requires_grad_()
-    target = random(generator, (2, 3, 9, width), dtype).requires_grad_()
+    pred = uniform(generator, (2, 3, 9, width), dtype).requires_grad_()
+    target = uniform(generator, (2, 3, 9, width), dtype).requires_grad_()
     output = op(pred, target)
-    gradients = torch.autograd.grad((output * random(generator, output.shape, dtype)).sum(), [pred, target])
+    gradients = torch.autograd.grad((output * uniform(generator, output.shape, dtype)).sum(), [pred, target])
     return [output.detach(), *gradients]
 
 

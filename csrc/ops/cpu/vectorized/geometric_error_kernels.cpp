@@ -28,12 +28,13 @@ namespace CPU_CAPABILITY {
 namespace {
 
 constexpr int64_t kGrain = 16384;  // pixels per chunk of parallel work (common/chunk_queue.h)
+constexpr int64_t kSmallestGrain = 1024;  // ... and at least this many where images are small
 
 // Calls body(b, first, count) for runs of pixels of one image plane, in parallel.
 template <typename Body>
 void for_each_run(int64_t batch, int64_t plane, const Body& body) {
   const int64_t pixels = batch * plane;
-  parallel_for_chunks(pixels, balanced_chunk(pixels, kGrain, 1024), [&](ChunkQueue& chunks) {
+  parallel_for_chunks(pixels, balanced_chunk(pixels, kGrain, kSmallestGrain), [&](ChunkQueue& chunks) {
     for (int64_t begin, end; chunks.next(begin, end);) {
       for (int64_t index = begin; index < end;) {
         const int64_t b = index / plane, first = index % plane;
