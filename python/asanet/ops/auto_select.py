@@ -3,13 +3,14 @@
 
 from __future__ import annotations
 
+import math
 from typing import Optional
 
 import torch
 
-from .._validation import check_real, check_same_device_and_dtype, check_shape, check_tensor, describe
+from .._validation import check_real, check_same_device_and_dtype, check_shape, check_tensor
 from . import reference
-from ._dispatch import uses_native_kernel
+from ._dispatch import dispatch
 from .types import AutoSelection
 
 #: Sources the native kernel accepts: the int32 route it saves per pixel holds each selected
@@ -53,14 +54,18 @@ def auto_select(
     op = "asanet.auto_select"
     errors = {"pe_rigid": pe_rigid, "pe_identity": pe_identity, "pe_dynamic": pe_dynamic, "ge_rigid": ge_rigid,
               "ge_dynamic": ge_dynamic}
-    _check_errors(op, errors)
-    eta = check_real("eta", eta, 0, low_open=True, op=op)
-    if not uses_native_kernel(pe_rigid):
-        return reference.auto_select(pe_rigid, pe_identity, pe_dynamic, ge_rigid, ge_dynamic, eta)
-    if pe_rigid.shape[1] > MAX_SOURCES:
-        raise ValueError(
-            f"{op}: pe_rigid must have at most {MAX_SOURCES} sources (dimension 1), got {describe(pe_rigid)}"
-        )
+    if type(eta) is not float or not 0.0 < eta < math.inf:  # a valid float skips the message's formatting
+        _check_errors(op, errors)  # the tensors' messages first, as the op gives them
+        eta = check_real("eta", eta, 0, low_open=True, op=op)
+    return dispatch(
+        tuple(errors.values()), lambda: _check_errors(op, errors),
+        native=lambda: _native_auto_select(pe_rigid, pe_identity, pe_dynamic, ge_rigid, ge_dynamic, eta),
+        reference=lambda: reference.auto_select(pe_rigid, pe_identity, pe_dynamic, ge_rigid, ge_dynamic, eta),
+    )
+
+
+def _native_auto_select(pe_rigid, pe_identity, pe_dynamic, ge_rigid, ge_dynamic, eta: float) -> AutoSelection:
+    """The CPU op, its outputs as :class:`~asanet.ops.types.AutoSelection` (see :func:`auto_select`)."""
     identity = pe_identity.detach() if pe_identity is not None else None
     pe, ge, auto_mask, dynamic_mask, pe_index, ge_index, _ = torch.ops.asanet.auto_select(
         pe_rigid, identity, pe_dynamic, ge_rigid, ge_dynamic, eta

@@ -7,7 +7,7 @@ import torch
 
 from .._validation import check_same_device_and_dtype, check_shape, check_tensor
 from . import reference
-from ._dispatch import uses_native_kernel
+from ._dispatch import dispatch
 from ._fake import empty_gradients
 
 
@@ -32,15 +32,20 @@ def geometric_error(z: torch.Tensor, interpolated_depth: torch.Tensor) -> torch.
         >>> geometric_error(z, sampled)[0, 0, 0, 0].item()
         0.5
     """
-    op = "asanet.geometric_error"
+    return dispatch(
+        (z, interpolated_depth), lambda: _check_inputs("asanet.geometric_error", z, interpolated_depth),
+        native=lambda: torch.ops.asanet.geometric_error(z, interpolated_depth),
+        reference=lambda: reference.geometric_error(z, interpolated_depth),
+    )
+
+
+def _check_inputs(op: str, z: torch.Tensor, interpolated_depth: torch.Tensor) -> None:
+    """Two ``(B, 1, H, W)`` depth maps of one shape, dtype and device."""
     check_tensor("z", z, (4,), float32_or_float64=True, non_empty=True, op=op)
     check_shape("z", z, (None, 1, None, None), "((B, 1, H, W))", op=op)
     check_tensor("interpolated_depth", interpolated_depth, (4,), float32_or_float64=True, non_empty=True, op=op)
     check_shape("interpolated_depth", interpolated_depth, tuple(z.shape), "(the shape of z)", op=op)
     check_same_device_and_dtype([("z", z), ("interpolated_depth", interpolated_depth)], op)
-    if not uses_native_kernel(z):
-        return reference.geometric_error(z, interpolated_depth)
-    return torch.ops.asanet.geometric_error(z, interpolated_depth)
 
 
 @torch.library.register_fake("asanet::geometric_error")

@@ -8,7 +8,7 @@ import torch
 
 from .._validation import check_min_image_size, check_same_device_and_dtype, check_shape, check_tensor
 from . import reference
-from ._dispatch import uses_native_kernel, values_checkable
+from ._dispatch import dispatch, values_checkable
 from ._fake import empty_gradients
 from .types import WarpResult
 
@@ -64,17 +64,28 @@ def inverse_warp(
     """
     op = "asanet.inverse_warp"
     parts = _parts(op, src)
-    _check_inputs(op, parts, depth, K, src_T_tgt, padding_mode)
-    K = K.expand(parts[0].shape[0], 3, 3) if K.dim() == 2 else K
-    pose = src_T_tgt[..., :3, :]
-    if not uses_native_kernel(parts[0]):
-        if values_checkable():
-            _check_intrinsics_values(op, K)
-        return reference.inverse_warp(src if isinstance(src, torch.Tensor) else tuple(parts), depth, K, pose,
-                                      padding_mode)
-    _check_float32_size(op, parts[0])
+    return dispatch(
+        (*parts, depth, K, src_T_tgt), lambda: _check_inputs(op, parts, depth, K, src_T_tgt, padding_mode),
+        native=lambda: _native_inverse_warp(src, parts, depth, K, src_T_tgt, padding_mode),
+        reference=lambda: _reference_inverse_warp(op, src, parts, depth, K, src_T_tgt, padding_mode),
+    )
+
+
+def _native_inverse_warp(src, parts: list, depth, K, src_T_tgt, padding_mode: str) -> WarpResult:
+    """The CPU op on checked or yet unchecked inputs (see :func:`._dispatch.dispatch`): a 4x4 pose
+    passes its first three rows, any other shape goes to the op as it is, which refuses it."""
+    pose = src_T_tgt[..., :3, :] if src_T_tgt.shape[-2:] == (4, 4) else src_T_tgt
     warped, coords, z, valid = torch.ops.asanet.inverse_warp(parts, depth, K.detach(), pose, padding_mode)
     return WarpResult(warped[0] if isinstance(src, torch.Tensor) else tuple(warped), coords, z, valid)
+
+
+def _reference_inverse_warp(op: str, src, parts: list, depth, K, src_T_tgt, padding_mode: str) -> WarpResult:
+    """The pure-PyTorch composite on checked inputs, with the value checks the CPU op makes."""
+    if values_checkable():
+        _check_intrinsics_values(op, K)
+    K = K.expand(parts[0].shape[0], 3, 3) if K.dim() == 2 else K
+    return reference.inverse_warp(src if isinstance(src, torch.Tensor) else tuple(parts), depth, K,
+                                  src_T_tgt[..., :3, :], padding_mode)
 
 
 def _check_inputs(op: str, parts: list, depth: torch.Tensor, K: torch.Tensor, src_T_tgt: torch.Tensor,
@@ -102,6 +113,8 @@ def _check_inputs(op: str, parts: list, depth: torch.Tensor, K: torch.Tensor, sr
     check_same_device_and_dtype([*zip(names, parts), ("depth", depth), ("K", K), ("src_T_tgt", src_T_tgt)], op)
     if padding_mode not in PADDING_MODES:
         raise ValueError(f"{op}: padding_mode must be one of {PADDING_MODES}, got {padding_mode!r}")
+    if parts[0].device.type == "cpu":
+        _check_float32_size(op, parts[0])
 
 
 def _check_float32_size(op: str, image: torch.Tensor) -> None:

@@ -7,7 +7,7 @@ import torch
 
 from .._validation import check_same_device_and_dtype, check_shape, check_tensor
 from . import reference
-from ._dispatch import uses_native_kernel
+from ._dispatch import dispatch
 from ._fake import empty_gradients
 
 
@@ -33,7 +33,15 @@ def motion_field_pose(residual: torch.Tensor, src_T_tgt: torch.Tensor) -> torch.
         >>> bool((motion_field_pose(residual, T) == T[:, None, None, :3]).all())
         True
     """
-    op = "asanet.motion_field_pose"
+    return dispatch(
+        (residual, src_T_tgt), lambda: _check_inputs("asanet.motion_field_pose", residual, src_T_tgt),
+        native=lambda: torch.ops.asanet.motion_field_pose(residual, src_T_tgt),
+        reference=lambda: reference.motion_field_pose(residual, src_T_tgt[:, :3, :]),
+    )
+
+
+def _check_inputs(op: str, residual: torch.Tensor, src_T_tgt: torch.Tensor) -> None:
+    """``residual`` ``(B, 6, H, W)`` and ``src_T_tgt`` ``(B, 3, 4)`` or ``(B, 4, 4)``, one dtype and device."""
     check_tensor("residual", residual, (4,), float32_or_float64=True, non_empty=True, op=op)
     check_shape("residual", residual, (None, 6, None, None), "((B, 6, H, W) rotation vectors, then translations)",
                 op=op)
@@ -42,9 +50,6 @@ def motion_field_pose(residual: torch.Tensor, src_T_tgt: torch.Tensor) -> torch.
     expected = (residual.shape[0], rows, 4)
     check_shape("src_T_tgt", src_T_tgt, expected, "((B, 3, 4) or (B, 4, 4) of residual's batch)", op=op)
     check_same_device_and_dtype([("residual", residual), ("src_T_tgt", src_T_tgt)], op)
-    if not uses_native_kernel(residual):
-        return reference.motion_field_pose(residual, src_T_tgt[:, :3, :])
-    return torch.ops.asanet.motion_field_pose(residual, src_T_tgt)
 
 
 @torch.library.register_fake("asanet::motion_field_pose")

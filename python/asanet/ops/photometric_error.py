@@ -7,7 +7,7 @@ import torch
 
 from .._validation import check_real
 from . import reference
-from ._dispatch import uses_native_kernel
+from ._dispatch import dispatch
 from ._fake import empty_gradients
 from .ssim import check_image_pair
 
@@ -32,11 +32,14 @@ def photometric_error(pred: torch.Tensor, target: torch.Tensor, alpha: float = 0
         True
     """
     op = "asanet.photometric_error"
-    check_image_pair(op, "pred", pred, "target", target)
-    alpha = check_real("alpha", alpha, 0, 1, op=op)
-    if not uses_native_kernel(pred):
-        return reference.photometric_error(pred, target, alpha)
-    return torch.ops.asanet.photometric_error(pred, target, alpha)
+    if type(alpha) is not float or not 0.0 <= alpha <= 1.0:  # a valid float skips the message's formatting
+        check_image_pair(op, "pred", pred, "target", target)  # the images' messages first, as the op gives them
+        alpha = check_real("alpha", alpha, 0, 1, op=op)
+    return dispatch(
+        (pred, target), lambda: check_image_pair(op, "pred", pred, "target", target),
+        native=lambda: torch.ops.asanet.photometric_error(pred, target, alpha),
+        reference=lambda: reference.photometric_error(pred, target, alpha),
+    )
 
 
 @torch.library.register_fake("asanet::photometric_error")

@@ -6,7 +6,7 @@ import torch
 
 from .._validation import check_min_image_size, check_same_device_and_dtype, check_shape, check_tensor
 from . import reference
-from ._dispatch import uses_native_kernel
+from ._dispatch import dispatch
 from ._fake import empty_gradients
 
 
@@ -37,10 +37,10 @@ def ssim(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         >>> torch.allclose(ssim(x, x), torch.ones_like(x))
         True
     """
-    check_image_pair("asanet.ssim", "x", x, "y", y)
-    if not uses_native_kernel(x):
-        return reference.ssim(x, y)
-    return torch.ops.asanet.ssim(x, y)
+    return dispatch(
+        (x, y), lambda: check_image_pair("asanet.ssim", "x", x, "y", y),
+        native=lambda: torch.ops.asanet.ssim(x, y), reference=lambda: reference.ssim(x, y),
+    )
 
 
 @torch.library.register_fake("asanet::ssim")
