@@ -448,3 +448,23 @@ def test_backward_reads_strided_and_broadcast_gradients_as_their_contiguous_copi
         expected = backward([g.contiguous() for g in grad_warped], grad_coords.contiguous(), grad_z.contiguous())
         for a, b in zip([*got[0], *got[1:]], [*expected[0], *expected[1:]]):
             assert torch.equal(a, b)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_intrinsics_are_read_with_their_strides(dtype):
+    """K is read in place (csrc/ops/common/checks.h, intrinsics_entries): a transposed, a sliced
+    and a per-element K give bitwise what their contiguous copies give."""
+    src, depth, K, pose = warp_inputs(dtype, height=8, width=10)
+    per_element = torch.stack([K, K * torch.tensor([1.1, 1.0, 1.0], dtype=dtype)[:, None]])
+    views = {
+        "transposed": (K.t().contiguous().t(), K),
+        "sliced": (torch.zeros(5, 7, dtype=dtype).index_put_((torch.arange(1, 4)[:, None], torch.arange(2, 5)), K)
+                   [1:4, 2:5], K),
+        "per element, channels-last": (per_element.transpose(1, 2).contiguous().transpose(1, 2), per_element),
+    }
+    for name, (view, copy) in views.items():
+        assert not view.is_contiguous(), name
+        actual = ops.inverse_warp(src, depth, view, pose)
+        expected = ops.inverse_warp(src, depth, copy.contiguous(), pose)
+        for a, e in zip(actual, expected):
+            assert torch.equal(a, e), name

@@ -18,6 +18,7 @@
 #endif
 
 #include <ATen/ATen.h>
+#include <ATen/Dispatch.h>
 
 #include <cmath>
 #include <cstdint>
@@ -213,14 +214,35 @@ inline void check_motion_field_pose_inputs(const char* op, const at::Tensor& res
   check_same_device_and_dtype(op, {{"residual", &residual}, {"src_T_tgt", &src_T_tgt}});
 }
 
+//! inverse_warp: the entries of a float32 / float64 K ((3, 3) or (B, 3, 3), any strides) as
+//! double, row-major, 9 per matrix (one matrix for a (3, 3) K): read in place, without the
+//! conversion and copy ops of at::Tensor::to (a few microseconds each, at every call).
+inline std::vector<double> intrinsics_entries(const at::Tensor& K) {
+  const bool batched = K.dim() == 3;
+  const int64_t count = batched ? K.size(0) : 1;
+  const int64_t batch_stride = batched ? K.stride(0) : 0, row_stride = K.stride(-2), column_stride = K.stride(-1);
+  std::vector<double> entries(9 * count);
+  AT_DISPATCH_FLOATING_TYPES(K.scalar_type(), "asanet::intrinsics_entries", [&] {
+    const scalar_t* data = K.const_data_ptr<scalar_t>();
+    for (int64_t b = 0; b < count; ++b) {
+      for (int64_t i = 0; i < 3; ++i) {
+        for (int64_t j = 0; j < 3; ++j) {
+          entries[9 * b + 3 * i + j] = static_cast<double>(data[b * batch_stride + i * row_stride + j * column_stride]);
+        }
+      }
+    }
+  });
+  return entries;
+}
+
 //! inverse_warp: every K of the batch finite and invertible, as the wrapper checks it: |det K| >
 //! 1e-12, absolutely and relative to Hadamard's bound (the product of K's row lengths), so that a
 //! singular K with large entries, whose determinant's round-off exceeds 1e-12, is refused too (here
 //! by the 3x3 cofactor formula, cheaper than at::linalg_det for a few matrices).
 inline void check_invertible_intrinsics(const char* op, const at::Tensor& K, int64_t batch) {
-  const at::Tensor matrices = K.to(at::kDouble).contiguous();
-  const double* m = matrices.const_data_ptr<double>();
-  const int64_t count = matrices.numel() / 9;
+  const std::vector<double> entries = intrinsics_entries(K);
+  const double* m = entries.data();
+  const int64_t count = static_cast<int64_t>(entries.size()) / 9;
   for (int64_t i = 0; i < 9 * count; ++i) {
     TORCH_CHECK_VALUE(std::isfinite(m[i]), op, ": K must hold finite values (no NaN or infinity)");
   }

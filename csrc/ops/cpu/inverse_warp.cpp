@@ -19,11 +19,12 @@ namespace {
 // the determinant (check_warp_inputs has refused a singular K), a few dozen flops in place of a
 // batched LU factorisation and its dispatch (about 100 us a call at the demo size).
 at::Tensor camera_table(const at::Tensor& K, int64_t batch) {
-  const at::Tensor k = K.to(at::kDouble).expand({batch, 3, 3}).contiguous();
-  at::Tensor table = at::empty({batch, 18}, k.options());
-  const double* m = k.const_data_ptr<double>();
+  const std::vector<double> entries = intrinsics_entries(K);  // one matrix for all, or one per element
+  const int64_t matrix_step = entries.size() == 9 ? 0 : 9;
+  at::Tensor table = at::empty({batch, 18}, K.options().dtype(at::kDouble));
+  const double* m = entries.data();
   double* out = table.mutable_data_ptr<double>();
-  for (int64_t b = 0; b < batch; ++b, m += 9, out += 18) {
+  for (int64_t b = 0; b < batch; ++b, m += matrix_step, out += 18) {
     const double cofactors[9] = {m[4] * m[8] - m[5] * m[7], m[5] * m[6] - m[3] * m[8], m[3] * m[7] - m[4] * m[6],
                                  m[2] * m[7] - m[1] * m[8], m[0] * m[8] - m[2] * m[6], m[1] * m[6] - m[0] * m[7],
                                  m[1] * m[5] - m[2] * m[4], m[2] * m[3] - m[0] * m[5], m[0] * m[4] - m[1] * m[3]};
@@ -75,7 +76,8 @@ std::tuple<std::vector<at::Tensor>, at::Tensor, at::Tensor, at::Tensor> inverse_
   const int64_t batch = src_in[0].size(0), height = src_in[0].size(2), width = src_in[0].size(3);
   const std::vector<at::Tensor> src = contiguous_parts(src_in);
   const at::Tensor depth = depth_in.contiguous();
-  const at::Tensor K = K_in.contiguous(), src_T_tgt = src_T_tgt_in.contiguous();
+  const at::Tensor src_T_tgt = src_T_tgt_in.contiguous();
+  const at::Tensor& K = K_in;  // read in place, any strides (camera_table)
   std::vector<at::Tensor> warped;
   for (const at::Tensor& part : src) warped.push_back(at::empty_like(part));
   const at::TensorOptions options = src[0].options();
@@ -117,7 +119,8 @@ std::tuple<std::vector<at::Tensor>, at::Tensor, at::Tensor> inverse_warp_backwar
   }
   const std::vector<at::Tensor> src = contiguous_parts(src_in), grad_warped = with_readable_rows(grad_warped_in);
   const at::Tensor depth = depth_in.contiguous();
-  const at::Tensor K = K_in.contiguous(), src_T_tgt = src_T_tgt_in.contiguous();
+  const at::Tensor src_T_tgt = src_T_tgt_in.contiguous();
+  const at::Tensor& K = K_in;  // read in place, any strides (camera_table)
   const at::Tensor grad_coords = with_readable_rows(grad_coords_in), grad_z = with_readable_rows(grad_z_in);
   const at::TensorOptions options = src[0].options();
   const bool need_depth = output_mask.get(parts), need_pose = output_mask.get(parts + 1);
