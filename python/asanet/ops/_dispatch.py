@@ -35,10 +35,11 @@ def dispatch(
     In eager mode with every tensor on the CPU the native op is called before the wrapper's
     checks: the CPU ops run the same checks, in the same order and with the same messages
     (csrc/ops/common/checks.h), before they allocate or compute anything, so on valid inputs the
-    wrapper's checks would repeat them (20-80 us a call, a few per cent of the objective's time at
-    160x64, docs/performance.md). Only when the op raises do the wrapper's checks run, so that a
-    bad input gets the wrapper's message, also one that the op's schema cannot take (a numpy
-    array, say); an error that they do not explain (out of memory) is raised as it came. Traced by
+    wrapper's checks would repeat them, at a cost that shows at small images (docs/performance.md,
+    operator overhead). Only when the op raises do the wrapper's checks run, so that a
+    bad input gets the wrapper's message, also an argument that the op's schema cannot take (a
+    padding_mode that is not a string, say); an error that they do not explain (out of memory) is
+    raised as it came. Traced by
     ``torch.compile``, where the ops run as fake kernels that check nothing, with inputs on
     several devices (a meta tensor would take the op's fake kernel), and for the reference, the
     checks come first.
