@@ -215,16 +215,8 @@ def check_real(
         ...
         ValueError: alpha must be a finite number in [0, 1], got 1.5
     """
-    if low is None and high is None:
-        expected = "a finite number"
-    elif high is None:
-        positive = low == 0 and low_open
-        expected = "a positive finite number" if positive else f"a finite number {'>' if low_open else '>='} {low}"
-    elif low is None:
-        expected = f"a finite number {'<' if high_open else '<='} {high}"
-    else:
-        expected = f"a finite number in {'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}"
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        expected = _interval_text(low, high, low_open, high_open)
         raise TypeError(f"{_prefix(op)}{name} must be {expected}, got {type(value).__name__}")
     number = float(value)
     within = math.isfinite(number)
@@ -233,8 +225,22 @@ def check_real(
     if within and high is not None:
         within = number < high if high_open else number <= high
     if not within:
+        expected = _interval_text(low, high, low_open, high_open)
         raise ValueError(f"{_prefix(op)}{name} must be {expected}, got {value!r}")
     return number
+
+
+def _interval_text(low: Optional[float], high: Optional[float], low_open: bool, high_open: bool) -> str:
+    """What :func:`check_real` expected, in words: ``a finite number in [0, 1]``, ``a positive
+    finite number``, ... (formatted only for a message: the operators check on every call)."""
+    if low is None and high is None:
+        return "a finite number"
+    if high is None:
+        positive = low == 0 and low_open
+        return "a positive finite number" if positive else f"a finite number {'>' if low_open else '>='} {low}"
+    if low is None:
+        return f"a finite number {'<' if high_open else '<='} {high}"
+    return f"a finite number in {'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}"
 
 
 def read_text(path: Union[str, os.PathLike], what: str = "file") -> str:

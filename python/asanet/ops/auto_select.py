@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import math
 from typing import Optional
 
 import torch
@@ -54,9 +53,11 @@ def auto_select(
     op = "asanet.auto_select"
     errors = {"pe_rigid": pe_rigid, "pe_identity": pe_identity, "pe_dynamic": pe_dynamic, "ge_rigid": ge_rigid,
               "ge_dynamic": ge_dynamic}
-    if type(eta) is not float or not 0.0 < eta < math.inf:  # a valid float skips the message's formatting
-        _check_errors(op, errors)  # the tensors' messages first, as the op gives them
+    try:
         eta = check_real("eta", eta, 0, low_open=True, op=op)
+    except (TypeError, ValueError):
+        _check_errors(op, errors)  # the tensors' messages first, as the op gives them
+        raise
     return dispatch(
         tuple(errors.values()), lambda: _check_errors(op, errors),
         native=lambda: _native_auto_select(pe_rigid, pe_identity, pe_dynamic, ge_rigid, ge_dynamic, eta),

@@ -32,9 +32,11 @@ def photometric_error(pred: torch.Tensor, target: torch.Tensor, alpha: float = 0
         True
     """
     op = "asanet.photometric_error"
-    if type(alpha) is not float or not 0.0 <= alpha <= 1.0:  # a valid float skips the message's formatting
-        check_image_pair(op, "pred", pred, "target", target)  # the images' messages first, as the op gives them
+    try:
         alpha = check_real("alpha", alpha, 0, 1, op=op)
+    except (TypeError, ValueError):
+        check_image_pair(op, "pred", pred, "target", target)  # the images' messages first, as the op gives them
+        raise
     return dispatch(
         (pred, target), lambda: check_image_pair(op, "pred", pred, "target", target),
         native=lambda: torch.ops.asanet.photometric_error(pred, target, alpha),
