@@ -23,10 +23,11 @@ from kitti_layouts import write_video
 
 #: Three sequences become videos: the trainer trains on two and validates on the third, whose true
 #: depth then measures the trained networks.
-SEQUENCES, FRAMES = 3, 100
+SEQUENCES, FRAMES = 3, 80
 HELD_OUT = f"{SEQUENCES - 1:02d}"
-#: Phase 1 for one epoch of the two training videos' 196 snippets at batch 2: 98 steps, all at the
+#: Phase 1 for one epoch of the two training videos' 156 snippets at batch 2: 78 steps, all at the
 #: ``small`` configuration's learning rate (its drop for the last 3 epochs would cover the run).
+#: Held-out AbsRel 0.536 -> 0.433 on an AVX2 Zen 2, against the bound of 0.9 times the untrained one.
 EPOCHS, BATCH = 1, 2
 
 

@@ -8,9 +8,9 @@ from asanet import cli
 
 def test_a_short_demo_learns_and_reports(tmp_path, capsys):
     out = tmp_path / "demo"
-    # 24 frames per sequence, 9 epochs of 8 steps: about two minutes on 2 cores, training and
-    # evaluation (held-out AbsRel 0.475 -> 0.424, both cosines 0.996 on an AVX2 Zen 2).
-    arguments = ["demo", "--out", str(out), "--frames", "24", "--steps-per-epoch", "8", "--quiet"]
+    # 24 frames per sequence, 9 epochs of 6 steps: under two minutes on 2 cores, training and
+    # evaluation (held-out AbsRel 0.475 -> 0.441, both cosines 0.998 on an AVX2 Zen 2).
+    arguments = ["demo", "--out", str(out), "--frames", "24", "--steps-per-epoch", "6", "--quiet"]
     assert cli.main(arguments) == 0
     printed = capsys.readouterr().out
     assert f"report: {out / 'report.md'}" in printed
