@@ -39,6 +39,11 @@ file(GLOB ASANET_OPS_SOURCES CONFIGURE_DEPENDS
      "${CMAKE_CURRENT_SOURCE_DIR}/csrc/ops/*.cpp"
      "${CMAKE_CURRENT_SOURCE_DIR}/csrc/ops/cpu/*.cpp")
 Python_add_library(_C MODULE WITH_SOABI ${ASANET_OPS_SOURCES})
+# The op entry points, the autograd functions and the registration each parse the same large torch
+# headers: merged into unity units of four sources, those headers are compiled twice instead of
+# eight times. The per-capability kernel units added below have source-level compile options and
+# definitions, which CMake never merges, so each keeps its own vector flags.
+set_target_properties(_C PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 4)
 target_include_directories(_C PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}/csrc/ops")
 target_link_libraries(_C PRIVATE ${TORCH_LIBRARIES})
 # at::parallel_for is inline and, in torch's OpenMP build, parallel only where the including
