@@ -456,10 +456,11 @@ def test_intrinsics_are_read_with_their_strides(dtype):
     and a per-element K give bitwise what their contiguous copies give."""
     src, depth, K, pose = warp_inputs(dtype, height=8, width=10)
     per_element = torch.stack([K, K * torch.tensor([1.1, 1.0, 1.0], dtype=dtype)[:, None]])
+    larger = torch.zeros(5, 7, dtype=dtype)
+    larger[1:4, 2:5] = K
     views = {
         "transposed": (K.t().contiguous().t(), K),
-        "sliced": (torch.zeros(5, 7, dtype=dtype).index_put_((torch.arange(1, 4)[:, None], torch.arange(2, 5)), K)
-                   [1:4, 2:5], K),
+        "sliced": (larger[1:4, 2:5], K),
         "per element, channels-last": (per_element.transpose(1, 2).contiguous().transpose(1, 2), per_element),
     }
     for name, (view, copy) in views.items():
