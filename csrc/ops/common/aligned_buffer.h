@@ -27,17 +27,22 @@ namespace CPU_CAPABILITY {
 //! Bytes of a cache line: the alignment of every AlignedBuffer.
 constexpr std::size_t kCacheLineBytes = 64;
 
-//! `count` values of T, zero-initialised (as std::vector's), starting on a cache line.
+//! How an AlignedBuffer starts: zeros (as std::vector's values), or unset, for a buffer whose
+//! owner writes every value before it reads it (a megabyte of zeros costs a pass over memory).
+enum class InitialValues { kZeros, kUnset };
+
+//! `count` values of T, zero-initialised unless `initial` says otherwise, starting on a cache
+//! line.
 template <typename T>
 class AlignedBuffer {
   static_assert(std::is_trivially_copyable_v<T>, "AlignedBuffer holds plain values");
 
  public:
-  explicit AlignedBuffer(std::size_t count) : size_(count) {
+  explicit AlignedBuffer(std::size_t count, InitialValues initial = InitialValues::kZeros) : size_(count) {
     const std::size_t bytes = (count * sizeof(T) + kCacheLineBytes - 1) / kCacheLineBytes * kCacheLineBytes;
     void* memory = std::aligned_alloc(kCacheLineBytes, bytes > 0 ? bytes : kCacheLineBytes);
     if (memory == nullptr) throw std::bad_alloc();
-    std::memset(memory, 0, bytes);
+    if (initial == InitialValues::kZeros) std::memset(memory, 0, bytes);
     storage_.reset(static_cast<T*>(memory));
   }
   T* data() { return storage_.get(); }

@@ -43,17 +43,25 @@ namespace CPU_CAPABILITY {
 // The backward scatters one 4-wide read-modify-write per tap instead of four scalar ones spread
 // over four planes; with AVX2 or AVX-512, float taps are read as rows of 8 values and transposed in
 // registers instead of gathered lane by lane (load_cell_taps).
+//
+// A thread keeps its cells from one image to the next. An image's copy zeroes its padding once
+// (load_planar then writes every cell inside the image); a gradient starts as zeros, and
+// move_to_planar leaves it zeros again for the next image's scatter, row by row while each row is
+// in the cache, instead of a separate pass over the whole buffer.
+enum class CellContents { kImage, kGradient };
+
 template <typename scalar_t>
 class PixelMajorCells {
  public:
   static constexpr int64_t kGroup = 4, kPadBefore = kTapPadBefore, kPadAfter = kTapPadAfter;
 
-  PixelMajorCells(int64_t channels, int64_t height, int64_t width)
+  PixelMajorCells(int64_t channels, int64_t height, int64_t width, CellContents contents)
       : channels_(channels), height_(height), width_(width), padded_width_(width + kPadBefore + kPadAfter),
         group_size_((height + kPadBefore + kPadAfter) * padded_width_ * kGroup),
-        cells_((channels + kGroup - 1) / kGroup * group_size_) {}
-
-  void clear() { std::fill(cells_.begin(), cells_.end(), scalar_t(0)); }
+        cells_((channels + kGroup - 1) / kGroup * group_size_,
+               contents == CellContents::kImage ? InitialValues::kUnset : InitialValues::kZeros) {
+    if (contents == CellContents::kImage) zero_padding();
+  }
 
   //! First value of the cell of pixel (x, y) (may lie in the padding) in a channel group.
   scalar_t* cell(int64_t group, int64_t x, int64_t y) {
@@ -94,12 +102,14 @@ class PixelMajorCells {
   }
 
   //! Writes the cells inside the image into its channel planes (H, W each: the gradient), row by
-  //! row through a buffer, streamed where `stream_output` (common/streaming_store.h).
-  void store_planar(scalar_t* const* planes, bool stream_output) {
+  //! row through a buffer, streamed where `stream_output` (common/streaming_store.h), and leaves
+  //! every cell 0, padding included (a gradient's scatter writes there too).
+  void move_to_planar(scalar_t* const* planes, bool stream_output) {
     const int64_t pitch = aligned_row_pitch<scalar_t>(width_);
     AlignedBuffer<scalar_t> buffer(kGroup * pitch);
     for (int64_t group = 0; group * kGroup < channels_; ++group) {
       const int64_t in_group = std::min(kGroup, channels_ - group * kGroup);
+      zero_rows(group, -kPadBefore, 0);
       for (int64_t y = 0; y < height_; ++y) {
         const scalar_t* row = cell(group, 0, y);
         int64_t x = 0;
@@ -117,11 +127,31 @@ class PixelMajorCells {
         for (int64_t j = 0; j < in_group; ++j) {
           copy_row(buffer.data() + j * pitch, width_, planes[group * kGroup + j] + y * width_, stream_output);
         }
+        zero_rows(group, y, y + 1);
       }
+      zero_rows(group, height_, height_ + kPadAfter);
     }
   }
 
  private:
+  //! Zeroes the whole padded rows [first, last) of a group (rows may lie in the padding).
+  void zero_rows(int64_t group, int64_t first, int64_t last) {
+    std::fill(cell(group, -kPadBefore, first), cell(group, -kPadBefore, last), scalar_t(0));
+  }
+
+  //! Zeroes the padding of every group: its rows above and below the image, and the columns
+  //! before and after each row.
+  void zero_padding() {
+    for (int64_t group = 0; group * kGroup < channels_; ++group) {
+      zero_rows(group, -kPadBefore, 0);
+      for (int64_t y = 0; y < height_; ++y) {
+        std::fill(cell(group, -kPadBefore, y), cell(group, 0, y), scalar_t(0));
+        std::fill(cell(group, width_, y), cell(group, -kPadBefore, y + 1), scalar_t(0));
+      }
+      zero_rows(group, height_, height_ + kPadAfter);
+    }
+  }
+
 #if defined(CPU_CAPABILITY_AVX2) || defined(CPU_CAPABILITY_AVX512)
   //! The cells of the 8 pixels from x of `channels` (1 to 4) rows, missing channels 0: a
   //! 4 x 8 -> 8 x 4 transpose in registers, written as four rows of 8 values.
@@ -163,18 +193,28 @@ class PaddedPlane {
       : height_(height), width_(width), padded_width_(width + kPadBefore + kPadAfter),
         values_((height + kPadBefore + kPadAfter) * padded_width_) {}
 
-  void clear() { std::fill(values_.begin(), values_.end(), scalar_t(0)); }
   //! The value of pixel (x, y) (may lie in the padding).
   scalar_t* at(int64_t x, int64_t y) { return values_.data() + (y + kPadBefore) * padded_width_ + x + kPadBefore; }
   //! The value of a tap given by its padded index (RowTaps::padded_index).
   scalar_t* at(TapIndex<scalar_t> padded_index) { return values_.data() + padded_index; }
   int64_t row_step() const { return padded_width_; }
-  //! Writes the values inside the image into an (H, W) plane, streamed where `stream_output`.
-  void store_planar(scalar_t* out, bool stream_output) {
-    for (int64_t y = 0; y < height_; ++y) copy_row(at(0, y), width_, out + y * width_, stream_output);
+  //! Writes the values inside the image into an (H, W) plane, streamed where `stream_output`,
+  //! and leaves every value 0, padding included, as PixelMajorCells::move_to_planar does.
+  void move_to_planar(scalar_t* out, bool stream_output) {
+    zero_rows(-kPadBefore, 0);
+    for (int64_t y = 0; y < height_; ++y) {
+      copy_row(at(0, y), width_, out + y * width_, stream_output);
+      zero_rows(y, y + 1);
+    }
+    zero_rows(height_, height_ + kPadAfter);
   }
 
  private:
+  //! Zeroes the whole padded rows [first, last) (rows may lie in the padding).
+  void zero_rows(int64_t first, int64_t last) {
+    std::fill(at(-kPadBefore, first), at(-kPadBefore, last), scalar_t(0));
+  }
+
   int64_t height_, width_, padded_width_;
   AlignedBuffer<scalar_t> values_;
 };

@@ -130,7 +130,7 @@ class WarpForward {
     if (uses_cell_taps<scalar_t>() && s.batch >= at::get_num_threads()) {
       parallel_for_chunks(s.batch, 1, [&](ChunkQueue& images) {
         Scratch scratch(s);
-        PixelMajorCells<scalar_t> image_cells(s.channels, s.height, s.width);
+        PixelMajorCells<scalar_t> image_cells(s.channels, s.height, s.width, CellContents::kImage);
         for (int64_t b; images.next(b);) {
           src_planes.of_row(b, 0, scratch.image);
           image_cells.load_planar(scratch.image.data());
@@ -250,10 +250,10 @@ class WarpBackward {
       const Shape& s = backward.s;
       const int64_t grad_count = static_cast<int64_t>(backward.grad_channels.size());
       const int64_t grouped = grad_count - (grad_count % PixelMajorCells<scalar_t>::kGroup == 1 ? 1 : 0);
-      if (grouped > 0) grad_cells.emplace(grouped, s.height, s.width);
+      if (grouped > 0) grad_cells.emplace(grouped, s.height, s.width, CellContents::kGradient);
       if (grouped < grad_count) grad_last.emplace(s.height, s.width);
       read_cells = uses_cell_taps<scalar_t>() && backward.need_geometry && backward.has_grad_warped;
-      if (read_cells) image_cells.emplace(s.channels, s.height, s.width);
+      if (read_cells) image_cells.emplace(s.channels, s.height, s.width, CellContents::kImage);
     }
     ProjectionRows<scalar_t> rows;
     RowTaps<scalar_t> row_taps;
@@ -266,17 +266,16 @@ class WarpBackward {
 
   //! The backward of batch element b: every row, then its image's gradient written out.
   void image(int64_t b, Scratch& scratch) {
+    // The gradient's cells are zeros here: new, or left so by the last image's move_to_planar.
     src_planes.of_row(b, 0, scratch.image);
-    if (scratch.grad_cells) scratch.grad_cells->clear();
-    if (scratch.grad_last) scratch.grad_last->clear();
     if (scratch.read_cells) scratch.image_cells->load_planar(scratch.image.data());
     for (int64_t v = 0; v < s.height; ++v) row(b, v, scratch);
     if (grad_channels.empty()) return;
     grad_src_planes.of_row(b, 0, scratch.grad_image_out);
     scratch.grad_out.clear();
     for (const int64_t c : grad_channels) scratch.grad_out.push_back(scratch.grad_image_out[c]);
-    if (scratch.grad_cells) scratch.grad_cells->store_planar(scratch.grad_out.data(), stream_output);
-    if (scratch.grad_last) scratch.grad_last->store_planar(scratch.grad_out.back(), stream_output);
+    if (scratch.grad_cells) scratch.grad_cells->move_to_planar(scratch.grad_out.data(), stream_output);
+    if (scratch.grad_last) scratch.grad_last->move_to_planar(scratch.grad_out.back(), stream_output);
   }
 
   //! Row v of batch element b: the scatter into the image's gradient and d(loss)/d(u', v') from
