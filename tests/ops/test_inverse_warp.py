@@ -16,6 +16,7 @@ from op_testing import (
     intrinsics,
     random_pose,
     results_for_thread_counts,
+    threads,
     warp_inputs,
 )
 
@@ -348,6 +349,31 @@ def test_parts_match_the_single_tensor_bitwise(dtype, pose_kind, padding_mode, s
             assert got is None, index
         else:
             assert torch.equal(got, expected), index
+
+
+@pytest.mark.parametrize("split, part_grads", [((3, 1), (False, True)), ((4,), (True,)), ((4, 1), (True, True))])
+def test_each_batch_element_is_warped_as_if_alone(split, part_grads):
+    """On one thread, one thread takes every image of the batch in turn, reusing its scratch (the
+    pixel-major copies of the image and of its gradient). Each image's outputs and gradients are
+    then those of a call with that image alone, bit for bit: nothing is left over from the one
+    before. The large gradients of image 0 would show in image 1 if its scatter were not cleared."""
+    src, depth, K, pose = warp_inputs(torch.float32, "global", batch=4, channels=sum(split), height=19, width=45)
+    weights = torch.randn(src.shape, generator=torch.Generator().manual_seed(5))
+    weights[0] *= 1e4
+
+    def run(images: slice):
+        parts = [part[images].clone().requires_grad_(g) for part, g in zip(src.split(split, dim=1), part_grads)]
+        depth_leaf, pose_leaf = depth[images].clone().requires_grad_(), pose[images].clone().requires_grad_()
+        warped, coords, z, valid = ops.inverse_warp(parts, depth_leaf, K, pose_leaf)
+        (torch.cat(warped, 1) * weights[images]).sum().add(z.sum()).backward()
+        wanted = [part.grad for part, g in zip(parts, part_grads) if g]
+        return [torch.cat(warped, 1).detach(), coords, z, valid, *wanted, depth_leaf.grad, pose_leaf.grad]
+
+    with threads(1):
+        batched = run(slice(None))
+        alone = [run(slice(b, b + 1)) for b in range(4)]
+    for index, together in enumerate(batched):
+        assert torch.equal(together, torch.cat([one[index] for one in alone])), index
 
 
 @pytest.mark.parametrize("pose_kind", ["global", "per_pixel"])
