@@ -353,9 +353,9 @@ def test_parts_match_the_single_tensor_bitwise(dtype, pose_kind, padding_mode, s
 
 @pytest.mark.parametrize("split, part_grads", [((3, 1), (False, True)), ((4,), (True,)), ((4, 1), (True, True))])
 def test_each_batch_element_is_warped_as_if_alone(split, part_grads):
-    """On one thread, one thread takes every image of the batch in turn, reusing its scratch (the
-    pixel-major copies of the image and of its gradient). Each image's outputs and gradients are
-    then those of a call with that image alone, bit for bit: nothing is left over from the one
+    """With one thread, that thread takes every image of the batch in turn, reusing its scratch
+    (the pixel-major copies of the image and of its gradient). Each image's outputs and gradients
+    are then those of a call with that image alone, bit for bit: nothing is left over from the one
     before. The large gradients of image 0 would show in image 1 if its scatter were not cleared."""
     src, depth, K, pose = warp_inputs(torch.float32, "global", batch=4, channels=sum(split), height=19, width=45)
     weights = torch.randn(src.shape, generator=torch.Generator().manual_seed(5))
@@ -365,9 +365,10 @@ def test_each_batch_element_is_warped_as_if_alone(split, part_grads):
         parts = [part[images].clone().requires_grad_(g) for part, g in zip(src.split(split, dim=1), part_grads)]
         depth_leaf, pose_leaf = depth[images].clone().requires_grad_(), pose[images].clone().requires_grad_()
         warped, coords, z, valid = ops.inverse_warp(parts, depth_leaf, K, pose_leaf)
-        (torch.cat(warped, 1) * weights[images]).sum().add(z.sum()).backward()
+        image = torch.cat(warped, 1)
+        (image * weights[images]).sum().add(z.sum()).backward()
         wanted = [part.grad for part, g in zip(parts, part_grads) if g]
-        return [torch.cat(warped, 1).detach(), coords, z, valid, *wanted, depth_leaf.grad, pose_leaf.grad]
+        return [image.detach(), coords, z, valid, *wanted, depth_leaf.grad, pose_leaf.grad]
 
     with threads(1):
         batched = run(slice(None))
