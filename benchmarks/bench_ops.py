@@ -12,8 +12,9 @@ The "(train)" rows are shaped as a training step uses them, at 640x192 and at 16
 size, where per-call overheads show): the image is data (no gradient), the source depth, the
 target depth and the pose get gradients, and the warp takes (image, source depth) as two parts
 (asanet.losses.Objective); the reference concatenates them, as a PyTorch user would.
-Timings run on a steady-state heap (measure.use_steady_state_heap), peak memory afterwards
-(median over three calls of the resident-memory high-water mark).
+Peak memory is measured first (the resident-memory high-water mark of one call, native and
+reference in alternation, median over three calls of each; measure.py), the timings afterwards,
+on a steady-state heap (measure.use_steady_state_heap).
 Each line prints the median time of the native op and of the reference, measured in alternation
 in the same run, their ratio, and the peak memory each made resident; the CPU, ATen's CPU
 capability and oneDNN's ISA head the table (``ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2``
@@ -34,10 +35,10 @@ from asanet.geometry import so3_exp  # noqa: E402
 from asanet.ops import reference  # noqa: E402
 from measure import (  # noqa: E402
     enable_memory_measurement,
+    interleaved_median_peak_bytes,
     interleaved_median_seconds,
     machine_description,
     machine_line,
-    median_peak_memory_bytes,
     use_steady_state_heap,
     write_json_atomically,
 )
@@ -153,6 +154,34 @@ def cases(inputs: dict):
     ]
 
 
+def variants_of(selected):
+    """(row, {"native": function, "reference": function}) for each computation and pass."""
+    for (height, width), name, function in selected:
+        for backward in (False, True):
+            row = {"computation": name, "size": f"{width}x{height}",
+                   "pass": "forward+backward" if backward else "forward"}
+            variants = {}
+            for label, implementation in (("native", ops), ("reference", reference)):
+                def run(function=function, implementation=implementation, backward=backward):
+                    return function(implementation, backward)
+
+                variants[label] = run
+            yield row, variants
+
+
+def measure_peak_memory(runs) -> None:
+    """Sets ``row[label]["peak_bytes"]`` for each run, before any timing, with the memory
+    measurement enabled from the first tensor on: every block above 64 KiB is then a mapping of
+    its own (measure.py), so the high-water mark of a call is the most memory it held at one
+    time. Two calls of each first (thread pools, kernel tables), then three in alternation."""
+    for row, variants in runs:
+        for function in variants.values():
+            function()
+            function()
+        for label, peak in interleaved_median_peak_bytes(variants, repeats=3).items():
+            row[label] = {"peak_bytes": peak}
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--repeats", type=int, default=7, help="timed runs per measurement (median reported)")
@@ -164,7 +193,7 @@ def main() -> int:
     if args.repeats < 1:
         parser.error("--repeats must be at least 1")
     torch.set_num_threads(args.threads)
-    use_steady_state_heap()
+    enable_memory_measurement()  # before the first tensor: see measure_peak_memory
     selected = []  # (size, name, function)
     for height, width in TRAINING_SIZES:
         inputs = make_inputs(torch.Generator().manual_seed(0), height, width)
@@ -177,26 +206,15 @@ def main() -> int:
         if unknown:
             parser.error(f"--only: unknown computation(s) {unknown}; choose from {known}")
         selected = [case for case in selected if case[1] in args.only]
+    runs = list(variants_of(selected))
+    measure_peak_memory(runs)
+    use_steady_state_heap()
     results = []
-    runs = []
-    for (height, width), name, function in selected:
-        for backward in (False, True):
-            row = {"computation": name, "size": f"{width}x{height}",
-                   "pass": "forward+backward" if backward else "forward"}
-            variants = {}
-            for label, implementation in (("native", ops), ("reference", reference)):
-                def run(function=function, implementation=implementation, backward=backward):
-                    return function(implementation, backward)
-
-                variants[label] = run
-                runs.append((row, label, run))
-            row.update(interleaved_median_seconds(variants, args.repeats))
-            row["speedup"] = row["reference"]["median_s"] / row["native"]["median_s"]
-            results.append(row)
-    enable_memory_measurement()  # after every timing: it changes allocation costs
-    for row, label, run in runs:
-        row[label]["peak_bytes"] = median_peak_memory_bytes(run)
-
+    for row, variants in runs:
+        for label, timing in interleaved_median_seconds(variants, args.repeats).items():
+            row[label].update(timing)
+        row["speedup"] = row["reference"]["median_s"] / row["native"]["median_s"]
+        results.append(row)
     machine = machine_description()
     print(f"B={BATCH} S={SOURCES} float32, {args.threads} threads, median of {args.repeats}; "
           "both sides in this process, so under the same ATen capability")

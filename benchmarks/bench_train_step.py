@@ -16,7 +16,8 @@ For each size (160x64, the demo size, and 640x192, the paper's), batch 4, 3 fram
   under bfloat16 autocast; fast where the CPU has AMX or AVX-512 BF16). The summary names the
   one the ``small`` configuration runs here (its ``model.precision: auto``).
 
-Peak memory of the steps is the resident-set high-water mark of one call (benchmarks/measure.py).
+Peak memory of the steps is the resident-set high-water mark of one call (benchmarks/measure.py),
+measured before the timings.
 
     PYTHONPATH=python .venv/bin/python benchmarks/bench_train_step.py [--repeats 5] [--sizes 160x64]
 """
@@ -38,10 +39,10 @@ from asanet.train.config import OptimConfig, load_config  # noqa: E402
 from asanet.train.trainer import adam_optimizer  # noqa: E402
 from measure import (  # noqa: E402
     enable_memory_measurement,
+    interleaved_median_peak_bytes,
     interleaved_median_seconds,
     machine_description,
     machine_line,
-    median_peak_memory_bytes,
     use_steady_state_heap,
     write_json_atomically,
 )
@@ -138,12 +139,17 @@ def plain_phase_one_step(case: StepCase, batch: dict) -> None:
     case.optimizer.step()
 
 
-def measure_size(width: int, height: int, repeats: int) -> tuple[list[dict], tuple]:
+def size_cases(width: int, height: int) -> dict:
+    """The batch and the step cases of one size."""
     batch = make_batch(width, height)
-    native, reference = StepCase(ops), StepCase(ops.reference)
-    plain = StepCase(ops.reference, plain=True)
-    mixed = StepCase(ops, precision="bfloat16")
-    outputs = fixed_outputs(native, batch)
+    native = StepCase(ops)
+    return {"batch": batch, "native": native, "reference": StepCase(ops.reference),
+            "plain": StepCase(ops.reference, plain=True), "mixed": StepCase(ops, precision="bfloat16"),
+            "outputs": fixed_outputs(native, batch)}
+
+
+def measure_size(width: int, height: int, repeats: int, case: dict) -> list[dict]:
+    batch, native, reference, outputs = case["batch"], case["native"], case["reference"], case["outputs"]
     timings = interleaved_median_seconds(
         {
             "step (native)": lambda: native.step(batch, 3),
@@ -152,14 +158,23 @@ def measure_size(width: int, height: int, repeats: int) -> tuple[list[dict], tup
             "loss (reference)": lambda: loss_only(reference.objective, batch, outputs),
             "networks": lambda: networks_only(native, batch),
             "phase-1 step": lambda: native.step(batch, 1),
-            "phase-1 step bf16": lambda: mixed.step(batch, 1),
-            "plain phase-1 loop": lambda: plain_phase_one_step(plain, batch),
+            "phase-1 step bf16": lambda: case["mixed"].step(batch, 1),
+            "plain phase-1 loop": lambda: plain_phase_one_step(case["plain"], batch),
         },
         repeats=repeats,
         warmup=1,
     )
-    rows = [{"size": f"{width}x{height}", "case": name, **value} for name, value in timings.items()]
-    return rows, (native, reference, batch)
+    return [{"size": f"{width}x{height}", "case": name, **value} for name, value in timings.items()]
+
+
+def step_peak_memory(case: dict) -> dict:
+    """Peak memory of the native and the reference phase-3 step (measure.py: before any timing,
+    with the memory measurement enabled from the first tensor on), after a call of each."""
+    steps = {"step (native)": lambda: case["native"].step(case["batch"], 3),
+             "step (reference)": lambda: case["reference"].step(case["batch"], 3)}
+    for step in steps.values():
+        step()
+    return interleaved_median_peak_bytes(steps, repeats=3)
 
 
 def main() -> int:
@@ -170,21 +185,15 @@ def main() -> int:
     parser.add_argument("--json", help="write the results here")
     args = parser.parse_args()
     torch.set_num_threads(2)
-    use_steady_state_heap()
-    results, cases = [], []
-    for text in args.sizes:
-        width, height = (int(v) for v in text.lower().split("x"))
-        rows, case = measure_size(width, height, args.repeats)
-        results.extend(rows)
-        cases.append((text, case))
-    memory = {}
     if not args.no_memory:
-        enable_memory_measurement()
-        for text, (native, reference, batch) in cases:
-            memory[text] = {
-                "step (native)": median_peak_memory_bytes(lambda: native.step(batch, 3)),
-                "step (reference)": median_peak_memory_bytes(lambda: reference.step(batch, 3)),
-            }
+        enable_memory_measurement()  # before the first tensor (measure.py)
+    sizes = [(text, *(int(v) for v in text.lower().split("x"))) for text in args.sizes]
+    cases = {text: size_cases(width, height) for text, width, height in sizes}
+    memory = {} if args.no_memory else {text: step_peak_memory(case) for text, case in cases.items()}
+    use_steady_state_heap()
+    results = []
+    for text, width, height in sizes:
+        results.extend(measure_size(width, height, args.repeats, cases[text]))
     machine = machine_description()
     print(machine_line(machine))
     print(f"{'size':>8}  {'case':<20} {'median s':>9} {'min s':>7} {'max s':>7}")

@@ -1,10 +1,14 @@
 """Timing and peak-memory helpers shared by the benchmarks.
 
 Peak memory on the CPU: torch keeps no CPU allocation statistics, so we read the process's
-resident-set high-water mark. Before each measurement the mark is reset (``/proc/self/clear_refs``)
-and glibc is told to serve every allocation above 64 KiB with ``mmap`` (fixed threshold, so freed
-tensors go back to the system instead of staying resident in the heap). The peak of one call is
-then ``VmHWM - VmRSS`` measured around it: the memory the call itself made resident.
+resident-set high-water mark. glibc is told to serve every allocation above 64 KiB with ``mmap``
+(:func:`enable_memory_measurement`, fixed threshold), so that a freed tensor leaves the resident
+set at once; before each measurement the mark is reset (``/proc/self/clear_refs``), and the peak
+of one call is ``VmHWM - VmRSS`` measured around it: the most memory the call held at one time.
+Measure before the timings, with the threshold fixed from the first tensor on: a heap that has
+served large blocks keeps them, and allocations served from its free blocks stay resident when
+freed, so a call's mark would add up blocks it never held together, by an amount that follows the
+heap's history (docs/performance.md).
 """
 
 from __future__ import annotations
@@ -42,10 +46,10 @@ def use_steady_state_heap() -> None:
 
 
 def enable_memory_measurement() -> None:
-    """Fixes glibc's mmap threshold at 64 KiB for the rest of the process.
+    """Fixes glibc's mmap threshold at 64 KiB, until :func:`use_steady_state_heap`.
 
-    This changes allocation costs (every large tensor is a fresh mapping), so take all timings
-    before calling it.
+    Call it before the first large tensor and measure memory before the timings: every large
+    tensor is then a fresh mapping, which changes allocation costs (see the module docstring).
     """
     global _memory_measurement_enabled
     _libc.mallopt(_M_MMAP_THRESHOLD, 64 * 1024)
@@ -81,11 +85,21 @@ def peak_memory_bytes(function: Callable[[], object]) -> Optional[int]:
     return max(0, peak - before) * 1024
 
 
-def median_peak_memory_bytes(function: Callable[[], object], repeats: int = 3) -> Optional[int]:
-    """Median of :func:`peak_memory_bytes` over ``repeats`` calls: one call's high-water mark
-    varies with where the allocator happens to place the blocks."""
-    peaks = [peak_memory_bytes(function) for _ in range(repeats)]
-    return None if None in peaks else int(statistics.median(peaks))
+def interleaved_median_peak_bytes(functions: dict, repeats: int = 5) -> dict:
+    """:func:`peak_memory_bytes` of several functions measured in alternation (A, B, A, B, ...),
+    as :func:`interleaved_median_seconds` times them; returns name -> median bytes over
+    ``repeats`` calls (None if unsupported). One call's high-water mark varies with where the
+    allocator happens to place the blocks.
+
+    The high-water marks of the first calls after :func:`enable_memory_measurement` drift
+    (docs/performance.md): measured one function after the other, the first would take more of
+    that drift than the second, while in alternation both see the same allocator state.
+    """
+    peaks = {name: [] for name in functions}
+    for _ in range(repeats):
+        for name, function in functions.items():
+            peaks[name].append(peak_memory_bytes(function))
+    return {name: None if None in values else int(statistics.median(values)) for name, values in peaks.items()}
 
 
 def interleaved_median_seconds(functions: dict, repeats: int, warmup: int = 1) -> dict:
