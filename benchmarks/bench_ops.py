@@ -11,7 +11,9 @@ photometric error of the warped and of the unwarped (identity) sources, the geom
 The "(train)" rows are shaped as a training step uses them, at 640x192 and at 160x64 (the demo
 size, where per-call overheads show): the image is data (no gradient), the source depth, the
 target depth and the pose get gradients, and the warp takes (image, source depth) as two parts
-(asanet.losses.Objective); the reference concatenates them, as a PyTorch user would.
+and gives the geometric error with the samples (inverse_warp_geometric, as asanet.losses.Objective
+calls it); the reference concatenates the parts and computes the error from z and the sampled
+depth, as a PyTorch user would.
 Peak memory is measured first (the resident-memory high-water mark of one call, native and
 reference in alternation, median over three calls of each; measure.py), the timings afterwards,
 on a steady-state heap (measure.use_steady_state_heap).

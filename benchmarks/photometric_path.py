@@ -18,19 +18,24 @@ def view_synthesis_objective(
     putting them together), with ``implementation`` ``asanet.ops`` or ``asanet.ops.reference``.
 
     The pairs are stacked along the batch, ``sources`` per target (pair ``b * sources + s``):
-    warp of ``[source, source depth]`` (C = 4; with ``separate_depth`` the sequence
-    ``(source, source depth)``, as the training objective warps them) into the target,
-    photometric error of the warped and of the unwarped (identity) source, geometric error
-    ``|z - D'| / (z + D')``, auto-select over the sources, ``L_pe + 0.1 L_ge`` (plus
-    ``ssim_weight`` times the mean SSIM).
+    warp of ``[source, source depth]`` (C = 4) into the target and geometric error
+    ``|z - D'| / (z + D')`` of its ``z`` and sampled depth ``D'`` (with ``separate_depth``, the
+    sequence ``(source, source depth)`` through ``inverse_warp_geometric``, which gives both, as
+    the training objective warps them), photometric error of the warped and of the unwarped
+    (identity) source, auto-select over the sources, ``L_pe + 0.1 L_ge`` (plus ``ssim_weight``
+    times the mean SSIM).
     """
-    src = (source, source_depth) if separate_depth else torch.cat([source, source_depth], 1)
-    warped, _, z, _ = implementation.inverse_warp(src, target_depth, K, src_T_tgt, padding_mode)
-    image, interpolated_depth = warped if separate_depth else warped.split([3, 1], dim=1)
+    if separate_depth:
+        (image, _), ge_rigid = implementation.inverse_warp_geometric(
+            (source, source_depth), target_depth, K, src_T_tgt, padding_mode)
+    else:
+        warped, _, z, _ = implementation.inverse_warp(torch.cat([source, source_depth], 1), target_depth, K,
+                                                      src_T_tgt, padding_mode)
+        image, interpolated_depth = warped.split([3, 1], dim=1)
+        ge_rigid = implementation.geometric_error(z, interpolated_depth)
     pe_rigid = implementation.photometric_error(image, target)
     with torch.no_grad():
         pe_identity = implementation.photometric_error(source, target)
-    ge_rigid = implementation.geometric_error(z, interpolated_depth)
 
     def by_source(per_pair):  # (B*S, 1, H, W) -> (B, S, H, W), a view
         return per_pair.reshape(-1, sources, *per_pair.shape[-2:])

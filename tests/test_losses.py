@@ -425,6 +425,10 @@ def test_objective_warps_image_and_source_depth_as_parts_with_no_image_gradient(
             calls.append(src)
             return ops.inverse_warp(src, *arguments)
 
+        def inverse_warp_geometric(self, src, *arguments):
+            calls.append(src)
+            return ops.inverse_warp_geometric(src, *arguments)
+
     result = Objective(ObjectiveConfig(num_scales=2), operators=Recording())(
         phase, *inputs[:6], inputs[6] if phase > 1 else None
     )

@@ -118,15 +118,62 @@ using WarpBackwardSignature = std::tuple<std::vector<at::Tensor>, at::Tensor, at
     at::TensorList, const at::Tensor&, const at::Tensor&, at::TensorList, const at::Tensor&, const at::Tensor&,
     const at::Tensor&, c10::string_view, const c10::List<bool>&);
 
+//! What both warps save for the backward: the parts of src, depth, K, src_T_tgt (then, for
+//! inverse_warp_geometric, the sampled depth), the number of parts and the padding mode.
+void save_warp_inputs(AutogradContext* ctx, at::TensorList src, const at::Tensor& depth, const at::Tensor& K,
+                      const at::Tensor& src_T_tgt, c10::string_view padding_mode, variable_list more = {}) {
+  variable_list saved(src.begin(), src.end());
+  saved.insert(saved.end(), {depth, K, src_T_tgt});
+  saved.insert(saved.end(), more.begin(), more.end());
+  ctx->save_for_backward(saved);
+  ctx->saved_data["parts"] = static_cast<int64_t>(src.size());
+  ctx->saved_data["padding_mode"] = std::string(padding_mode);
+  ctx->set_materialize_grads(false);
+}
+
+//! The saved inputs of a warp and the gradients autograd asks of its backward op.
+struct SavedWarp {
+  explicit SavedWarp(AutogradContext* ctx)
+      : saved(ctx->get_saved_variables()), parts(ctx->saved_data["parts"].toInt()),
+        padding_mode(ctx->saved_data["padding_mode"].toStringRef()) {
+    // Autograd's inputs: the parts, depth, K, src_T_tgt.
+    for (int64_t part = 0; part < parts; ++part) output_mask.push_back(ctx->needs_input_grad(part));
+    needs_depth = ctx->needs_input_grad(parts);
+    needs_pose = ctx->needs_input_grad(parts + 2);
+    output_mask.push_back(needs_depth);
+    output_mask.push_back(needs_pose);
+  }
+  at::TensorList src() const { return at::TensorList(saved.data(), parts); }
+  const at::Tensor& depth() const { return saved[parts]; }
+  const at::Tensor& K() const { return saved[parts + 1]; }
+  const at::Tensor& src_T_tgt() const { return saved[parts + 2]; }
+  //! grads' first `parts` entries (one per part of warped), empty where undefined.
+  variable_list grad_warped(const variable_list& grads) const {
+    variable_list result;
+    for (int64_t part = 0; part < parts; ++part) result.push_back(or_empty(grads[part], depth()));
+    return result;
+  }
+  //! One entry per forward argument: the parts of src, depth, K, src_T_tgt, padding_mode.
+  variable_list input_gradients(const std::vector<at::Tensor>& grad_src, const at::Tensor& grad_depth,
+                                const at::Tensor& grad_pose) const {
+    variable_list result;
+    for (int64_t part = 0; part < parts; ++part) result.push_back(if_needed(output_mask.get(part), grad_src[part]));
+    result.insert(result.end(), {if_needed(needs_depth, grad_depth), at::Tensor(), if_needed(needs_pose, grad_pose),
+                                 at::Tensor()});
+    return result;
+  }
+
+  variable_list saved;
+  int64_t parts;
+  std::string padding_mode;
+  c10::List<bool> output_mask;
+  bool needs_depth, needs_pose;
+};
+
 struct InverseWarpFunction : torch::autograd::Function<InverseWarpFunction> {
   static variable_list forward(AutogradContext* ctx, at::TensorList src, const at::Tensor& depth,
                                const at::Tensor& K, const at::Tensor& src_T_tgt, c10::string_view padding_mode) {
-    variable_list saved(src.begin(), src.end());
-    saved.insert(saved.end(), {depth, K, src_T_tgt});
-    ctx->save_for_backward(saved);
-    ctx->saved_data["parts"] = static_cast<int64_t>(src.size());
-    ctx->saved_data["padding_mode"] = std::string(padding_mode);
-    ctx->set_materialize_grads(false);
+    save_warp_inputs(ctx, src, depth, K, src_T_tgt, padding_mode);
     static const auto op = find_op<WarpSignature>("asanet::inverse_warp");
     at::AutoDispatchBelowADInplaceOrView below_autograd;
     auto [warped, coords, z, valid] = op.call(src, depth, K, src_T_tgt, padding_mode);
@@ -136,33 +183,14 @@ struct InverseWarpFunction : torch::autograd::Function<InverseWarpFunction> {
     return outputs;
   }
 
-  // grads: one per part of warped, then coords, z, valid. Returns one entry per forward
-  // argument: the parts of src, depth, K, src_T_tgt, padding_mode.
+  // grads: one per part of warped, then coords, z, valid.
   static variable_list backward(AutogradContext* ctx, variable_list grads) {
-    const variable_list saved = ctx->get_saved_variables();
-    const int64_t parts = ctx->saved_data["parts"].toInt();
-    const std::string padding_mode = ctx->saved_data["padding_mode"].toStringRef();
-    const at::TensorList src(saved.data(), parts);
-    const at::Tensor& depth = saved[parts];
-    const at::Tensor& K = saved[parts + 1];
-    const at::Tensor& src_T_tgt = saved[parts + 2];
-    // Autograd's inputs: the parts, depth, K, src_T_tgt.
-    c10::List<bool> output_mask;
-    for (int64_t part = 0; part < parts; ++part) output_mask.push_back(ctx->needs_input_grad(part));
-    const bool needs_depth = ctx->needs_input_grad(parts), needs_pose = ctx->needs_input_grad(parts + 2);
-    output_mask.push_back(needs_depth);
-    output_mask.push_back(needs_pose);
-    variable_list grad_warped;
-    for (int64_t part = 0; part < parts; ++part) grad_warped.push_back(or_empty(grads[part], depth));
+    const SavedWarp w(ctx);
     static const auto op = find_op<WarpBackwardSignature>("asanet::_inverse_warp_backward");
-    auto [grad_src, grad_depth, grad_pose] = op.call(grad_warped, or_empty(grads[parts], depth),
-                                                     or_empty(grads[parts + 1], depth), src, depth, K, src_T_tgt,
-                                                     padding_mode, output_mask);
-    variable_list result;
-    for (int64_t part = 0; part < parts; ++part) result.push_back(if_needed(output_mask.get(part), grad_src[part]));
-    result.insert(result.end(), {if_needed(needs_depth, grad_depth), at::Tensor(), if_needed(needs_pose, grad_pose),
-                                 at::Tensor()});
-    return result;
+    auto [grad_src, grad_depth, grad_pose] =
+        op.call(w.grad_warped(grads), or_empty(grads[w.parts], w.depth()), or_empty(grads[w.parts + 1], w.depth()),
+                w.src(), w.depth(), w.K(), w.src_T_tgt(), w.padding_mode, w.output_mask);
+    return w.input_gradients(grad_src, grad_depth, grad_pose);
   }
 };
 
@@ -172,6 +200,48 @@ WarpOutputs inverse_warp_autograd(at::TensorList src, const at::Tensor& depth, c
   const size_t parts = src.size();
   std::vector<at::Tensor> warped(outputs.begin(), outputs.begin() + parts);
   return {std::move(warped), outputs[parts], outputs[parts + 1], outputs[parts + 2]};
+}
+
+// ---------------------------------------------------------------------------------------------
+// inverse_warp_geometric(src[], depth, K, src_T_tgt, padding_mode) -> (warped[], geometric_error).
+// As inverse_warp; the backward also takes the sampled depth (the last part of warped).
+// ---------------------------------------------------------------------------------------------
+
+using GeometricWarpOutputs = std::tuple<std::vector<at::Tensor>, at::Tensor>;
+using GeometricWarpSignature = GeometricWarpOutputs(at::TensorList, const at::Tensor&, const at::Tensor&,
+                                                    const at::Tensor&, c10::string_view);
+using GeometricWarpBackwardSignature = std::tuple<std::vector<at::Tensor>, at::Tensor, at::Tensor>(
+    at::TensorList, const at::Tensor&, const at::Tensor&, at::TensorList, const at::Tensor&, const at::Tensor&,
+    const at::Tensor&, c10::string_view, const c10::List<bool>&);
+
+struct InverseWarpGeometricFunction : torch::autograd::Function<InverseWarpGeometricFunction> {
+  static variable_list forward(AutogradContext* ctx, at::TensorList src, const at::Tensor& depth,
+                               const at::Tensor& K, const at::Tensor& src_T_tgt, c10::string_view padding_mode) {
+    static const auto op = find_op<GeometricWarpSignature>("asanet::inverse_warp_geometric");
+    at::AutoDispatchBelowADInplaceOrView below_autograd;
+    auto [warped, geometric_error] = op.call(src, depth, K, src_T_tgt, padding_mode);
+    save_warp_inputs(ctx, src, depth, K, src_T_tgt, padding_mode, {warped.back()});
+    variable_list outputs = std::move(warped);
+    outputs.push_back(geometric_error);
+    return outputs;
+  }
+
+  // grads: one per part of warped, then geometric_error.
+  static variable_list backward(AutogradContext* ctx, variable_list grads) {
+    const SavedWarp w(ctx);
+    static const auto op = find_op<GeometricWarpBackwardSignature>("asanet::_inverse_warp_geometric_backward");
+    auto [grad_src, grad_depth, grad_pose] =
+        op.call(w.grad_warped(grads), or_empty(grads[w.parts], w.depth()), w.saved[w.parts + 3], w.src(), w.depth(),
+                w.K(), w.src_T_tgt(), w.padding_mode, w.output_mask);
+    return w.input_gradients(grad_src, grad_depth, grad_pose);
+  }
+};
+
+GeometricWarpOutputs inverse_warp_geometric_autograd(at::TensorList src, const at::Tensor& depth, const at::Tensor& K,
+                                                     const at::Tensor& src_T_tgt, c10::string_view padding_mode) {
+  variable_list outputs = InverseWarpGeometricFunction::apply(src, depth, K, src_T_tgt, padding_mode);
+  std::vector<at::Tensor> warped(outputs.begin(), outputs.end() - 1);
+  return {std::move(warped), outputs.back()};
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -249,6 +319,7 @@ SelectOutputs auto_select_autograd(const at::Tensor& pe_rigid, const std::option
 TORCH_LIBRARY_IMPL(asanet, Autograd, m) {
   using namespace asanet;
   m.impl("inverse_warp", &inverse_warp_autograd);
+  m.impl("inverse_warp_geometric", &inverse_warp_geometric_autograd);
   m.impl("ssim", &pair_autograd<SsimNames>);
   m.impl("photometric_error", &pair_autograd<PhotometricErrorNames, double>);
   m.impl("geometric_error", &pair_autograd<GeometricErrorNames>);

@@ -18,6 +18,15 @@ TORCH_LIBRARY(asanet, m) {
   m.def("_inverse_warp_backward(Tensor[] grad_warped, Tensor grad_coords, Tensor grad_z, "
         "Tensor[] src, Tensor depth, Tensor K, Tensor src_T_tgt, str padding_mode, bool[] output_mask) "
         "-> (Tensor[] grad_src, Tensor grad_depth, Tensor grad_src_T_tgt)");
+  // docs/operators.md#inverse_warp_geometric. As inverse_warp, the last part of src the source
+  // depth (B,1,H,W); -> the samples and the geometric error of paper eq. 5 (B,1,H,W), in one pass.
+  m.def("inverse_warp_geometric(Tensor[] src, Tensor depth, Tensor K, Tensor src_T_tgt, str padding_mode) "
+        "-> (Tensor[] warped, Tensor geometric_error)");
+  // sampled_depth: the forward's last part of warped. grad_warped and grad_geometric_error empty
+  // for zeros; output_mask as _inverse_warp_backward's.
+  m.def("_inverse_warp_geometric_backward(Tensor[] grad_warped, Tensor grad_geometric_error, "
+        "Tensor sampled_depth, Tensor[] src, Tensor depth, Tensor K, Tensor src_T_tgt, str padding_mode, "
+        "bool[] output_mask) -> (Tensor[] grad_src, Tensor grad_depth, Tensor grad_src_T_tgt)");
 
   // docs/operators.md#ssim. x, y (B,C,H,W) -> SSIM map (B,C,H,W).
   m.def("ssim(Tensor x, Tensor y) -> Tensor");

@@ -481,7 +481,8 @@ class Objective:
     def __init__(self, config: Optional[ObjectiveConfig] = None, operators=None) -> None:
         self.config = config if config is not None else ObjectiveConfig()
         self.ops = operators if operators is not None else ops
-        for name in ("inverse_warp", "photometric_error", "geometric_error", "auto_select", "motion_field_pose"):
+        for name in ("inverse_warp", "inverse_warp_geometric", "photometric_error", "geometric_error", "auto_select",
+                     "motion_field_pose"):
             if not callable(getattr(self.ops, name, None)):
                 raise TypeError(f"operators must provide {name} (like asanet.ops), got {self.ops!r}")
         if not isinstance(self.config, ObjectiveConfig):
@@ -568,14 +569,23 @@ class Objective:
                 scale_errors.field_smoothness.append(
                     self._field_flow_smoothness(residuals[index], inputs.src_T_tgt[index], depth, inputs.K))
             for kind, pose in kinds:
-                warp = operators.inverse_warp(sampled, depth, inputs.K, pose, config.padding_mode)
-                image, interpolated_depth = warp.warped if self.uses_geometric else (warp.warped, None)
+                image, geometric_error = self._warp(sampled, depth, inputs.K, pose)
                 scale_errors.warps[kind].append(image)
                 scale_errors.errors[f"pe_{kind}"].append(
                     operators.photometric_error(image, inputs.target, config.ssim_weight))
                 if self.uses_geometric:
-                    scale_errors.errors[f"ge_{kind}"].append(operators.geometric_error(warp.z, interpolated_depth))
+                    scale_errors.errors[f"ge_{kind}"].append(geometric_error)
         return scale_errors
+
+    def _warp(self, sampled, depth, K, pose):
+        """The source image warped into the target (eq. 1) and, with the geometric term, the
+        geometric error of eq. 5 (``sampled`` is then ``(image, source depth)``), from one pass
+        (``inverse_warp_geometric``); else None for it."""
+        if self.uses_geometric:
+            (image, _), geometric_error = self.ops.inverse_warp_geometric(sampled, depth, K, pose,
+                                                                          self.config.padding_mode)
+            return image, geometric_error
+        return self.ops.inverse_warp(sampled, depth, K, pose, self.config.padding_mode).warped, None
 
     def _field_flow_smoothness(self, residual, src_T_tgt, depth, K) -> torch.Tensor:
         """``L_fs`` (eq. 8) of one source's motion field on the flow of its warp (eq. 9).

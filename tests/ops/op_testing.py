@@ -215,8 +215,9 @@ def replaced_at(arguments: Sequence, positions: Sequence, tensors: Sequence) -> 
 
 
 def sample_inputs(op: str, dtype: torch.dtype = torch.float64, device="cpu") -> list[SampleInput]:
-    """The sample calls of ``op`` (``"inverse_warp"``, ``"ssim"``, ``"photometric_error"``,
-    ``"geometric_error"``, ``"auto_select"``, ``"motion_field_pose"``), in ``dtype`` on ``device``.
+    """The sample calls of ``op`` (``"inverse_warp"``, ``"inverse_warp_geometric"``, ``"ssim"``,
+    ``"photometric_error"``, ``"geometric_error"``, ``"auto_select"``, ``"motion_field_pose"``), in
+    ``dtype`` on ``device``.
 
     Small inputs (so gradcheck stays fast) that together reach the kernels' special cases: image
     borders, vector tails, non-contiguous layouts, channel slices, points behind the camera and
@@ -248,6 +249,25 @@ def sample_inputs(op: str, dtype: torch.dtype = torch.float64, device="cpu") -> 
             parts = channels if isinstance(channels, tuple) else (channels,)
             inputs = warp_inputs(dtype, pose_kind, channels=sum(parts), height=height, width=width)
             src, depth, K, pose = on_device(*inputs)
+            if isinstance(channels, tuple):
+                src = tuple(src.split(parts, dim=1))
+            name = f"{pose_kind}-{padding_mode}-{'+'.join(map(str, parts))}x{height}x{width}"
+            samples.append(SampleInput(name, (src, depth, K, pose, padding_mode), requires_grad))
+    elif op == "inverse_warp_geometric":
+        cases = [  # as inverse_warp's, src's parts ending in the source depth (a tensor: the depth alone)
+            ("global", "border", (3, 1), 5, 6, ((0, 1), 1, 3)),  # the training step's
+            ("per_pixel", "zeros", (2, 1), 5, 6, ((0, 0), (0, 1), 3)),
+            ("homogeneous", "zeros", 1, 7, 9, (0, 1, 3)),
+            ("per_pixel_homogeneous", "border", (3, 1), 7, 9, ()),
+            ("global", "zeros", (4, 1), 7, 9, (1, 3)),
+        ]
+        for index, (pose_kind, padding_mode, channels, height, width, requires_grad) in enumerate(cases):
+            parts = channels if isinstance(channels, tuple) else (channels,)
+            src, depth, K, pose = warp_inputs(dtype, pose_kind, channels=sum(parts), height=height, width=width)
+            generator = torch.Generator().manual_seed(index)
+            source_depth = 1 + 5 * torch.rand(src[:, :1].shape, dtype=dtype, generator=generator)
+            src = torch.cat([src[:, : sum(parts) - 1], source_depth], 1)
+            src, depth, K, pose = on_device(src, depth, K, pose)
             if isinstance(channels, tuple):
                 src = tuple(src.split(parts, dim=1))
             name = f"{pose_kind}-{padding_mode}-{'+'.join(map(str, parts))}x{height}x{width}"
@@ -325,7 +345,7 @@ def sample_named(op: str, name: str, dtype: torch.dtype = torch.float64, device=
 
 def reference_arguments(op: str, args: tuple) -> tuple:
     """The arguments of the pure-PyTorch reference, which (unlike the public function) takes only the 3x4 poses."""
-    if op == "inverse_warp":
+    if op in ("inverse_warp", "inverse_warp_geometric"):
         src, depth, K, pose, padding_mode = args
         return src, depth, K, pose[..., :3, :], padding_mode
     if op == "motion_field_pose":
@@ -336,7 +356,7 @@ def reference_arguments(op: str, args: tuple) -> tuple:
 
 def registered_op_arguments(op: str, args: tuple) -> tuple:
     """The arguments of ``torch.ops.asanet.<op>``, as the public function hands them over."""
-    if op == "inverse_warp":
+    if op in ("inverse_warp", "inverse_warp_geometric"):
         src, depth, K, pose, padding_mode = args
         parts = list(src) if isinstance(src, tuple) else [src]
         K = K.expand(depth.shape[0], 3, 3) if K.dim() == 2 else K
@@ -353,6 +373,9 @@ def differentiable_outputs(op: str, result) -> list[torch.Tensor]:
     if op == "inverse_warp":
         warped = list(result.warped) if isinstance(result.warped, tuple) else [result.warped]
         return [*warped, result.coords * 1e-3, result.z]
+    if op == "inverse_warp_geometric":
+        warped = list(result.warped) if isinstance(result.warped, tuple) else [result.warped]
+        return [*warped, result.geometric_error]
     if op == "auto_select":
         return [output for output in (result.pe, result.ge) if output is not None]
     return [result]

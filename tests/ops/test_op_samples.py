@@ -21,13 +21,15 @@ from op_testing import (
     threads,
 )
 
-OPS = ("inverse_warp", "ssim", "photometric_error", "geometric_error", "auto_select", "motion_field_pose")
+OPS = ("inverse_warp", "inverse_warp_geometric", "ssim", "photometric_error", "geometric_error", "auto_select",
+       "motion_field_pose")
 CASES = [(op, name) for op in OPS for name in sample_names(op)]
 #: The samples each op is compiled on: non-contiguous inputs, per-pixel poses, src as parts,
 #: every error given.
 COMPILE_SAMPLES = [
     ("inverse_warp", "per_pixel-zeros-4x5x6"),
     ("inverse_warp", "per_pixel-zeros-2+1+3x5x6"),
+    ("inverse_warp_geometric", "per_pixel-zeros-2+1x5x6"),
     ("ssim", "channels_last-2x3x7x9"),
     ("photometric_error", "channels_last-2x3x7x9"),
     ("geometric_error", "sliced-2x1x7x9"),
@@ -46,7 +48,8 @@ def assert_matches(op, actual, expected, dtype, exact=None):
         if actual is not None:
             assert actual.dtype == expected.dtype and torch.equal(actual, expected)
         return
-    rtol = TOLERANCE[dtype] if op == "inverse_warp" else 0.0  # coordinates behind the camera are huge
+    # Coordinates behind the camera are huge, and so are the warps' gradients there.
+    rtol = TOLERANCE[dtype] if op in ("inverse_warp", "inverse_warp_geometric") else 0.0
     assert_close(actual, expected, dtype, relative_to=expected, rtol=rtol, exact=exact)
 
 

@@ -111,6 +111,18 @@ SHARED_CASES = [
      "asanet.inverse_warp: src_T_tgt must have 3 or 5 dimensions"),
     (ops.inverse_warp, raw.inverse_warp, tuple(warp_arguments(padding_mode="reflection").values()), ValueError,
      "asanet.inverse_warp: padding_mode must be one of ('border', 'zeros'), got 'reflection'"),
+    (ops.inverse_warp_geometric, raw.inverse_warp_geometric,
+     tuple(warp_arguments(src=[image(2, 3, 4, 6), image(2, 3, 4, 6)]).values()), ValueError,
+     "asanet.inverse_warp_geometric: the last part of src, src[1], must be the source depth (B, 1, H, W), "
+     "got [2, 3, 4, 6]"),
+    (ops.inverse_warp_geometric, raw.inverse_warp_geometric, tuple(warp_arguments().values()), ValueError,
+     "asanet.inverse_warp_geometric: the last part of src, src, must be the source depth (B, 1, H, W)"),
+    (ops.inverse_warp_geometric, raw.inverse_warp_geometric,
+     tuple(warp_arguments(src=[image(2, 3, 4, 6), image(2, 1, 4, 5)]).values()), ValueError,
+     "asanet.inverse_warp_geometric: src[1] must have shape (2, *, 4, 6) (B, *, H, W) like src[0]"),
+    (ops.inverse_warp_geometric, raw.inverse_warp_geometric,
+     tuple(warp_arguments(src=[image(2, 1, 4, 6)], K=torch.zeros(3, 3)).values()), ValueError,
+     "asanet.inverse_warp_geometric: K must be invertible"),
     (ops.auto_select, raw.auto_select, tuple(selection_arguments(pe_rigid=torch.rand(2, 0, 4, 5)).values()),
      ValueError, "asanet.auto_select: pe_rigid must not be empty"),
     (ops.auto_select, raw.auto_select, tuple(selection_arguments(pe_identity=torch.rand(2, 3, 4, 5)).values()),
@@ -200,6 +212,18 @@ RAW_ONLY_CASES = [
     (raw._inverse_warp_backward,
      ([torch.rand(0)], image(2, 2, 4, 6, dtype=torch.float64), torch.rand(0)) + tuple(warp_arguments().values())
      + ([True, True, True],), TypeError, "asanet._inverse_warp_backward: grad_coords has dtype torch.float64"),
+    (raw._inverse_warp_geometric_backward,
+     ([torch.rand(0), torch.rand(0)], image(2, 1, 4, 5), image(2, 1, 4, 6))
+     + tuple(warp_arguments(src=[image(2, 3, 4, 6), image(2, 1, 4, 6)]).values()) + ([True, True, True, True],),
+     ValueError, "asanet._inverse_warp_geometric_backward: grad_geometric_error must have shape (2, 1, 4, 6)"),
+    (raw._inverse_warp_geometric_backward,
+     ([torch.rand(0), torch.rand(0)], image(2, 1, 4, 6), image(2, 2, 4, 6))
+     + tuple(warp_arguments(src=[image(2, 3, 4, 6), image(2, 1, 4, 6)]).values()) + ([True, True, True, True],),
+     ValueError, "asanet._inverse_warp_geometric_backward: sampled_depth must have shape (2, 1, 4, 6)"),
+    (raw._inverse_warp_geometric_backward,
+     ([torch.rand(0), torch.rand(0)], image(2, 1, 4, 6), image(2, 1, 4, 6))
+     + tuple(warp_arguments(src=[image(2, 3, 4, 6), image(2, 2, 4, 6)]).values()) + ([True, True, True, True],),
+     ValueError, "asanet._inverse_warp_geometric_backward: the last part of src, src[1], must be the source depth"),
     (raw._ssim_backward, (image(1, 3, 4, 4), image(1, 3, 4, 5), image(1, 3, 4, 5), [True, True]), ValueError,
      "asanet._ssim_backward: grad must have shape (1, 3, 4, 5)"),
     (raw._ssim_backward, (image(1, 3, 4, 5).double(), image(1, 3, 4, 5), image(1, 3, 4, 5), [True, True]), TypeError,

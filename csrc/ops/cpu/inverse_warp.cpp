@@ -1,5 +1,5 @@
-// asanet::inverse_warp and asanet::_inverse_warp_backward on the CPU
-// (docs/operators.md#inverse_warp, paper eq. 1-2): input checks (common/checks.h), output
+// asanet::inverse_warp, asanet::inverse_warp_geometric and their backward ops on the CPU
+// (docs/operators.md#inverse_warp, paper eq. 1-2 and 5): input checks (common/checks.h), output
 // allocation, and the choice of the generic, AVX2 or AVX-512 build of the kernels
 // (cpu/vectorized/inverse_warp_kernels.cpp, where the method and its determinism are described).
 #include <ATen/ATen.h>
@@ -67,61 +67,109 @@ std::vector<at::Tensor> with_readable_rows(at::TensorList grads) {
   return readable;
 }
 
-std::tuple<std::vector<at::Tensor>, at::Tensor, at::Tensor, at::Tensor> inverse_warp_cpu(
-    at::TensorList src_in, const at::Tensor& depth_in, const at::Tensor& K_in, const at::Tensor& src_T_tgt_in,
-    c10::string_view padding_mode) {
-  // Checks first: a bad (e.g. expanded, huge) input must not be copied out before it is refused.
-  constexpr const char* op = "asanet.inverse_warp";
-  const bool border = check_warp_inputs(op, src_in, depth_in, K_in, src_T_tgt_in, padding_mode);
-  const int64_t batch = src_in[0].size(0), height = src_in[0].size(2), width = src_in[0].size(3);
-  const std::vector<at::Tensor> src = contiguous_parts(src_in);
-  const at::Tensor depth = depth_in.contiguous();
-  const at::Tensor src_T_tgt = src_T_tgt_in.contiguous();
-  const at::Tensor& K = K_in;  // read in place, any strides (camera_table)
-  std::vector<at::Tensor> warped;
-  for (const at::Tensor& part : src) warped.push_back(at::empty_like(part));
-  const at::TensorOptions options = src[0].options();
-  at::Tensor coords = at::empty({batch, 2, height, width}, options);
-  at::Tensor z = at::empty({batch, 1, height, width}, options);
-  at::Tensor valid = at::empty({batch, 1, height, width}, options);
-  warp_kernels_for_this_cpu().forward(src, depth, camera_table(K, batch), src_T_tgt, border, warped, coords, z, valid);
-  return {warped, coords, z, valid};
+//! The inputs of a forward, checked and made contiguous where the kernels need it.
+struct WarpInputs {
+  bool border;
+  int64_t batch, height, width;
+  std::vector<at::Tensor> src;
+  at::Tensor depth, src_T_tgt, camera;
+  std::vector<at::Tensor> warped;  // one empty tensor per part, for the samples
+
+  WarpInputs(const char* op, at::TensorList src_in, const at::Tensor& depth_in, const at::Tensor& K,
+             const at::Tensor& src_T_tgt_in, c10::string_view padding_mode)
+      // Checks first: a bad (e.g. expanded, huge) input must not be copied out before it is refused.
+      : border(check_warp_inputs(op, src_in, depth_in, K, src_T_tgt_in, padding_mode)),
+        batch(src_in[0].size(0)), height(src_in[0].size(2)), width(src_in[0].size(3)),
+        src(contiguous_parts(src_in)), depth(depth_in.contiguous()), src_T_tgt(src_T_tgt_in.contiguous()),
+        camera(camera_table(K, batch)) {  // K read in place, any strides
+    for (const at::Tensor& part : src) warped.push_back(at::empty_like(part));
+  }
+  at::Tensor plane(int64_t channels) const { return at::empty({batch, channels, height, width}, src[0].options()); }
+};
+
+//! inverse_warp_geometric's last part of src: the source depth, one channel.
+void check_source_depth_part(const char* op, at::TensorList src) {
+  if (src.empty() || !src.back().defined() || src.back().dim() != 4) return;  // check_warp_inputs' message
+  const std::string name = warp_part_name(src.size(), src.size() - 1);
+  TORCH_CHECK_VALUE(src.back().size(1) == 1, op, ": the last part of src, ", name,
+                    ", must be the source depth (B, 1, H, W), got ", src.back().sizes());
 }
 
-std::tuple<std::vector<at::Tensor>, at::Tensor, at::Tensor> inverse_warp_backward_cpu(
-    at::TensorList grad_warped_in, const at::Tensor& grad_coords_in, const at::Tensor& grad_z_in,
-    at::TensorList src_in, const at::Tensor& depth_in, const at::Tensor& K_in, const at::Tensor& src_T_tgt_in,
-    c10::string_view padding_mode, const c10::List<bool>& output_mask) {
-  constexpr const char* op = "asanet._inverse_warp_backward";
-  const bool border = check_warp_inputs(op, src_in, depth_in, K_in, src_T_tgt_in, padding_mode);
-  const size_t parts = src_in.size();
-  const int64_t batch = src_in[0].size(0), height = src_in[0].size(2), width = src_in[0].size(3);
-  TORCH_CHECK_VALUE(grad_warped_in.size() == parts, op, ": grad_warped must hold one gradient per part of src (",
-                    parts, "), got ", grad_warped_in.size());
+std::tuple<std::vector<at::Tensor>, at::Tensor, at::Tensor, at::Tensor> inverse_warp_cpu(
+    at::TensorList src, const at::Tensor& depth, const at::Tensor& K, const at::Tensor& src_T_tgt,
+    c10::string_view padding_mode) {
+  const WarpInputs in("asanet.inverse_warp", src, depth, K, src_T_tgt, padding_mode);
+  at::Tensor coords = in.plane(2), z = in.plane(1), valid = in.plane(1);
+  warp_kernels_for_this_cpu().forward(in.src, in.depth, in.camera, in.src_T_tgt, in.border, in.warped, coords, z,
+                                      valid, at::Tensor());
+  return {in.warped, coords, z, valid};
+}
+
+std::tuple<std::vector<at::Tensor>, at::Tensor> inverse_warp_geometric_cpu(
+    at::TensorList src, const at::Tensor& depth, const at::Tensor& K, const at::Tensor& src_T_tgt,
+    c10::string_view padding_mode) {
+  constexpr const char* op = "asanet.inverse_warp_geometric";
+  check_source_depth_part(op, src);
+  const WarpInputs in(op, src, depth, K, src_T_tgt, padding_mode);
+  at::Tensor geometric_error = in.plane(1);
+  warp_kernels_for_this_cpu().forward(in.src, in.depth, in.camera, in.src_T_tgt, in.border, in.warped, at::Tensor(),
+                                      at::Tensor(), at::Tensor(), geometric_error);
+  return {in.warped, geometric_error};
+}
+
+//! The output gradients a backward op receives (each empty for zeros) and, with
+//! grad_geometric_error, the forward's sampled depth.
+struct OutputGradients {
+  at::TensorList warped;
+  const at::Tensor& coords;
+  const at::Tensor& z;
+  const at::Tensor& geometric_error;
+  const at::Tensor& sampled_depth;
+};
+
+//! Checks an output gradient of shape (B, channels, H, W) where it is given.
+void check_plane_gradient(const char* op, const char* name, const at::Tensor& grad, at::TensorList src,
+                          int64_t channels, const char* meaning) {
+  if (grad.numel() == 0) return;
+  check_gradient(op, name, grad, {src[0].size(0), channels, src[0].size(2), src[0].size(3)}, "src", src[0], meaning);
+}
+
+void check_output_gradients(const char* op, const OutputGradients& grads, at::TensorList src,
+                            const c10::List<bool>& output_mask) {
+  const size_t parts = src.size();
+  TORCH_CHECK_VALUE(grads.warped.size() == parts, op, ": grad_warped must hold one gradient per part of src (",
+                    parts, "), got ", grads.warped.size());
   TORCH_CHECK_VALUE(output_mask.size() == parts + 2, op,
                     ": output_mask must hold one entry per part of src, then depth and src_T_tgt (", parts + 2,
                     "), got ", output_mask.size());
   // An empty gradient stands for zeros (an output that the loss does not use).
   for (size_t i = 0; i < parts; ++i) {
-    if (grad_warped_in[i].numel() > 0) {
+    if (grads.warped[i].numel() > 0) {
       const std::string name = parts == 1 ? std::string("grad_warped") : "grad_warped[" + std::to_string(i) + "]";
       const std::string part = warp_part_name(parts, i);
-      check_gradient(op, name.c_str(), grad_warped_in[i], src_in[i].sizes(), part.c_str(), src_in[i],
-                          "(the shape of warped)");
+      check_gradient(op, name.c_str(), grads.warped[i], src[i].sizes(), part.c_str(), src[i], "(the shape of warped)");
     }
   }
-  if (grad_coords_in.numel() > 0) {
-    check_gradient(op, "grad_coords", grad_coords_in, {batch, 2, height, width}, "src", src_in[0],
-                        "(the shape of coords, (B, 2, H, W))");
+  check_plane_gradient(op, "grad_coords", grads.coords, src, 2, "(the shape of coords, (B, 2, H, W))");
+  check_plane_gradient(op, "grad_z", grads.z, src, 1, "(the shape of z, (B, 1, H, W))");
+  check_plane_gradient(op, "grad_geometric_error", grads.geometric_error, src, 1,
+                       "(the shape of geometric_error, (B, 1, H, W))");
+  if (grads.geometric_error.numel() > 0) {
+    check_gradient(op, "sampled_depth", grads.sampled_depth, {src[0].size(0), 1, src[0].size(2), src[0].size(3)},
+                   "src", src[0], "(the last part of warped, (B, 1, H, W))");
   }
-  if (grad_z_in.numel() > 0) {
-    check_gradient(op, "grad_z", grad_z_in, depth_in.sizes(), "src", src_in[0], "(the shape of z, (B, 1, H, W))");
-  }
-  const std::vector<at::Tensor> src = contiguous_parts(src_in), grad_warped = with_readable_rows(grad_warped_in);
+}
+
+std::tuple<std::vector<at::Tensor>, at::Tensor, at::Tensor> warp_backward_cpu(
+    const char* op, const OutputGradients& grads, at::TensorList src_in, const at::Tensor& depth_in,
+    const at::Tensor& K, const at::Tensor& src_T_tgt_in, c10::string_view padding_mode,
+    const c10::List<bool>& output_mask) {
+  const bool border = check_warp_inputs(op, src_in, depth_in, K, src_T_tgt_in, padding_mode);
+  check_output_gradients(op, grads, src_in, output_mask);
+  const size_t parts = src_in.size();
+  const std::vector<at::Tensor> src = contiguous_parts(src_in), grad_warped = with_readable_rows(grads.warped);
   const at::Tensor depth = depth_in.contiguous();
   const at::Tensor src_T_tgt = src_T_tgt_in.contiguous();
-  const at::Tensor& K = K_in;  // read in place, any strides (camera_table)
-  const at::Tensor grad_coords = with_readable_rows(grad_coords_in), grad_z = with_readable_rows(grad_z_in);
   const at::TensorOptions options = src[0].options();
   const bool need_depth = output_mask.get(parts), need_pose = output_mask.get(parts + 1);
   // Gradients not asked for come back empty; undefined tensors tell the kernel which to skip.
@@ -136,11 +184,35 @@ std::tuple<std::vector<at::Tensor>, at::Tensor, at::Tensor> inverse_warp_backwar
   at::Tensor grad_depth = need_depth ? at::empty_like(depth) : at::empty({0}, options);
   at::Tensor grad_pose = need_pose ? at::empty_like(src_T_tgt) : at::empty({0}, options);
   if (need_any) {
-    warp_kernels_for_this_cpu().backward(grad_warped, grad_coords, grad_z, src, depth, camera_table(K, batch),
-                                         src_T_tgt, border, grad_src_kernel, need_depth ? grad_depth : at::Tensor(),
-                                         need_pose ? grad_pose : at::Tensor());
+    const bool with_error = grads.geometric_error.numel() > 0;
+    warp_kernels_for_this_cpu().backward(
+        grad_warped, with_readable_rows(grads.coords), with_readable_rows(grads.z),
+        with_error ? with_readable_rows(grads.geometric_error) : at::Tensor(),
+        with_error ? with_readable_rows(grads.sampled_depth) : at::Tensor(), src, depth,
+        camera_table(K, src[0].size(0)), src_T_tgt, border, grad_src_kernel,
+        need_depth ? grad_depth : at::Tensor(), need_pose ? grad_pose : at::Tensor());
   }
   return {grad_src, grad_depth, grad_pose};
+}
+
+std::tuple<std::vector<at::Tensor>, at::Tensor, at::Tensor> inverse_warp_backward_cpu(
+    at::TensorList grad_warped, const at::Tensor& grad_coords, const at::Tensor& grad_z, at::TensorList src,
+    const at::Tensor& depth, const at::Tensor& K, const at::Tensor& src_T_tgt, c10::string_view padding_mode,
+    const c10::List<bool>& output_mask) {
+  const at::Tensor none;
+  return warp_backward_cpu("asanet._inverse_warp_backward", {grad_warped, grad_coords, grad_z, none, none}, src,
+                           depth, K, src_T_tgt, padding_mode, output_mask);
+}
+
+std::tuple<std::vector<at::Tensor>, at::Tensor, at::Tensor> inverse_warp_geometric_backward_cpu(
+    at::TensorList grad_warped, const at::Tensor& grad_geometric_error, const at::Tensor& sampled_depth,
+    at::TensorList src, const at::Tensor& depth, const at::Tensor& K, const at::Tensor& src_T_tgt,
+    c10::string_view padding_mode, const c10::List<bool>& output_mask) {
+  constexpr const char* op = "asanet._inverse_warp_geometric_backward";
+  check_source_depth_part(op, src);
+  const at::Tensor none;
+  return warp_backward_cpu(op, {grad_warped, none, none, grad_geometric_error, sampled_depth}, src, depth, K,
+                           src_T_tgt, padding_mode, output_mask);
 }
 
 }  // namespace
@@ -149,4 +221,6 @@ std::tuple<std::vector<at::Tensor>, at::Tensor, at::Tensor> inverse_warp_backwar
 TORCH_LIBRARY_IMPL(asanet, CPU, m) {
   m.impl("inverse_warp", &asanet::cpu::inverse_warp_cpu);
   m.impl("_inverse_warp_backward", &asanet::cpu::inverse_warp_backward_cpu);
+  m.impl("inverse_warp_geometric", &asanet::cpu::inverse_warp_geometric_cpu);
+  m.impl("_inverse_warp_geometric_backward", &asanet::cpu::inverse_warp_geometric_backward_cpu);
 }

@@ -72,11 +72,21 @@ def inverse_warp(
 
 
 def _native_inverse_warp(src, parts: list, depth, K, src_T_tgt, padding_mode: str) -> WarpResult:
-    """The CPU op on checked or yet unchecked inputs (see :func:`._dispatch.dispatch`): a 4x4 pose
-    passes its first three rows, any other shape goes to the op as it is, which refuses it."""
-    pose = src_T_tgt[..., :3, :] if src_T_tgt.shape[-2:] == (4, 4) else src_T_tgt
-    warped, coords, z, valid = torch.ops.asanet.inverse_warp(parts, depth, K.detach(), pose, padding_mode)
-    return WarpResult(warped[0] if isinstance(src, torch.Tensor) else tuple(warped), coords, z, valid)
+    """The CPU op on checked or yet unchecked inputs (see :func:`._dispatch.dispatch`)."""
+    warped, coords, z, valid = torch.ops.asanet.inverse_warp(parts, depth, K.detach(), op_pose(src_T_tgt),
+                                                             padding_mode)
+    return WarpResult(in_form_of(src, warped), coords, z, valid)
+
+
+def op_pose(src_T_tgt: torch.Tensor) -> torch.Tensor:
+    """The pose as the CPU ops take it: a 4x4 pose passes its first three rows, any other shape
+    goes to the op as it is, which refuses it."""
+    return src_T_tgt[..., :3, :] if src_T_tgt.shape[-2:] == (4, 4) else src_T_tgt
+
+
+def in_form_of(src, warped: list):
+    """The op's list of warped parts as the caller gave ``src``: a tensor for a tensor, else a tuple."""
+    return warped[0] if isinstance(src, torch.Tensor) else tuple(warped)
 
 
 def _reference_inverse_warp(op: str, src, parts: list, depth, K, src_T_tgt, padding_mode: str) -> WarpResult:

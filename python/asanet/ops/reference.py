@@ -18,7 +18,7 @@ import torch
 import torch.nn.functional as F
 
 from ..geometry._torch_poses import so3_exp
-from .types import AutoSelection, WarpResult
+from .types import AutoSelection, GeometricWarpResult, WarpResult
 
 #: Lower clamp of ``z``, the depth of a warped point in the source camera: points behind (or on)
 #: the source camera get finite coordinates and ``valid = 0`` (docs/operators.md, inverse_warp).
@@ -125,6 +125,20 @@ def photometric_error(pred: torch.Tensor, target: torch.Tensor, alpha: float = 0
 def geometric_error(z: torch.Tensor, interpolated_depth: torch.Tensor) -> torch.Tensor:
     """SC-SfMLearner's depth inconsistency ``|z - D'| / (z + D')`` (paper eq. 5), ``(B, 1, H, W)``."""
     return (z - interpolated_depth).abs() / (z + interpolated_depth)
+
+
+def inverse_warp_geometric(
+    src: Union[torch.Tensor, Sequence[torch.Tensor]],
+    depth: torch.Tensor,
+    K: torch.Tensor,
+    src_T_tgt: torch.Tensor,
+    padding_mode: str = "border",
+) -> GeometricWarpResult:
+    """:func:`inverse_warp` of ``src``, whose last part (or the tensor) is the ``(B, 1, H, W)``
+    source depth, and the :func:`geometric_error` of its ``z`` and that sampled depth."""
+    warp = inverse_warp(src, depth, K, src_T_tgt, padding_mode)
+    sampled_depth = warp.warped if isinstance(src, torch.Tensor) else warp.warped[-1]
+    return GeometricWarpResult(warp.warped, geometric_error(warp.z, sampled_depth))
 
 
 def motion_field_pose(residual: torch.Tensor, src_T_tgt: torch.Tensor) -> torch.Tensor:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import NamedTuple, Optional
+from typing import NamedTuple, Optional, Tuple, Union
 
 import torch
 
@@ -24,6 +24,22 @@ class WarpResult(NamedTuple):
     coords: torch.Tensor
     z: torch.Tensor
     valid: torch.Tensor
+
+
+class GeometricWarpResult(NamedTuple):
+    """Result of :func:`asanet.ops.inverse_warp_geometric` (docs/operators.md,
+    inverse_warp_geometric).
+
+    Attributes:
+        warped: the parts of ``src`` sampled at the projected coordinates, as
+            :attr:`WarpResult.warped` (a tensor for a tensor ``src``, else a tuple); the last part
+            (or the tensor) is the sampled source depth ``D'``.
+        geometric_error: ``(B, 1, H, W)`` ``|z - D'| / (z + D')`` (paper eq. 5), with ``z`` the
+            depth of each target point in the source camera (:attr:`WarpResult.z`).
+    """
+
+    warped: Union[torch.Tensor, Tuple[torch.Tensor, ...]]
+    geometric_error: torch.Tensor
 
 
 class AutoSelection(NamedTuple):

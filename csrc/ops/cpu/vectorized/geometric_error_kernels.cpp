@@ -1,11 +1,7 @@
 // geometric_error on the CPU (docs/operators.md#geometric_error, paper eq. 5, SC-SfMLearner's depth
-// consistency):
-//   error = |z - D'| / (z + D'),
-// with z the target depth seen from the source camera and D' the source depth sampled at the
-// warped coordinates. Backward, with d = z - D', s = z + D' and g the incoming gradient:
-//   d error / d z  = (g / s) (sgn d - |d| / s),   d error / d D' = (g / s) (-sgn d - |d| / s)
-// (sgn 0 = 0, as torch's abs backward). One pass over the pixels in each direction instead of
-// the four forward and ten backward elementwise passes of the stock-torch expression.
+// consistency): error = |z - D'| / (z + D') and its backward, written once for this op and for
+// inverse_warp_geometric (geometric_error_rows.h). One pass over the pixels in each direction
+// instead of the four forward and ten backward elementwise passes of the stock-torch expression.
 //
 // Loops over contiguous runs of pixels, branch-free: the forward a plain loop the compiler
 // vectorises (the AVX2 copy of this unit gets 256-bit lanes), the backward in at::vec with its
@@ -22,6 +18,7 @@
 
 #include "common/chunk_queue.h"
 #include "common/streaming_store.h"
+#include "cpu/vectorized/geometric_error_rows.h"
 
 namespace asanet::cpu {
 namespace CPU_CAPABILITY {
@@ -55,43 +52,9 @@ void forward_kernel(const at::Tensor& z, const at::Tensor& interpolated_depth, c
   const scalar_t* depth_ptr = interpolated_depth.const_data_ptr<scalar_t>();
   scalar_t* error_ptr = error.mutable_data_ptr<scalar_t>();
   for_each_run(batch, plane, [&](int64_t b, int64_t first, int64_t count) {
-    const scalar_t* __restrict zs = z_ptr + b * z_stride + first;
-    const scalar_t* __restrict depths = depth_ptr + b * depth_stride + first;
-    scalar_t* __restrict out = error_ptr + b * plane + first;
-    for (int64_t i = 0; i < count; ++i) out[i] = std::abs(zs[i] - depths[i]) / (zs[i] + depths[i]);
+    geometric_error_run(z_ptr + b * z_stride + first, depth_ptr + b * depth_stride + first, count,
+                        error_ptr + b * plane + first);
   });
-}
-
-// Whole vectors with at::vec (the gradients streamed where `stream`: common/streaming_store.h),
-// the rest one by one. |d| / s - sgn d and |d| / s + sgn d are explicit multiply-adds in both, so
-// the compiler cannot fuse them one way in one copy of the loop and another way in the other
-// (it did: streamed and plain gradients differed in the last bit):
-//   d error / d z = -(g/s) (|d|/s - sgn d),   d error / d D' = -(g/s) (|d|/s + sgn d).
-template <typename scalar_t, bool kGradZ, bool kGradDepth>
-void backward_run(const scalar_t* __restrict grad, const scalar_t* __restrict zs, const scalar_t* __restrict depths,
-                  int64_t count, scalar_t* __restrict grad_z, scalar_t* __restrict grad_depth, bool stream) {
-  using Vec = at::vec::Vectorized<scalar_t>;
-  const Vec zero(scalar_t(0)), one(scalar_t(1));
-  int64_t i = 0;
-  for (; i + Vec::size() <= count; i += Vec::size()) {
-    const Vec z = Vec::loadu(zs + i), depth = Vec::loadu(depths + i);
-    const Vec difference = z - depth;
-    const Vec inverse_sum = one / (z + depth);
-    const Vec sign = difference.gt(zero) - difference.lt(zero);
-    const Vec scaled = Vec::loadu(grad + i) * inverse_sum;
-    const Vec magnitude = difference.abs();
-    if (kGradZ) store_output(grad_z + i, Vec(scaled * at::vec::fmsub(magnitude, inverse_sum, sign)).neg(), stream);
-    if (kGradDepth) store_output(grad_depth + i, Vec(scaled * at::vec::fmadd(magnitude, inverse_sum, sign)).neg(), stream);
-  }
-  for (; i < count; ++i) {
-    const scalar_t difference = zs[i] - depths[i];
-    const scalar_t inverse_sum = scalar_t(1) / (zs[i] + depths[i]);
-    const scalar_t sign = static_cast<scalar_t>(difference > 0) - static_cast<scalar_t>(difference < 0);
-    const scalar_t scaled = grad[i] * inverse_sum;
-    const scalar_t magnitude = std::abs(difference);
-    if (kGradZ) grad_z[i] = -(scaled * std::fma(magnitude, inverse_sum, -sign));
-    if (kGradDepth) grad_depth[i] = -(scaled * std::fma(magnitude, inverse_sum, sign));
-  }
 }
 
 template <typename scalar_t>
@@ -117,11 +80,11 @@ void backward_kernel(const at::Tensor& grad, const at::Tensor& z, const at::Tens
     scalar_t* gz = grad_z_ptr ? grad_z_ptr + out : nullptr;
     scalar_t* gd = grad_depth_ptr ? grad_depth_ptr + out : nullptr;
     if (gz && gd) {
-      backward_run<scalar_t, true, true>(g, zs, depths, count, gz, gd, stream);
+      geometric_error_backward_run<scalar_t, true, true>(g, zs, depths, count, gz, gd, stream);
     } else if (gz) {
-      backward_run<scalar_t, true, false>(g, zs, depths, count, gz, gd, stream);
+      geometric_error_backward_run<scalar_t, true, false>(g, zs, depths, count, gz, gd, stream);
     } else if (gd) {
-      backward_run<scalar_t, false, true>(g, zs, depths, count, gz, gd, stream);
+      geometric_error_backward_run<scalar_t, false, true>(g, zs, depths, count, gz, gd, stream);
     }
   });
 }

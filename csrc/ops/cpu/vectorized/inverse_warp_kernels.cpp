@@ -34,6 +34,7 @@
 #include "common/bilinear.h"
 #include "common/chunk_queue.h"
 #include "common/streaming_store.h"
+#include "cpu/vectorized/geometric_error_rows.h"
 #include "cpu/vectorized/inverse_warp_cells.h"
 #include "cpu/vectorized/inverse_warp_geometry.h"
 #include "cpu/vectorized/inverse_warp_sampling.h"
@@ -44,6 +45,12 @@ namespace {
 
 //! Rows per chunk of parallel work (common/chunk_queue.h) where the forward goes by rows.
 constexpr int64_t kRowsPerChunk = 8;
+
+//! Data of an optional output, or nullptr for an undefined tensor (an output not asked for).
+template <typename T>
+T* data_or_null(const at::Tensor& tensor) {
+  return tensor.defined() ? tensor.mutable_data_ptr<T>() : nullptr;
+}
 
 //! The shape of the image that src's parts make together: their channels one after the other.
 inline Shape shape_of(at::TensorList src, const at::Tensor& src_T_tgt) {
@@ -114,14 +121,16 @@ class WarpForward {
  public:
   WarpForward(at::TensorList src, const at::Tensor& depth, const at::Tensor& camera, const at::Tensor& src_T_tgt,
               bool border, at::TensorList warped, const at::Tensor& coords, const at::Tensor& z_out,
-              const at::Tensor& valid)
+              const at::Tensor& valid, const at::Tensor& geometric_error)
       : s(shape_of(src, src_T_tgt)), cameras(load_cameras<scalar_t>(camera)), src_planes(src, src),
         warped_planes(warped, src), depth_ptr(depth.const_data_ptr<scalar_t>()),
-        pose_ptr(src_T_tgt.const_data_ptr<scalar_t>()), coords_ptr(coords.mutable_data_ptr<scalar_t>()),
-        z_ptr(z_out.mutable_data_ptr<scalar_t>()), valid_ptr(valid.mutable_data_ptr<scalar_t>()), border(border),
+        pose_ptr(src_T_tgt.const_data_ptr<scalar_t>()), coords_ptr(data_or_null<scalar_t>(coords)),
+        z_ptr(data_or_null<scalar_t>(z_out)), valid_ptr(data_or_null<scalar_t>(valid)),
+        error_ptr(data_or_null<scalar_t>(geometric_error)), border(border),
         // Writes of more than kStreamingBytes are streamed (common/streaming_store.h).
-        stream_output(streams_output<scalar_t>((s.channels + 4) * s.batch * s.plane() *
-                                               static_cast<int64_t>(sizeof(scalar_t)))) {}
+        stream_output(streams_output<scalar_t>(
+            (s.channels + (coords_ptr ? 2 : 0) + (z_ptr != nullptr) + (valid_ptr != nullptr) + (error_ptr != nullptr)) *
+            s.batch * s.plane() * static_cast<int64_t>(sizeof(scalar_t)))) {}
 
   //! With a pixel-major copy of each image (float, AVX2 or AVX-512), one chunk of work per batch
   //! element when there are enough of them to keep every thread busy; else chunks of
@@ -172,8 +181,20 @@ class WarpForward {
     project_row(s, cameras[b], RowRays<scalar_t>(cameras[b], v), pose, depth_ptr + b * plane + first, rows);
     compute_row_taps(rows.u_src, rows.v_src, s.width, s.width, s.height, border, scratch.row_taps);
     warped_planes.of_row(b, v, scratch.out);
+    // The geometric error reads the sampled depth back: then the samples stay in the cache.
     sample_row(SourceImage<scalar_t>{scratch.image.data(), image_cells}, s, scratch.row_taps, scratch.out.data(),
-               stream_output);
+               stream_output && error_ptr == nullptr);
+    if (error_ptr) geometric_error_run(rows.z_clamped, scratch.out.back(), s.width, error_ptr + b * plane + first);
+    if (coords_ptr) {
+      copy_row(rows.u_src, s.width, coords_ptr + (b * 2) * plane + first, stream_output);
+      copy_row(rows.v_src, s.width, coords_ptr + (b * 2 + 1) * plane + first, stream_output);
+    }
+    if (z_ptr) copy_row(rows.z_clamped, s.width, z_ptr + b * plane + first, stream_output);
+    if (valid_ptr) write_valid_row(rows, valid_ptr + b * plane + first);
+  }
+
+  //! valid of one row (written over the unclamped z, which the row needs no more).
+  void write_valid_row(ProjectionRows<scalar_t>& rows, scalar_t* out) const {
     const scalar_t max_u = static_cast<scalar_t>(s.width - 1), max_v = static_cast<scalar_t>(s.height - 1);
     const scalar_t min_depth = static_cast<scalar_t>(kMinSourceZ);
     const scalar_t* u_src = rows.u_src;
@@ -184,10 +205,7 @@ class WarpForward {
       valid_row[u] = static_cast<scalar_t>((z_unclamped[u] > min_depth) & (u_src[u] >= 0) & (u_src[u] <= max_u) &
                                            (v_src[u] >= 0) & (v_src[u] <= max_v));
     }
-    copy_row(rows.u_src, s.width, coords_ptr + (b * 2) * plane + first, stream_output);
-    copy_row(rows.v_src, s.width, coords_ptr + (b * 2 + 1) * plane + first, stream_output);
-    copy_row(rows.z_clamped, s.width, z_ptr + b * plane + first, stream_output);
-    copy_row(valid_row, s.width, valid_ptr + b * plane + first, stream_output);
+    copy_row(valid_row, s.width, out, stream_output);
   }
 
   const Shape s;
@@ -196,9 +214,10 @@ class WarpForward {
   const ChannelPlanes<scalar_t> warped_planes;
   const scalar_t* depth_ptr;
   const scalar_t* pose_ptr;
-  scalar_t* coords_ptr;
+  scalar_t* coords_ptr;  // each nullptr where not asked for
   scalar_t* z_ptr;
   scalar_t* valid_ptr;
+  scalar_t* error_ptr;
   const bool border, stream_output;
 };
 
@@ -208,17 +227,22 @@ template <typename scalar_t>
 class WarpBackward {
  public:
   WarpBackward(at::TensorList grad_warped, const at::Tensor& grad_coords, const at::Tensor& grad_z,
-               at::TensorList src, const at::Tensor& depth, const at::Tensor& camera, const at::Tensor& src_T_tgt,
-               bool border, at::TensorList grad_src, const at::Tensor& grad_depth, const at::Tensor& grad_pose)
+               const at::Tensor& grad_error, const at::Tensor& sampled_depth, at::TensorList src,
+               const at::Tensor& depth, const at::Tensor& camera, const at::Tensor& src_T_tgt, bool border,
+               at::TensorList grad_src, const at::Tensor& grad_depth, const at::Tensor& grad_pose)
       : s(shape_of(src, src_T_tgt)), cameras(load_cameras<scalar_t>(camera)), src_planes(src, src),
         grad_warped_planes(grad_warped, src), grad_src_planes(grad_src, src),
-        // grad_coords as two planes, grad_z as one (rows read in place, as grad_warped's).
-        grad_coords_planes({grad_coords}, {2}), grad_z_planes({grad_z}, {1}),
+        // grad_coords as two planes, grad_z, grad_error and sampled_depth as one each (rows read
+        // in place, as grad_warped's).
+        grad_coords_planes({grad_coords}, {2}), grad_z_planes({grad_z}, {1}), grad_error_planes({grad_error}, {1}),
+        sampled_depth_planes({sampled_depth}, {1}),
         depth_ptr(depth.const_data_ptr<scalar_t>()), pose_ptr(src_T_tgt.const_data_ptr<scalar_t>()),
         grad_depth_ptr(grad_depth.defined() ? grad_depth.mutable_data_ptr<scalar_t>() : nullptr),
         grad_pose_ptr(grad_pose.defined() ? grad_pose.mutable_data_ptr<scalar_t>() : nullptr), border(border) {
-    // Empty output gradients are zeros: their terms are skipped.
-    has_grad_warped = grad_warped_planes.any();
+    // Empty output gradients are zeros: their terms are skipped. The geometric error's gradient
+    // reaches the samples through the last channel (fold_geometric_error).
+    has_grad_error = grad_error_planes.any();
+    has_grad_warped = grad_warped_planes.any() || has_grad_error;
     has_grad_coords = grad_coords_planes.any();
     // The channels whose gradient is asked for (the channels of the parts with a defined grad_src).
     for (int64_t c = 0; c < s.channels; ++c) {
@@ -254,11 +278,13 @@ class WarpBackward {
       if (grouped < grad_count) grad_last.emplace(s.height, s.width);
       read_cells = uses_cell_taps<scalar_t>() && backward.need_geometry && backward.has_grad_warped;
       if (read_cells) image_cells.emplace(s.channels, s.height, s.width, CellContents::kImage);
+      if (backward.has_grad_error) error_rows.emplace(2 * aligned_row_pitch<scalar_t>(s.width));
     }
     ProjectionRows<scalar_t> rows;
     RowTaps<scalar_t> row_taps;
     std::optional<PixelMajorCells<scalar_t>> grad_cells, image_cells;
     std::optional<PaddedPlane<scalar_t>> grad_last;
+    std::optional<AlignedBuffer<scalar_t>> error_rows;  // fold_geometric_error's two rows
     bool read_cells;
     std::vector<const scalar_t*> image, grad_rows;
     std::vector<scalar_t*> grad_image_out, grad_out;
@@ -295,8 +321,10 @@ class WarpBackward {
       std::fill(rows.grad_u, rows.grad_u + s.width, scalar_t(0));
       std::fill(rows.grad_v, rows.grad_v + s.width, scalar_t(0));
     }
+    const scalar_t* grad_z_row = grad_z_planes.row(b, 0, v);
     if (has_grad_warped) {
       grad_warped_planes.of_row(b, v, scratch.grad_rows);
+      if (has_grad_error) grad_z_row = fold_geometric_error(b, v, scratch);
       const SourceImage<scalar_t> image{scratch.image.data(), scratch.read_cells ? &*scratch.image_cells : nullptr};
       const SampleGradients<scalar_t> gradients{scratch.grad_rows.data(),
                                                 scratch.grad_cells ? &*scratch.grad_cells : nullptr,
@@ -315,10 +343,32 @@ class WarpBackward {
     }
     const bool per_pixel_pose_gradient = grad_pose_ptr != nullptr && s.per_pixel_pose;
     chain_rule_row(ChainRuleRow<scalar_t>{
-        camera, rays, rows, depth_row, pose, grad_z_planes.row(b, 0, v), s.width, s.per_pixel_pose,
+        camera, rays, rows, depth_row, pose, grad_z_row, s.width, s.per_pixel_pose,
         grad_depth_ptr ? grad_depth_ptr + b * plane + first : nullptr,
         per_pixel_pose_gradient ? grad_pose_ptr + (b * plane + first) * 12 : nullptr,
         global_pose ? row_sums.data() + (b * s.height + v) * 12 : nullptr, stream_output});
+  }
+
+  //! The geometric error's gradient at row v of batch element b as gradients of z and of the
+  //! sampled depth (the last channel), in scratch rows (geometric_error_rows.h: bitwise what the
+  //! geometric_error op's backward gives), each added to the gradient z or the sampled depth gets
+  //! otherwise, where it gets one; scratch.grad_rows' last row then points to the sampled depth's.
+  //! Returns the row of z's gradient.
+  const scalar_t* fold_geometric_error(int64_t b, int64_t v, Scratch& scratch) const {
+    scalar_t* grad_sampled = scratch.error_rows->data();
+    scalar_t* grad_z = grad_sampled + aligned_row_pitch<scalar_t>(s.width);
+    geometric_error_backward_run<scalar_t, true, true>(grad_error_planes.row(b, 0, v), scratch.rows.z_clamped,
+                                                       sampled_depth_planes.row(b, 0, v), s.width, grad_z,
+                                                       grad_sampled, false);
+    const scalar_t*& grad_last_channel = scratch.grad_rows.back();
+    if (grad_last_channel) {
+      for (int64_t u = 0; u < s.width; ++u) grad_sampled[u] += grad_last_channel[u];
+    }
+    grad_last_channel = grad_sampled;
+    if (const scalar_t* other = grad_z_planes.row(b, 0, v)) {
+      for (int64_t u = 0; u < s.width; ++u) grad_z[u] += other[u];
+    }
+    return grad_z;
   }
 
   //! A global pose's gradient: the row sums of each batch element, in row order.
@@ -337,32 +387,32 @@ class WarpBackward {
   const std::vector<Camera<scalar_t>> cameras;
   const ChannelPlanes<const scalar_t> src_planes, grad_warped_planes;
   const ChannelPlanes<scalar_t> grad_src_planes;
-  const ChannelPlanes<const scalar_t> grad_coords_planes, grad_z_planes;
+  const ChannelPlanes<const scalar_t> grad_coords_planes, grad_z_planes, grad_error_planes, sampled_depth_planes;
   const scalar_t* depth_ptr;
   const scalar_t* pose_ptr;
   scalar_t* grad_depth_ptr;  // nullptr: not asked for
   scalar_t* grad_pose_ptr;   // nullptr: not asked for
   const bool border;
-  bool has_grad_warped, has_grad_coords, need_geometry, global_pose, stream_output;
+  bool has_grad_error, has_grad_warped, has_grad_coords, need_geometry, global_pose, stream_output;
   std::vector<int64_t> grad_channels;  // the channels of src whose gradient is asked for
   std::vector<double> row_sums;        // a global pose's gradient, per row (12 values a row)
 };
 
 void warp_forward(at::TensorList src, const at::Tensor& depth, const at::Tensor& camera,
                   const at::Tensor& src_T_tgt, bool border, at::TensorList warped, const at::Tensor& coords,
-                  const at::Tensor& z, const at::Tensor& valid) {
+                  const at::Tensor& z, const at::Tensor& valid, const at::Tensor& geometric_error) {
   AT_DISPATCH_FLOATING_TYPES(depth.scalar_type(), "asanet::inverse_warp", [&] {
-    WarpForward<scalar_t>(src, depth, camera, src_T_tgt, border, warped, coords, z, valid).run();
+    WarpForward<scalar_t>(src, depth, camera, src_T_tgt, border, warped, coords, z, valid, geometric_error).run();
   });
 }
 
 void warp_backward(at::TensorList grad_warped, const at::Tensor& grad_coords, const at::Tensor& grad_z,
-                   at::TensorList src, const at::Tensor& depth, const at::Tensor& camera,
-                   const at::Tensor& src_T_tgt, bool border, at::TensorList grad_src,
-                   const at::Tensor& grad_depth, const at::Tensor& grad_src_T_tgt) {
+                   const at::Tensor& grad_geometric_error, const at::Tensor& sampled_depth, at::TensorList src,
+                   const at::Tensor& depth, const at::Tensor& camera, const at::Tensor& src_T_tgt, bool border,
+                   at::TensorList grad_src, const at::Tensor& grad_depth, const at::Tensor& grad_src_T_tgt) {
   AT_DISPATCH_FLOATING_TYPES(depth.scalar_type(), "asanet::inverse_warp_backward", [&] {
-    WarpBackward<scalar_t>(grad_warped, grad_coords, grad_z, src, depth, camera, src_T_tgt, border, grad_src,
-                           grad_depth, grad_src_T_tgt)
+    WarpBackward<scalar_t>(grad_warped, grad_coords, grad_z, grad_geometric_error, sampled_depth, src, depth, camera,
+                           src_T_tgt, border, grad_src, grad_depth, grad_src_T_tgt)
         .run();
   });
 }
