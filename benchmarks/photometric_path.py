@@ -32,10 +32,11 @@ def view_synthesis_objective(
         warped, _, z, _ = implementation.inverse_warp(torch.cat([source, source_depth], 1), target_depth, K,
                                                       src_T_tgt, padding_mode)
         image, interpolated_depth = warped.split([3, 1], dim=1)
-        ge_rigid = implementation.geometric_error(z, interpolated_depth)
     pe_rigid = implementation.photometric_error(image, target)
     with torch.no_grad():
         pe_identity = implementation.photometric_error(source, target)
+    if not separate_depth:
+        ge_rigid = implementation.geometric_error(z, interpolated_depth)
 
     def by_source(per_pair):  # (B*S, 1, H, W) -> (B, S, H, W), a view
         return per_pair.reshape(-1, sources, *per_pair.shape[-2:])

@@ -66,9 +66,9 @@ def _native_inverse_warp_geometric(src, parts: list, depth, K, src_T_tgt, paddin
 def _reference_inverse_warp_geometric(op: str, src, parts: list, depth, K, src_T_tgt,
                                       padding_mode: str) -> GeometricWarpResult:
     """The pure-PyTorch composite on checked inputs, with the value checks the CPU op makes."""
-    warp = _reference_inverse_warp(op, src, parts, depth, K, src_T_tgt, padding_mode)
-    sampled_depth = warp.warped if isinstance(src, torch.Tensor) else warp.warped[-1]
-    return GeometricWarpResult(warp.warped, reference.geometric_error(warp.z, sampled_depth))
+    warped, _, z, _ = _reference_inverse_warp(op, src, parts, depth, K, src_T_tgt, padding_mode)
+    sampled_depth = warped if isinstance(src, torch.Tensor) else warped[-1]
+    return GeometricWarpResult(warped, reference.geometric_error(z, sampled_depth))
 
 
 def _check_geometric_inputs(op: str, parts: list, depth, K, src_T_tgt, padding_mode: str) -> None:

@@ -136,9 +136,9 @@ def inverse_warp_geometric(
 ) -> GeometricWarpResult:
     """:func:`inverse_warp` of ``src``, whose last part (or the tensor) is the ``(B, 1, H, W)``
     source depth, and the :func:`geometric_error` of its ``z`` and that sampled depth."""
-    warp = inverse_warp(src, depth, K, src_T_tgt, padding_mode)
-    sampled_depth = warp.warped if isinstance(src, torch.Tensor) else warp.warped[-1]
-    return GeometricWarpResult(warp.warped, geometric_error(warp.z, sampled_depth))
+    warped, _, z, _ = inverse_warp(src, depth, K, src_T_tgt, padding_mode)  # coords and valid let go at once
+    sampled_depth = warped if isinstance(src, torch.Tensor) else warped[-1]
+    return GeometricWarpResult(warped, geometric_error(z, sampled_depth))
 
 
 def motion_field_pose(residual: torch.Tensor, src_T_tgt: torch.Tensor) -> torch.Tensor:
