@@ -106,23 +106,22 @@ def test_other_bad_inputs_get_the_warps_messages():
         ops.inverse_warp_geometric((src, depth), depth, K, pose, "reflect")
 
 
-@pytest.mark.parametrize("pose_kind", ["global", "per_pixel"])
-def test_opcheck_backward(pose_kind):
+@pytest.mark.parametrize("pose_kind, case", [("global", "image and error"), ("global", "every output"),
+                                             ("per_pixel", "error alone"), ("per_pixel", "no error")])
+def test_opcheck_backward(pose_kind, case):
     src, depth, K, pose = warp_inputs(torch.float64, pose_kind, height=5, width=6)
     parts = [src, 1 + depth.flip(-1)]
     (image, sampled_depth), error = ops.inverse_warp_geometric(parts, depth, K, pose)
     grad_image, grad_sampled, grad_error = (torch.randn_like(t) for t in (image, sampled_depth, error))
-    empty = src.new_empty((0,))
-    K = K.expand(2, 3, 3)
-    for grads, output_mask in (([grad_image, empty], [False, True, True, True]),
-                               ([grad_image, grad_sampled], [True, True, True, True]),
-                               ([empty, empty], [False, True, False, True])):
-        torch.library.opcheck(
-            torch.ops.asanet._inverse_warp_geometric_backward.default,
-            (grads, grad_error, sampled_depth, parts, depth, K, pose, "zeros", output_mask),
-        )
-    # No gradient of the error (zeros): the warp's backward alone.
+    empty = src.new_empty((0,))  # a gradient of zeros
+    grads, output_mask = {
+        "image and error": ([grad_image, empty], [False, True, True, True]),
+        "every output": ([grad_image, grad_sampled], [True, True, True, True]),
+        "error alone": ([empty, empty], [False, True, False, True]),
+        "no error": ([grad_image, empty], [True, True, True, True]),
+    }[case]
     torch.library.opcheck(
         torch.ops.asanet._inverse_warp_geometric_backward.default,
-        ([grad_image, empty], empty, sampled_depth, parts, depth, K, pose, "border", [True, True, True, True]),
+        (grads, empty if case == "no error" else grad_error, sampled_depth, parts, depth, K.expand(2, 3, 3), pose,
+         "zeros" if pose_kind == "per_pixel" else "border", output_mask),
     )

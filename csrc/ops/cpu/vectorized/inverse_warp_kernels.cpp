@@ -10,6 +10,10 @@
 // the samples (the taps again), then to scatter into a pixel-major copy of the image's gradient
 // (one 4-wide update per tap, lane by lane: lanes may hit the same source pixel), converted to
 // planar at the end; then it applies the chain rule to depth and pose (inverse_warp_geometry.h).
+// For inverse_warp_geometric the forward also computes the geometric error of each row from its
+// z and sampled depth (the last channel), and writes neither coords, z nor valid; the backward
+// first turns the error's gradient into those of z and of the sampled depth, in scratch rows
+// (fold_geometric_error; geometric_error_rows.h has the formulas, shared with geometric_error).
 //
 // In this file: the layout of the tensors' channel planes (ChannelPlanes), the forward
 // (WarpForward), the backward (WarpBackward) and the kernel table (warp_kernels).
