@@ -91,11 +91,17 @@ def in_form_of(src, warped: list):
 
 def _reference_inverse_warp(op: str, src, parts: list, depth, K, src_T_tgt, padding_mode: str) -> WarpResult:
     """The pure-PyTorch composite on checked inputs, with the value checks the CPU op makes."""
+    return reference_call(reference.inverse_warp, op, src, parts, depth, K, src_T_tgt, padding_mode)
+
+
+def reference_call(function, op: str, src, parts: list, depth, K, src_T_tgt, padding_mode: str):
+    """``function`` (a warp of :mod:`asanet.ops.reference`) on checked inputs, after the value
+    checks the CPU op makes, with ``K`` per batch element and the pose's first three rows."""
     if values_checkable():
         _check_intrinsics_values(op, K)
     K = K.expand(parts[0].shape[0], 3, 3) if K.dim() == 2 else K
-    return reference.inverse_warp(src if isinstance(src, torch.Tensor) else tuple(parts), depth, K,
-                                  src_T_tgt[..., :3, :], padding_mode)
+    return function(src if isinstance(src, torch.Tensor) else tuple(parts), depth, K, src_T_tgt[..., :3, :],
+                    padding_mode)
 
 
 def _check_inputs(op: str, parts: list, depth: torch.Tensor, K: torch.Tensor, src_T_tgt: torch.Tensor,

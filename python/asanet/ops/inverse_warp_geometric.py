@@ -10,7 +10,7 @@ import torch
 from . import reference
 from ._dispatch import dispatch
 from ._fake import empty_gradients
-from .inverse_warp import _check_inputs, _parts, _reference_inverse_warp, in_form_of, op_pose, part_name
+from .inverse_warp import _check_inputs, _parts, in_form_of, op_pose, part_name, reference_call
 from .types import GeometricWarpResult
 
 
@@ -66,9 +66,7 @@ def _native_inverse_warp_geometric(src, parts: list, depth, K, src_T_tgt, paddin
 def _reference_inverse_warp_geometric(op: str, src, parts: list, depth, K, src_T_tgt,
                                       padding_mode: str) -> GeometricWarpResult:
     """The pure-PyTorch composite on checked inputs, with the value checks the CPU op makes."""
-    warped, _, z, _ = _reference_inverse_warp(op, src, parts, depth, K, src_T_tgt, padding_mode)
-    sampled_depth = warped if isinstance(src, torch.Tensor) else warped[-1]
-    return GeometricWarpResult(warped, reference.geometric_error(z, sampled_depth))
+    return reference_call(reference.inverse_warp_geometric, op, src, parts, depth, K, src_T_tgt, padding_mode)
 
 
 def _check_geometric_inputs(op: str, parts: list, depth, K, src_T_tgt, padding_mode: str) -> None:
