@@ -106,22 +106,23 @@ def test_other_bad_inputs_get_the_warps_messages():
         ops.inverse_warp_geometric((src, depth), depth, K, pose, "reflect")
 
 
-@pytest.mark.parametrize("pose_kind, case", [("global", "image and error"), ("global", "every output"),
-                                             ("per_pixel", "error alone"), ("per_pixel", "no error")])
-def test_opcheck_backward(pose_kind, case):
+@pytest.mark.parametrize("pose_kind, padding_mode, case", [
+    ("global", "border", "image and error"), ("global", "border", "every output"),
+    ("per_pixel", "zeros", "error alone"), ("per_pixel", "zeros", "no error"),
+])
+def test_opcheck_backward(pose_kind, padding_mode, case):
     src, depth, K, pose = warp_inputs(torch.float64, pose_kind, height=5, width=6)
     parts = [src, 1 + depth.flip(-1)]
     (image, sampled_depth), error = ops.inverse_warp_geometric(parts, depth, K, pose)
     grad_image, grad_sampled, grad_error = (torch.randn_like(t) for t in (image, sampled_depth, error))
     empty = src.new_empty((0,))  # a gradient of zeros
-    grads, output_mask = {
-        "image and error": ([grad_image, empty], [False, True, True, True]),
-        "every output": ([grad_image, grad_sampled], [True, True, True, True]),
-        "error alone": ([empty, empty], [False, True, False, True]),
-        "no error": ([grad_image, empty], [True, True, True, True]),
+    grads, grad_of_error, output_mask = {  # the warped parts' gradients, the error's, output_mask
+        "image and error": ([grad_image, empty], grad_error, [False, True, True, True]),
+        "every output": ([grad_image, grad_sampled], grad_error, [True, True, True, True]),
+        "error alone": ([empty, empty], grad_error, [False, True, False, True]),
+        "no error": ([grad_image, empty], empty, [True, True, True, True]),
     }[case]
     torch.library.opcheck(
         torch.ops.asanet._inverse_warp_geometric_backward.default,
-        (grads, empty if case == "no error" else grad_error, sampled_depth, parts, depth, K.expand(2, 3, 3), pose,
-         "zeros" if pose_kind == "per_pixel" else "border", output_mask),
+        (grads, grad_of_error, sampled_depth, parts, depth, K.expand(2, 3, 3), pose, padding_mode, output_mask),
     )
