@@ -1,13 +1,17 @@
 """benchmarks/moving_object_bounds.py on a tiny synthetic run: the bounds it prints are fractions
 that the JSON keeps, and data written with another seed is refused."""
 
+import importlib.util
 import json
 import os
 import subprocess
 import sys
 from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
+import torch
 
 import asanet
 from asanet import cli
@@ -47,13 +51,18 @@ def test_bounds_are_fractions_and_kept_in_the_json(tiny_run, tmp_path):
     true = saved["true_correspondence"]
     assert true["mover_pixels"] > 0
     assert 0.0 <= true["recall_with_floor"] <= true["recall"] <= 1.0
-    assert [row["variant"] for row in saved["fitted"]] == [line.split("  precision")[0].strip()
-                                                           for line in result.stdout.splitlines()[1:]]
+    printed = [line for line in result.stdout.splitlines() if "  precision" in line]
+    assert [row["variant"] for row in saved["fitted"]] == [line.split("  precision")[0].strip() for line in printed]
+    for flow in saved["residual_displacement"].values():
+        assert 0.0 <= flow["median_px"] <= flow["p90_px"]
+        assert flow["within_1px"] + flow["beyond_2px"] <= 1.0
     for row in saved["fitted"]:
         assert all(0.0 <= row[key] <= 1.0 for key in ("recall", "iou", "share"))
         # precision is undefined (null) only where nothing was selected
         assert (row["precision"] is None) == (row["share"] == 0.0)
         assert row["precision"] is None or 0.0 <= row["precision"] <= 1.0
+        # "moved" keeps the pixels of M_dynamic whose field warp is over a pixel from the rigid one
+        assert row["moved_share"] <= row["share"] and row["moved_recall"] <= row["recall"]
     movers_only = [row for row in saved["fitted"] if "movers only" in row["variant"]]
     # A field fit on the true movers changes nothing elsewhere: what it selects is on them or beside them
     # (the SSIM window of a mover's neighbour sees the mover).
@@ -66,3 +75,31 @@ def test_data_of_another_seed_is_refused(tiny_run):
     assert result.returncode != 0
     assert "Traceback" not in result.stderr
     assert f"--seed {SEED + 1}" in result.stderr
+
+
+@pytest.fixture(scope="module")
+def script():
+    spec = importlib.util.spec_from_file_location("moving_object_bounds", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclass looks its module up
+    try:
+        spec.loader.exec_module(module)
+        yield module
+    finally:
+        del sys.modules[spec.name]
+
+
+@pytest.mark.parametrize("sigma", [1.0, 2.0, 4.0])
+def test_gaussian_blur_is_opencvs(script, sigma):
+    """The coarse-to-fine stages blur as cv2.GaussianBlur does (the same taps, edges reflected
+    without repeating the edge pixel), per channel, and keep a constant image constant."""
+    images = torch.rand(2, 3, 40, 56, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
+    blurred = script.gaussian_blur(images, sigma)
+    size = 2 * int(3 * sigma) + 1
+    for b in range(2):
+        expected = cv2.GaussianBlur(images[b].permute(1, 2, 0).numpy(), (size, size), sigma,
+                                    borderType=cv2.BORDER_REFLECT_101)
+        np.testing.assert_allclose(blurred[b].permute(1, 2, 0).numpy(), expected, atol=1e-12)
+    flat = torch.full((1, 3, 20, 30), 0.3, dtype=torch.float64)
+    torch.testing.assert_close(script.gaussian_blur(flat, sigma), flat)
+    assert script.gaussian_blur(images, 0.0) is images
