@@ -124,17 +124,30 @@ def true_coordinates(generated: SyntheticSequence, target: int) -> list[torch.Te
             for source in (target - 1, target + 1)]
 
 
-def true_correspondence_error(batch: dict, generated: SyntheticSequence, target: int, ssim_weight: float):
-    """``(H, W)`` photometric error of the true correspondence (minimum over both sources; inf off the movers)."""
+def true_correspondence_error(batch: dict, generated: SyntheticSequence, target: int, ssim_weight: float,
+                              rigid_coords: list) -> torch.Tensor:
+    """``(H, W)`` photometric error of the true correspondence (minimum over both sources; inf off the movers).
+
+    Off the movers each source is sampled where the rigid warp puts the pixel (``rigid_coords``,
+    per source ``(1, 2, H, W)``), as a perfect motion field would leave it: the SSIM window of a
+    mover pixel beside the background then sees the background where it belongs.
+    """
     errors = []
-    for coords, key in zip(true_coordinates(generated, target), ("image_prev", "image_next")):
+    for coords, rigid, key in zip(true_coordinates(generated, target), rigid_coords, ("image_prev", "image_next")):
         height, width = coords.shape[:2]
+        coords, on_mover = coords.to(batch[key].dtype), torch.isfinite(coords).all(-1)
+        coords = torch.where(on_mover[..., None], coords, rigid[0].permute(1, 2, 0).to(coords.dtype))
         grid = torch.stack([2 * coords[..., 0] / (width - 1) - 1, 2 * coords[..., 1] / (height - 1) - 1], -1)
-        warped = F.grid_sample(batch[key], torch.nan_to_num(grid, 0.0)[None], align_corners=True,
-                               padding_mode="border")
+        warped = F.grid_sample(batch[key], grid[None], align_corners=True, padding_mode="border")
         error = ops.photometric_error(warped, batch["image"], ssim_weight)[0, 0]
-        errors.append(torch.where(torch.isfinite(grid).all(-1), error, torch.full_like(error, float("inf"))))
+        errors.append(torch.where(on_mover, error, torch.full_like(error, float("inf"))))
     return torch.stack(errors).amin(0)
+
+
+def rigid_coordinates(batch: dict, outputs, config) -> list:
+    """Per source, the ``(1, 2, H, W)`` pixel where the checkpoint's rigid warp puts each target pixel."""
+    depth = disp_to_depth(outputs.target_disparities[0], config.min_depth, config.max_depth)
+    return [ops.inverse_warp(batch["image"], depth, batch["K"], pose).coords for pose in outputs.src_T_tgt]
 
 
 @torch.no_grad()
@@ -151,7 +164,8 @@ def true_correspondence_bound(model, dataset, generated, indices, eta: float, pe
         outputs = run_networks(model.system, batch, 1, with_source_depth=objective.uses_geometric, augmented=False)
         rigid = objective.of_batch(1, batch, outputs).pe_rigid[0, 0]
         target = int(dataset.records[index].frames[1].stem)
-        true = true_correspondence_error(batch, generated, target, objective.config.ssim_weight)
+        true = true_correspondence_error(batch, generated, target, objective.config.ssim_weight,
+                                         rigid_coordinates(batch, outputs, objective.config))
         seen = movers & torch.isfinite(true)
         rigid_errors.append(rigid[seen])
         true_errors.append(true[seen])

@@ -14,7 +14,7 @@ import pytest
 import torch
 
 import asanet
-from asanet import cli
+from asanet import cli, ops
 from asanet.data.synthetic import SyntheticConfig, write_synthetic_dataset
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -103,3 +103,35 @@ def test_gaussian_blur_is_opencvs(script, sigma):
     flat = torch.full((1, 3, 20, 30), 0.3, dtype=torch.float64)
     torch.testing.assert_close(script.gaussian_blur(flat, sigma), flat)
     assert script.gaussian_blur(images, 0.0) is images
+
+
+class _KnownCorrespondence:
+    """A stand-in generator whose "mover" is a block of pixels with the given correspondence."""
+
+    def __init__(self, coords):
+        self.coords = coords
+
+    def mover_correspondence(self, target, source):
+        return self.coords[0 if source < target else 1]
+
+
+def test_true_correspondence_error_keeps_the_background_beside_a_mover(script):
+    """Where the true correspondence equals the rigid warp, its error is the rigid warp's, at the
+    block's border too: the SSIM window beside the mover samples the background where the rigid
+    warp puts it, not at a filler coordinate."""
+    generator = torch.Generator().manual_seed(1)
+    height, width = 24, 32
+    batch = {key: torch.rand(1, 3, height, width, generator=generator, dtype=torch.float64)
+             for key in ("image", "image_prev", "image_next")}
+    depth = 5.0 + torch.rand(1, 1, height, width, generator=generator, dtype=torch.float64)
+    K = torch.tensor([[20.0, 0.0, 15.5], [0.0, 20.0, 11.5], [0.0, 0.0, 1.0]], dtype=torch.float64)[None]
+    poses = [torch.eye(4, dtype=torch.float64)[None].clone() for _ in range(2)]
+    poses[0][0, 0, 3], poses[1][0, 0, 3] = 0.3, -0.2
+    warps = [ops.inverse_warp(batch[key], depth, K, pose) for key, pose in zip(("image_prev", "image_next"), poses)]
+    block = torch.zeros(height, width, dtype=torch.bool)
+    block[8:14, 10:18] = True
+    truth = [np.where(block[..., None].numpy(), w.coords[0].permute(1, 2, 0).numpy(), np.nan) for w in warps]
+    error = script.true_correspondence_error(batch, _KnownCorrespondence(truth), 5, 0.85, [w.coords for w in warps])
+    rigid = torch.stack([ops.photometric_error(w.warped, batch["image"], 0.85)[0, 0] for w in warps]).amin(0)
+    torch.testing.assert_close(error[block], rigid[block])
+    assert torch.isinf(error[~block]).all()
