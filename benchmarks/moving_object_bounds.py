@@ -144,10 +144,20 @@ def true_correspondence_error(batch: dict, generated: SyntheticSequence, target:
     return torch.stack(errors).amin(0)
 
 
+def warp_coordinates(image: torch.Tensor, depth: torch.Tensor, K: torch.Tensor, poses) -> list:
+    """Per pose (global or per pixel), the ``(B, 2, H, W)`` pixel where its warp puts each target pixel."""
+    return [ops.inverse_warp(image, depth, K, pose).coords for pose in poses]
+
+
+def finest_depth(disparities, config) -> torch.Tensor:
+    """The ``(B, 1, H, W)`` depth of DepthNet's finest disparity, as the objective converts it."""
+    return disp_to_depth(disparities[0], config.min_depth, config.max_depth)
+
+
 def rigid_coordinates(batch: dict, outputs, config) -> list:
     """Per source, the ``(1, 2, H, W)`` pixel where the checkpoint's rigid warp puts each target pixel."""
-    depth = disp_to_depth(outputs.target_disparities[0], config.min_depth, config.max_depth)
-    return [ops.inverse_warp(batch["image"], depth, batch["K"], pose).coords for pose in outputs.src_T_tgt]
+    depth = finest_depth(outputs.target_disparities, config)
+    return warp_coordinates(batch["image"], depth, batch["K"], outputs.src_T_tgt)
 
 
 @torch.no_grad()
@@ -190,15 +200,15 @@ def residual_displacement(model, dataset, generated, indices) -> dict:
                  for key, value in dataset[index].items()}
         outputs = run_networks(model.system, batch, 1, with_source_depth=False, augmented=False)
         true_depth = batch["depth_gt"]
-        depths = {"generator": torch.where(true_depth > 0, true_depth, torch.full_like(true_depth, 1e3)),  # sky far
-                  "checkpoint": disp_to_depth(outputs.target_disparities[0], config.min_depth, config.max_depth)}
-        poses = {"generator": [batch["prev_T_tgt"], batch["next_T_tgt"]], "checkpoint": outputs.src_T_tgt}
+        true_depth = torch.where(true_depth > 0, true_depth, torch.full_like(true_depth, 1e3))  # the sky far away
+        rigid = {"generator": warp_coordinates(batch["image"], true_depth, batch["K"],
+                                               [batch["prev_T_tgt"], batch["next_T_tgt"]]),
+                 "checkpoint": rigid_coordinates(batch, outputs, config)}
         target = int(dataset.records[index].frames[1].stem)
         for source, true in enumerate(true_coordinates(generated, target)):
             seen = torch.isfinite(true).all(-1) & (batch["dynamic_mask_gt"][0, 0] > 0)
             for name in found:
-                rigid = ops.inverse_warp(batch["image"], depths[name], batch["K"], poses[name][source]).coords
-                found[name].append((true - rigid[0].permute(1, 2, 0))[seen].norm(dim=-1))
+                found[name].append((true - rigid[name][source][0].permute(1, 2, 0))[seen].norm(dim=-1))
     result = {}
     for name, distances in found.items():
         distance = torch.cat(distances)
@@ -239,13 +249,11 @@ def fit_field(objective: Objective, inputs: ObjectiveInputs, movers: torch.Tenso
 def field_moves(inputs: ObjectiveInputs, residuals: list, config, pixels: float) -> torch.Tensor:
     """``(B, S, H, W)`` whether each source's field warp puts a pixel more than ``pixels`` away
     from where the rigid warp puts it (the target's depth of the finest scale)."""
-    depth = disp_to_depth(inputs.target_disparities[0], config.min_depth, config.max_depth)
-    moved = []
-    for residual, pose in zip(residuals, inputs.src_T_tgt):
-        rigid = ops.inverse_warp(inputs.target, depth, inputs.K, pose).coords
-        field = ops.inverse_warp(inputs.target, depth, inputs.K, ops.motion_field_pose(residual[0], pose)).coords
-        moved.append((field - rigid).norm(dim=1) > pixels)
-    return torch.stack(moved, 1)
+    depth = finest_depth(inputs.target_disparities, config)
+    rigid = warp_coordinates(inputs.target, depth, inputs.K, inputs.src_T_tgt)
+    field = warp_coordinates(inputs.target, depth, inputs.K, [ops.motion_field_pose(residual[0], pose)
+                                                              for residual, pose in zip(residuals, inputs.src_T_tgt)])
+    return torch.stack([(f - r).norm(dim=1) > pixels for f, r in zip(field, rigid)], 1)
 
 
 def fitted_field_bound(model, dataset, indices, variant, args) -> dict:
@@ -275,19 +283,14 @@ def fitted_field_bound(model, dataset, indices, variant, args) -> dict:
     row = {"variant": variant.name}
     for name, prefix in (("rule", ""), ("moved", "moved_")):
         scores = found[name].result()
-        row.update({prefix + key: _optional(scores[key]) for key in ("precision", "recall", "iou")})
+        row.update({prefix + key: float(scores[key]) for key in ("precision", "recall", "iou")})  # NaN: JSON null
         row[prefix + "share"] = selected[name] / pixels
     return row
 
 
-def _optional(value):
-    return None if value is None else float(value)
-
-
 def _bound_line(row: dict, moved_pixels: float) -> str:
     def scores(prefix):
-        precision = row[prefix + "precision"]
-        return (f"precision {'-' if precision is None else f'{precision:.3f}'}  recall {row[prefix + 'recall']:.3f}  "
+        return (f"precision {row[prefix + 'precision']:.3f}  recall {row[prefix + 'recall']:.3f}  "
                 f"IoU {row[prefix + 'iou']:.3f}  share {100 * row[prefix + 'share']:.1f} %")
     return f"{row['variant']:62s} {scores('')}  | moved > {moved_pixels:g} px: {scores('moved_')}"
 
